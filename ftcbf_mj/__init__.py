@@ -1,0 +1,3 @@
+"""ftcbf-mj: distributed robust fixed-time CBF control for robot fleets on MuJoCo."""
+
+__version__ = "0.1.0"
