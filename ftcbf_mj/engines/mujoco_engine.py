@@ -1,0 +1,348 @@
+"""MuJoCo physics for a heterogeneous robot fleet (the only module that imports mujoco).
+
+One ``MjModel`` holds the whole fleet: ``assets/arena.xml`` is the parent ``MjSpec``
+and each agent is one attached copy of ``assets/<kind>/robot.xml`` (parameters
+overridden from its :class:`~ftcbf_mj.robots.RobotParams`) under the name prefix
+``agent_<i>/``. Element names per agent:
+
+* both kinds: body ``agent_<i>/chassis``, chassis geom ``agent_<i>/chassis``;
+* diffdrive: free joint ``agent_<i>/root``, hinges ``agent_<i>/left_hinge``,
+  ``agent_<i>/right_hinge``, actuators ``agent_<i>/left``, ``agent_<i>/right``;
+* holonomic: joints ``agent_<i>/slide_x``, ``agent_<i>/slide_y``,
+  ``agent_<i>/hinge_yaw``, actuators ``agent_<i>/x``, ``agent_<i>/y``, ``agent_<i>/yaw``.
+
+Index arrays are gathered once at construction, so reading every pose and writing every
+actuator is a handful of numpy fancy-indexing operations, whatever N is.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import mujoco
+import numpy as np
+
+from ftcbf_mj.assets_path import arena_xml, robot_xml
+from ftcbf_mj.robots import DIFFDRIVE, HOLONOMIC, RobotParams
+
+__all__ = ["MujocoFleet", "SubstepLog", "agent_prefix"]
+
+# Fixed geometry not in RobotParams (m). Documented in assets/README.md.
+CHASSIS_HALF_HEIGHT = 0.05
+CHASSIS_CENTRE_HEIGHT = 0.08  # above the floor, both kinds: the chassis bands overlap
+CASTER_RADIUS = 0.02
+COM_BEHIND_AXLE = -0.005  # diffdrive centre of mass, x from the axle
+CASTER_GAP = 0.003  # casters clear the floor at rest: the wheels carry the load
+TYRE_HALF_WIDTH = 0.015
+
+
+def agent_prefix(i: int) -> str:
+    return f"agent_{i}/"
+
+
+@dataclass
+class SubstepLog:
+    centres: np.ndarray  # (n_substeps, N, 2) centre position after each substep
+    headings: np.ndarray  # (n_substeps, N)
+    contact_pairs: np.ndarray  # (M, 2) int, unique agent pairs (i < j) whose chassis touched
+
+
+def _cylinder_inertia(mass: float, radius: float, half_height: float) -> list[float]:
+    h = 2.0 * half_height
+    ixx = mass * (3.0 * radius**2 + h**2) / 12.0
+    return [ixx, ixx, 0.5 * mass * radius**2]
+
+
+def _set_velocity_gain(act, kv: float) -> None:
+    act.gainprm[0] = kv
+    act.biasprm[1] = 0.0
+    act.biasprm[2] = -kv
+
+
+def _robot_spec(p: RobotParams) -> mujoco.MjSpec:
+    """The robot's MJCF as an MjSpec with the parameters of ``p`` written in."""
+    spec = mujoco.MjSpec.from_file(str(robot_xml(p.kind)))
+    chassis = spec.body("chassis")
+    cgeom = spec.geom("chassis")
+    cgeom.size[0] = p.radius
+    cgeom.size[1] = CHASSIS_HALF_HEIGHT
+    if p.kind == DIFFDRIVE:
+        r = p.wheel_radius
+        # Body origin = wheel-axle centre, at height r above the floor.
+        chassis.pos = [0.0, 0.0, r]
+        dz = CHASSIS_CENTRE_HEIGHT - r  # chassis geom centre relative to the axle
+        cgeom.pos = [0.0, 0.0, dz]
+        chassis.explicitinertial = True
+        chassis.mass = p.mass
+        chassis.ipos = [COM_BEHIND_AXLE, 0.0, dz]
+        chassis.inertia = _cylinder_inertia(p.mass, p.radius, CHASSIS_HALF_HEIGHT)
+        spec.geom("heading").pos = [0.6 * p.radius, 0.0, dz + CHASSIS_HALF_HEIGHT + 0.004]
+        for name, sign in (("caster_front", 1.0), ("caster_rear", -1.0)):
+            g = spec.geom(name)
+            g.size[0] = CASTER_RADIUS
+            g.pos = [sign * 0.75 * p.radius, 0.0, -(r - CASTER_RADIUS - CASTER_GAP)]
+        for side, sign in (("left", 1.0), ("right", -1.0)):
+            spec.body(f"{side}_wheel").pos = [0.0, sign * 0.5 * p.track_width, 0.0]
+            spec.geom(f"{side}_wheel").size[0] = r
+            tyre = spec.geom(f"{side}_tyre")
+            tyre.size[0] = r
+            tyre.size[1] = TYRE_HALF_WIDTH
+            act = spec.actuator(side)
+            _set_velocity_gain(act, p.kv)
+            act.ctrlrange = [-p.max_wheel_speed, p.max_wheel_speed]
+            act.forcerange = [-p.max_wheel_torque, p.max_wheel_torque]
+    else:
+        chassis.pos = [0.0, 0.0, CHASSIS_CENTRE_HEIGHT]
+        cgeom.mass = p.mass
+        spec.geom("heading").pos = [0.6 * p.radius, 0.0, CHASSIS_HALF_HEIGHT + 0.004]
+        for name in ("x", "y"):
+            act = spec.actuator(name)
+            _set_velocity_gain(act, p.kv)
+            act.forcerange = [-p.max_force, p.max_force]
+    return spec
+
+
+def _yaw_quat(yaw: float) -> list[float]:
+    return [float(np.cos(0.5 * yaw)), 0.0, 0.0, float(np.sin(0.5 * yaw))]
+
+
+class MujocoFleet:
+    """A fleet of holonomic and differential-drive robots in one MuJoCo model.
+
+    ``starts`` is (N, 3): x, y, yaw of each centre (the wheel-axle centre for diffdrive).
+    ``arena_half_extent`` is the floor's half size (m); None sizes it from the starts.
+    """
+
+    def __init__(self, robots: Sequence[RobotParams], starts: np.ndarray,
+                 physics_dt: float = 0.002, arena_half_extent: float | None = None):
+        robots = list(robots)
+        n = len(robots)
+        if n == 0:
+            raise ValueError("a fleet needs at least one robot")
+        for i, p in enumerate(robots):
+            if not isinstance(p, RobotParams):
+                raise TypeError(f"robots[{i}] is {type(p).__name__}, expected RobotParams")
+        starts = np.asarray(starts, dtype=float)
+        if starts.shape != (n, 3):
+            raise ValueError(f"starts must have shape ({n}, 3), got {starts.shape}")
+        if not np.all(np.isfinite(starts)):
+            raise ValueError("starts must be finite")
+        if not (np.isfinite(physics_dt) and physics_dt > 0):
+            raise ValueError(f"physics_dt must be > 0, got {physics_dt}")
+        self.robots: list[RobotParams] = robots
+        self.n_agents = n
+        self.radii = np.array([p.radius for p in robots])
+        self.is_diffdrive = np.array([p.kind == DIFFDRIVE for p in robots])
+        self.lookaheads = np.array([p.lookahead for p in robots])
+        self._check_overlap(starts[:, :2])
+
+        reach = float(np.max(np.abs(starts[:, :2])) + np.max(self.radii))
+        if arena_half_extent is None:
+            arena_half_extent = max(10.0, reach + 5.0)
+        elif not arena_half_extent > reach:
+            raise ValueError(f"arena_half_extent {arena_half_extent} m does not contain every "
+                             f"start (needs > {reach:.3f} m)")
+        self.arena_half_extent = float(arena_half_extent)
+
+        spec = mujoco.MjSpec.from_file(str(arena_xml()))
+        spec.copy_during_attach = True  # must be set on the parent for repeated attach
+        spec.option.timestep = physics_dt
+        spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+        floor = spec.geom("floor")
+        floor.size[0] = floor.size[1] = self.arena_half_extent
+        children: dict[RobotParams, mujoco.MjSpec] = {}
+        for i, (p, (x, y, yaw)) in enumerate(zip(robots, starts)):
+            child = children.get(p)
+            if child is None:
+                child = children[p] = _robot_spec(p)
+            if p.kind == DIFFDRIVE:
+                frame = spec.worldbody.add_frame(pos=[x, y, 0.0], quat=_yaw_quat(yaw))
+            else:  # never pre-rotate: the slide axes must stay world-aligned
+                frame = spec.worldbody.add_frame(pos=[x, y, 0.0])
+            spec.attach(child, frame=frame, prefix=agent_prefix(i))
+        self.spec = spec
+        self.model: mujoco.MjModel = spec.compile()
+        self.data: mujoco.MjData = mujoco.MjData(self.model)
+        self._gather_indices(starts)
+        self.reset()
+
+    # ------------------------------------------------------------------ construction
+
+    def _check_overlap(self, xy: np.ndarray) -> None:
+        diff = xy[:, None, :] - xy[None, :, :]
+        dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
+        clear = dist - (self.radii[:, None] + self.radii[None, :])
+        iu, ju = np.triu_indices(len(xy), k=1)
+        bad = clear[iu, ju] <= 0.0
+        if np.any(bad):
+            k = int(np.argmax(bad))
+            i, j = int(iu[k]), int(ju[k])
+            raise ValueError(f"starts of agents {i} and {j} overlap: centre distance "
+                             f"{dist[i, j]:.4f} m <= radii sum "
+                             f"{self.radii[i] + self.radii[j]:.4f} m "
+                             f"({int(bad.sum())} overlapping pair(s) in all)")
+
+    def _gather_indices(self, starts: np.ndarray) -> None:
+        m = self.model
+        n = self.n_agents
+        jnt = lambda i, name: m.joint(agent_prefix(i) + name)  # noqa: E731
+        act = lambda i, name: m.actuator(agent_prefix(i) + name).id  # noqa: E731
+        self._px = np.empty(n, dtype=np.intp)  # qpos address of centre x
+        self._vx = np.empty(n, dtype=np.intp)  # dof address of centre x velocity
+        self._yaw_adr = np.zeros(n, dtype=np.intp)  # hinge qpos address (holonomic)
+        self._quat_adr = np.zeros(n, dtype=np.intp)  # free-joint quaternion address (diffdrive)
+        self.ctrl_index = np.empty((n, 2), dtype=np.intp)
+        self._wheel_dof = np.zeros((n, 2), dtype=np.intp)
+        self._yaw_ctrl = []
+        self.chassis_body = np.empty(n, dtype=np.intp)
+        chassis_geom = np.empty(n, dtype=np.intp)
+        for i, p in enumerate(self.robots):  # construction only, not the hot path
+            self.chassis_body[i] = m.body(agent_prefix(i) + "chassis").id
+            chassis_geom[i] = m.geom(agent_prefix(i) + "chassis").id
+            if p.kind == DIFFDRIVE:
+                root = jnt(i, "root")
+                self._px[i] = root.qposadr[0]
+                self._vx[i] = root.dofadr[0]
+                self._quat_adr[i] = root.qposadr[0] + 3
+                self.ctrl_index[i] = (act(i, "left"), act(i, "right"))
+                self._wheel_dof[i] = (jnt(i, "left_hinge").dofadr[0],
+                                      jnt(i, "right_hinge").dofadr[0])
+            else:
+                sx, sy = jnt(i, "slide_x"), jnt(i, "slide_y")
+                if sy.qposadr[0] != sx.qposadr[0] + 1:
+                    raise RuntimeError("holonomic slide joints are not adjacent in qpos")
+                self._px[i] = sx.qposadr[0]
+                self._vx[i] = sx.dofadr[0]
+                self._yaw_adr[i] = jnt(i, "hinge_yaw").qposadr[0]
+                self.ctrl_index[i] = (act(i, "x"), act(i, "y"))
+                self._yaw_ctrl.append(act(i, "yaw"))
+        # centre = qpos[[px, px+1]] + offset (holonomic slides are relative to the start)
+        self._pxy = np.stack((self._px, self._px + 1), axis=1)
+        self._vxy = np.stack((self._vx, self._vx + 1), axis=1)
+        self._offset = np.where(self.is_diffdrive[:, None], 0.0, starts[:, :2])
+        self._dd = np.flatnonzero(self.is_diffdrive)
+        self._ho = np.flatnonzero(~self.is_diffdrive)
+        self._quat_idx = self._quat_adr[self._dd, None] + np.arange(4)  # (Nd, 4)
+        self._hinge_idx = self._yaw_adr[self._ho]
+        self._wheel_dof_dd = self._wheel_dof[self._dd]
+        self._yaw_ctrl = np.asarray(self._yaw_ctrl, dtype=np.intp)
+        # geom -> agent (-1 for the floor), and which geoms are chassis collision bodies
+        self.geom_agent = np.full(m.ngeom, -1, dtype=np.intp)
+        root_agent = np.full(m.nbody, -1, dtype=np.intp)
+        root_agent[m.body_rootid[self.chassis_body]] = np.arange(n)
+        self.geom_agent[:] = root_agent[m.body_rootid[m.geom_bodyid]]
+        self.geom_is_chassis = np.zeros(m.ngeom, dtype=bool)
+        self.geom_is_chassis[chassis_geom] = True
+        self.chassis_geom = chassis_geom
+        # actuator authority for fault injection
+        self._act_agent = np.full(m.nu, -1, dtype=np.intp)
+        names = [m.actuator(k).name for k in range(m.nu)]
+        self._act_agent[:] = [int(s.split("/", 1)[0][len("agent_"):]) for s in names]
+        self._kv0 = m.actuator_gainprm[:, 0].copy()
+        self._forcerange0 = m.actuator_forcerange.copy()
+        self._start_yaw = starts[:, 2].copy()
+
+    # ------------------------------------------------------------------ state
+
+    def reset(self) -> None:
+        """Back to the start poses at rest, zero targets, no external forces, full gains."""
+        mujoco.mj_resetData(self.model, self.data)
+        self.data.qpos[self._hinge_idx] = self._start_yaw[self._ho]
+        self.set_actuator_gain(np.ones(self.n_agents))
+        mujoco.mj_forward(self.model, self.data)
+
+    @property
+    def time(self) -> float:
+        return float(self.data.time)
+
+    def centres(self) -> np.ndarray:
+        """(N, 2) centre positions read from qpos (current, not one step stale)."""
+        return self.data.qpos[self._pxy] + self._offset
+
+    def headings(self) -> np.ndarray:
+        """(N,) yaw in (-pi, pi]."""
+        out = np.empty(self.n_agents)
+        q = self.data.qpos[self._quat_idx]  # (Nd, 4) w, x, y, z
+        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
+        out[self._dd] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        out[self._ho] = np.angle(np.exp(1j * self.data.qpos[self._hinge_idx]))
+        return out
+
+    def centre_velocities(self) -> np.ndarray:
+        """(N, 2) world-frame linear velocity of each centre (free-joint linear qvel is
+        world-frame velocity of the body origin = axle centre; holonomic: slide qvel)."""
+        return self.data.qvel[self._vxy].copy()
+
+    def wheel_speeds(self) -> np.ndarray:
+        """(N, 2) wheel joint speeds [left, right] in rad/s (NaN rows for holonomic)."""
+        out = np.full((self.n_agents, 2), np.nan)
+        out[self._dd] = self.data.qvel[self._wheel_dof_dd]
+        return out
+
+    # ------------------------------------------------------------------ inputs
+
+    def set_targets(self, targets: np.ndarray) -> None:
+        """(N, 2) velocity targets: holonomic rows world (vx, vy) in m/s, diffdrive rows
+        wheel speeds (left, right) in rad/s (MuJoCo clamps those to +-max_wheel_speed)."""
+        t = np.asarray(targets, dtype=float)
+        if t.shape != (self.n_agents, 2):
+            raise ValueError(f"targets must have shape ({self.n_agents}, 2), got {t.shape}")
+        if not np.all(np.isfinite(t)):
+            raise ValueError("targets must be finite")
+        self.data.ctrl[self.ctrl_index] = t
+
+    def apply_external_force(self, forces: np.ndarray) -> None:
+        """(N, 2) world-frame force (N) on each chassis at its centre of mass; persists."""
+        f = np.asarray(forces, dtype=float)
+        if f.shape != (self.n_agents, 2) or not np.all(np.isfinite(f)):
+            raise ValueError(f"forces must be finite with shape ({self.n_agents}, 2)")
+        self.data.xfrc_applied[self.chassis_body, 0:2] = f
+
+    def set_actuator_gain(self, scale: np.ndarray) -> None:
+        """(N,) scale each robot's actuator authority: gain kv and force limit (0 = dead)."""
+        s = np.asarray(scale, dtype=float).reshape(-1)
+        if s.shape != (self.n_agents,) or not np.all(np.isfinite(s)) or np.any(s < 0):
+            raise ValueError(f"scale must be finite, >= 0, with shape ({self.n_agents},)")
+        sa = s[self._act_agent]
+        m = self.model
+        m.actuator_gainprm[:, 0] = self._kv0 * sa
+        m.actuator_biasprm[:, 2] = -self._kv0 * sa
+        m.actuator_forcerange[:] = self._forcerange0 * sa[:, None]
+
+    # ------------------------------------------------------------------ stepping
+
+    def _contact_codes(self) -> np.ndarray:
+        d = self.data
+        if d.ncon == 0:
+            return np.empty(0, dtype=np.intp)
+        g = d.contact.geom[: d.ncon]
+        keep = self.geom_is_chassis[g[:, 0]] & self.geom_is_chassis[g[:, 1]]
+        a = self.geom_agent[g[keep]]
+        a = a[a[:, 0] != a[:, 1]]
+        lo, hi = np.minimum(a[:, 0], a[:, 1]), np.maximum(a[:, 0], a[:, 1])
+        return lo * self.n_agents + hi
+
+    def step(self, n_substeps: int) -> SubstepLog:
+        """Run ``n_substeps`` physics steps; log poses after each and chassis contacts."""
+        n_substeps = int(n_substeps)
+        if n_substeps < 1:
+            raise ValueError("n_substeps must be >= 1")
+        m, d = self.model, self.data
+        n = self.n_agents
+        centres = np.empty((n_substeps, n, 2))
+        headings = np.empty((n_substeps, n))
+        codes = []
+        for k in range(n_substeps):
+            mujoco.mj_step(m, d)
+            centres[k] = self.centres()
+            headings[k] = self.headings()
+            c = self._contact_codes()
+            if c.size:
+                codes.append(c)
+        if codes:
+            u = np.unique(np.concatenate(codes))
+            pairs = np.stack((u // n, u % n), axis=1).astype(np.intp)
+        else:
+            pairs = np.empty((0, 2), dtype=np.intp)
+        return SubstepLog(centres=centres, headings=headings, contact_pairs=pairs)
