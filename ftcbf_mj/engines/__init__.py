@@ -1,0 +1,58 @@
+"""Engines: ``ideal`` (exact kinematics) and ``mujoco`` (real physics). See base.Engine."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .base import Actuation, AdvanceLog, Engine
+from .ideal import IdealEngine
+
+ENGINE_NAMES = ("mujoco", "ideal")
+
+
+class MujocoEngine:
+    """The MuJoCo fleet behind the Engine interface: point velocities -> actuator targets -> substeps."""
+
+    def __init__(self, robots, starts: np.ndarray, control_dt: float, physics_dt: float,
+                 arena_half_extent: float | None = None):
+        from .mujoco_engine import MujocoFleet  # the only module that imports mujoco
+
+        self.fleet = MujocoFleet(robots, starts, physics_dt=physics_dt, arena_half_extent=arena_half_extent)
+        self.n_agents = self.fleet.n_agents
+        self.n_substeps = int(round(control_dt / physics_dt))
+        self._act = Actuation.from_robots(list(robots))
+
+    def centres(self) -> np.ndarray:
+        return self.fleet.centres()
+
+    def headings(self) -> np.ndarray:
+        return self.fleet.headings()
+
+    def apply(self, commands: np.ndarray) -> None:
+        self.fleet.set_targets(self._act.targets(commands, self.fleet.headings()))
+
+    def apply_external_force(self, forces: np.ndarray) -> None:
+        self.fleet.apply_external_force(forces)
+
+    def set_actuator_gain(self, scale: np.ndarray) -> None:
+        self.fleet.set_actuator_gain(scale)
+
+    def advance(self) -> AdvanceLog:
+        log = self.fleet.step(self.n_substeps)
+        return AdvanceLog(centres=log.centres, contact_pairs=log.contact_pairs)
+
+
+def make_engine(name: str, scene) -> Engine:
+    """Build the named engine for a scene."""
+    robots = [a.robot for a in scene.agents]
+    starts = np.array([a.start for a in scene.agents], dtype=float)
+    if name == "ideal":
+        return IdealEngine(robots, starts, scene.control_dt)
+    if name == "mujoco":
+        xmin, xmax, ymin, ymax = scene.arena
+        half = max(abs(xmin), abs(xmax), abs(ymin), abs(ymax)) + 2.0
+        return MujocoEngine(robots, starts, scene.control_dt, scene.physics_dt, arena_half_extent=half)
+    raise ValueError(f"unknown engine {name!r}: use one of {ENGINE_NAMES}")
+
+
+__all__ = ["AdvanceLog", "Engine", "IdealEngine", "MujocoEngine", "make_engine", "ENGINE_NAMES", "Actuation"]

@@ -1,0 +1,256 @@
+"""The public Python API: load a scene, run it, read the result. The CLI is a thin layer over this."""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from .control.barriers import Barrier, GoalSet
+from .errors import FtcbfError, SceneError
+from .results import safety_verdict, summarize, trajectory_arrays, write_json_atomic, write_outputs
+from .scene import BoxSet, EllipseSet, Scene, load_scene
+from .simulation import Event, RunData, simulate
+
+
+@dataclass
+class Result:
+    """What a run produced: summary figures, trajectory arrays, events, and where it was written."""
+
+    summary: dict
+    trajectory: dict[str, np.ndarray]
+    events: list[Event]
+    scene: Scene
+    out_dir: Path | None = None
+    problems: list[str] = field(default_factory=list)  # why --check would fail; empty = safe and arrived
+
+    @property
+    def safe(self) -> bool:
+        """No covered pair under d_s, no collision, no safe-set exit."""
+        s = self.summary
+        ds = min(a.controller.safety_distance for a in self.scene.agents)
+        close = s["min_pair_distance_m"] is not None and s["min_pair_distance_m"] < ds
+        return not close and s["collisions"] == 0 and s["safe_set_violations"] == 0
+
+    @property
+    def ok(self) -> bool:
+        """Safe, every agent arrived, inputs within limits, not interrupted (what ``--check`` asks)."""
+        return not self.problems
+
+    @property
+    def arrival_time_s(self) -> list[float | None]:
+        return self.summary["arrival_time_s"]
+
+    @property
+    def min_pair_distance_m(self) -> float | None:
+        return self.summary["min_pair_distance_m"]
+
+    def pair_distances(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(i, j, d) with d (S, P): true centre distance of every pair at every control step.
+
+        O(N^2) per step: meant for fleets up to a few hundred agents."""
+        x = self.trajectory["position"]
+        n = x.shape[1]
+        i, j = np.triu_indices(n, k=1)
+        return i, j, np.linalg.norm(x[:, i] - x[:, j], axis=2)
+
+    def agent_margins(self) -> np.ndarray:
+        """(S, N) nearest-neighbour centre distance minus d_s of each agent."""
+        return self.trajectory["margin"]
+
+
+def _static_for_recording(scene: Scene, barriers: Sequence[Barrier]):
+    from . import recording as rec
+
+    def conv(s):
+        if isinstance(s, EllipseSet):
+            return rec.EllipseSet(center=s.center, semi_axes=s.semi_axes, angle=s.angle)
+        if isinstance(s, BoxSet):
+            return rec.BoxSet(lo=s.lo, hi=s.hi)
+        return None
+
+    ags = scene.agents
+    obstacles = []
+    for b in barriers:
+        if b.shape and "circle" in b.shape:
+            cx, cy, r = b.shape["circle"]
+            obstacles.append(rec.CircleObstacle(center=(float(cx), float(cy)), radius=float(r), name=b.name))
+    safe_sets = [conv(a.safe_set) if a.safe_set is not None else conv(scene.workspace) for a in ags]
+    bound = np.array([a.controller.input_limit * math.sqrt(2) if a.robot.kind == "holonomic"
+                      else a.robot.wheel_radius * a.robot.max_wheel_speed for a in ags])
+    return rec.RecordingStatic(
+        scene_name=scene.name,
+        scene_text=scene.text,
+        params_json=json.dumps(resolved_parameters(scene), indent=2),
+        agent_names=[a.name for a in ags],
+        kinds=[a.robot.kind for a in ags],
+        radii=np.array([a.robot.radius for a in ags]),
+        lookahead=np.array([a.robot.lookahead for a in ags]),
+        goals=np.array([a.goal for a in ags], dtype=float),
+        goal_radius=np.array([a.controller.goal_radius for a in ags]),
+        starts=np.array([a.start[:2] for a in ags], dtype=float),
+        safe_sets=safe_sets,
+        obstacles=obstacles,
+        arena=scene.arena,
+        safety_distance=float(min(a.controller.safety_distance for a in ags)),
+        sensing_radius=np.array([a.controller.sensing_radius for a in ags]),
+        input_bound=bound,
+        cooperative=np.array([a.cooperative for a in ags]),
+        avoids_agents=np.array([a.avoids_agents for a in ags]),
+    )
+
+
+def resolved_parameters(scene: Scene) -> dict:
+    """Every parameter as the run used it (for the recording and for reproducibility)."""
+    first = scene.agents[0]
+    return {
+        "name": scene.name,
+        "duration": scene.duration,
+        "seed": scene.seed,
+        "control_dt": scene.control_dt,
+        "physics_dt": scene.physics_dt,
+        "engine": scene.engine,
+        "controller (agent 0)": asdict(first.controller),
+        "robot (agent 0)": asdict(first.robot),
+        "n_agents": scene.n_agents,
+        "per_agent_overrides": {
+            a.name: {k: v for k, v in asdict(a.controller).items() if v != getattr(first.controller, k)}
+            for a in scene.agents if a.controller != first.controller
+        },
+    }
+
+
+def run(
+    scene: Scene | str | Path | Mapping[str, Any],
+    *,
+    engine: str | None = None,
+    out_dir: str | Path | None = None,
+    recording: bool = True,
+    overrides: Mapping[str, Any] | list[str] | None = None,
+    seed: int | None = None,
+    solver: str | None = None,
+    barriers: Sequence[Barrier] = (),
+    goal_sets: Sequence[GoalSet] = (),
+    nominal_velocity: np.ndarray | None = None,
+    progress: Callable[[int, int, float], None] | None = None,
+    should_stop: Callable[[], bool] | None = None,
+) -> Result:
+    """Run a scene and return its :class:`Result`.
+
+    ``scene`` is a :class:`Scene`, a path, a TOML string or a dict.  With ``out_dir``
+    the run writes ``summary.json``, ``trajectory.npz``, ``events.jsonl`` and (unless
+    ``recording=False``) ``recording.rrd`` there.  Bad input raises :class:`SceneError`
+    before anything is written.
+    """
+    if not isinstance(scene, Scene) or overrides or seed is not None:
+        ov = dict(overrides) if isinstance(overrides, Mapping) else {}
+        if isinstance(overrides, list):
+            from .scene import parse_override
+
+            ov.update(dict(parse_override(o) for o in overrides))
+        if seed is not None:
+            if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+                raise SceneError("<api>", "seed", f"must be an integer >= 0, got {seed!r}")
+            ov["seed"] = seed
+        if isinstance(scene, Scene):
+            from .scene import apply_overrides, build_scene
+
+            scene = build_scene(apply_overrides(scene.data, ov), scene.source, scene.text)
+        else:
+            scene = load_scene(scene, ov or None)
+    if engine is not None and engine not in ("mujoco", "ideal"):
+        raise SceneError("<api>", "engine", f"must be 'mujoco' or 'ideal', got {engine!r}")
+    if solver is not None and solver not in ("osqp", "batched"):
+        raise SceneError("<api>", "solver", f"must be 'osqp' or 'batched', got {solver!r}")
+    _check_extensions(scene, barriers, goal_sets)
+    out = Path(out_dir) if out_dir is not None else None
+    if out is not None:
+        prepare_out_dir(out)
+    recorder = None
+    if out is not None and recording:
+        from .recording import Recorder
+
+        recorder = Recorder(out / "recording.rrd", _static_for_recording(scene, barriers))
+    data: RunData | None = None
+    try:
+        data = simulate(scene, engine=engine, solver=solver, recorder=recorder, progress=progress,
+                        should_stop=should_stop, barriers=barriers, goal_sets=goal_sets,
+                        nominal_velocity=nominal_velocity)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    summary = summarize(data)
+    summary["recording"] = str(out / "recording.rrd") if recorder is not None else None
+    problems = safety_verdict(summary, data)
+    summary["check_problems"] = problems
+    if out is not None:
+        write_outputs(out, data, summary)
+    return Result(summary=summary, trajectory=trajectory_arrays(data), events=data.events, scene=scene,
+                  out_dir=out, problems=problems)
+
+
+def _check_extensions(scene: Scene, barriers: Sequence[Barrier], goal_sets: Sequence[GoalSet]) -> None:
+    """User barriers and goal sets must be well-formed and hold at the starts."""
+    n = scene.n_agents
+    for b in barriers:
+        if not isinstance(b, Barrier):
+            raise SceneError("<api>", "barriers", f"must be Barrier objects, got {type(b).__name__}")
+        idx = list(range(n)) if b.agents is None else list(b.agents)
+        for i in idx:
+            if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < n:
+                raise SceneError("<api>", f"barriers[{b.name}].agents", f"must be agent indices 0..{n - 1}, got {i!r}")
+        if not idx:
+            continue
+        x = np.array([scene.agents[i].start[:2] for i in idx], dtype=float)
+        # the barrier is on the controlled point
+        from .robots import controlled_points
+
+        la = np.array([scene.agents[i].robot.lookahead for i in idx])
+        yaw = np.array([scene.agents[i].start[2] for i in idx])
+        q = controlled_points(x, yaw, la)
+        try:
+            h = np.asarray(b.value(q), dtype=float).reshape(-1)
+            g = np.asarray(b.gradient(q), dtype=float).reshape(-1, 2)
+        except Exception as exc:  # user code: report, do not crash
+            raise SceneError("<api>", f"barriers[{b.name}]", f"value/gradient raised {type(exc).__name__}: {exc}") from None
+        if h.shape != (len(idx),) or g.shape != (len(idx), 2):
+            raise SceneError("<api>", f"barriers[{b.name}]",
+                             f"value must return (M,) and gradient (M, 2) for M points, got {h.shape} and {g.shape}")
+        if not (np.all(np.isfinite(h)) and np.all(np.isfinite(g))):
+            raise SceneError("<api>", f"barriers[{b.name}]", "value or gradient is not finite at the starts")
+        bad = np.flatnonzero(h >= 0)
+        if bad.size:
+            a = scene.agents[idx[int(bad[0])]]
+            raise SceneError("<api>", f"barriers[{b.name}]",
+                             f"{a.name} starts outside this safe set (h = {h[bad[0]]:.3g} >= 0): move the start")
+    for gset in goal_sets:
+        if not isinstance(gset, GoalSet):
+            raise SceneError("<api>", "goal_sets", f"must be GoalSet objects, got {type(gset).__name__}")
+
+
+def prepare_out_dir(out: Path) -> None:
+    """Create the output folder, or say in one line why it cannot be used. Removes a stale summary."""
+    if out.exists() and not out.is_dir():
+        raise SceneError("--out", str(out), "exists and is not a folder: choose another path")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        raise SceneError("--out", str(out), f"cannot write there ({exc.strerror or exc}): choose another path") from None
+    stale = out / "summary.json"
+    if stale.exists():
+        stale.unlink()
+
+
+def write_interrupted_summary(out: Path, reason: str) -> None:
+    """For a run that died outside the loop: at least say so."""
+    write_json_atomic(out / "summary.json", {"interrupted": True, "reason": reason})
+
+
+__all__ = ["Result", "run", "load_scene", "Scene", "FtcbfError", "SceneError"]

@@ -1,0 +1,447 @@
+"""The distributed controller: every agent's QP (11), assembled for the whole fleet at once.
+
+Each agent's QP uses only that agent's own state and its estimates of its
+neighbours (:class:`~ftcbf_mj.sensing.Observations`); rows are assembled with
+vectorised numpy for all agents, then solved per agent (OSQP, the reference) or
+all at once (the batched exact solver).  Pure numpy: no MuJoCo, no Rerun.
+
+Row layout of every agent (slots; unused ones are padding):
+
+    [0:4]    input limits (11b): a box (holonomic) or the 4 wheel-speed rows (diffdrive)
+    [4]      fixed-time CLF (11c), slack delta_1 (free), linear cost q
+    [...]    safe set (11d): 1 row for an ellipse or 4 for a box, slack delta_2 in [0, slack_max]
+    [...]    workspace box (4 rows), if the scene has one
+    [...]    user barriers (one row each)
+    [...]    robust pair rows (11e) of the constrained neighbours, slack delta_j in [0, slack_max]
+
+Discrete time: the paper's slacks are free; here delta_2 and delta_j are bounded below
+by 0 and above by ``slack_max`` (default 0.5 / control_dt, since the two rows of a pair
+add).  Without the lower bound a noisy h~ > 0 relaxes the row through delta < 0 and
+agents collide (measured, see docs).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from ..robots import DIFFDRIVE, box_rows, max_point_speed, wheel_limit_rows
+from ..sensing import MODEL_CODES, Observations
+from . import sets
+from .barriers import Barrier, GoalSet
+from .cooperation import POLICY_CODES, constrained_mask, guard_distance, robustly_cooperative
+from .problem import (
+    ROW_CLF,
+    ROW_INPUT,
+    ROW_PAIR,
+    ROW_SAFE_SET,
+    ROW_USER,
+    STATUS_SOLVED,
+    QPBatch,
+    QPSolution,
+)
+
+N_INPUT_ROWS = 4
+
+
+@dataclass
+class FleetParams:
+    """Per-agent controller and robot parameters as (N,) arrays, built once per run."""
+
+    n: int
+    control_dt: float
+    is_diffdrive: np.ndarray
+    lookahead: np.ndarray
+    wheel_radius: np.ndarray
+    track_width: np.ndarray
+    max_wheel_speed: np.ndarray
+    input_limit: np.ndarray
+    max_speed: np.ndarray  # largest controlled-point speed (guard distances)
+    goal: np.ndarray  # (N, 2) goal of the controlled point
+    goal_radius: np.ndarray
+    gains: sets.FixedTimeGains
+    has_ellipse: np.ndarray
+    ellipse_center: np.ndarray
+    ellipse_Q: np.ndarray
+    has_box: np.ndarray
+    box_lo: np.ndarray
+    box_hi: np.ndarray
+    workspace: tuple[np.ndarray, np.ndarray] | None
+    safety_distance: np.ndarray
+    measurement_error: np.ndarray
+    sensing_radius: np.ndarray
+    velocity_error: np.ndarray
+    estimate_model: np.ndarray
+    velocity_filter: np.ndarray
+    tracking_margin: np.ndarray
+    w_input: np.ndarray
+    w_clf: np.ndarray
+    w_safe: np.ndarray
+    w_pair: np.ndarray
+    q: np.ndarray
+    slack_max: np.ndarray
+    policy: np.ndarray
+    coop_gain: np.ndarray
+    guard_factor: np.ndarray
+    max_neighbors: np.ndarray
+    avoids: np.ndarray
+    cooperative_flag: np.ndarray
+    deadlock_time: np.ndarray
+    deadlock_speed: np.ndarray
+    deadlock_bias: np.ndarray
+    barriers: tuple[Barrier, ...] = ()
+    goal_sets: dict[int, GoalSet] = field(default_factory=dict)
+    nominal_velocity: np.ndarray | None = None  # (N, 2) optional: cost pulls v toward it
+
+    @classmethod
+    def from_scene(cls, scene, barriers: Sequence[Barrier] = (), goal_sets: Sequence[GoalSet] = ()) -> "FleetParams":
+        from ..scene import BoxSet, EllipseSet
+
+        ags = scene.agents
+        n = len(ags)
+        c = [a.controller for a in ags]
+
+        def arr(get, dtype=float):
+            return np.array([get(a) for a in ags], dtype=dtype)
+
+        is_dd = arr(lambda a: a.robot.kind == DIFFDRIVE, bool)
+        has_ell = arr(lambda a: isinstance(a.safe_set, EllipseSet), bool)
+        has_box = arr(lambda a: isinstance(a.safe_set, BoxSet), bool)
+        ell_c = np.array([a.safe_set.center if isinstance(a.safe_set, EllipseSet) else (0.0, 0.0) for a in ags])
+        ell_ax = np.array([a.safe_set.semi_axes if isinstance(a.safe_set, EllipseSet) else (1.0, 1.0) for a in ags])
+        ell_an = np.array([a.safe_set.angle if isinstance(a.safe_set, EllipseSet) else 0.0 for a in ags])
+        box_lo = np.array([a.safe_set.lo if isinstance(a.safe_set, BoxSet) else (-np.inf, -np.inf) for a in ags])
+        box_hi = np.array([a.safe_set.hi if isinstance(a.safe_set, BoxSet) else (np.inf, np.inf) for a in ags])
+        ws = None
+        if scene.workspace is not None:
+            ws = (np.array(scene.workspace.lo, dtype=float), np.array(scene.workspace.hi, dtype=float))
+        for b in barriers:
+            if b.agents is not None and any(not 0 <= i < n for i in b.agents):
+                raise ValueError(f"barrier {b.name!r}: agent index out of range 0..{n - 1}")
+        gs = {}
+        for g in goal_sets:
+            if not 0 <= g.agent < n:
+                raise ValueError(f"goal set {g.name!r}: agent index {g.agent} out of range 0..{n - 1}")
+            gs[g.agent] = g
+        return cls(
+            n=n,
+            control_dt=scene.control_dt,
+            is_diffdrive=is_dd,
+            lookahead=arr(lambda a: a.robot.lookahead),
+            wheel_radius=arr(lambda a: a.robot.wheel_radius),
+            track_width=arr(lambda a: a.robot.track_width),
+            max_wheel_speed=arr(lambda a: a.robot.max_wheel_speed),
+            input_limit=arr(lambda a: a.controller.input_limit),
+            max_speed=arr(lambda a: max_point_speed(a.robot, a.controller.input_limit)),
+            goal=arr(lambda a: a.goal),
+            goal_radius=arr(lambda a: a.controller.goal_radius),
+            gains=sets.fixed_time_gains(arr(lambda a: a.controller.fixed_time), arr(lambda a: a.controller.mu)),
+            has_ellipse=has_ell,
+            ellipse_center=ell_c,
+            ellipse_Q=sets.ellipse_matrix(ell_ax, ell_an),
+            has_box=has_box,
+            box_lo=box_lo,
+            box_hi=box_hi,
+            workspace=ws,
+            safety_distance=np.array([x.safety_distance for x in c]),
+            measurement_error=np.array([x.measurement_error for x in c]),
+            sensing_radius=np.array([x.sensing_radius for x in c]),
+            velocity_error=np.array([x.velocity_error for x in c]),
+            estimate_model=np.array([MODEL_CODES[x.estimate_model] for x in c]),
+            velocity_filter=np.array([x.velocity_filter for x in c]),
+            tracking_margin=np.array([x.tracking_margin for x in c]),
+            w_input=np.array([x.weight_input for x in c]),
+            w_clf=np.array([x.weight_clf for x in c]),
+            w_safe=np.array([x.weight_safe_set for x in c]),
+            w_pair=np.array([x.weight_pair for x in c]),
+            q=np.array([x.clf_linear_cost for x in c]),
+            slack_max=np.array([scene.slack_max(x) for x in c]),
+            policy=np.array([POLICY_CODES[x.neighbor_policy] for x in c]),
+            coop_gain=np.array([x.cooperation_gain for x in c]),
+            guard_factor=np.array([x.guard_factor for x in c]),
+            max_neighbors=np.array([x.max_neighbors for x in c], dtype=np.int64),
+            avoids=arr(lambda a: a.avoids_agents, bool),
+            cooperative_flag=arr(lambda a: a.cooperative, bool),
+            deadlock_time=np.array([x.deadlock_time for x in c]),
+            deadlock_speed=np.array([x.deadlock_speed for x in c]),
+            deadlock_bias=np.array([x.deadlock_bias for x in c]),
+            barriers=tuple(barriers),
+            goal_sets=gs,
+        )
+
+    # -- row layout ------------------------------------------------------------------
+    @property
+    def n_safe_slots(self) -> int:
+        return 4 if np.any(self.has_box) else (1 if np.any(self.has_ellipse) else 0)
+
+    @property
+    def n_workspace_slots(self) -> int:
+        return 4 if self.workspace is not None else 0
+
+    @property
+    def pair_base(self) -> int:
+        return N_INPUT_ROWS + 1 + self.n_safe_slots + self.n_workspace_slots + len(self.barriers)
+
+    @property
+    def n_slots(self) -> int:
+        return self.pair_base + int(np.max(self.max_neighbors))
+
+    def pair_reach(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """Robust reach D_ij between controlled points, from i's parameters:
+        d_s + eps + l_i + l_j + tracking margin (Lemma 5 plus the diffeomorphism offsets)."""
+        return (self.safety_distance[i] + self.measurement_error[i] + self.lookahead[i] + self.lookahead[j]
+                + self.tracking_margin[i])
+
+
+@dataclass
+class ControlOutput:
+    """One control step of the whole fleet: commands and the controller's internals."""
+
+    command: np.ndarray  # (N, 2) velocity of each controlled point
+    status: np.ndarray  # (N,) STATUS_*
+    V: np.ndarray  # (N,) CLF value h_G
+    hS: np.ndarray  # (N,) largest safe-set barrier value (-inf without a safe set)
+    delta1: np.ndarray  # (N,)
+    delta2: np.ndarray  # (N,) slack of the most active safe-set row
+    n_rows: np.ndarray  # (N,) active rows
+    n_pair_rows: np.ndarray  # (N,) constrained neighbours
+    n_neighbors: np.ndarray  # (N,) sensed neighbours
+    solve_time_s: np.ndarray  # (N,)
+    pair_i: np.ndarray  # (P,)
+    pair_j: np.ndarray  # (P,)
+    pair_constrained: np.ndarray  # (P,) bool, entered the QP
+    overflow: int  # constrained neighbours that did not fit the slots (farthest dropped)
+    deadlocked: np.ndarray  # (N,) bool, the deadlock bias is on
+    assembly_s: float
+    solve_s: float
+    qp: QPBatch | None = None
+    solution: QPSolution | None = None
+
+
+class FleetController:
+    """Every agent's controller; call :meth:`step` with :class:`Observations` only."""
+
+    def __init__(self, params: FleetParams, solver: str = "osqp"):
+        self.p = params
+        self.solver_name = solver
+        self.solver = make_solver(solver, params.n, params.n_slots)
+        self._stall = np.zeros(params.n)  # s spent stalled
+        self._deadlocked = np.zeros(params.n, dtype=bool)
+        self._last_delta1 = np.zeros(params.n)
+
+    # -- assembly ---------------------------------------------------------------------
+    def assemble(self, obs: Observations) -> tuple[QPBatch, dict]:
+        """QP (11) for every agent from its observations (no solving)."""
+        p = self.p
+        n, K = p.n, p.n_slots
+        x = obs.own_position
+        qp = QPBatch.empty(n, K)
+        qp.v_w[:] = p.w_input[:, None]
+        if p.nominal_velocity is not None:
+            qp.v_f[:] = -p.w_input[:, None] * p.nominal_velocity
+
+        # (11b) input limits
+        A_in, b_in = box_rows(p.input_limit, n)
+        if np.any(p.is_diffdrive):
+            dd = p.is_diffdrive
+            A_w, b_w = wheel_limit_rows(obs.own_heading[dd], p.lookahead[dd], p.wheel_radius[dd], p.track_width[dd],
+                                        p.max_wheel_speed[dd])
+            A_in = A_in.copy()
+            b_in = b_in.copy()
+            A_in[dd], b_in[dd] = A_w, b_w
+        s = slice(0, N_INPUT_ROWS)
+        qp.A[:, s], qp.b[:, s] = A_in, b_in
+        qp.active[:, s] = True
+        qp.kind[:, s] = ROW_INPUT
+
+        # (11c) fixed-time CLF
+        V = sets.goal_value(x, p.goal, p.goal_radius)
+        gradV = sets.goal_gradient(x, p.goal)
+        for i, g in p.goal_sets.items():
+            V[i] = float(np.asarray(g.value(x[i : i + 1])).reshape(-1)[0])
+            gradV[i] = np.asarray(g.gradient(x[i : i + 1]), dtype=float).reshape(2)
+        k = N_INPUT_ROWS
+        qp.A[:, k] = gradV
+        qp.c[:, k] = -V
+        qp.b[:, k] = -sets.fixed_time_decay(V, p.gains)
+        qp.has_slack[:, k] = True
+        qp.active[:, k] = True
+        qp.kind[:, k] = ROW_CLF
+        qp.slack_lo[:, k], qp.slack_hi[:, k] = -np.inf, np.inf
+        qp.slack_w[:, k] = p.w_clf
+        qp.slack_f[:, k] = p.q
+        k += 1
+
+        # (11d) safe set
+        hS = np.full(n, -np.inf)
+        safe_cols: list[int] = []
+        if p.n_safe_slots:
+            if np.any(p.has_ellipse):
+                e = p.has_ellipse
+                h = sets.ellipse_value(x[e], p.ellipse_center[e], p.ellipse_Q[e])
+                self._barrier_row(qp, e, k, sets.ellipse_gradient(x[e], p.ellipse_center[e], p.ellipse_Q[e]), h,
+                                  ROW_SAFE_SET, p.w_safe[e])
+                hS[e] = h
+            if np.any(p.has_box):
+                bx = p.has_box
+                hb = sets.box_values(x[bx], p.box_lo[bx], p.box_hi[bx])
+                for f in range(4):
+                    grad = np.broadcast_to(sets.BOX_GRADIENTS[f], (int(bx.sum()), 2))
+                    self._barrier_row(qp, bx, k + f, grad, hb[:, f], ROW_SAFE_SET, p.w_safe[bx])
+                hS[bx] = np.max(hb, axis=1)
+            safe_cols = list(range(k, k + p.n_safe_slots))
+            k += p.n_safe_slots
+        if p.workspace is not None:
+            lo, hi = p.workspace
+            hw = sets.box_values(x, np.broadcast_to(lo, x.shape), np.broadcast_to(hi, x.shape))
+            allm = np.ones(n, dtype=bool)
+            for f in range(4):
+                self._barrier_row(qp, allm, k + f, np.broadcast_to(sets.BOX_GRADIENTS[f], (n, 2)), hw[:, f],
+                                  ROW_SAFE_SET, p.w_safe)
+            hS = np.maximum(hS, np.max(hw, axis=1))
+            safe_cols += list(range(k, k + 4))
+            k += 4
+        for b in p.barriers:
+            m = np.zeros(n, dtype=bool)
+            m[list(b.agents) if b.agents is not None else slice(None)] = True
+            if np.any(m):
+                h = np.asarray(b.value(x[m]), dtype=float).reshape(-1)
+                g = np.asarray(b.gradient(x[m]), dtype=float).reshape(-1, 2)
+                self._barrier_row(qp, m, k, g, h, ROW_USER, p.w_safe[m])
+            k += 1
+
+        # (11e) robust pair rows
+        pi, pj = obs.pair_i, obs.pair_j
+        P = len(pi)
+        constrained = np.zeros(P, dtype=bool)
+        overflow = 0
+        n_pair = np.zeros(n, dtype=np.int64)
+        if P:
+            xi = x[pi]
+            xhat = obs.est_position
+            vhat = obs.est_velocity
+            reach = p.pair_reach(pi, pj)
+            r = xi - xhat
+            dist = np.linalg.norm(r, axis=1)
+            coop = robustly_cooperative(xi, obs.own_velocity[pi], xhat, vhat, reach, p.coop_gain[pi])
+            guard = guard_distance(reach, p.measurement_error[pi], p.max_speed[pi], p.max_speed[pj], p.control_dt,
+                                   p.guard_factor[pi])
+            constrained = constrained_mask(p.policy[pi], coop, dist, guard, p.cooperative_flag[pj])
+            constrained &= p.avoids[pi]
+            sel = np.flatnonzero(constrained)
+            if sel.size:
+                order = sel[np.lexsort((dist[sel], pi[sel]))]
+                gi = pi[order]
+                first = np.searchsorted(gi, gi, side="left")
+                rank = np.arange(len(order)) - first
+                fits = rank < p.max_neighbors[gi]
+                overflow = int(np.count_nonzero(~fits))
+                if overflow:
+                    constrained[order[~fits]] = False
+                order, gi, rank = order[fits], gi[fits], rank[fits]
+                cols = p.pair_base + rank
+                rr = r[order]
+                h = reach[order] ** 2 - np.sum(rr * rr, axis=1)
+                qp.A[gi, cols] = -2.0 * rr
+                qp.c[gi, cols] = h
+                qp.b[gi, cols] = -2.0 * np.sum(rr * vhat[order], axis=1)
+                qp.has_slack[gi, cols] = True
+                qp.active[gi, cols] = True
+                qp.kind[gi, cols] = ROW_PAIR
+                qp.slack_lo[gi, cols] = 0.0
+                qp.slack_hi[gi, cols] = p.slack_max[gi]
+                qp.slack_w[gi, cols] = p.w_pair[gi]
+                qp.neighbor[gi, cols] = pj[order]
+                np.add.at(n_pair, gi, 1)
+        diag = {"V": V, "hS": hS, "constrained": constrained, "overflow": overflow, "n_pair": n_pair,
+                "safe_cols": safe_cols}
+        return qp, diag
+
+    def _barrier_row(self, qp: QPBatch, mask: np.ndarray, col: int, grad: np.ndarray, h: np.ndarray, kind: int,
+                     weight: np.ndarray) -> None:
+        """grad . v + h delta <= 0 with delta in [0, slack_max] (rows (11d) and user barriers)."""
+        qp.A[mask, col] = grad
+        qp.c[mask, col] = h
+        qp.b[mask, col] = 0.0
+        qp.has_slack[mask, col] = True
+        qp.active[mask, col] = True
+        qp.kind[mask, col] = kind
+        qp.slack_lo[mask, col] = 0.0
+        qp.slack_hi[mask, col] = self.p.slack_max[mask]
+        qp.slack_w[mask, col] = weight
+
+    # -- deadlock (Remark 4) -------------------------------------------------------------
+    def _deadlock_bias(self, qp: QPBatch, obs: Observations, V: np.ndarray) -> None:
+        """Right-hand rule while stalled: a cost-only bias, so every barrier row still holds."""
+        p = self.p
+        speed = np.linalg.norm(obs.own_velocity, axis=1)
+        stalled = (speed < p.deadlock_speed) & (V > 0) & (self._last_delta1 > 0)
+        self._stall = np.where(stalled, self._stall + p.control_dt, 0.0)
+        moving = speed > 4.0 * p.deadlock_speed
+        self._deadlocked = (self._deadlocked & ~moving & (V > 0)) | (self._stall >= p.deadlock_time)
+        self._deadlocked &= p.deadlock_bias > 0
+        if np.any(self._deadlocked):
+            d = self._deadlocked
+            to_goal = p.goal[d] - obs.own_position[d]
+            to_goal /= np.maximum(np.linalg.norm(to_goal, axis=1, keepdims=True), 1e-9)
+            right = np.stack([to_goal[:, 1], -to_goal[:, 0]], axis=1)
+            qp.v_f[d] -= p.w_input[d, None] * p.deadlock_bias[d, None] * right
+
+    # -- one step -----------------------------------------------------------------------
+    def step(self, obs: Observations) -> ControlOutput:
+        t0 = time.perf_counter()
+        qp, diag = self.assemble(obs)
+        self._deadlock_bias(qp, obs, diag["V"])
+        t1 = time.perf_counter()
+        sol = self.solver.solve(qp)
+        t2 = time.perf_counter()
+        v = sol.v
+        k_clf = N_INPUT_ROWS
+        delta1 = sol.s[:, k_clf]
+        self._last_delta1 = np.where(sol.status == STATUS_SOLVED, delta1, self._last_delta1)
+        cols = diag["safe_cols"]
+        if cols:
+            # slack of the most active (largest h) safe-set row
+            hvals = np.where(qp.active[:, cols], qp.c[:, cols], -np.inf)
+            pick = np.argmax(hvals, axis=1)
+            delta2 = sol.s[np.arange(qp.n_agents), np.asarray(cols)[pick]]
+        else:
+            delta2 = np.zeros(qp.n_agents)
+        n_nb = np.bincount(obs.pair_i, minlength=self.p.n) if len(obs.pair_i) else np.zeros(self.p.n, np.int64)
+        return ControlOutput(
+            command=v,
+            status=sol.status,
+            V=diag["V"],
+            hS=diag["hS"],
+            delta1=delta1,
+            delta2=delta2,
+            n_rows=qp.rows_per_agent(),
+            n_pair_rows=diag["n_pair"],
+            n_neighbors=n_nb,
+            solve_time_s=sol.solve_time_s,
+            pair_i=obs.pair_i,
+            pair_j=obs.pair_j,
+            pair_constrained=diag["constrained"],
+            overflow=diag["overflow"],
+            deadlocked=self._deadlocked.copy(),
+            assembly_s=t1 - t0,
+            solve_s=t2 - t1,
+            qp=qp,
+            solution=sol,
+        )
+
+
+def make_solver(name: str, n_agents: int, n_slots: int):
+    """The QP solver by name: ``"osqp"`` (per agent, the reference) or ``"batched"`` (exact, vectorised)."""
+    if name == "osqp":
+        from .osqp_solver import OsqpSolver
+
+        return OsqpSolver(n_agents, n_slots)
+    if name == "batched":
+        from .batched import BatchedSolver
+
+        return BatchedSolver()
+    raise ValueError(f"unknown solver {name!r}: use 'osqp' or 'batched'")

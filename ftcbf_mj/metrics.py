@@ -1,0 +1,105 @@
+"""Safety and performance measured on the true simulated bodies (never on the QP's model).
+
+* distances: per control step, every agent's nearest true centre distance (its margin
+  against d_s) and the fleet minimum; per physics substep, the minimum over pairs that
+  the theory covers (at least one of the two avoids agents) and, separately, over pairs
+  of two non-avoiding agents;
+* contacts: robot-robot contact events, debounced per pair (a pair that touches again
+  within ``debounce_steps`` control steps is the same event).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+
+def nearest_distances(x: np.ndarray) -> np.ndarray:
+    """(N,) distance from each point to its nearest other point (inf when alone)."""
+    n = x.shape[0]
+    if n < 2:
+        return np.full(n, np.inf)
+    d, _ = cKDTree(x).query(x, k=2)
+    return d[:, 1]
+
+
+def covered_min_distance(x: np.ndarray, avoids: np.ndarray) -> tuple[float, float]:
+    """(covered, uncovered) minimum centre distance.
+
+    Covered pairs have at least one avoiding agent a, so their minimum is the minimum of
+    a's nearest-neighbour distance over avoiding a (exact).  Uncovered pairs are pairs of
+    two non-avoiding agents.
+    """
+    n = x.shape[0]
+    if n < 2:
+        return np.inf, np.inf
+    tree = cKDTree(x)
+    covered = np.inf
+    if np.any(avoids):
+        d, _ = tree.query(x[avoids], k=2)
+        covered = float(np.min(d[:, 1]))
+    uncovered = np.inf
+    if np.count_nonzero(~avoids) >= 2:
+        uncovered = float(np.min(nearest_distances(x[~avoids])))
+    return covered, uncovered
+
+
+@dataclass
+class ContactCounter:
+    """Debounced contact events per pair."""
+
+    debounce_steps: int = 5
+    last_seen: dict = field(default_factory=dict)  # (i, j) -> step last in contact
+    events: int = 0
+
+    def update(self, step: int, pairs: np.ndarray) -> list[tuple[int, int]]:
+        """Register the pairs in contact at ``step``; return the pairs that start a new event."""
+        new = []
+        for i, j in pairs.tolist():
+            key = (min(i, j), max(i, j))
+            last = self.last_seen.get(key)
+            if last is None or step - last > self.debounce_steps:
+                new.append(key)
+                self.events += 1
+            self.last_seen[key] = step
+        return new
+
+
+def overlap_pairs(x: np.ndarray, radii: np.ndarray) -> np.ndarray:
+    """(M, 2) pairs whose circular bodies overlap (the ideal engine's 'collisions')."""
+    if x.shape[0] < 2:
+        return np.zeros((0, 2), dtype=np.int64)
+    pairs = cKDTree(x).query_pairs(2.0 * float(np.max(radii)), output_type="ndarray")
+    if pairs.size == 0:
+        return np.zeros((0, 2), dtype=np.int64)
+    d = np.linalg.norm(x[pairs[:, 0]] - x[pairs[:, 1]], axis=1)
+    return pairs[d < radii[pairs[:, 0]] + radii[pairs[:, 1]]]
+
+
+def fixed_time_certificate(t: np.ndarray, delta1: np.ndarray, arrival: np.ndarray, T: np.ndarray) -> list[dict]:
+    """Per agent: t_0 from which delta_1 <= 0 held until arrival, and whether arrival <= t_0 + T.
+
+    Theorem 2 (iii) asks delta_1 <= 0 on [0, T]; far from the goal that is infeasible at the
+    input limits, so the checkable certificate starts where delta_1 <= 0 starts to hold.
+    """
+    out = []
+    for i in range(delta1.shape[1]):
+        if not np.isfinite(arrival[i]):
+            out.append({"t0_s": None, "arrival_s": None, "holds": False})
+            continue
+        k_arr = int(np.searchsorted(t, arrival[i], side="left"))
+        k_arr = min(k_arr, len(t))
+        ok = delta1[:k_arr, i] <= 1e-9
+        if k_arr == 0:
+            out.append({"t0_s": 0.0, "arrival_s": float(arrival[i]), "holds": True})
+            continue
+        if not ok[-1]:
+            out.append({"t0_s": None, "arrival_s": float(arrival[i]), "holds": False})
+            continue
+        bad = np.flatnonzero(~ok)
+        k0 = int(bad[-1]) + 1 if bad.size else 0
+        t0 = float(t[k0])
+        out.append({"t0_s": t0, "arrival_s": float(arrival[i]), "holds": bool(arrival[i] <= t0 + T[i] + 1e-9)})
+    return out

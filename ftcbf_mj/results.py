@@ -1,0 +1,213 @@
+"""summary.json, trajectory.npz and the numbers in them, computed from a run's plain arrays.
+
+``summary.json`` is written last and atomically (temporary file, then rename): a
+folder with a summary is a finished (or cleanly interrupted) run; one without is not.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from .control.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
+from .metrics import fixed_time_certificate
+from .robots import DIFFDRIVE
+from .simulation import RunData
+
+INPUT_TOL = 1e-6  # m/s or rad/s of slack in the input-limit check (solver tolerance)
+
+
+def _f(x) -> float | None:
+    """JSON-safe float: None for inf/nan."""
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def arrival_times(run: RunData) -> np.ndarray:
+    """(N,) first time each controlled point was inside its goal set (inf if never)."""
+    inside = run.V <= 0
+    first = np.argmax(inside, axis=0)
+    ever = inside.any(axis=0)
+    return np.where(ever, run.t[first] if len(run.t) else np.inf, np.inf)
+
+
+def input_violations(run: RunData) -> tuple[int, float]:
+    """(count of agent-steps over their input limits, the largest excess)."""
+    sc = run.scene
+    is_dd = np.array([a.robot.kind == DIFFDRIVE for a in sc.agents])
+    count, worst = 0, 0.0
+    if np.any(~is_dd):
+        lim = np.array([a.controller.input_limit for a in sc.agents])[~is_dd]
+        excess = np.abs(run.command[:, ~is_dd, :]).max(axis=2) - lim[None, :]
+        count += int(np.count_nonzero(excess > INPUT_TOL))
+        worst = max(worst, float(excess.max(initial=-np.inf)))
+    if np.any(is_dd):
+        wmax = np.array([a.robot.max_wheel_speed for a in sc.agents])[is_dd]
+        excess = np.abs(run.wheel_speed[:, is_dd, :]).max(axis=2) - wmax[None, :]
+        count += int(np.count_nonzero(excess > INPUT_TOL * 10))
+        worst = max(worst, float(excess.max(initial=-np.inf)))
+    return count, max(worst, 0.0)
+
+
+def summarize(run: RunData) -> dict:
+    """Every figure of summary.json (see README 'Outputs')."""
+    sc = run.scene
+    n = sc.n_agents
+    S = run.steps_done
+    ds = float(min(a.controller.safety_distance for a in sc.agents))
+    arrival = arrival_times(run)
+    T = np.array([a.controller.fixed_time for a in sc.agents])
+    cert = fixed_time_certificate(run.t, run.delta1, arrival, T)
+    path = np.linalg.norm(np.diff(run.position, axis=0), axis=2).sum(axis=0) if S > 1 else np.zeros(n)
+    n_viol, worst_excess = input_violations(run)
+    status = run.qp_status
+    controlled = np.ones(n, dtype=bool)
+    solves = int(status.size)
+    failures = int(np.count_nonzero(status != STATUS_SOLVED))
+    ctrl_s = run.timing["neighbors_s"] + run.timing["assembly_s"] + run.timing["solve_s"]
+    agent_steps = max(n * S, 1)
+    sim_time = S * sc.control_dt
+    tracking = run.tracking_error[: max(S - 0, 0)]
+    min_ctrl = float(np.nanmin(run.min_distance)) if S and n > 1 else math.inf
+    min_pair = min(run.substep_min_covered, min_ctrl if np.all([a.avoids_agents for a in sc.agents]) else math.inf)
+    safe_viol_steps = int(np.count_nonzero(run.hS > 1e-9))
+    safe_viol_agents = int(np.count_nonzero((run.hS > 1e-9).any(axis=0))) if S else 0
+    min_margin_agent = np.min(run.margin, axis=0) if S else np.full(n, np.inf)
+    n_deadlock = int(np.count_nonzero(run.deadlocked[1:] & ~run.deadlocked[:-1])) + int(np.count_nonzero(run.deadlocked[0])) if S else 0
+    collisions = run.contact_events if run.engine == "mujoco" else run.overlap_events
+    summary = {
+        "scene": sc.name,
+        "scene_file": sc.source,
+        "engine": run.engine,
+        "solver": run.solver,
+        "seed": sc.seed,
+        "n_agents": n,
+        "robots": {k: sum(a.robot.kind == k for a in sc.agents) for k in ("holonomic", "diffdrive")},
+        "duration_s": sc.duration,
+        "simulated_s": sim_time,
+        "control_dt_s": sc.control_dt,
+        "steps": S,
+        "interrupted": run.interrupted,
+        "safety_distance_m": ds,
+        "measurement_error_m": float(max(a.controller.measurement_error for a in sc.agents)),
+        "min_pair_distance_m": _f(min_pair),
+        "min_pair_distance_control_steps_m": _f(min_ctrl),
+        "min_pair_distance_uncovered_m": _f(run.substep_min_uncovered),
+        "min_agent_margin_m": [_f(x) for x in min_margin_agent],
+        "collisions": int(collisions),
+        "collision_pairs": [list(p) for p in run.contact_pairs_seen],
+        "safe_set_violations": safe_viol_steps,
+        "safe_set_violating_agents": safe_viol_agents,
+        "goals_reached": int(np.count_nonzero(np.isfinite(arrival))),
+        "arrival_time_s": [_f(x) for x in arrival],
+        "fixed_time_s": [float(x) for x in T] if len(set(T.tolist())) > 1 else float(T[0]),
+        "fixed_time_certificate": cert,
+        "arrived_before_fixed_time": int(np.count_nonzero(arrival <= T + 1e-9)),
+        "total_path_length_m": float(path.sum()),
+        "path_length_m": [float(x) for x in path],
+        "max_input_norm": float(np.linalg.norm(run.command, axis=2).max(initial=0.0)),
+        "input_limit_violations": n_viol,
+        "input_limit_worst_excess": worst_excess,
+        "max_wheel_speed_rad_s": float(np.abs(run.wheel_speed).max(initial=0.0)),
+        "qp_solves": solves,
+        "qp_failures": failures,
+        "qp_fallbacks_infeasible": int(np.count_nonzero(status == STATUS_FALLBACK_INFEASIBLE)),
+        "qp_fallbacks_solver": int(np.count_nonzero(status == STATUS_FALLBACK_SOLVER)),
+        "qp_rows_mean": float(run.n_rows.mean()) if S else 0.0,
+        "qp_pair_rows_mean": float(run.n_pair_rows.mean()) if S else 0.0,
+        "neighbors_mean": float(run.n_neighbors.mean()) if S else 0.0,
+        "pair_rows_saved_fraction": _f(1.0 - run.n_pair_rows.sum() / run.n_neighbors.sum())
+        if S and run.n_neighbors.sum() else None,
+        "neighbor_overflow": run.neighbor_overflow,
+        "deadlocks": n_deadlock,
+        "deadlocked_at_end": int(np.count_nonzero(run.deadlocked[-1])) if S else 0,
+        "tracking_error_max": float(tracking.max(initial=0.0)),
+        "tracking_error_p99": float(np.percentile(tracking, 99)) if tracking.size else 0.0,
+        "wall_time_s": run.wall_time_s,
+        "real_time_factor": sim_time / run.wall_time_s if run.wall_time_s > 0 else None,
+        "controller_us_per_agent_step": 1e6 * ctrl_s / agent_steps,
+        "timing_us_per_agent_step": {k.removesuffix("_s"): 1e6 * v / agent_steps for k, v in run.timing.items()},
+        "qp_solve_us_mean": float(run.solve_time_us.mean()) if S else 0.0,
+        "events": {k: sum(e.kind == k for e in run.events) for k in ("fallback", "contact", "goal_reached",
+                                                                       "deadlock", "fault")},
+        **run.fault_summary,
+    }
+    del controlled
+    return summary
+
+
+def safety_verdict(summary: dict, run: RunData) -> list[str]:
+    """Reasons why ``--check`` fails (empty when safe and every agent arrived)."""
+    problems = []
+    ds_agents = np.array([a.controller.safety_distance for a in run.scene.agents])
+    mp = summary["min_pair_distance_m"]
+    if mp is not None and mp < float(ds_agents.min()):
+        problems.append(f"a covered pair came {mp:.3f} m apart, under d_s = {ds_agents.min():g} m")
+    if summary["collisions"]:
+        problems.append(f"{summary['collisions']} collision event(s): pairs {summary['collision_pairs'][:5]}")
+    if summary["safe_set_violations"]:
+        problems.append(f"{summary['safe_set_violating_agents']} agent(s) left their safe set")
+    missing = [run.scene.agents[i].name for i, t in enumerate(summary["arrival_time_s"]) if t is None]
+    if missing:
+        problems.append(f"{len(missing)} agent(s) never reached their goal: {', '.join(missing[:8])}")
+    if summary["input_limit_violations"]:
+        problems.append(f"{summary['input_limit_violations']} agent-step(s) over the input limits")
+    if summary["interrupted"]:
+        problems.append("the run was interrupted")
+    return problems
+
+
+def trajectory_arrays(run: RunData) -> dict[str, np.ndarray]:
+    sc = run.scene
+    return {
+        "t": run.t,
+        "position": run.position,
+        "heading": run.heading,
+        "point": run.point,
+        "command": run.command,
+        "goal": np.array([a.goal for a in sc.agents], dtype=float),
+        "start": np.array([a.start for a in sc.agents], dtype=float),
+        "delta1": run.delta1,
+        "delta2": run.delta2,
+        "V": run.V,
+        "hS": run.hS,
+        "qp_status": run.qp_status,
+        "n_rows": run.n_rows,
+        "n_pair_rows": run.n_pair_rows,
+        "n_neighbors": run.n_neighbors,
+        "solve_time_us": run.solve_time_us,
+        "margin": run.margin,
+        "min_distance": run.min_distance,
+        "tracking_error": run.tracking_error,
+        "wheel_speed": run.wheel_speed,
+        "deadlocked": run.deadlocked,
+        "cooperative": np.array([a.cooperative for a in sc.agents]),
+        "avoids_agents": np.array([a.avoids_agents for a in sc.agents]),
+        "robot": np.array([a.robot.kind for a in sc.agents]),
+        "radius": np.array([a.robot.radius for a in sc.agents]),
+        "lookahead": np.array([a.robot.lookahead for a in sc.agents]),
+        "safety_distance": np.array([a.controller.safety_distance for a in sc.agents]),
+    }
+
+
+def write_json_atomic(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2) + "\n", encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def write_outputs(out_dir: Path, run: RunData, summary: dict) -> None:
+    """trajectory.npz, events.jsonl, then summary.json (last, atomic)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / "trajectory.npz.tmp"
+    with open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **trajectory_arrays(run))
+    os.replace(tmp, out_dir / "trajectory.npz")
+    with open(out_dir / "events.jsonl", "w", encoding="utf-8") as fh:
+        for e in run.events:
+            fh.write(json.dumps({"t": e.t, "step": e.step, "agent": e.agent, "kind": e.kind, "message": e.message}) + "\n")
+    write_json_atomic(out_dir / "summary.json", summary)
