@@ -293,3 +293,32 @@ def test_robot_xml_is_a_real_model_matching_the_defaults(kind):
     np.testing.assert_allclose(fa.gainprm[:3], a.gainprm[:3])
     np.testing.assert_allclose(fa.biasprm[:3], a.biasprm[:3])
     np.testing.assert_allclose(fa.forcerange, a.forcerange)
+    for name in ("chassis", "left_wheel", "caster_rear") if kind == DIFFDRIVE else ("chassis",):
+        g, fg = m.geom(name), f.model.geom("agent_0/" + name)
+        for attr in ("size", "pos", "friction", "priority", "condim", "contype", "conaffinity", "solref"):
+            np.testing.assert_allclose(getattr(fg, attr), getattr(g, attr), err_msg=f"{name}.{attr}")
+    np.testing.assert_allclose(f.model.dof_armature[-m.nv:], m.dof_armature)
+    np.testing.assert_allclose(f.model.body_inertia[1:], m.body_inertia[1:], rtol=1e-4)  # XML rounds
+    np.testing.assert_allclose(f.model.body_ipos[1:], m.body_ipos[1:], atol=1e-12)
+
+
+def test_diffdrive_point_step_response():
+    """Unramped steps of u from rest: acceleration-limited by the wheel torque limit."""
+    rows = []
+    for name, u0 in [("1 m/s forward", [1.0, 0.0]), ("2 m/s forward", [2.0, 0.0]),
+                     ("1 m/s backward", [-1.0, 0.0]), ("1 m/s at 45 deg", [0.7071, 0.7071]),
+                     ("0.5 m/s lateral", [0.0, 0.5])]:
+        f = MujocoFleet([DD], np.zeros((1, 3)))
+        f.step(50)
+        u = np.array([u0])
+        qs, _, wmax = drive_point(f, lambda t: u, 1.5)
+        err = np.linalg.norm(np.diff(qs[:, 0], axis=0) / CTRL_DT - u[0], axis=1)
+        speed = np.linalg.norm(u)
+        t5 = (np.argmax(err < 0.05 * speed) + 1) * CTRL_DT * 1e3
+        t1 = (np.argmax(err < 0.01 * speed) + 1) * CTRL_DT * 1e3
+        lag = np.linalg.norm(qs[-1, 0] - qs[0, 0] - u[0] * CTRL_DT * (len(qs) - 1))
+        rows.append(f"  {name:16s} within 5 % {t5:4.0f} ms, 1 % {t1:4.0f} ms, position lag {lag:.3f} m")
+        assert err[-20:].max() < 0.01 * speed + 0.002
+        assert t5 <= 500 * max(1.0, speed)
+        assert wmax <= DD.max_wheel_speed * 1.005
+    print("\ndiffdrive step response of the controlled point:\n" + "\n".join(rows))

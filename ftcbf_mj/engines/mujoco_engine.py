@@ -151,16 +151,27 @@ class MujocoFleet:
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         floor = spec.geom("floor")
         floor.size[0] = floor.size[1] = self.arena_half_extent
+        # Robots are attached in groups of about sqrt(N): MjSpec attach costs grow with the
+        # size of the parent, so one flat loop of N attaches is quadratic (19 s for N = 1000),
+        # the two-level one is not (under 0.5 s with the compile). Inner prefix "<i>/" + outer "agent_" gives
+        # the names "agent_<i>/...".
         children: dict[RobotParams, mujoco.MjSpec] = {}
-        for i, (p, (x, y, yaw)) in enumerate(zip(robots, starts)):
-            child = children.get(p)
-            if child is None:
-                child = children[p] = _robot_spec(p)
-            if p.kind == DIFFDRIVE:
-                frame = spec.worldbody.add_frame(pos=[x, y, 0.0], quat=_yaw_quat(yaw))
-            else:  # never pre-rotate: the slide axes must stay world-aligned
-                frame = spec.worldbody.add_frame(pos=[x, y, 0.0])
-            spec.attach(child, frame=frame, prefix=agent_prefix(i))
+        group_size = max(8, int(np.ceil(np.sqrt(n))))
+        for g0 in range(0, n, group_size):
+            group = mujoco.MjSpec()
+            group.copy_during_attach = True  # else attach_body moves the body out of child
+            for i in range(g0, min(n, g0 + group_size)):
+                p = robots[i]
+                x, y, yaw = starts[i]
+                child = children.get(p)
+                if child is None:
+                    child = children[p] = _robot_spec(p)
+                if p.kind == DIFFDRIVE:
+                    frame = group.worldbody.add_frame(pos=[x, y, 0.0], quat=_yaw_quat(yaw))
+                else:  # never pre-rotate: the slide axes must stay world-aligned
+                    frame = group.worldbody.add_frame(pos=[x, y, 0.0])
+                frame.attach_body(child.body("chassis"), prefix=f"{i}/")
+            spec.attach(group, frame=spec.worldbody.add_frame(), prefix="agent_")
         self.spec = spec
         self.model: mujoco.MjModel = spec.compile()
         self.data: mujoco.MjData = mujoco.MjData(self.model)
@@ -170,17 +181,20 @@ class MujocoFleet:
     # ------------------------------------------------------------------ construction
 
     def _check_overlap(self, xy: np.ndarray) -> None:
-        diff = xy[:, None, :] - xy[None, :, :]
-        dist = np.sqrt(np.einsum("ijk,ijk->ij", diff, diff))
-        clear = dist - (self.radii[:, None] + self.radii[None, :])
-        iu, ju = np.triu_indices(len(xy), k=1)
-        bad = clear[iu, ju] <= 0.0
+        """ValueError if any two chassis discs overlap or touch at the start."""
+        from scipy.spatial import cKDTree
+
+        pairs = cKDTree(xy).query_pairs(r=2.0 * float(self.radii.max()), output_type="ndarray")
+        if len(pairs) == 0:
+            return
+        i, j = pairs[:, 0], pairs[:, 1]
+        dist = np.linalg.norm(xy[i] - xy[j], axis=1)
+        bad = dist <= self.radii[i] + self.radii[j]
         if np.any(bad):
-            k = int(np.argmax(bad))
-            i, j = int(iu[k]), int(ju[k])
-            raise ValueError(f"starts of agents {i} and {j} overlap: centre distance "
-                             f"{dist[i, j]:.4f} m <= radii sum "
-                             f"{self.radii[i] + self.radii[j]:.4f} m "
+            k = int(np.flatnonzero(bad)[0])
+            a, b = sorted((int(i[k]), int(j[k])))
+            raise ValueError(f"starts of agents {a} and {b} overlap: centre distance "
+                             f"{dist[k]:.4f} m <= radii sum {self.radii[a] + self.radii[b]:.4f} m "
                              f"({int(bad.sum())} overlapping pair(s) in all)")
 
     def _gather_indices(self, starts: np.ndarray) -> None:
