@@ -22,7 +22,8 @@ Entity layout (``<a>`` is the agent name, e.g. ``agent_0``)::
     world/fleet/headings      differential drive only: light line from the centre along the
                               heading, 1.6 body radii long, per step
     world/fleet/points        controlled point per step
-    world/fleet/commands      QP velocity command, arrow from the controlled point
+    world/fleet/commands      QP velocity command x 0.5 s, arrow from the controlled point,
+                              skipped above ``commands_max_agents``
     world/fleet/sensing       sensing circle (thin), skipped above ``sensing_max_agents``
     world/trails              one segment per agent per ``trail_stride`` steps; the
                               blueprint shows this entity's whole history up to the cursor
@@ -329,6 +330,9 @@ class Recorder:
     Knobs for large fleets (defaults in brackets; see the module docstring for entities):
     ``sensing_max_agents`` [50] sensing circles up to this N;
     ``links_max_agents`` [200] neighbour links up to this N;
+    ``commands_max_agents`` [200] command arrows up to this N;
+    ``series_stride`` [None: 1 up to 100 agents, else 5] steps per point of the
+    ``agents/<q>`` series (the ``metrics/*`` series are always at every step);
     ``trail_stride`` [None: 1 up to 50 agents, 5 up to 200, else 10] steps per trail segment.
     """
 
@@ -340,6 +344,8 @@ class Recorder:
         *,
         sensing_max_agents: int = 50,
         links_max_agents: int = 200,
+        commands_max_agents: int = 200,
+        series_stride: int | None = None,
         trail_stride: int | None = None,
         command_arrow_scale: float = 0.5,
     ) -> None:
@@ -349,6 +355,10 @@ class Recorder:
         self.n = n
         self.draw_sensing = n <= sensing_max_agents
         self.draw_links = n <= links_max_agents
+        self.draw_commands = n <= commands_max_agents
+        if series_stride is None:
+            series_stride = 1 if n <= 100 else 5
+        self.series_stride = max(1, int(series_stride))
         if trail_stride is None:
             trail_stride = 1 if n <= 50 else (5 if n <= 200 else 10)
         self.trail_stride = max(1, int(trail_stride))
@@ -437,16 +447,7 @@ class Recorder:
         rec.log("scene/params", rr.TextDocument(f"# Resolved parameters\n\n```json\n{st.params_json}\n```\n",
                                                 media_type=rr.MediaType.MARKDOWN), static=True)
         # label display of the per-step shapes (static, next to their temporal data)
-        # No labels in the arena: the viewer (0.41) places labels without applying the y-flip
-        # transform of `world`, so they would sit at mirrored positions. Colours identify
-        # agents (the same colour in every plot legend); hover shows the instance.
-        rec.log("world/fleet/bodies", rr.Ellipses2D.from_fields(show_labels=False), static=True)
-        rec.log("world/fleet/points", rr.Points2D.from_fields(show_labels=False), static=True)
-        rec.log("world/fleet/commands", rr.Arrows2D.from_fields(show_labels=False), static=True)
-        if len(s.dd_idx):
-            rec.log("world/fleet/headings", rr.LineStrips2D.from_fields(show_labels=False), static=True)
-        if self.draw_sensing:
-            rec.log("world/fleet/sensing", rr.Ellipses2D.from_fields(show_labels=False), static=True)
+        self._log_static_styles()
         # series styling (static): one name and colour per agent
         ds_col = (230, 60, 60)
         rec.log("metrics/min_distance", rr.SeriesLines(colors=[(240, 240, 240)], names=["min distance"], widths=[2.0]),
@@ -462,6 +463,41 @@ class Recorder:
                 labels = [a + (" bound" if q == "input_bound" else "") for a in st.agent_names]
                 widths = np.full(n, 1.0 if q == "input_bound" else 1.5, np.float32)
                 rec.log(f"agents/{q}", rr.SeriesLines(colors=s.colors, names=labels, widths=widths), static=True)
+
+    def _log_static_styles(self) -> None:
+        """Per-agent constants of the per-step shapes, logged once as static components.
+
+        No labels in the arena: the viewer (0.41) places labels without applying the y-flip
+        transform of ``world``, so they would sit at mirrored positions. Colours identify
+        agents (the same colour in every plot legend); hovering shows the instance.
+        """
+        st, s, rec = self.static, self._s, self.rec
+        n, line = s.n, s.line
+        r = np.asarray(st.radii, np.float32)
+        rec.log("world/fleet/bodies", rr.Ellipses2D.from_fields(
+            half_sizes=np.stack([r, r], 1), class_ids=s.class_ids, line_radii=[2.0 * line], draw_order=20.0,
+            show_labels=False), static=True)
+        rec.log("world/fleet/points", rr.Points2D.from_fields(
+            class_ids=s.class_ids, radii=[2.5 * line], draw_order=22.0, show_labels=False), static=True)
+        if self.draw_commands:
+            rec.log("world/fleet/commands", rr.Arrows2D.from_fields(
+                class_ids=s.class_ids, radii=[0.8 * line], draw_order=19.0, show_labels=False), static=True)
+        if len(s.dd_idx):
+            rec.log("world/fleet/headings", rr.LineStrips2D.from_fields(
+                colors=[(235, 235, 235, 230)], radii=[1.3 * line], draw_order=21.0, show_labels=False), static=True)
+        if self.draw_sensing:
+            rs = np.asarray(st.sensing_radius, np.float32)
+            rec.log("world/fleet/sensing", rr.Ellipses2D.from_fields(
+                half_sizes=np.stack([rs, rs], 1), colors=np.concatenate([s.colors, np.full((n, 1), 45, np.uint8)], 1),
+                line_radii=[0.5 * line], draw_order=3.0, show_labels=False), static=True)
+        rec.log("world/trails", rr.LineStrips2D.from_fields(
+            colors=np.concatenate([s.colors, np.full((n, 1), 200, np.uint8)], 1), radii=[line], draw_order=8.0,
+            show_labels=False), static=True)
+        if self.draw_links:
+            rec.log("world/links/constrained", rr.LineStrips2D.from_fields(
+                colors=[(255, 160, 0, 230)], radii=[1.2 * line], draw_order=10.0), static=True)
+            rec.log("world/links/dropped", rr.LineStrips2D.from_fields(
+                colors=[(170, 170, 170, 90)], radii=[0.4 * line], draw_order=9.0), static=True)
 
     # ----------------------------------------------------------------- per chunk
     def log_chunk(self, chunk: StepChunk) -> None:
@@ -492,61 +528,43 @@ class Recorder:
             send("metrics/fallbacks", indexes=idx,
                  columns=rr.Scalars.columns(scalars=(status != 0).sum(axis=1).astype(np.float64)))
             self._log_spatial(chunk, idx, S, line)
-            self._log_series(chunk, idx, t, steps, S)
+            self._log_series(chunk, t, steps)
         rec.flush()
 
     def _sub_idx(self, t: np.ndarray, steps: np.ndarray, mask: np.ndarray) -> list:
         return [rr.TimeColumn(TIMELINE, duration=t[mask]), rr.TimeColumn(STEP_TIMELINE, sequence=steps[mask])]
 
     def _log_spatial(self, chunk: StepChunk, idx: list, S: int, line: float) -> None:
-        rec, s, st = self.rec, self._s, self.static
+        # Only what changes is sent per step; per-agent constants (sizes, class ids, widths,
+        # draw order) are static components of the same entities (see _log_static_styles).
+        s, send = self._s, self.rec.send_columns
         n = s.n
-        send = rec.send_columns
         per_step = [n] * S
-        cls = np.tile(s.class_ids, S)
         centres = np.asarray(chunk.centres, dtype=np.float32).reshape(S * n, 2)
-        radii = np.asarray(st.radii, dtype=np.float32)
-        half = np.repeat(np.tile(radii, S)[:, None], 2, axis=1)
-        send("world/fleet/bodies", indexes=idx,
-             columns=rr.Ellipses2D.columns(centers=centres, half_sizes=half, class_ids=cls,
-                                           line_radii=np.full(S * n, 2.0 * line, np.float32),
-                                           draw_order=np.full(S * n, 20.0, np.float32)).partition(per_step))
+        send("world/fleet/bodies", indexes=idx, columns=rr.Ellipses2D.columns(centers=centres).partition(per_step))
         pts = np.asarray(chunk.points, dtype=np.float32).reshape(S * n, 2)
-        send("world/fleet/points", indexes=idx,
-             columns=rr.Points2D.columns(positions=pts, class_ids=cls,
-                                         radii=np.full(S * n, 2.5 * line, np.float32)).partition(per_step))
-        cmd = np.asarray(chunk.commands, dtype=np.float32).reshape(S * n, 2) * self.arrow_scale
-        send("world/fleet/commands", indexes=idx,
-             columns=rr.Arrows2D.columns(vectors=cmd, origins=pts, class_ids=cls,
-                                         radii=np.full(S * n, 0.8 * line, np.float32)).partition(per_step))
+        send("world/fleet/points", indexes=idx, columns=rr.Points2D.columns(positions=pts).partition(per_step))
+        if self.draw_commands:
+            cmd = np.asarray(chunk.commands, dtype=np.float32).reshape(S * n, 2) * self.arrow_scale
+            send("world/fleet/commands", indexes=idx,
+                 columns=rr.Arrows2D.columns(vectors=cmd, origins=pts).partition(per_step))
         dd = s.dd_idx
         if len(dd):
             c = np.asarray(chunk.centres, dtype=np.float32)[:, dd, :]  # (S,D,2)
             h = np.asarray(chunk.headings, dtype=np.float32)[:, dd]
-            r = radii[dd][None, :]
+            r = np.asarray(self.static.radii, dtype=np.float32)[dd][None, :]
             tip = c + 1.6 * np.stack([np.cos(h) * r, np.sin(h) * r], axis=-1)  # pokes out of the body
             strips = np.stack([c, tip], axis=2).reshape(S * len(dd), 2, 2)
             send("world/fleet/headings", indexes=idx,
-                 columns=rr.LineStrips2D.columns(strips=strips,
-                                                 colors=np.tile(np.array([235, 235, 235, 230], np.uint8), (S * len(dd), 1)),
-                                                 radii=np.full(S * len(dd), 1.3 * line, np.float32),
-                                                 draw_order=np.full(S * len(dd), 21.0, np.float32),
-                                                 ).partition([len(dd)] * S))
+                 columns=rr.LineStrips2D.columns(strips=strips).partition([len(dd)] * S))
         if self.draw_sensing:
-            rs = np.asarray(st.sensing_radius, dtype=np.float32)
-            sens_col = np.concatenate([s.colors, np.full((n, 1), 45, np.uint8)], axis=1)
-            send("world/fleet/sensing", indexes=idx,
-                 columns=rr.Ellipses2D.columns(centers=centres, half_sizes=np.repeat(np.tile(rs, S)[:, None], 2, 1),
-                                               colors=np.tile(sens_col, (S, 1)),
-                                               line_radii=np.full(S * n, 0.5 * line, np.float32),
-                                               draw_order=np.full(S * n, 3.0, np.float32)).partition(per_step))
-        self._log_trails(chunk, line)
+            send("world/fleet/sensing", indexes=idx, columns=rr.Ellipses2D.columns(centers=centres).partition(per_step))
+        self._log_trails(chunk)
         if self.draw_links:
-            self._log_links(chunk, idx, S, line)
+            self._log_links(chunk, idx, S)
 
-    def _log_trails(self, chunk: StepChunk, line: float) -> None:
-        s = self._s
-        n = s.n
+    def _log_trails(self, chunk: StepChunk) -> None:
+        n = self._s.n
         steps = np.asarray(chunk.step, dtype=np.int64)
         sel = np.nonzero(steps % self.trail_stride == 0)[0]
         if len(sel) == 0:
@@ -556,49 +574,40 @@ class Recorder:
         prev[1:] = c[:-1]
         prev[0] = c[0] if self._last_trail is None else self._last_trail
         self._last_trail = c[-1].copy()
-        strips = np.stack([prev, c], axis=2).reshape(len(sel) * n, 2, 2)
         k = len(sel)
         t = np.asarray(chunk.t, dtype=np.float64)[sel]
-        col = np.concatenate([s.colors, np.full((n, 1), 200, np.uint8)], axis=1)
         self.rec.send_columns(
             "world/trails",
             indexes=[rr.TimeColumn(TIMELINE, duration=t), rr.TimeColumn(STEP_TIMELINE, sequence=steps[sel])],
-            columns=rr.LineStrips2D.columns(strips=strips, colors=np.tile(col, (k, 1)),
-                                            radii=np.full(k * n, line, np.float32),
-                                            draw_order=np.full(k * n, 8.0, np.float32)).partition([n] * k),
+            columns=rr.LineStrips2D.columns(strips=np.stack([prev, c], axis=2).reshape(k * n, 2, 2)).partition([n] * k),
         )
 
-    def _log_links(self, chunk: StepChunk, idx: list, S: int, line: float) -> None:
+    def _log_links(self, chunk: StepChunk, idx: list, S: int) -> None:
         ls = np.asarray(chunk.link_step, dtype=np.int64)
         li = np.asarray(chunk.link_i, dtype=np.int64)
         lj = np.asarray(chunk.link_j, dtype=np.int64)
         lc = np.asarray(chunk.link_constrained, dtype=bool)
         centres = np.asarray(chunk.centres, dtype=np.float32)
-        for name, mask, color, radius, order in (
-            ("constrained", lc, (255, 160, 0, 230), 1.2 * line, 10.0),
-            ("dropped", ~lc, (170, 170, 170, 90), 0.4 * line, 9.0),
-        ):
+        for name, mask in (("constrained", lc), ("dropped", ~lc)):
             m = np.nonzero(mask)[0]
             m = m[np.argsort(ls[m], kind="stable")]
             counts = np.bincount(ls[m], minlength=S)[:S]
-            a = centres[ls[m], li[m]]
-            b = centres[ls[m], lj[m]]
-            L = len(m)
-            strips = np.stack([a, b], axis=1) if L else np.zeros((0, 2, 2), np.float32)
-            self.rec.send_columns(
-                f"world/links/{name}", indexes=idx,
-                columns=rr.LineStrips2D.columns(
-                    strips=strips, colors=np.tile(np.array(color, np.uint8), (L, 1)),
-                    radii=np.full(L, radius, np.float32), draw_order=np.full(L, order, np.float32),
-                ).partition(counts),
-            )
+            strips = np.stack([centres[ls[m], li[m]], centres[ls[m], lj[m]]], axis=1)
+            self.rec.send_columns(f"world/links/{name}", indexes=idx,
+                                  columns=rr.LineStrips2D.columns(strips=strips.reshape(-1, 2, 2)).partition(counts))
             self.rec.send_columns(f"metrics/links_{name}", indexes=idx,
                                   columns=rr.Scalars.columns(scalars=counts.astype(np.float64)))
 
-    def _log_series(self, chunk: StepChunk, idx: list, t: np.ndarray, steps: np.ndarray, S: int) -> None:
+    def _log_series(self, chunk: StepChunk, t: np.ndarray, steps: np.ndarray) -> None:
         s, st, send = self._s, self.static, self.rec.send_columns
         n = s.n
-        data = {q: np.asarray(getattr(chunk, attr), dtype=np.float64).reshape(S, n)
+        sel = np.nonzero(steps % self.series_stride == 0)[0] if self.series_stride > 1 else slice(None)
+        t, steps = t[sel], steps[sel]
+        S = len(t)
+        if S == 0:
+            return
+        idx = [rr.TimeColumn(TIMELINE, duration=t), rr.TimeColumn(STEP_TIMELINE, sequence=steps)]
+        data = {q: np.asarray(getattr(chunk, attr), dtype=np.float64).reshape(-1, n)[sel]
                 for q, attr in SERIES_QUANTITIES.items()}
         data["input_bound"] = np.broadcast_to(np.asarray(st.input_bound, np.float64)[None, :], (S, n))
         for q, v in data.items():

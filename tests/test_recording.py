@@ -78,10 +78,16 @@ def test_every_agent_has_its_entities_and_series(tmp_path):
         assert f"/agents/{q}" in ents
         names = [x.removesuffix(" bound") for x in R._series_names(p, f"/agents/{q}")]
         assert names == static.agent_names
-    # every agent's body is an instance with class id = agent index, every step
+    # every agent's body is an instance, every step; class id = agent index (static style)
+    rows = 0
     for rb in _batches(p, "world/fleet/bodies"):
-        for ids in rb.column("Ellipses2D:class_ids").to_pylist():
-            assert ids == list(range(n))
+        for centres in rb.column("Ellipses2D:centers").to_pylist():
+            assert len(centres) == n
+            rows += 1
+    assert rows == sum(len(c.step) for c in chunks)
+    (style,) = _batches(p, "world/fleet/bodies", is_static=True)
+    assert style.column("Ellipses2D:class_ids").to_pylist()[-1] == list(range(n))
+    np.testing.assert_allclose(np.array(style.column("Ellipses2D:half_sizes").to_pylist()[-1])[:, 0], static.radii)
     # headings only for differential-drive agents
     dd = [i for i, k in enumerate(static.kinds) if k == "diffdrive"]
     for rb in _batches(p, "world/fleet/headings"):
