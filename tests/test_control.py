@@ -1,0 +1,217 @@
+"""The controller's math alone: gradients, gains, rows, the cooperative test, and one agent's closed loop."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from ftcbf_mj.control import sets
+from ftcbf_mj.control.controller import FleetController, FleetParams, N_INPUT_ROWS
+from ftcbf_mj.control.cooperation import (
+    POLICY_ALL,
+    POLICY_NONCOOPERATIVE,
+    POLICY_PLAIN,
+    constrained_mask,
+    guard_distance,
+    robustly_cooperative,
+)
+from ftcbf_mj.control.problem import ROW_CLF, ROW_PAIR, ROW_SAFE_SET, check_rows
+from ftcbf_mj.scene import load_scene
+from ftcbf_mj.sensing import Observations
+
+RNG = np.random.default_rng(0)
+
+
+def fd_gradient(f, x, h=1e-6):
+    """Central finite differences of a scalar function of each row of x, (N, 2)."""
+    g = np.zeros_like(x)
+    for d in range(2):
+        e = np.zeros(2)
+        e[d] = h
+        g[:, d] = (f(x + e) - f(x - e)) / (2 * h)
+    return g
+
+
+def test_gains_from_fixed_time_and_mu():
+    g = sets.fixed_time_gains(5.0, 2.0)
+    assert g.a1 == pytest.approx(2.0 * math.pi / 10.0)
+    assert g.a2 == pytest.approx(g.a1)
+    assert g.g1 == pytest.approx(1.5)
+    assert g.g2 == pytest.approx(0.5)
+    with pytest.raises(ValueError):
+        sets.fixed_time_gains(5.0, 1.0)
+    with pytest.raises(ValueError):
+        sets.fixed_time_gains(0.0, 2.0)
+
+
+def test_goal_gradient_matches_finite_differences():
+    x = RNG.normal(size=(20, 2)) * 5
+    goal = RNG.normal(size=(20, 2))
+    r = np.full(20, 0.3)
+    fd = fd_gradient(lambda y: sets.goal_value(y, goal, r), x)
+    np.testing.assert_allclose(sets.goal_gradient(x, goal), fd, rtol=1e-6, atol=1e-6)
+
+
+def test_ellipse_gradient_matches_finite_differences():
+    n = 20
+    x = RNG.normal(size=(n, 2)) * 3
+    c = RNG.normal(size=(n, 2))
+    Q = sets.ellipse_matrix(RNG.uniform(1, 5, size=(n, 2)), RNG.uniform(-3, 3, size=n))
+    fd = fd_gradient(lambda y: sets.ellipse_value(y, c, Q), x)
+    np.testing.assert_allclose(sets.ellipse_gradient(x, c, Q), fd, rtol=1e-6, atol=1e-6)
+
+
+def test_ellipse_value_on_its_axes():
+    Q = sets.ellipse_matrix(np.array([[4.0, 2.0]]), np.array([math.pi / 2]))
+    # rotated by 90 degrees: the 4 m semi-axis is along y
+    assert sets.ellipse_value(np.array([[0.0, 4.0]]), np.zeros((1, 2)), Q)[0] == pytest.approx(0.0)
+    assert sets.ellipse_value(np.array([[2.0, 0.0]]), np.zeros((1, 2)), Q)[0] == pytest.approx(0.0)
+    assert sets.ellipse_value(np.zeros((1, 2)), np.zeros((1, 2)), Q)[0] == pytest.approx(-1.0)
+
+
+def test_box_gradients_match_finite_differences():
+    x = RNG.uniform(-1, 1, size=(10, 2))
+    lo, hi = np.full((10, 2), -2.0), np.full((10, 2), 2.0)
+    for f in range(4):
+        fd = fd_gradient(lambda y: sets.box_values(y, lo, hi)[:, f], x)
+        np.testing.assert_allclose(np.broadcast_to(sets.BOX_GRADIENTS[f], x.shape), fd, atol=1e-8)
+
+
+def test_pair_gradient_matches_finite_differences():
+    x = RNG.normal(size=(15, 2))
+    xh = RNG.normal(size=(15, 2))
+    reach = np.full(15, 0.7)
+    fd = fd_gradient(lambda y: sets.pair_value(y, xh, reach), x)
+    np.testing.assert_allclose(sets.pair_gradient(x, xh), fd, rtol=1e-6, atol=1e-6)
+
+
+def test_cooperative_test_hand_cases():
+    reach = np.array([0.7])
+    gain = np.array([1.0])
+    x_i = np.array([[0.0, 0.0]])
+    x_j = np.array([[1.0, 0.0]])
+    # j moving away from i: h~ decreasing -> cooperative
+    assert robustly_cooperative(x_i, np.zeros((1, 2)), x_j, np.array([[1.0, 0.0]]), reach, gain)[0]
+    # j rushing at i: not cooperative
+    assert not robustly_cooperative(x_i, np.zeros((1, 2)), x_j, np.array([[-5.0, 0.0]]), reach, gain)[0]
+    # both still: hdot = 0 <= gain * (-h) = 1 - 0.49 > 0 -> cooperative
+    assert robustly_cooperative(x_i, np.zeros((1, 2)), x_j, np.zeros((1, 2)), reach, gain)[0]
+    # i itself moving at j (the observer's own velocity counts, corrected sign of (9))
+    assert not robustly_cooperative(x_i, np.array([[5.0, 0.0]]), x_j, np.zeros((1, 2)), reach, gain)[0]
+    # slow approach within alpha_c: hdot = 2*1*0.2 = 0.4 <= 0.51
+    assert robustly_cooperative(x_i, np.zeros((1, 2)), x_j, np.array([[-0.2, 0.0]]), reach, gain)[0]
+
+
+def test_dropping_policies():
+    coop = np.array([True, True, False, True])
+    dist = np.array([3.0, 1.0, 3.0, 3.0])
+    guard = np.full(4, 2.0)
+    flag = np.array([True, True, True, False])
+    safe = constrained_mask(np.full(4, POLICY_NONCOOPERATIVE), coop, dist, guard, flag)
+    assert safe.tolist() == [False, True, True, True]  # inside the guard kept; flagged never dropped
+    plain = constrained_mask(np.full(4, POLICY_PLAIN), coop, dist, guard, flag)
+    assert plain.tolist() == [False, False, True, True]
+    assert constrained_mask(np.full(4, POLICY_ALL), coop, dist, guard, flag).all()
+    g = guard_distance(np.array([0.7]), np.array([0.2]), np.array([14.0]), np.array([14.0]), 0.01, np.array([1.0]))
+    assert g[0] == pytest.approx(0.7 + 0.4 + 0.28)
+
+
+def _two_agent_scene(**controller):
+    ctrl = {"safety_distance": 0.5, "sensing_radius": 1.5, "measurement_error": 0.1, **controller}
+    return load_scene({
+        "duration": 1.0,
+        "controller": ctrl,
+        "agents": [
+            {"start": [0.0, 0.0], "goal": [5.0, 0.0],
+             "safe_set": {"ellipse": {"center": [2.5, 0.0], "semi_axes": [4.0, 2.0]}}},
+            {"start": [1.0, 0.0], "goal": [-5.0, 0.0]},
+        ],
+    })
+
+
+def _obs(points, vel, pairs, est=None, est_vel=None):
+    pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
+    return Observations(
+        own_position=np.asarray(points, float), own_velocity=np.asarray(vel, float),
+        own_heading=np.zeros(len(points)), pair_i=pairs[:, 0], pair_j=pairs[:, 1],
+        est_position=np.asarray(points, float)[pairs[:, 1]] if est is None else np.asarray(est, float),
+        est_velocity=np.zeros((len(pairs), 2)) if est_vel is None else np.asarray(est_vel, float),
+    )
+
+
+def test_assembled_rows_are_the_papers_rows():
+    sc = _two_agent_scene()
+    p = FleetParams.from_scene(sc)
+    ctrl = FleetController(p)
+    x = np.array([[0.0, 0.0], [1.0, 0.0]])
+    vj = np.array([[-1.0, 0.5], [0.3, 0.0]])
+    obs = _obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]], est_vel=vj)
+    qp, diag = ctrl.assemble(obs)
+    # CLF row (11c)
+    k = N_INPUT_ROWS
+    V = 25.0 - 0.1**2
+    assert qp.kind[0, k] == ROW_CLF
+    np.testing.assert_allclose(qp.A[0, k], [-10.0, 0.0])
+    assert qp.c[0, k] == pytest.approx(-V)
+    g = sets.fixed_time_gains(5.0, 2.0)
+    assert qp.b[0, k] == pytest.approx(-(g.a1 * V**g.g1 + g.a2 * V**g.g2))
+    # safe set (11d): agent 0 has an ellipse, agent 1 none
+    assert qp.kind[0, k + 1] == ROW_SAFE_SET and qp.active[0, k + 1]
+    assert not qp.active[1, k + 1]
+    # pair row (11e): -2 r.v + h~ delta <= -2 r.v^_j with D = d_s + eps
+    col = p.pair_base
+    assert qp.kind[0, col] == ROW_PAIR
+    r = x[0] - x[1]
+    np.testing.assert_allclose(qp.A[0, col], -2 * r)
+    assert qp.c[0, col] == pytest.approx(0.6**2 - 1.0)
+    assert qp.b[0, col] == pytest.approx(-2 * r @ vj[0])
+    assert qp.slack_lo[0, col] == 0.0 and qp.slack_hi[0, col] == pytest.approx(0.5 / sc.control_dt)
+    assert diag["constrained"].all()  # inside the guard: both pairs are rows
+
+
+def test_every_solution_satisfies_its_rows():
+    sc = _two_agent_scene()
+    ctrl = FleetController(FleetParams.from_scene(sc))
+    for _ in range(50):
+        x = np.array([[0.0, 0.0], [0.0, 0.0]]) + RNG.normal(size=(2, 2)) * 0.5
+        x[1] = x[0] + np.array([0.8, 0.0]) + RNG.normal(size=2) * 0.1
+        obs = _obs(x, RNG.normal(size=(2, 2)), [[0, 1], [1, 0]], est_vel=RNG.normal(size=(2, 2)))
+        out = ctrl.step(obs)
+        ok = check_rows(out.qp, out.solution.v, out.solution.s, 1e-6)
+        assert np.all(ok | (out.status != 0))
+        assert np.all(np.isfinite(out.command))
+
+
+@pytest.mark.parametrize("distance", [1.0, 3.0, 5.0])
+def test_single_agent_reaches_goal_before_T_with_delta1_nonpositive(distance):
+    from ftcbf_mj.api import run
+
+    T = 5.0
+    res = run({
+        "duration": T, "engine": "ideal",
+        "controller": {"fixed_time": T, "mu": 2.0, "input_limit": 10.0, "goal_radius": 0.1},
+        "agents": [{"start": [0.0, 0.0], "goal": [distance, 0.0]}],
+    }, engine="ideal")
+    arr = res.summary["arrival_time_s"][0]
+    assert arr is not None and arr < T
+    k = int(round(arr / sc_dt(res)))
+    assert np.all(res.trajectory["delta1"][:k, 0] <= 1e-9), "delta_1 > 0 before arrival"
+    cert = res.summary["fixed_time_certificate"][0]
+    assert cert["t0_s"] == 0.0 and cert["holds"]
+
+
+def sc_dt(res):
+    return res.scene.control_dt
+
+
+def test_delta1_nonpositive_is_infeasible_beyond_r_star():
+    """Far from the goal delta_1 <= 0 cannot hold at the input limits (why the certificate starts at t_0)."""
+    from ftcbf_mj.api import run
+
+    g = sets.fixed_time_gains(5.0, 2.0)
+    r_star = math.sqrt((2 * 10.0 - g.a2) / g.a1)  # along an axis, |u_x| <= 10
+    res = run({"duration": 0.05, "engine": "ideal", "controller": {"input_limit": 10.0},
+               "agents": [{"start": [0.0, 0.0], "goal": [r_star + 2.0, 0.0]}]}, engine="ideal")
+    assert res.trajectory["delta1"][0, 0] > 0
