@@ -103,6 +103,10 @@ class QPBatch:
         """The batch restricted to agent ``i`` (shape (1, K, ...))."""
         return QPBatch(**{name: getattr(self, name)[i : i + 1] for name in self.__dataclass_fields__})
 
+    def take(self, idx) -> "QPBatch":
+        """The batch restricted to agents ``idx`` (index array or bool mask)."""
+        return QPBatch(**{name: getattr(self, name)[idx] for name in self.__dataclass_fields__})
+
     def rows_per_agent(self) -> np.ndarray:
         """(N,) number of active rows of each agent's QP."""
         return self.active.sum(axis=1)
@@ -172,3 +176,113 @@ def objective(qp: QPBatch, v: np.ndarray, s: np.ndarray) -> np.ndarray:
     m = qp.has_slack & qp.active
     cost_s = np.sum(np.where(m, 0.5 * qp.slack_w * s * s + qp.slack_f * s, 0.0), axis=1)
     return cost_v + cost_s
+
+
+def random_qp_batch(
+    rng: np.random.Generator,
+    n_agents: int,
+    n_slots: int = 12,
+    *,
+    dt: float = 0.01,
+    u_max: float = 10.0,
+    wheel_fraction: float = 0.3,
+    n_pairs: int | None = None,
+    d_min: float = 0.6,
+) -> QPBatch:
+    """Realistic random instances of QP (11) for planar agents (tests, benchmarks).
+
+    Rows: 4 input rows (box |v_x|, |v_y| <= u_max, or, for ``wheel_fraction`` of
+    the agents, the 4 wheel-speed rows of a differential drive seen through the
+    near-identity diffeomorphism), one CLF row (V = ||x - goal||^2 - r^2, slack
+    unbounded, linear cost q), one ellipse safe-set row (slack in [0, 0.5/dt]),
+    then up to ``n_slots - 6`` pair rows with neighbours ``d_min``..1.5 m away
+    (d_s = 0.5, eps = 0.2: neighbours closer than 0.7 m give h~ > 0, a row that
+    the slack cannot relax) and padding.  Plain numpy.
+    """
+    n, k = n_agents, n_slots
+    qp = QPBatch.empty(n, k)
+    d_s, eps, T = 0.5, 0.2, 5.0
+    hi = 0.5 / dt
+    ang = rng.uniform(0, 2 * np.pi, n)
+    x = (rng.uniform(0, 1, n) ** 0.5 * 9.0)[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+    ang_g = rng.uniform(0, 2 * np.pi, n)
+    goal = (rng.uniform(0, 1, n) ** 0.5 * 10.0)[:, None] * np.stack([np.cos(ang_g), np.sin(ang_g)], 1)
+    r_goal = rng.uniform(0.05, 0.5, n)
+    # input rows
+    box = np.array([[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]])
+    qp.A[:, :4] = box
+    qp.b[:, :4] = u_max
+    wheel = rng.uniform(0, 1, n) < wheel_fraction
+    if np.any(wheel):
+        th = rng.uniform(0, 2 * np.pi, n)
+        l_, half_b, r_w, w_max = 0.1, 0.15, 0.05, rng.uniform(10.0, 40.0, n)
+        ct, st = np.cos(th), np.sin(th)
+        rv = np.stack([ct, st], 1)  # forward speed row
+        rw = np.stack([-st, ct], 1) / l_  # yaw rate row
+        right = (rv + half_b * rw) / r_w
+        left = (rv - half_b * rw) / r_w
+        rows = np.stack([right, -right, left, -left], 1)
+        qp.A[wheel, :4] = rows[wheel]
+        qp.b[wheel, :4] = w_max[wheel, None]
+    qp.active[:, :4] = True
+    qp.kind[:, :4] = ROW_INPUT
+    # CLF row
+    mu = rng.uniform(1.5, 5.0, n)
+    a1 = mu * np.pi / (2 * T)
+    g1, g2 = 1 + 1 / mu, 1 - 1 / mu
+    dx = x - goal
+    V = np.sum(dx * dx, 1) - r_goal**2
+    Vp = np.maximum(V, 0.0)
+    qp.A[:, 4] = 2 * dx
+    qp.c[:, 4] = -V
+    qp.b[:, 4] = -a1 * Vp**g1 - a1 * Vp**g2
+    qp.has_slack[:, 4] = True
+    qp.active[:, 4] = True
+    qp.kind[:, 4] = ROW_CLF
+    qp.slack_lo[:, 4] = -np.inf
+    qp.slack_hi[:, 4] = np.inf
+    w1 = rng.uniform(1.0, 10.0, n)
+    qp.slack_w[:, 4] = w1
+    qp.slack_f[:, 4] = rng.uniform(1.0, 100.0, n)
+    # safe-set row: ellipse around the origin containing x
+    phi = rng.uniform(0, np.pi, n)
+    ea, eb = rng.uniform(10.0, 14.0, n), rng.uniform(9.5, 13.0, n)
+    R = np.stack([np.stack([np.cos(phi), -np.sin(phi)], 1), np.stack([np.sin(phi), np.cos(phi)], 1)], 1)
+    D = np.zeros((n, 2, 2))
+    D[:, 0, 0], D[:, 1, 1] = 1 / ea**2, 1 / eb**2
+    Q = R @ D @ np.swapaxes(R, 1, 2)
+    hS = np.einsum("ni,nij,nj->n", x, Q, x) - 1.0
+    qp.A[:, 5] = 2 * np.einsum("nij,nj->ni", Q, x)
+    qp.c[:, 5] = hS
+    qp.has_slack[:, 5] = True
+    qp.active[:, 5] = True
+    qp.kind[:, 5] = ROW_SAFE_SET
+    qp.slack_lo[:, 5] = 0.0
+    qp.slack_hi[:, 5] = hi
+    qp.slack_w[:, 5] = rng.uniform(1.0, 10.0, n)
+    # pair rows
+    m_max = k - 6
+    m = rng.integers(0, m_max + 1, n) if n_pairs is None else np.full(n, min(n_pairs, m_max))
+    for j in range(m_max):
+        sel = m > j
+        if not np.any(sel):
+            continue
+        col = 6 + j
+        a = rng.uniform(0, 2 * np.pi, n)
+        dist = rng.uniform(d_min, 1.5, n)
+        xj = x + dist[:, None] * np.stack([np.cos(a), np.sin(a)], 1)
+        vj = rng.normal(0, u_max / 3, (n, 2))
+        rel = x - xj
+        ht = (d_s + eps) ** 2 - np.sum(rel * rel, 1)
+        qp.A[sel, col] = (-2 * rel)[sel]
+        qp.c[sel, col] = ht[sel]
+        qp.b[sel, col] = (-2 * np.sum(rel * vj, 1))[sel]
+        qp.has_slack[sel, col] = True
+        qp.active[sel, col] = True
+        qp.kind[sel, col] = ROW_PAIR
+        qp.slack_lo[sel, col] = 0.0
+        qp.slack_hi[sel, col] = hi
+        qp.slack_w[sel, col] = (w1 * rng.uniform(0.5, 2.0, n))[sel]
+        qp.neighbor[sel, col] = j
+    qp.v_w[:] = rng.uniform(0.5, 2.0, (n, 1))
+    return qp
