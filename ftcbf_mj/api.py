@@ -193,6 +193,36 @@ def run(
                   out_dir=out, problems=problems)
 
 
+def with_overrides(scene: Scene, overrides: Mapping[str, Any] | list[str]) -> Scene:
+    """A copy of ``scene`` with dotted-key overrides applied and validated again."""
+    from .scene import apply_overrides, build_scene
+
+    if not isinstance(scene, Scene):
+        raise SceneError("<api>", "scene", f"must be a Scene (use load_scene first), got {type(scene).__name__}")
+    return build_scene(apply_overrides(scene.data, overrides, "<api>"), scene.source, scene.text)
+
+
+def load_result(out_dir: str | Path) -> Result:
+    """Read a finished run folder (summary.json, trajectory.npz, events.jsonl) back into a Result."""
+    out = Path(out_dir)
+    summary_path = out / "summary.json"
+    if not summary_path.is_file():
+        raise SceneError(str(out), "summary.json", "missing: not a finished run folder")
+    summary = json.loads(summary_path.read_text())
+    with np.load(out / "trajectory.npz") as npz:
+        trajectory = {k: npz[k] for k in npz.files}
+    events = []
+    ev = out / "events.jsonl"
+    if ev.is_file():
+        for line in ev.read_text().splitlines():
+            if line.strip():
+                events.append(Event(**json.loads(line)))
+    scene_file = summary.get("scene_file")
+    scene = load_scene(scene_file) if scene_file and Path(scene_file).is_file() else None
+    return Result(summary=summary, trajectory=trajectory, events=events, scene=scene, out_dir=out,
+                  problems=summary.get("check_problems", []))
+
+
 def _check_extensions(scene: Scene, barriers: Sequence[Barrier], goal_sets: Sequence[GoalSet]) -> None:
     """User barriers and goal sets must be well-formed and hold at the starts."""
     n = scene.n_agents
@@ -253,4 +283,4 @@ def write_interrupted_summary(out: Path, reason: str) -> None:
     write_json_atomic(out / "summary.json", {"interrupted": True, "reason": reason})
 
 
-__all__ = ["Result", "run", "load_scene", "Scene", "FtcbfError", "SceneError"]
+__all__ = ["Result", "run", "with_overrides", "load_result"]

@@ -78,7 +78,7 @@ def summarize(run: RunData) -> dict:
     safe_viol_agents = int(np.count_nonzero((run.hS > 1e-9).any(axis=0))) if S else 0
     min_margin_agent = np.min(run.margin, axis=0) if S else np.full(n, np.inf)
     n_deadlock = int(np.count_nonzero(run.deadlocked[1:] & ~run.deadlocked[:-1])) + int(np.count_nonzero(run.deadlocked[0])) if S else 0
-    collisions = run.contact_events if run.engine == "mujoco" else run.overlap_events
+    collisions = run.contact_events
     summary = {
         "scene": sc.name,
         "scene_file": sc.source,
@@ -99,6 +99,7 @@ def summarize(run: RunData) -> dict:
         "min_pair_distance_uncovered_m": _f(run.substep_min_uncovered),
         "min_agent_margin_m": [_f(x) for x in min_margin_agent],
         "collisions": int(collisions),
+        "collisions_covered": int(run.contact_events_covered),
         "collision_pairs": [list(p) for p in run.contact_pairs_seen],
         "safe_set_violations": safe_viol_steps,
         "safe_set_violating_agents": safe_viol_agents,
@@ -147,8 +148,14 @@ def safety_verdict(summary: dict, run: RunData) -> list[str]:
     mp = summary["min_pair_distance_m"]
     if mp is not None and mp < float(ds_agents.min()):
         problems.append(f"a covered pair came {mp:.3f} m apart, under d_s = {ds_agents.min():g} m")
+    mu = summary["min_pair_distance_uncovered_m"]
+    if mu is not None and mu < float(ds_agents.min()):
+        problems.append(f"two agents that both ignore others (avoids_agents = false) came {mu:.3f} m apart, "
+                        f"under d_s = {ds_agents.min():g} m (the theory does not cover such pairs)")
     if summary["collisions"]:
-        problems.append(f"{summary['collisions']} collision event(s): pairs {summary['collision_pairs'][:5]}")
+        covered = summary["collisions_covered"]
+        problems.append(f"{summary['collisions']} collision event(s), {covered} on covered pairs: "
+                        f"pairs {summary['collision_pairs'][:5]}")
     if summary["safe_set_violations"]:
         problems.append(f"{summary['safe_set_violating_agents']} agent(s) left their safe set")
     missing = [run.scene.agents[i].name for i, t in enumerate(summary["arrival_time_s"]) if t is None]

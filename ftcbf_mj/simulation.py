@@ -69,7 +69,8 @@ class RunData:
     deadlocked: np.ndarray  # (S, N) bool
     substep_min_covered: float
     substep_min_uncovered: float
-    contact_events: int
+    contact_events: int  # every robot-robot contact event (debounced per pair), any engine
+    contact_events_covered: int  # those with at least one agent that avoids others
     contact_pairs_seen: list
     overlap_events: int
     events: list[Event]
@@ -150,6 +151,7 @@ def simulate(
     contacts = ContactCounter()
     overlaps = ContactCounter()
     pairs_seen: set = set()
+    covered_contacts = 0
     sub_cov, sub_unc = math.inf, math.inf
     arrived = np.zeros(n, dtype=bool)
     was_deadlocked = np.zeros(n, dtype=bool)
@@ -256,9 +258,12 @@ def simulate(
             sub_cov, sub_unc = min(sub_cov, c_now), min(sub_unc, u_now)
         for i, j in contacts.update(k, log.contact_pairs):
             pairs_seen.add((i, j))
+            covered_contacts += bool(avoids[i] or avoids[j])
             events.append(Event(float(tk), k, i, "contact", f"{scene.agents[i].name} touched {scene.agents[j].name}"))
         if eng.n_substeps == 1 and n > 1:
             for i, j in overlaps.update(k, overlap_pairs(log.centres[-1], radii)):
+                pairs_seen.add((i, j))
+                covered_contacts += bool(avoids[i] or avoids[j])
                 events.append(Event(float(tk), k, i, "contact",
                                     f"{scene.agents[i].name} and {scene.agents[j].name} bodies overlap"))
         bad = np.flatnonzero(out.status != STATUS_SOLVED)
@@ -295,7 +300,8 @@ def simulate(
         qp_status=qp_status[sl], n_rows=n_rows[sl], n_pair_rows=n_pair_rows[sl], n_neighbors=n_neighbors[sl],
         solve_time_us=solve_us[sl], margin=margin[sl], min_distance=min_distance[sl], tracking_error=tracking[sl],
         wheel_speed=wheel[sl], deadlocked=deadlocked[sl], substep_min_covered=sub_cov,
-        substep_min_uncovered=sub_unc, contact_events=contacts.events, contact_pairs_seen=sorted(pairs_seen),
+        substep_min_uncovered=sub_unc, contact_events=contacts.events + overlaps.events,
+        contact_events_covered=covered_contacts, contact_pairs_seen=sorted(pairs_seen),
         overlap_events=overlaps.events, events=events, steps_done=k_done, interrupted=interrupted,
         wall_time_s=wall, timing=timing, neighbor_overflow=overflow, fault_summary=faults.summary(),
     )
