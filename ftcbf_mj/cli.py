@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     w = sub.add_parser("view", help="open a run's recording in the Rerun viewer")
     w.add_argument("path", help="a run folder or a .rrd file")
+    from . import sweep
+
+    sweep.add_parsers(sub)
     return parser
 
 
@@ -155,6 +158,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     handlers = {"run": cmd_run, "validate": cmd_validate, "view": cmd_view}
+    from .sweep import HANDLERS as sweep_handlers
+
+    handlers.update(sweep_handlers)
     try:
         return handlers[args.command](args)
     except FtcbfError as exc:
