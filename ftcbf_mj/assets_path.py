@@ -14,14 +14,23 @@ ENV_VAR = "FTCBF_MJ_ASSETS"
 
 
 def assets_dir() -> Path:
-    """The assets folder; raises FileNotFoundError if it does not exist."""
+    """The assets folder; raises FileNotFoundError if it does not exist.
+
+    Looked up in order: ``$FTCBF_MJ_ASSETS``; the checkout's ``assets/`` (editable install);
+    the copy shipped inside the wheel as ``ftcbf_mj/assets`` (regular install).
+    """
     env = os.environ.get(ENV_VAR)
-    path = Path(env).expanduser() if env else Path(__file__).resolve().parents[1] / "assets"
-    if not path.is_dir():
-        raise FileNotFoundError(
-            f"ftcbf-mj assets folder not found at {path} (set {ENV_VAR} to the folder "
-            "holding arena.xml, diffdrive/robot.xml and holonomic/robot.xml)")
-    return path
+    if env:
+        candidates = [Path(env).expanduser()]
+    else:
+        here = Path(__file__).resolve().parent
+        candidates = [here.parent / "assets", here / "assets"]
+    for path in candidates:
+        if (path / "arena.xml").is_file():
+            return path
+    raise FileNotFoundError(
+        f"ftcbf-mj assets folder not found at {candidates[0]} (set {ENV_VAR} to the folder "
+        "holding arena.xml, diffdrive/robot.xml and holonomic/robot.xml)")
 
 
 def asset_path(*parts: str) -> Path:
