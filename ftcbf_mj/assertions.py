@@ -3,7 +3,7 @@
 Each helper takes a :class:`ftcbf_mj.Result` and raises ``AssertionError`` with a
 message a person can act on, e.g.::
 
-    agent_0 and agent_1 came 0.012 m apart at t = 1.23 s; required >= 0.550 m (d_s 0.5 m + margin 0.05 m), short by 0.538 m
+    unsafe: agent_0 and agent_1 came 0.374 m apart at t = 0.59 s; required >= 0.550 m (d_s 0.5 m + margin 0.05 m), short by 0.176 m
 """
 
 from __future__ import annotations
