@@ -66,6 +66,7 @@ class ControllerParams:
     weight_clf: float = 1.0  # w_1
     weight_safe_set: float = 1.0  # w_2
     weight_pair: float = 1.0  # w_n
+    weight_smoothing: float = 0.3  # w_s: cost 1/2 w_s |v - v_prev|^2 on the change of command (0 = the paper's cost)
     clf_linear_cost: float = 10.0  # q
     slack_max: float = 0.0  # upper bound of delta_2 and delta_j, 1/s; 0 = 0.5 / control_dt
     tracking_margin: float = 0.0  # m, added to d_s between controlled points (MuJoCo tracking error)
@@ -407,7 +408,7 @@ def _check_controller(c: ControllerParams, src: str, path: str) -> None:
             f"must exceed safety_distance + measurement_error = {c.safety_distance + c.measurement_error:g} m, "
             f"got {c.sensing_radius:g}",
         )
-    for name in ("velocity_error", "velocity_filter", "tracking_margin", "slack_max", "deadlock_bias"):
+    for name in ("velocity_error", "velocity_filter", "tracking_margin", "slack_max", "deadlock_bias", "weight_smoothing"):
         if getattr(c, name) < 0:
             raise bad(name, f"must be >= 0, got {getattr(c, name):g}")
     for name in ("input_limit", "goal_radius", "cooperation_gain", "guard_factor", "weight_input", "weight_clf",

@@ -81,6 +81,7 @@ class FleetParams:
     w_clf: np.ndarray
     w_safe: np.ndarray
     w_pair: np.ndarray
+    w_smooth: np.ndarray
     q: np.ndarray
     slack_max: np.ndarray
     policy: np.ndarray
@@ -157,6 +158,7 @@ class FleetParams:
             w_clf=np.array([x.weight_clf for x in c]),
             w_safe=np.array([x.weight_safe_set for x in c]),
             w_pair=np.array([x.weight_pair for x in c]),
+            w_smooth=np.array([x.weight_smoothing for x in c]),
             q=np.array([x.clf_linear_cost for x in c]),
             slack_max=np.array([scene.slack_max(x) for x in c]),
             policy=np.array([POLICY_CODES[x.neighbor_policy] for x in c]),
@@ -231,6 +233,7 @@ class FleetController:
         self._stall = np.zeros(params.n)  # s spent stalled
         self._deadlocked = np.zeros(params.n, dtype=bool)
         self._last_delta1 = np.zeros(params.n)
+        self._u_prev = np.zeros((params.n, 2))  # each agent's own last command (for the smoothing cost)
 
     # -- assembly ---------------------------------------------------------------------
     def assemble(self, obs: Observations) -> tuple[QPBatch, dict]:
@@ -242,6 +245,11 @@ class FleetController:
         qp.v_w[:] = p.w_input[:, None]
         if p.nominal_velocity is not None:
             qp.v_f[:] = -p.w_input[:, None] * p.nominal_velocity
+        # Smoothing: 1/2 w_s |v - v_prev|^2 with the agent's own previous command. Cost only
+        # (H stays diagonal), so every row holds; it removes the step-to-step chatter that
+        # real actuators cannot track (README, "Weights").
+        qp.v_w += p.w_smooth[:, None]
+        qp.v_f -= p.w_smooth[:, None] * self._u_prev
 
         # (11b) input limits
         A_in, b_in = box_rows(p.input_limit, n)
@@ -375,20 +383,42 @@ class FleetController:
 
     # -- deadlock (Remark 4) -------------------------------------------------------------
     def _deadlock_bias(self, qp: QPBatch, obs: Observations, V: np.ndarray) -> None:
-        """Right-hand rule while stalled: a cost-only bias, so every barrier row still holds."""
+        """Right-hand rule while stalled: a cost-only bias, so every barrier row still holds.
+
+        Detection: an agent is *stalled* while its speed toward its goal (the component of
+        its measured velocity along -grad V) is under ``deadlock_speed``, its speed is
+        under 4 ``deadlock_speed``, V > 0 and its last delta_1 > 0; after ``deadlock_time`` s of stalling it is *deadlocked* until it
+        makes progress again (speed toward the goal over 4 ``deadlock_speed``) or arrives.
+        Counting slow sideways creep as stalled catches a symmetric jam early (it decays
+        asymptotically and is never quite still); the speed cap keeps an agent that is
+        running away from a neighbour (fast, but away from its goal) from counting.
+
+        Resolution: while deadlocked, the linear cost on v gets a term pulling to the
+        right of the goal direction, scaled to the CLF row's own pull on v (q + w_1
+        delta_1) |grad V| / V, so ``deadlock_bias`` is dimensionless: 1 turns the preferred
+        direction by 45 degrees.  A bias in absolute units was measured to be about 100
+        times weaker than the goal pull in a jam and resolved nothing before T.  Only the
+        cost changes: every row of the QP, and so every barrier guarantee, is untouched.
+        """
         p = self.p
+        k = N_INPUT_ROWS
+        grad = qp.A[:, k]  # grad V (the CLF row's coefficients on v)
+        gnorm = np.linalg.norm(grad, axis=1)
+        to_goal = -grad / np.maximum(gnorm, 1e-12)[:, None]
+        progress = np.sum(obs.own_velocity * to_goal, axis=1)
+        away = (V > 0) & (gnorm > 1e-12)
         speed = np.linalg.norm(obs.own_velocity, axis=1)
-        stalled = (speed < p.deadlock_speed) & (V > 0) & (self._last_delta1 > 0)
+        stalled = (progress < p.deadlock_speed) & (speed < 4.0 * p.deadlock_speed) & away & (self._last_delta1 > 0)
         self._stall = np.where(stalled, self._stall + p.control_dt, 0.0)
-        moving = speed > 4.0 * p.deadlock_speed
-        self._deadlocked = (self._deadlocked & ~moving & (V > 0)) | (self._stall >= p.deadlock_time)
-        self._deadlocked &= p.deadlock_bias > 0
+        moving = progress > 4.0 * p.deadlock_speed
+        self._deadlocked = (self._deadlocked & ~moving & away) | (self._stall >= p.deadlock_time)
+        self._deadlocked &= (p.deadlock_bias > 0) & away
         if np.any(self._deadlocked):
             d = self._deadlocked
-            to_goal = p.goal[d] - obs.own_position[d]
-            to_goal /= np.maximum(np.linalg.norm(to_goal, axis=1, keepdims=True), 1e-9)
-            right = np.stack([to_goal[:, 1], -to_goal[:, 0]], axis=1)
-            qp.v_f[d] -= p.w_input[d, None] * p.deadlock_bias[d, None] * right
+            right = np.stack([to_goal[d, 1], -to_goal[d, 0]], axis=1)
+            pull = (p.q[d] + p.w_clf[d] * np.maximum(self._last_delta1[d], 0.0)) * gnorm[d] / np.maximum(V[d], 1e-12)
+            pull = np.minimum(pull, 1e6)
+            qp.v_f[d] -= (p.deadlock_bias[d] * pull)[:, None] * right
 
     # -- one step -----------------------------------------------------------------------
     def step(self, obs: Observations) -> ControlOutput:
@@ -399,6 +429,7 @@ class FleetController:
         sol = self.solver.solve(qp)
         t2 = time.perf_counter()
         v = sol.v
+        self._u_prev = np.array(v, dtype=float, copy=True)
         k_clf = N_INPUT_ROWS
         delta1 = sol.s[:, k_clf]
         self._last_delta1 = np.where(sol.status == STATUS_SOLVED, delta1, self._last_delta1)
