@@ -69,6 +69,9 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
     w = sub.add_parser("view", help="open a run's recording in the Rerun viewer")
     w.add_argument("path", help="a run folder or a .rrd file")
+    from .bench import add_bench_parser
+
+    add_bench_parser(sub)
     from . import sweep
 
     sweep.add_parsers(sub)
@@ -144,6 +147,12 @@ def cmd_validate(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_bench(args: argparse.Namespace) -> int:
+    from .bench import main_bench
+
+    return main_bench(args)
+
+
 def cmd_view(args: argparse.Namespace) -> int:
     from .recording import open_viewer
 
@@ -157,7 +166,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    handlers = {"run": cmd_run, "validate": cmd_validate, "view": cmd_view}
+    handlers = {"run": cmd_run, "validate": cmd_validate, "view": cmd_view, "bench": cmd_bench}
     from .sweep import HANDLERS as sweep_handlers
 
     handlers.update(sweep_handlers)

@@ -71,7 +71,7 @@ class ControllerParams:
     slack_max: float = 0.0  # upper bound of delta_2 and delta_j, 1/s; 0 = 0.5 / control_dt
     tracking_margin: float = 0.0  # m, added to d_s between controlled points (MuJoCo tracking error)
     max_neighbors: int = 24  # pair-row slots per agent
-    solver: str = "osqp"
+    solver: str = "batched"  # exact, agrees with "osqp" to 1e-6, 4-10x faster (docs/performance.md)
     deadlock_time: float = 0.5  # s of stalling before an agent counts as deadlocked
     deadlock_speed: float = 0.05  # m/s, "stalled" threshold
     deadlock_bias: float = 0.5  # strength of the right-hand cost bias while deadlocked (0 disables)

@@ -103,8 +103,13 @@ def simulate(
     barriers: Sequence[Barrier] = (),
     goal_sets: Sequence[GoalSet] = (),
     nominal_velocity: np.ndarray | None = None,
+    controller: str = "distributed",
 ) -> RunData:
-    """Run a scene to its duration (or until ``should_stop()``) and return the plain data."""
+    """Run a scene to its duration (or until ``should_stop()``) and return the plain data.
+
+    ``controller``: "distributed" (the paper's per-agent QPs), or a benchmark baseline,
+    "centralized" (one barrier-certificate QP over all agents) or "orca" (pyrvo); see
+    control/centralized.py."""
     engine_name = engine or scene.engine
     params = FleetParams.from_scene(scene, barriers=barriers, goal_sets=goal_sets)
     if nominal_velocity is not None:
@@ -114,7 +119,12 @@ def simulate(
     rng = np.random.default_rng(np.random.SeedSequence([scene.seed, 1]))
     sensor = Sensor(params.sensing_radius, params.measurement_error, params.velocity_error, params.estimate_model,
                     params.velocity_filter, scene.control_dt, rng)
-    ctrl = FleetController(params, solver=solver_name)
+    if controller == "distributed":
+        ctrl = FleetController(params, solver=solver_name)
+    else:
+        from .control.centralized import make_controller
+
+        ctrl = make_controller(controller, params, solver_name)
     faults = FaultInjector.from_scene(scene, eng, sensor)
 
     n = params.n
@@ -123,6 +133,7 @@ def simulate(
     ds = params.safety_distance
     radii = np.array([a.robot.radius for a in scene.agents])
     avoids = params.avoids
+    all_avoid = bool(np.all(avoids))
     is_dd = params.is_diffdrive
     check_r = _check_radius(scene, params)
 
@@ -254,7 +265,10 @@ def simulate(
                     sub_cov = min(sub_cov, float(dmin[cov].min()))
                 if np.any(~cov):
                     sub_unc = min(sub_unc, float(dmin[~cov].min()))
-            c_now, u_now = covered_min_distance(centres, avoids)
+            if all_avoid:  # every pair is covered: the nearest distances already give the minimum
+                c_now, u_now = float(np.min(nn)), math.inf
+            else:
+                c_now, u_now = covered_min_distance(centres, avoids)
             sub_cov, sub_unc = min(sub_cov, c_now), min(sub_unc, u_now)
         for i, j in contacts.update(k, log.contact_pairs):
             pairs_seen.add((i, j))

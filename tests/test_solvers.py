@@ -340,3 +340,93 @@ def test_statuses_are_known_codes():
     qp = generic_batch(rng, 60)
     for sol in (OsqpSolver(60, qp.n_slots).solve(qp), BatchedSolver().solve(qp)):
         assert set(np.unique(sol.status)) <= {STATUS_SOLVED, STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER}
+
+
+# ------------------------------------------------- warm start, slot groups, fallback paths
+
+
+def _drift(rng, qp, rel=0.02):
+    q = qp.take(np.arange(qp.n_agents))
+    q.A = qp.A * (1 + rel * rng.normal(size=qp.A.shape))
+    q.b = qp.b + rel * np.abs(qp.b) * rng.normal(size=qp.b.shape)
+    return q
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_warm_start_and_slot_groups_match_cold_solves(seed):
+    """A sequence of drifting instances: the warm-started solver (last v as the start, walls it
+    sits on as the working set; agents grouped by used slots) gives the cold answers."""
+    rng = np.random.default_rng(40 + seed)
+    # n >= 64 with a spread of pair-row counts so that the two slot groups are used
+    base = random_qp_batch(rng, 200, 16)
+    warm, cold_osqp = BatchedSolver(), OsqpSolver(200, 16)
+    q = base
+    for step in range(5):
+        q = _drift(rng, q)
+        sw = warm.solve(q)
+        sc = BatchedSolver(warm_start=False).solve(q)
+        so = cold_osqp.solve(q)
+        _compare(q, so, sw)
+        both = (sw.status == STATUS_SOLVED) & (sc.status == STATUS_SOLVED)
+        assert np.array_equal(sw.status, sc.status)
+        np.testing.assert_allclose(sw.v[both], sc.v[both], atol=1e-9)
+        if step:
+            # warm starts really happen: most agents finish in one or two iterations
+            assert np.mean(warm.last_iterations[both] <= 2) > 0.5
+
+
+def test_warm_start_from_an_infeasible_start_is_not_used():
+    """Last step's v outside this step's walls: phase 1 runs instead (same answer)."""
+    qp = _one()
+    _box(qp, u=1.0)
+    qp.v_f[0] = [-5.0, 0.0]
+    bs = BatchedSolver()
+    bs._v_prev = np.array([[5.0, 5.0]])  # outside the box
+    sol = bs.solve(qp)
+    assert sol.status[0] == STATUS_SOLVED
+    np.testing.assert_allclose(sol.v[0], [1.0, 0.0], atol=1e-9)
+    bs._v_prev = np.array([[np.nan, 0.0]])  # a previous fallback: no warm start
+    np.testing.assert_allclose(bs.solve(qp).v[0], [1.0, 0.0], atol=1e-9)
+
+
+def test_every_fallback_path_gives_finite_row_respecting_commands():
+    """Infeasible rows, non-finite data, unsupported weights, an exception inside the solver and
+    a non-converged active set: each goes to the fallback, finite, with the hard rows kept."""
+    rng = np.random.default_rng(9)
+    qp = random_qp_batch(rng, 8, 10, n_pairs=2)
+    qp.b[0, 6], qp.c[0, 6], qp.slack_lo[0, 6] = -1e3, 0.1, 0.0  # infeasible pair row (h~ > 0)
+    qp.A[1, 6, 0] = np.inf  # non-finite coefficient
+    qp.slack_w[2, 6] = 0.0  # unsupported slack weight
+    qp.slack_lo[3, 6], qp.slack_hi[3, 6] = 1.0, 0.0  # empty slack interval
+    sol = BatchedSolver().solve(qp)
+    assert sol.status[0] == STATUS_FALLBACK_INFEASIBLE and sol.status[3] == STATUS_FALLBACK_INFEASIBLE
+    assert sol.status[1] == STATUS_FALLBACK_SOLVER and sol.status[2] == STATUS_FALLBACK_SOLVER
+    assert np.all(sol.status[4:] == STATUS_SOLVED)
+    assert np.all(np.isfinite(sol.v)) and np.all(_hard_ok(qp.take([0, 2, 3]), sol.v[[0, 2, 3]]))
+    # the iteration limit: not converged -> fallback, never an unchecked answer
+    q2 = random_qp_batch(np.random.default_rng(10), 50, 12, d_min=0.5)
+    s_lim = BatchedSolver(max_iter=1, warm_start=False).solve(q2)
+    s_ref = BatchedSolver().solve(q2)
+    lim_ok = s_lim.status == STATUS_SOLVED
+    np.testing.assert_allclose(s_lim.v[lim_ok], s_ref.v[lim_ok], atol=1e-9)
+    assert np.any(s_lim.status == STATUS_FALLBACK_SOLVER)
+    assert np.all(np.isfinite(s_lim.v))
+
+    class Boom(BatchedSolver):
+        def _solve_core(self, qp, start):
+            raise RuntimeError("boom")
+
+    s_boom = Boom().solve(q2)
+    assert np.all(s_boom.status == STATUS_FALLBACK_SOLVER) and np.all(np.isfinite(s_boom.v))
+    np.testing.assert_allclose(s_boom.v, fallback_velocity(q2, np.arange(q2.n_agents)))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_many_random_instances_agree_incl_infeasible(seed):
+    """Many instances (realistic, tight pairs: many infeasible) through both solvers."""
+    rng = np.random.default_rng(300 + seed)
+    qp = random_qp_batch(rng, 400, 14, d_min=0.3)
+    so = OsqpSolver(qp.n_agents, qp.n_slots).solve(qp)
+    sb = BatchedSolver().solve(qp)
+    both, inf = _compare(qp, so, sb)
+    assert inf.mean() > 0.05 and both.mean() > 0.3

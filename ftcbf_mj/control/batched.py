@@ -167,16 +167,17 @@ def _row_e(L: Lines, vx, vy):
     return L.ax * vx[:, None] + L.ay * vy[:, None] - L.d
 
 
-def active_set(L: Lines, vx: np.ndarray, vy: np.ndarray, max_iter: int = 100, tol: float = 1e-12):
+def active_set(L: Lines, vx: np.ndarray, vy: np.ndarray, max_iter: int = 100, tol: float = 1e-12,
+               seed_walls: bool = True):
     """Minimise the eliminated problem from a point satisfying every wall (see _active_set)."""
     with np.errstate(all="ignore"):
-        return _active_set(L, vx, vy, max_iter, tol)
+        return _active_set(L, vx, vy, max_iter, tol, seed_walls)
 
 
 _BIG = 1e30  # "no breakpoint" in the line search (finite, so masks can multiply)
 
 
-def _active_set(L: Lines, vx: np.ndarray, vy: np.ndarray, max_iter: int, tol: float):
+def _active_set(L: Lines, vx: np.ndarray, vy: np.ndarray, max_iter: int, tol: float, seed_walls: bool = True):
     """Minimise the eliminated problem from a point satisfying every wall.
 
     Returns (vx, vy, converged, iterations).  Vectorised over agents: rows are
@@ -216,6 +217,26 @@ def _active_set(L: Lines, vx: np.ndarray, vy: np.ndarray, max_iter: int, tol: fl
     a1x, a1y, a2x, a2y = (np.zeros(n) for _ in range(4))
     k1, k2 = np.zeros(n, dtype=bool), np.zeros(n, dtype=bool)  # kink (True) or wall
     al1, al2 = np.zeros(n), np.zeros(n)
+    if seed_walls:
+        # Warm start of the working set: walls the start point already sits on (within
+        # rounding; e.g. last step's box corner).  Up to two independent ones; any that
+        # should not be active leave again through the multiplier test.
+        tol_w = 1e-11 * (1.0 + np.abs(d) + emaxB * wall_f)
+        onw = wall_f * (np.abs(e - emaxB) <= tol_w)
+        has1 = onw.max(0) > 0
+        if np.any(has1):
+            j1 = np.argmax(onw, axis=0)
+            cols = np.arange(n)
+            b1x, b1y = ax[j1, cols], ay[j1, cols]
+            indep = onw * (np.abs(ax * b1y - ay * b1x) > 1e-9)
+            has2 = has1 & (indep.max(0) > 0)
+            j2 = np.argmax(indep, axis=0)
+            c1, c2 = np.flatnonzero(has1), np.flatnonzero(has2)
+            i1[c1], a1x[c1], a1y[c1], al1[c1] = j1[c1], b1x[c1], b1y[c1], alpha[j1[c1], c1]
+            i2[c2], a2x[c2], a2y[c2], al2[c2] = j2[c2], ax[j2[c2], c2], ay[j2[c2], c2], alpha[j2[c2], c2]
+            freeF[j1[c1], c1] = 0.0
+            freeF[j2[c2], c2] = 0.0
+            n_eq = has1.astype(np.int64) + has2
     alive = np.ones(n, dtype=bool)
     it = 0
     while idx.size and it < max_iter:
@@ -412,17 +433,29 @@ def wall_violation(L: Lines, vx, vy) -> np.ndarray:
     return np.max(np.maximum(e - L.emax, 0.0), axis=1)
 
 
-def phase1(L: Lines, max_iter: int = 100):
+def phase1(L: Lines, max_iter: int = 100, start: tuple[np.ndarray, np.ndarray] | None = None):
     """A point that satisfies every wall of ``L`` if one exists.
 
-    Minimises ``reg/2 |v|^2 + sum_walls (a v - d - e_max)_+`` (exact penalty,
-    tiny regularisation) from v = 0.  For inconsistent walls this is the point of
-    least total (normalised) violation.  Returns (vx, vy, violation, converged).
+    Tries ``start`` (e.g. last step's solution: a warm start) and then v = 0; where
+    neither satisfies every wall it minimises ``reg/2 |v|^2 + sum_walls (a v - d -
+    e_max)_+`` (exact penalty, tiny regularisation) from v = 0.  For inconsistent
+    walls this is the point of least total (normalised) violation.  Returns (vx,
+    vy, violation, converged).
     """
     n = L.ax.shape[0]
     vx = np.zeros(n)
     vy = np.zeros(n)
-    viol0 = wall_violation(L, vx, vy)
+    if start is not None:
+        sx, sy = start
+        ok_w = (wall_violation(L, sx, sy) <= 0.0) & np.isfinite(sx) & np.isfinite(sy)
+        vx = np.where(ok_w, sx, 0.0)
+        vy = np.where(ok_w, sy, 0.0)
+        viol0 = np.zeros(n)
+        if not ok_w.all():
+            rest = ~ok_w
+            viol0[rest] = wall_violation(L.take(rest), vx[rest], vy[rest])
+    else:
+        viol0 = wall_violation(L, vx, vy)
     need = viol0 > 0
     conv = np.ones(n, dtype=bool)
     if np.any(need):
@@ -438,7 +471,18 @@ def phase1(L: Lines, max_iter: int = 100):
         )
         px, py, pc, _ = active_set(P, np.zeros(S.ax.shape[0]), np.zeros(S.ax.shape[0]), max_iter=max_iter)
         vx[need], vy[need], conv[need] = px, py, pc
-    return vx, vy, wall_violation(L, vx, vy), conv
+    viol = wall_violation(L, vx, vy) if np.any(need) else np.zeros(n)
+    return vx, vy, viol, conv
+
+
+def take_columns(qp: QPBatch, cols: np.ndarray) -> QPBatch:
+    """The batch restricted to row slots ``cols`` (every agent)."""
+    per_row = ("A", "b", "c", "has_slack", "active", "kind", "slack_lo", "slack_hi", "slack_w", "slack_f", "neighbor")
+    kw = {name: getattr(qp, name) for name in qp.__dataclass_fields__}
+    for name in per_row:
+        if kw[name] is not None:
+            kw[name] = kw[name][:, cols]
+    return QPBatch(**kw)
 
 
 class BatchedSolver:
@@ -452,44 +496,82 @@ class BatchedSolver:
     divided evenly among the agents.
     """
 
-    def __init__(self, max_iter: int = 100, check_tol: float = 1e-6, feas_tol: float = 1e-9):
+    def __init__(self, max_iter: int = 100, check_tol: float = 1e-6, feas_tol: float = 1e-9,
+                 warm_start: bool = True):
         self.max_iter = max_iter
         self.check_tol = check_tol
         self.feas_tol = feas_tol
+        self.warm_start = warm_start
         self.last_iterations: np.ndarray | None = None
+        self._v_prev: np.ndarray | None = None  # last step's solutions (warm start)
 
     def solve(self, qp: QPBatch) -> QPSolution:
         from .fallback import fallback_velocity
 
         t0 = time.perf_counter()
-        n = qp.n_agents
+        n, k_all = qp.n_agents, qp.n_slots
         status = np.full(n, STATUS_SOLVED, dtype=np.int64)
         v = np.zeros((n, 2))
+        s = np.zeros((n, k_all))
+        iters = np.zeros(n, dtype=np.int64)
+        warm = None
+        if self.warm_start and self._v_prev is not None and self._v_prev.shape == (n, 2):
+            warm = self._v_prev
         try:
-            with np.errstate(all="ignore"):
-                L, bad, nonfinite = eliminate(qp)
-                vx, vy, viol, c1 = phase1(L, self.max_iter)
-                scale = 1.0 + np.max(np.where(np.isfinite(L.emax), np.abs(L.d), 0.0), axis=1)
-                infeas = bad | (viol > self.feas_tol * scale)
-                ok = ~infeas & ~nonfinite
-                conv = np.zeros(n, dtype=bool)
-                iters = np.zeros(n, dtype=np.int64)
-                if np.any(ok):
-                    sx, sy, sc, si = active_set(L.take(ok), vx[ok], vy[ok], self.max_iter)
-                    v[ok, 0], v[ok, 1], conv[ok], iters[ok] = sx, sy, sc, si
-                self.last_iterations = iters
-                s = best_slacks(qp, v)
-                good = conv & check_rows(qp, v, s, self.check_tol)
-                status[infeas] = STATUS_FALLBACK_INFEASIBLE
-                status[~infeas & ~good] = STATUS_FALLBACK_SOLVER
+            # Each agent's used slots end at its last active row (pair rows are filled
+            # by rank): agents are solved in up to two groups, each on only the slots
+            # it uses, so that a few crowded agents do not make everyone pay for
+            # their padding.
+            act = qp.active
+            used = np.where(act.any(axis=1), k_all - np.argmax(act[:, ::-1], axis=1), 0)
+            k_max = max(int(used.max()), 1) if n else 1  # keep one slot (all padding is fine)
+            k_small = max(int(np.percentile(used, 75)), 1) if n else 1
+            groups = [(slice(None), k_max)]
+            if n >= 64 and k_max - k_small >= 3:
+                small = used <= k_small
+                groups = [(np.flatnonzero(small), k_small), (np.flatnonzero(~small), k_max)]
+            for idx, k in groups:
+                sub = qp if isinstance(idx, slice) else qp.take(idx)
+                if k < k_all:
+                    sub = take_columns(sub, slice(0, k))
+                start = None if warm is None else warm[idx]
+                gv, gs, gst, git = self._solve_core(sub, start)
+                v[idx], status[idx], iters[idx] = gv, gst, git
+                s[idx, :k] = gs
         except Exception:  # never raise from the control loop
             status[:] = STATUS_FALLBACK_SOLVER
-            s = np.zeros((n, qp.n_slots))
+            s = np.zeros((n, k_all))
+        self.last_iterations = iters
         fb = np.flatnonzero(status != STATUS_SOLVED)
         if fb.size:
             v[fb] = fallback_velocity(qp, fb)
             s[fb] = best_slacks(qp.take(fb), v[fb])
         v = np.nan_to_num(v, nan=0.0, posinf=0.0, neginf=0.0)
         s = np.nan_to_num(s, nan=0.0, posinf=0.0, neginf=0.0)
+        self._v_prev = np.where((status == STATUS_SOLVED)[:, None], v, np.nan)
         dt = time.perf_counter() - t0
         return QPSolution(v=v, s=s, status=status, solve_time_s=np.full(n, dt / max(n, 1)))
+
+    def _solve_core(self, qp: QPBatch, start: np.ndarray | None):
+        """(v, s, status, iterations) of every agent of ``qp`` (no fallback applied)."""
+        n = qp.n_agents
+        status = np.full(n, STATUS_SOLVED, dtype=np.int64)
+        v = np.zeros((n, 2))
+        with np.errstate(all="ignore"):
+            L, bad, nonfinite = eliminate(qp)
+            vx, vy, viol, c1 = phase1(L, self.max_iter, None if start is None else (start[:, 0], start[:, 1]))
+            scale = 1.0 + np.max(np.where(np.isfinite(L.emax), np.abs(L.d), 0.0), axis=1)
+            infeas = bad | (viol > self.feas_tol * scale)
+            ok = ~infeas & ~nonfinite
+            conv = np.zeros(n, dtype=bool)
+            iters = np.zeros(n, dtype=np.int64)
+            if ok.all():
+                v[:, 0], v[:, 1], conv, iters = active_set(L, vx, vy, self.max_iter)
+            elif ok.any():
+                sx, sy, sc, si = active_set(L.take(ok), vx[ok], vy[ok], self.max_iter)
+                v[ok, 0], v[ok, 1], conv[ok], iters[ok] = sx, sy, sc, si
+            s = best_slacks(qp, v)
+            good = conv & check_rows(qp, v, s, self.check_tol)
+            status[infeas] = STATUS_FALLBACK_INFEASIBLE
+            status[~infeas & ~good] = STATUS_FALLBACK_SOLVER
+        return v, s, status, iters
