@@ -70,6 +70,11 @@ class ControllerParams:
     clf_linear_cost: float = 10.0  # q
     slack_max: float = 0.0  # upper bound of delta_2 and delta_j, 1/s; 0 = 0.5 / control_dt
     tracking_margin: float = 0.0  # m, added to d_s between controlled points (MuJoCo tracking error)
+    # Acceleration-aware input rows (see control/controller.py "Acceleration-aware rows"):
+    diffdrive_accel_limit: float = 2.5  # m/s^2, per-wheel rim acceleration per control step (0: off)
+    holonomic_accel_limit: float = 0.0  # m/s^2, per-component change of u per control step (0: off)
+    speed_limit: float = 0.0  # m/s, cap on the controlled point's speed; 0: automatic (stop within R_s)
+    goal_damping: float = 30.0  # weight (x weight_input) pulling rate-limited agents to a stoppable goal velocity
     max_neighbors: int = 24  # pair-row slots per agent
     solver: str = "batched"  # exact, agrees with "osqp" to 1e-6, 4-10x faster (docs/performance.md)
     deadlock_time: float = 0.5  # s of stalling before an agent counts as deadlocked
@@ -408,7 +413,8 @@ def _check_controller(c: ControllerParams, src: str, path: str) -> None:
             f"must exceed safety_distance + measurement_error = {c.safety_distance + c.measurement_error:g} m, "
             f"got {c.sensing_radius:g}",
         )
-    for name in ("velocity_error", "velocity_filter", "tracking_margin", "slack_max", "deadlock_bias", "weight_smoothing"):
+    for name in ("velocity_error", "velocity_filter", "tracking_margin", "slack_max", "deadlock_bias", "weight_smoothing",
+                 "diffdrive_accel_limit", "holonomic_accel_limit", "speed_limit", "goal_damping"):
         if getattr(c, name) < 0:
             raise bad(name, f"must be >= 0, got {getattr(c, name):g}")
     for name in ("input_limit", "goal_radius", "cooperation_gain", "guard_factor", "weight_input", "weight_clf",

@@ -14,6 +14,29 @@ Row layout of every agent (slots; unused ones are padding):
     [...]    user barriers (one row each)
     [...]    robust pair rows (11e) of the constrained neighbours, slack delta_j in [0, slack_max]
 
+Acceleration-aware rows (this project's addition; the paper's agents are single
+integrators).  A real robot cannot change its velocity in one control period: the
+default differential-drive robot accelerates at about 3 m/s^2 (torque limit), so a
+command that jumps is not what the point does, and the barrier's guarantee is about
+the command.  For agents with an acceleration limit ``a`` (ControllerParams
+``diffdrive_accel_limit``, default 2.5 m/s^2 at the wheel rim; ``holonomic_accel_limit``,
+default off):
+
+* rate rows: each wheel's speed target may change by at most ``a dt / r`` per period
+  (diffdrive), or each component of u by ``a dt`` (holonomic).  Both are boxes in the
+  same coordinates as the wheel-limit / input-limit box, so their intersection is
+  again 4 rows ``A_u v <= b_u`` in slots [0:4] (no extra slots).  The box is centred on
+  the previous command (clipped into the limits), so it is never empty;
+* a speed cap (``speed_limit``; 0 = automatic): the largest speed from which two such
+  agents meeting head-on, first sensed at R_s, can both brake before their reach;
+* braking pair rows: the upper bound of each pair row's slack becomes
+  ``min(slack_max, 2 |r| s_brake(g) / (|r|^2 - D^2))`` with g = |r| - D the estimated
+  gap and ``s_brake(g) = a_p (sqrt(dt^2 + 2 g / a_p) - dt)`` the closing speed from
+  which the pair can still stop within g (a_p = a_i + min(a_i, a_j), the isotropic
+  braking capabilities of the two agents).  The row then says "closing speed <=
+  s_brake(gap)", a class-K function the robot can follow, instead of a near-step one
+  that it cannot.
+
 Discrete time: the paper's slacks are free; here delta_2 and delta_j are bounded below
 by 0 and above by ``slack_max`` (default 0.5 / control_dt, since the two rows of a pair
 add).  Without the lower bound a noisy h~ > 0 relaxes the row through delta < 0 and
@@ -28,7 +51,14 @@ from typing import Sequence
 
 import numpy as np
 
-from ..robots import DIFFDRIVE, box_rows, max_point_speed, wheel_limit_rows
+from ..robots import (
+    DIFFDRIVE,
+    box_rows,
+    max_point_speed,
+    point_velocity_to_unicycle,
+    unicycle_to_wheels,
+    wheel_limit_rows,
+)
 from ..sensing import MODEL_CODES, Observations
 from . import sets
 from .barriers import Barrier, GoalSet
@@ -96,6 +126,10 @@ class FleetParams:
     barriers: tuple[Barrier, ...] = ()
     goal_sets: dict[int, GoalSet] = field(default_factory=dict)
     nominal_velocity: np.ndarray | None = None  # (N, 2) optional: cost pulls v toward it
+    accel_limit: np.ndarray | None = None  # (N,) m/s^2 rate rows (wheel rim / u component), 0 = none
+    speed_cap: np.ndarray | None = None  # (N,) m/s cap on the controlled point's speed, inf = none
+    brake_accel: np.ndarray | None = None  # (N,) m/s^2 isotropic braking capability, inf = unlimited
+    goal_damping: np.ndarray | None = None  # (N,) weight of the damped goal approach, in units of w_u
 
     @classmethod
     def from_scene(cls, scene, barriers: Sequence[Barrier] = (), goal_sets: Sequence[GoalSet] = ()) -> "FleetParams":
@@ -127,6 +161,7 @@ class FleetParams:
             if not 0 <= g.agent < n:
                 raise ValueError(f"goal set {g.name!r}: agent index {g.agent} out of range 0..{n - 1}")
             gs[g.agent] = g
+        accel, cap, brake, vmax = acceleration_params(scene)
         return cls(
             n=n,
             control_dt=scene.control_dt,
@@ -136,7 +171,7 @@ class FleetParams:
             track_width=arr(lambda a: a.robot.track_width),
             max_wheel_speed=arr(lambda a: a.robot.max_wheel_speed),
             input_limit=arr(lambda a: a.controller.input_limit),
-            max_speed=arr(lambda a: max_point_speed(a.robot, a.controller.input_limit)),
+            max_speed=vmax,
             goal=arr(lambda a: a.goal),
             goal_radius=arr(lambda a: a.controller.goal_radius),
             gains=sets.fixed_time_gains(arr(lambda a: a.controller.fixed_time), arr(lambda a: a.controller.mu)),
@@ -172,6 +207,10 @@ class FleetParams:
             deadlock_bias=np.array([x.deadlock_bias for x in c]),
             barriers=tuple(barriers),
             goal_sets=gs,
+            accel_limit=accel,
+            speed_cap=cap,
+            brake_accel=brake,
+            goal_damping=np.array([x.goal_damping for x in c]),
         )
 
     # -- row layout ------------------------------------------------------------------
@@ -196,6 +235,64 @@ class FleetParams:
         d_s + eps + l_i + l_j + tracking margin (Lemma 5 plus the diffeomorphism offsets)."""
         return (self.safety_distance[i] + self.measurement_error[i] + self.lookahead[i] + self.lookahead[j]
                 + self.tracking_margin[i])
+
+
+def brake_capability(robot, accel_limit: float) -> float:
+    """Isotropic braking capability (m/s^2) of the controlled point under the rate rows.
+
+    Diffdrive: the rate box |dw_L|, |dw_R| <= a / r per second is, in point-velocity
+    space, a rhombus with half-axes a (forward) and c a (lateral), c = 2 l / b; its
+    inscribed circle has radius a c / sqrt(1 + c^2).  Holonomic: the box
+    |du_x|, |du_y| <= a contains the disc of radius a.  inf without a limit.
+    """
+    if accel_limit <= 0:
+        return float("inf")
+    if robot.kind == DIFFDRIVE:
+        c = 2.0 * robot.lookahead / robot.track_width
+        return float(accel_limit * c / np.hypot(1.0, c))
+    return float(accel_limit)
+
+
+def stop_speed(gap: float, a_pair: float, dt: float) -> float:
+    """Closing speed from which a pair braking at a_pair (after one period) stops within ``gap``."""
+    if gap <= 0:
+        return 0.0
+    return float(a_pair * (np.sqrt(dt * dt + 2.0 * gap / a_pair) - dt))
+
+
+SPEED_CAP_FLOOR = 0.1  # m/s: the automatic cap never goes below this (tiny R_s - D)
+
+
+def acceleration_params(scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per agent: rate-row acceleration limit, speed cap, braking capability, largest point speed.
+
+    Automatic speed cap (``speed_limit = 0``) of an agent with an acceleration limit:
+    two such agents approaching head-on at the cap are first sensed at R_s; within one
+    period they close by at most 2 v_max dt more, then their pair row must brake the
+    closing speed 2 v to zero within the estimated gap R_s - eps - D - 2 v_max dt
+    (D = d_s + eps + 2 l + tracking margin, the reach to a like neighbour).  So
+    2 v = stop_speed(that gap, 2 a_brake).
+    """
+    accel, cap, brake, vmax = [], [], [], []
+    dt = scene.control_dt
+    for a in scene.agents:
+        c, rb = a.controller, a.robot
+        lim = c.diffdrive_accel_limit if rb.kind == DIFFDRIVE else c.holonomic_accel_limit
+        ab = brake_capability(rb, lim)
+        v_model = max_point_speed(rb, c.input_limit)
+        if c.speed_limit > 0:
+            v_cap = c.speed_limit
+        elif np.isfinite(ab):
+            reach = c.safety_distance + c.measurement_error + 2.0 * rb.lookahead + c.tracking_margin
+            gap = c.sensing_radius - c.measurement_error - reach - 2.0 * min(v_model, 1e3) * dt
+            v_cap = max(0.5 * stop_speed(gap, 2.0 * ab, dt), SPEED_CAP_FLOOR)
+        else:
+            v_cap = np.inf
+        accel.append(lim)
+        cap.append(v_cap)
+        brake.append(ab)
+        vmax.append(min(v_model, v_cap))
+    return np.array(accel, float), np.array(cap, float), np.array(brake, float), np.array(vmax, float)
 
 
 @dataclass
@@ -233,7 +330,8 @@ class FleetController:
         self._stall = np.zeros(params.n)  # s spent stalled
         self._deadlocked = np.zeros(params.n, dtype=bool)
         self._last_delta1 = np.zeros(params.n)
-        self._u_prev = np.zeros((params.n, 2))  # each agent's own last command (for the smoothing cost)
+        self._u_prev = np.zeros((params.n, 2))  # each agent's own last command (smoothing cost, rate rows)
+        self._prev_heading: np.ndarray | None = None  # headings the last command was mapped at (rate rows)
 
     # -- assembly ---------------------------------------------------------------------
     def assemble(self, obs: Observations) -> tuple[QPBatch, dict]:
@@ -250,16 +348,10 @@ class FleetController:
         # real actuators cannot track (README, "Weights").
         qp.v_w += p.w_smooth[:, None]
         qp.v_f -= p.w_smooth[:, None] * self._u_prev
+        self._goal_approach(qp, x)
 
-        # (11b) input limits
-        A_in, b_in = box_rows(p.input_limit, n)
-        if np.any(p.is_diffdrive):
-            dd = p.is_diffdrive
-            A_w, b_w = wheel_limit_rows(obs.own_heading[dd], p.lookahead[dd], p.wheel_radius[dd], p.track_width[dd],
-                                        p.max_wheel_speed[dd])
-            A_in = A_in.copy()
-            b_in = b_in.copy()
-            A_in[dd], b_in[dd] = A_w, b_w
+        # (11b) input limits, intersected with the rate rows and the speed cap
+        A_in, b_in = self._input_rows(obs)
         s = slice(0, N_INPUT_ROWS)
         qp.A[:, s], qp.b[:, s] = A_in, b_in
         qp.active[:, s] = True
@@ -360,13 +452,107 @@ class FleetController:
                 qp.active[gi, cols] = True
                 qp.kind[gi, cols] = ROW_PAIR
                 qp.slack_lo[gi, cols] = 0.0
-                qp.slack_hi[gi, cols] = p.slack_max[gi]
+                qp.slack_hi[gi, cols] = np.minimum(p.slack_max[gi], self._braking_slack(
+                    gi, pj[order], np.sqrt(np.sum(rr * rr, axis=1)), reach[order]))
                 qp.slack_w[gi, cols] = p.w_pair[gi]
                 qp.neighbor[gi, cols] = pj[order]
                 np.add.at(n_pair, gi, 1)
         diag = {"V": V, "hS": hS, "constrained": constrained, "overflow": overflow, "n_pair": n_pair,
                 "safe_cols": safe_cols}
         return qp, diag
+
+    def _input_rows(self, obs: Observations) -> tuple[np.ndarray, np.ndarray]:
+        """Rows (11b) A_u v <= b_u in slots [0:4]: input box / wheel limits, rate rows, speed cap.
+
+        Each part is a box in the same coordinates (world axes for holonomic agents,
+        the two wheel speeds for differential drive), so the intersection is one box:
+        4 rows, never empty (the rate box is centred on the previous command clipped
+        into the limits).
+        """
+        p = self.p
+        n, dt = p.n, p.control_dt
+        A_in, b_in = box_rows(p.input_limit, n)
+        A_in, b_in = A_in.copy(), b_in.copy()
+        rate = p.accel_limit > 0
+        hol = ~p.is_diffdrive
+        if np.any(hol):
+            lim = np.minimum(p.input_limit[hol], p.speed_cap[hol] / np.sqrt(2.0))[:, None]
+            hi = np.broadcast_to(lim, (int(hol.sum()), 2))
+            lo = -hi
+            r = rate[hol]
+            if np.any(r):
+                step = (p.accel_limit[hol] * dt)[:, None]
+                centre = np.clip(self._u_prev[hol], lo, hi)
+                hi = np.where(r[:, None], np.minimum(hi, centre + step), hi)
+                lo = np.where(r[:, None], np.maximum(lo, centre - step), lo)
+            b_in[hol] = np.stack([hi[:, 0], -lo[:, 0], hi[:, 1], -lo[:, 1]], axis=1)
+        if np.any(p.is_diffdrive):
+            dd = p.is_diffdrive
+            l, rw, tw = p.lookahead[dd], p.wheel_radius[dd], p.track_width[dd]
+            rim = p.speed_cap[dd] / np.maximum(1.0, 2.0 * l / tw)  # rim speed giving point speed <= cap
+            wcap = np.minimum(p.max_wheel_speed[dd], rim / rw)
+            A_w, _ = wheel_limit_rows(obs.own_heading[dd], l, rw, tw, wcap)
+            hi = np.repeat(wcap[:, None], 2, axis=1)  # [left, right]
+            lo = -hi
+            r = rate[dd]
+            if np.any(r) and self._prev_heading is not None:
+                v_, w_ = point_velocity_to_unicycle(self._u_prev[dd], self._prev_heading[dd], l)
+                centre = np.clip(unicycle_to_wheels(v_, w_, rw, tw), lo, hi)  # last wheel-speed targets
+                step = (p.accel_limit[dd] * dt / rw)[:, None]
+                hi = np.where(r[:, None], np.minimum(hi, centre + step), hi)
+                lo = np.where(r[:, None], np.maximum(lo, centre - step), lo)
+            elif np.any(r):  # first step: robots start at rest
+                step = (p.accel_limit[dd] * dt / rw)[:, None]
+                hi = np.where(r[:, None], np.minimum(hi, step), hi)
+                lo = np.where(r[:, None], np.maximum(lo, -step), lo)
+            A_in[dd] = A_w
+            b_in[dd] = np.stack([hi[:, 0], -lo[:, 0], hi[:, 1], -lo[:, 1]], axis=1)
+        return A_in, b_in
+
+    def _goal_approach(self, qp: QPBatch, x: np.ndarray) -> None:
+        """Damped goal approach of rate-limited agents (a cost term only: no row changes).
+
+        The CLF row pulls v toward the goal as hard as it can; a single integrator then
+        stops at the goal, but an agent whose velocity changes by at most a dt per period
+        feels a central force with no damping and orbits its goal (measured: holonomic and
+        differential-drive robots circling at 0.3-0.4 m with 1.2 m/s, never arriving).  So
+        the cost also pulls v toward u_goal = s_stop(d) * (goal - x)/d, the speed from
+        which the agent stops within its distance d to the goal (at its isotropic braking
+        capability), with weight ``goal_damping`` (ControllerParams) in units of w_u.
+        """
+        p = self.p
+        m = (p.accel_limit > 0) & (p.goal_damping > 0)
+        if not np.any(m):
+            return
+        d_vec = p.goal[m] - x[m]
+        d = np.linalg.norm(d_vec, axis=1)
+        a = p.brake_accel[m]
+        dt = p.control_dt
+        s = a * (np.sqrt(dt * dt + 2.0 * d / a) - dt)
+        s = np.minimum(s, p.speed_cap[m])
+        u_goal = d_vec * (s / np.maximum(d, 1e-9))[:, None]
+        w = (p.goal_damping[m] * p.w_input[m])[:, None]
+        qp.v_w[m] += w
+        qp.v_f[m] -= w * u_goal
+
+    def _braking_slack(self, i: np.ndarray, j: np.ndarray, dist: np.ndarray, reach: np.ndarray) -> np.ndarray:
+        """Upper slack bound of pair rows (i, j) that makes the row read "closing speed <= s_brake(gap)".
+
+        inf where either agent brakes without limit or the estimated gap is not positive
+        (the row then keeps ``slack_max``, the paper's form).
+        """
+        p = self.p
+        ai, aj = p.brake_accel[i], p.brake_accel[j]
+        a_p = ai + np.minimum(ai, aj)
+        gap = dist - reach
+        out = np.full(len(i), np.inf)
+        ok = np.isfinite(a_p) & (gap > 0)
+        if np.any(ok):
+            dt = p.control_dt
+            a, g = a_p[ok], gap[ok]
+            s_brake = a * (np.sqrt(dt * dt + 2.0 * g / a) - dt)
+            out[ok] = 2.0 * dist[ok] * s_brake / (dist[ok] ** 2 - reach[ok] ** 2)
+        return out
 
     def _barrier_row(self, qp: QPBatch, mask: np.ndarray, col: int, grad: np.ndarray, h: np.ndarray, kind: int,
                      weight: np.ndarray) -> None:
@@ -430,6 +616,7 @@ class FleetController:
         t2 = time.perf_counter()
         v = sol.v
         self._u_prev = np.array(v, dtype=float, copy=True)
+        self._prev_heading = np.array(obs.own_heading, dtype=float, copy=True)
         k_clf = N_INPUT_ROWS
         delta1 = sol.s[:, k_clf]
         self._last_delta1 = np.where(sol.status == STATUS_SOLVED, delta1, self._last_delta1)
