@@ -53,12 +53,14 @@ import itertools
 import json
 import math
 import os
+import re
 import signal
 import sys
 import tempfile
 import time
 import tomllib
 import traceback
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -192,6 +194,7 @@ def load_sweep(source: str | Path | Mapping[str, Any], *, base_dir: str | Path |
     scene_hash = hashlib.sha1(scene_text.encode("utf-8")).hexdigest()
     runs = []
     seen: dict[str, int] = {}
+    warned: set = set()
     keys = list(grid)
     for values in itertools.product(*(grid[k] for k in keys)):
         point = dict(zip(keys, values))
@@ -199,7 +202,14 @@ def load_sweep(source: str | Path | Mapping[str, Any], *, base_dir: str | Path |
             ov = {**fixed, **point, "seed": seed}
             where = ", ".join(f"{k}={_show_value(v)}" for k, v in point.items()) or "base"
             try:
-                build_scene(apply_overrides(scene_data, ov, src), scene_rel, scene_text)
+                with warnings.catch_warnings(record=True) as caught:
+                    warnings.simplefilter("always")
+                    build_scene(apply_overrides(scene_data, ov, src), scene_rel, scene_text)
+                for w in caught:  # one copy of each warning, not one per run
+                    key = (w.category, re.sub(r"[0-9.]+", "#", str(w.message)))  # not per seed either
+                    if key not in warned:
+                        warned.add(key)
+                        warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
             except SceneError as exc:
                 raise _bad(src, "", f"run ({where}, seed {seed}): {_one_line(exc)}") from None
             run_id = _run_id(scene_hash, ov)
@@ -265,7 +275,9 @@ def execute(task: dict) -> dict:
     with tempfile.TemporaryDirectory(prefix="ftcbf-sweep-") as tmp:
         try:
             data = apply_overrides(tomllib.loads(task["scene_text"]), task["overrides"], "<sweep>")
-            scene = build_scene(data, task["scene_source"], task["scene_text"])
+            with warnings.catch_warnings(record=True):  # shown once by load_sweep, not once per run
+                warnings.simplefilter("always")
+                scene = build_scene(data, task["scene_source"], task["scene_text"])
             result = api.run(scene, out_dir=tmp, recording=task["recording"], should_stop=stop)
         except KeyboardInterrupt:  # a Ray cancel
             return {**base, "status": "interrupted"}
@@ -518,11 +530,13 @@ def run_sweep(
     progress: bool = True,
     should_stop: Callable[[], bool] | None = None,
     on_result: Callable[[RunSpec, dict], None] | None = None,
+    pool: LocalPool | None = None,
 ) -> SweepOutcome:
     """Run every unfinished run of ``sweep`` and write ``results.csv``.
 
     ``should_stop`` is polled a few times a second: when it returns True the runs in
     flight end at their next control step (they are not stored) and no new run starts.
+    ``pool`` (a :class:`LocalPool`) reuses running workers across sweeps (process backend).
     """
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
@@ -570,7 +584,7 @@ def run_sweep(
         if todo:
             n = workers or os.cpu_count() or 1
             if backend == "process":
-                interrupted = _run_process_pool(sweep, todo, n, handle, stop, bar)
+                interrupted = _run_process_pool(sweep, todo, n, handle, stop, bar, pool)
             else:
                 interrupted = _run_ray(sweep, todo, n, address, handle, stop, bar)
     finally:
@@ -582,16 +596,41 @@ def run_sweep(
                         wall_time_s=time.monotonic() - t0)
 
 
-def _run_process_pool(sweep, todo, workers, handle, stop, bar) -> bool:
-    import multiprocessing as mp
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+class LocalPool:
+    """A process pool that several sweeps can share (``run_sweep(..., pool=p)``): workers start once.
 
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")  # one run per core: no nested BLAS threads
-    ctx = mp.get_context("spawn")  # no fork of a parent that may hold threads (Ray, BLAS)
-    stop_event = ctx.Event()
-    pool = ProcessPoolExecutor(max_workers=min(workers, len(todo)), mp_context=ctx,
-                               initializer=_init_worker, initargs=(stop_event,))
+    Use as a context manager; ``close()`` ends the workers.
+    """
+
+    def __init__(self, workers: int | None = None):
+        import multiprocessing as mp
+        from concurrent.futures import ProcessPoolExecutor
+
+        for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+            os.environ.setdefault(var, "1")  # one run per core: no nested BLAS threads
+        ctx = mp.get_context("spawn")  # no fork of a parent that may hold threads (Ray, BLAS)
+        self.workers = workers or os.cpu_count() or 1
+        self.stop_event = ctx.Event()
+        self.executor = ProcessPoolExecutor(max_workers=self.workers, mp_context=ctx,
+                                            initializer=_init_worker, initargs=(self.stop_event,))
+
+    def close(self, wait: bool = True) -> None:
+        self.stop_event.set()
+        self.executor.shutdown(wait=wait, cancel_futures=True)
+
+    def __enter__(self) -> "LocalPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close(wait=exc[0] is None)
+
+
+def _run_process_pool(sweep, todo, workers, handle, stop, bar, shared: LocalPool | None = None) -> bool:
+    from concurrent.futures import FIRST_COMPLETED, wait
+
+    own = shared is None
+    lp = LocalPool(min(workers, len(todo))) if own else shared
+    pool, stop_event = lp.executor, lp.stop_event
     pending = {}
     interrupted = False
     try:
@@ -614,10 +653,10 @@ def _run_process_pool(sweep, todo, workers, handle, stop, bar) -> bool:
                 handle(spec, reply)
             bar.update()
     except BaseException:
-        stop_event.set()
-        pool.shutdown(wait=False, cancel_futures=True)
+        lp.close(wait=False)
         raise
-    pool.shutdown(wait=True, cancel_futures=True)
+    if own or interrupted:
+        lp.close(wait=True)
     return interrupted
 
 
@@ -746,4 +785,4 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 HANDLERS = {"sweep": cmd_sweep, "reproduce": cmd_reproduce}
 
 __all__ = ["Sweep", "RunSpec", "SweepOutcome", "load_sweep", "run_sweep", "execute", "collect_rows", "comparable",
-           "read_csv", "write_csv", "flatten_summary", "WALL_TIME_FIELDS", "add_parsers", "HANDLERS"]
+           "read_csv", "write_csv", "LocalPool", "flatten_summary", "WALL_TIME_FIELDS", "add_parsers", "HANDLERS"]

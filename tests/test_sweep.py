@@ -183,3 +183,14 @@ def test_missing_base_scene_is_one_line(tmp_path):
 def test_shipped_sweep_files_validate():
     for p in sorted((ROOT / "scenes" / "sweeps").glob("*.toml")):
         assert load_sweep(p).runs
+
+
+@pytest.mark.slow
+def test_reproduce_quick_makes_every_figure(tmp_path):
+    from ftcbf_mj.reproduce import reproduce
+
+    rep = reproduce(tmp_path, quick=True, engines="ideal", progress=False, log=lambda s: None)
+    for f in rep["figures"]:
+        assert (tmp_path / f).stat().st_size > 10_000
+    g = rep["engines"]["ideal"]["all_runs"]
+    assert g["below_ds"] == 0 and g["collisions"] == 0 and g["input_limit_violations"] == 0
