@@ -49,7 +49,10 @@ SHIPPED = {
 }
 
 HOLONOMIC_TIMES = dict(duration=6.0, fixed_time=5.0)
-DIFFDRIVE_TIMES = dict(duration=20.0, fixed_time=15.0)
+# Differential drive: rate-limited robots need R_s = 3 m to stop in time from their speed cap
+# (controller.speed_limit = 0, automatic: 1.59 m/s at R_s = 3 m; 0.69 m/s at the paper's 1.5 m).
+DIFFDRIVE_TIMES = dict(duration=30.0, fixed_time=25.0)
+DIFFDRIVE_SENSING_RADIUS = 3.0
 
 
 def scene_dict(name: str, n: int, robot: str = "holonomic", seed: int = 1, duration: float | None = None,
@@ -57,7 +60,8 @@ def scene_dict(name: str, n: int, robot: str = "holonomic", seed: int = 1, durat
     """The scene table of a tiled circle swap (same keys as the TOML files)."""
     times = HOLONOMIC_TIMES if robot == "holonomic" else DIFFDRIVE_TIMES
     starts, goals = circle_tiles(n, seed=seed)
-    ctrl = {"fixed_time": fixed_time or times["fixed_time"], "safety_distance": 0.5, "sensing_radius": 1.5,
+    ctrl = {"fixed_time": fixed_time or times["fixed_time"], "safety_distance": 0.5,
+            "sensing_radius": 1.5 if robot == "holonomic" else DIFFDRIVE_SENSING_RADIUS,
             "measurement_error": 0.2, "input_limit": 10.0, "goal_radius": 0.1}
     if solver:
         ctrl["solver"] = solver

@@ -121,10 +121,11 @@ def test_user_goal_set_and_nominal_velocity_enter_the_qp():
 def test_circular_obstacle_keeps_every_robot_out(engine, tmp_path):
     scene = fm.load_scene("""
 name = "obstacle"
-duration = 5.0
+duration = 10.0
 [controller]
-fixed_time = 5.0
+fixed_time = 10.0
 input_limit = 2.0
+sensing_radius = 3.0
 [[agents]]
 start = [-3.0, 0.05]
 goal = [3.0, 0.05]
@@ -138,7 +139,7 @@ goal = [3.0, -1.2]
     pts = res.trajectory["point"]
     dist = np.linalg.norm(pts - np.array([0.0, 0.0]), axis=2)
     assert dist.min() >= 1.0 - 1e-3, f"a controlled point entered the obstacle: {dist.min():.4f} m from its centre"
-    fm.assert_arrives(res, before=5.0)
+    fm.assert_arrives(res, before=10.0)
     if engine == "mujoco":
         from ftcbf_mj.recording import list_entities
 
