@@ -45,6 +45,7 @@ def _panels(n: int, w: float = 4.2, h: float = 3.6, sharey: bool = True):
 def fig1_paths(path: Path, data, scenes, label, shown) -> Path:
     es = list(data)
     fig, axes = _panels(len(es), 4.3, 4.3)
+    fig.subplots_adjust(wspace=0.08)
     for ax, e in zip(axes, es):
         run = data[e]["base"][0]
         x = run["traj"]["position"]
@@ -74,7 +75,7 @@ def fig1_paths(path: Path, data, scenes, label, shown) -> Path:
 
 def fig2_inputs(path: Path, data, scenes, label) -> Path:
     es = list(data)
-    fig, axes = _panels(len(es), 4.0, 3.0)
+    fig, axes = _panels(len(es), 4.0, 3.0, sharey=False)
     for ax, e in zip(axes, es):
         tr = data[e]["base"][0]["traj"]
         u = np.linalg.norm(tr["command"], axis=2)
@@ -84,7 +85,7 @@ def fig2_inputs(path: Path, data, scenes, label) -> Path:
         kind = scenes[e].agents[0].robot.kind
         ax.axhline(b, color="r", ls=":", lw=1.2,
                    label=("bound 10 sqrt 2 m/s" if kind == "holonomic" else "r w_max (wheel limit)"))
-        ax.set_xlim(0, 4)
+        ax.set_xlim(0, _tmax(data[e]["base"][0]))
         ax.set_title(f"Fig. 2: ||u_i(t)||, {label[e]}", fontsize=9)
         ax.set_xlabel("t (s)")
         ax.legend(fontsize=7, loc="upper right")
@@ -93,20 +94,29 @@ def fig2_inputs(path: Path, data, scenes, label) -> Path:
     return _save(fig, path)
 
 
+def _tmax(run) -> float:
+    """Time axis: to a little after the last arrival."""
+    arr = [a for a in run["summary"]["arrival_time_s"] if a is not None]
+    return min(float(run["traj"]["t"][-1]), 1.2 * max(arr) + 0.3) if arr else float(run["traj"]["t"][-1])
+
+
 def fig3_min_distance(path: Path, data, label, color) -> Path:
-    fig, ax = plt.subplots(figsize=(5.0, 3.2))
-    for e in data:
-        tr = data[e]["base"][0]["traj"]
-        ax.plot(tr["t"], tr["min_distance"], color=color[e], lw=1.2, label=label[e])
-    ds = data[next(iter(data))]["base"][0]["summary"]["safety_distance_m"]
-    ax.axhline(ds, color="r", ls=":", lw=1.2, label="d_s")
-    ax.set_xlim(0, 4)
-    ax.set_ylim(0, 6)
-    ax.set_xlabel("t (s)")
-    ax.set_ylabel("min_{i != j} ||x_i - x_j|| (m)")
-    ax.set_title("Fig. 3: minimum inter-agent distance (eps = 0.2)", fontsize=9)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
+    es = list(data)
+    fig, axes = _panels(len(es), 4.0, 3.2)
+    for ax, e in zip(axes, es):
+        run = data[e]["base"][0]
+        tr = run["traj"]
+        ax.plot(tr["t"], tr["min_distance"], color=color[e], lw=1.2, label="min distance")
+        ds = run["summary"]["safety_distance_m"]
+        ax.axhline(ds, color="r", ls=":", lw=1.2, label="d_s")
+        ax.set_xlim(0, _tmax(run))
+        ax.set_ylim(0, 6)
+        ax.set_xlabel("t (s)")
+        ax.set_title(f"Fig. 3: min distance (eps = {run['summary']['measurement_error_m']:g}), {label[e]}",
+                     fontsize=8)
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("min_{i != j} ||x_i - x_j|| (m)")
     return _save(fig, path)
 
 
@@ -174,7 +184,7 @@ def fig5_eps(path: Path, data, label) -> Path:
                     label=f"eps = {eps:g}" if eps in (lo, hi) else None)
         ds = runs[0]["summary"]["safety_distance_m"]
         ax.axhline(ds, color="r", ls=":", lw=1.2, label="d_s")
-        ax.set_xlim(0, 4)
+        ax.set_xlim(0, max(_tmax(r) for r in runs))
         ax.set_ylim(0, 6)
         ax.set_xlabel("t (s)")
         ax.set_title(f"Fig. 5: eps {lo:g} (blue) .. {hi:g} (red), {label[e]}", fontsize=9)
@@ -207,7 +217,9 @@ def fig6_qp_size(path: Path, data, label, color) -> Path:
     axes[0].set_ylabel("rows per agent-step (run mean)")
     axes[1].set_title("fraction of neighbour rows dropped (Remark 1)", fontsize=9)
     axes[1].set_ylabel("dropped / neighbours")
-    axes[2].set_title("OSQP solve time vs QP rows\n(median, quartiles, over every agent-step)", fontsize=9)
+    solvers = sorted({r["summary"]["solver"] for e in data for r in data[e]["noncooperative"]})
+    axes[2].set_title(f"QP solve time vs QP rows, solver {'/'.join(solvers)}\n(median, quartiles, every agent-step)",
+                      fontsize=9)
     axes[2].set_ylabel("us per solve (this machine)")
     axes[2].set_xlabel("rows in the QP")
     axes[0].set_xlabel("N_nc")
@@ -219,31 +231,34 @@ def fig6_qp_size(path: Path, data, label, color) -> Path:
 
 
 def fig7_arrival_vs_T(path: Path, data, label, color) -> Path:
-    fig, ax = plt.subplots(figsize=(5.2, 3.8))
-    Ts = []
-    for k, e in enumerate(data):
-        for r in data[e]["fixed_time"]:
-            T = r["values"]["controller.fixed_time"]
-            Ts.append(T)
-            arr = [a for a in r["summary"]["arrival_time_s"] if a is not None]
-            off = (k - (len(data) - 1) / 2) * 0.08
-            ax.plot(np.full(len(arr), T + off), arr, "_", color=color[e], ms=8,
-                    label=label[e] if T == min(Ts) else None)
-            miss = sum(a is None for a in r["summary"]["arrival_time_s"])
-            if miss:
-                ax.annotate(f"{miss} not arrived", (T, T), fontsize=6, color=color[e])
-    hi = max(Ts) if Ts else 5
-    ax.plot([0, hi + 0.5], [0, hi + 0.5], "r:", lw=1.2, label="arrival = T")
-    # straight run at the box bound's corner speed: the fastest possible arrival
-    r0 = next(iter(data.values()))["base"][0]["traj"]
-    dist = np.linalg.norm(r0["goal"] - r0["start"][:, :2], axis=1)
-    ax.axhline(float(dist.max()) / (10 * math.sqrt(2)), color="0.4", ls="--", lw=0.8,
-               label="longest swap / (10 sqrt 2 m/s)")
-    ax.set_xlabel("fixed time T (s)")
-    ax.set_ylabel("arrival time of each agent (s)")
-    ax.set_title("arrival time vs the fixed time T", fontsize=9)
-    ax.legend(fontsize=7)
-    ax.grid(alpha=0.3)
+    groups = [[e for e in data if e != "diffdrive"], [e for e in data if e == "diffdrive"]]
+    groups = [g for g in groups if g]
+    fig, axes = _panels(len(groups), 4.6, 3.8, sharey=False)
+    for ax, es in zip(axes, groups):
+        Ts = []
+        for k, e in enumerate(es):
+            for r in data[e]["fixed_time"]:
+                T = r["values"]["controller.fixed_time"]
+                first = not Ts or T == min(Ts)
+                Ts.append(T)
+                arr = [a for a in r["summary"]["arrival_time_s"] if a is not None]
+                off = (k - (len(es) - 1) / 2) * 0.012 * max(Ts)
+                ax.plot(np.full(len(arr), T + off), arr, "_", color=color[e], ms=8, label=label[e] if first else None)
+                miss = sum(a is None for a in r["summary"]["arrival_time_s"])
+                if miss:
+                    ax.annotate(f"{miss} not arrived", (T, T), fontsize=6, color=color[e])
+        hi = max(Ts)
+        ax.plot([0, hi * 1.08], [0, hi * 1.08], "r:", lw=1.2, label="arrival = T")
+        r0 = data[es[0]]["base"][0]
+        dist = np.linalg.norm(r0["traj"]["goal"] - r0["traj"]["start"][:, :2], axis=1)
+        speed = max(float(np.linalg.norm(r0["traj"]["command"], axis=2).max()), 1e-9)
+        ax.axhline(float(dist.max()) / speed, color="0.4", ls="--", lw=0.8,
+                   label=f"longest swap / top speed ({speed:.3g} m/s)")
+        ax.set_xlabel("fixed time T (s)")
+        ax.set_title("arrival time vs the fixed time T", fontsize=9)
+        ax.legend(fontsize=7)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("arrival time of each agent (s)")
     return _save(fig, path)
 
 

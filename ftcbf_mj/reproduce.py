@@ -60,9 +60,20 @@ def plan(quick: bool) -> dict:
             "T": [1.0, 1.5, 2.0, 3.0, 5.0, 8.0], "evidence_seeds": [1, 2, 3]}
 
 
+def diffdrive_plan(p: dict, quick: bool) -> dict:
+    """Diff-drive runs last 35 s (T = 30 s, 2 m/s robots), about 19 s of wall time each: a
+    lighter grid keeps the MuJoCo part under 10 minutes on 2 cores."""
+    if quick:
+        return {**p, "seeds": [1], "n_nc": [0, 10], "eps": [0.05, 0.5], "T": [20.0, 30.0]}
+    return {**p, "seeds": [1, 2], "n_nc": [0, 5, 10], "eps": [0.05, 0.2, 0.35, 0.5],
+            "T": [15.0, 20.0, 30.0]}
+
+
 def _sweeps(engine: str, p: dict) -> dict[str, dict]:
     scene = SCENE_OF[engine]
     eng = "ideal" if engine == "ideal" else "mujoco"
+    if engine == "diffdrive":
+        p = diffdrive_plan(p, len(p["seeds"]) < 3)
     out = {
         "base": {"scene": scene, "seeds": [1], "set": {"engine": eng}},
         "noncooperative": {"scene": scene, "seeds": p["seeds"], "set": {"engine": eng},
@@ -294,10 +305,10 @@ def report_markdown(rep: dict) -> str:
 
     row("min inter-agent distance, Fig. 1 run (d_s = 0.5 m)", "> 0.5 m (Fig. 3)",
         lambda g: _fmt(g["base"]["min_pair_distance_m"], ".3f", " m"))
-    row("max input norm (bound 10 sqrt 2 = 14.1 m/s)", "<= bound (Fig. 2)",
+    row("max input norm (holonomic bound 10 sqrt 2 = 14.1 m/s; diff-drive: wheel limits)", "<= bound (Fig. 2)",
         lambda g: _fmt(g["base"]["max_input_norm"], ".2f", " m/s")
         + f", {g['base']['input_limit_violations']} violations")
-    row("last arrival, Fig. 1 run (T = 5 s)", "about 3.5 s (Fig. 3)",
+    row("last arrival, Fig. 1 run (T = 5 s; diff-drive T = 30 s)", "about 3.5 s (Fig. 3)",
         lambda g: _fmt(g["base"]["last_arrival_s"], ".2f", " s") + f" ({g['base']['goals_reached']}/"
         f"{g['base']['n_agents']})")
     row("fixed-time certificate (arrival <= t_0 + T)", "delta_1 <= 0 on [0, T] (Thm. 2)",
@@ -313,7 +324,7 @@ def report_markdown(rep: dict) -> str:
     row("runs with min distance < d_s / collisions / input violations", "none",
         lambda g: f"{g['all_runs']['below_ds']} / {g['all_runs']['collisions']} / "
         f"{g['all_runs']['input_limit_violations']} of {g['all_runs']['count']}")
-    row("runs with an agent arriving after T = 5 s / certificate failed", "none",
+    row("runs with an agent arriving after T / certificate failed", "none",
         lambda g: f"{g['all_runs']['arrived_after_T']} / {g['all_runs']['certificate_failed']} of "
         f"{g['all_runs']['count']} (latest {_fmt(g['all_runs']['latest_arrival_s'], '.2f', ' s')})")
     row(f"QP rows per agent, N_nc = 0 -> {top} (Remark 1)", "fewer with cooperative neighbours dropped",
