@@ -2,6 +2,12 @@
 
     python benchmarks/bench_solvers.py            # N = 10, 100, 1000
     python benchmarks/bench_solvers.py --sweep    # also OSQP tolerance settings
+    python benchmarks/bench_solvers.py --compile-time   # numba: cold compile and cached load
+
+The batched solver is timed twice: the numpy path (``BatchedSolver``) and, when numba is
+installed, its compiled twin (``CompiledSolver``, what ``solver = "batched"`` uses then),
+on process CPU time (``time.process_time``: robust to other load on a shared machine),
+with the largest difference between the two answers.
 
 Instances are ``problem.random_qp_batch`` (realistic rows: input box or wheel
 limits, CLF with V up to ~400, ellipse safe set, pair rows, padding).  Each run
@@ -20,6 +26,10 @@ import time
 import numpy as np
 
 from ftcbf_mj.control.batched import BatchedSolver
+try:
+    from ftcbf_mj.control.compiled import CompiledSolver
+except ImportError:  # numba not installed
+    CompiledSolver = None
 from ftcbf_mj.control.osqp_solver import OsqpSolver
 from ftcbf_mj.control.problem import (
     STATUS_FALLBACK_INFEASIBLE,
@@ -49,14 +59,29 @@ def bench(n, k, steps, repeat, d_min, seed, osqp_settings=None, run_osqp=True):
     for q in seq:
         best = np.inf
         for _ in range(repeat):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             sol = bs.solve(q)
-            best = min(best, time.perf_counter() - t0)
+            best = min(best, time.process_time() - t0)
         t_b.append(best)
         sols_b.append(sol)
     st_b = np.concatenate([s.status for s in sols_b])
     feas = st_b != STATUS_FALLBACK_INFEASIBLE
     out["batched_us"] = 1e6 * float(np.median(t_b)) / n
+    out["compiled_us"] = out["compiled_dv"] = float("nan")
+    if CompiledSolver is not None:
+        cs = CompiledSolver()
+        t_c, dvc = [], []
+        for q, sb in zip(seq, sols_b):
+            best = np.inf
+            for _ in range(repeat):
+                c0 = time.process_time()
+                sc = cs.solve(q)
+                best = min(best, time.process_time() - c0)
+            t_c.append(best)
+            dvc.append(float(np.abs(sc.v - sb.v).max()))
+            assert np.array_equal(sc.status, sb.status)
+        out["compiled_us"] = 1e6 * float(np.median(t_c)) / n
+        out["compiled_dv"] = max(dvc)
     out["batched_solved"] = float(np.mean(st_b[feas] == STATUS_SOLVED)) if feas.any() else float("nan")
     out["infeasible"] = float(np.mean(~feas))
     out["batched_check"] = float(np.mean(np.concatenate(
@@ -88,6 +113,27 @@ def bench(n, k, steps, repeat, d_min, seed, osqp_settings=None, run_osqp=True):
     return out
 
 
+def compile_time():
+    """Cold compile of the numba kernels (empty NUMBA_CACHE_DIR) and the cached load, each in a
+    fresh process: import + ``compiled.warm_up()``, wall and CPU seconds."""
+    import os
+    import subprocess
+    import sys
+    import tempfile
+
+    code = ("import time; w, c = time.perf_counter(), time.process_time(); "
+            "import numba; wi, ci = time.perf_counter() - w, time.process_time() - c; "
+            "from ftcbf_mj.control import compiled; compiled.warm_up(); "
+            "print(wi, ci, time.perf_counter() - w, time.process_time() - c)")
+    with tempfile.TemporaryDirectory() as cache:
+        env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+        for label in ("cold (empty cache)", "cached", "cached"):
+            out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+            wi, ci, w, c = (float(x) for x in out.stdout.split())
+            print(f"{label:20s} import numba {wi:5.2f} s wall / {ci:5.2f} s CPU; "
+                  f"import + compile/load {w:6.2f} s wall / {c:6.2f} s CPU")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", type=int, nargs="+", default=[10, 100, 1000])
@@ -97,15 +143,27 @@ def main():
     ap.add_argument("--d-min", type=float, default=0.6, help="closest neighbour distance in the instances")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--sweep", action="store_true", help="OSQP tolerance sweep at N = 100")
+    ap.add_argument("--compile-time", action="store_true",
+                    help="numba kernels: cold compile (empty cache) and cached load, in fresh processes")
+    ap.add_argument("--no-osqp", action="store_true", help="time the batched solvers only")
     args = ap.parse_args()
+    if args.compile_time:
+        compile_time()
+        return
 
     print(f"K = {args.slots} slots, {args.steps} drifting steps, d_min = {args.d_min}")
-    hdr = (f"{'N':>5} {'batched us/agent':>16} {'osqp us/solve':>13} {'(mean)':>7} {'osqp setup us':>13} "
-           f"{'solved b/o':>11} {'check(osqp solved)':>18} {'infeas':>6} {'infeas agree':>12} {'max|dv|':>8}")
+    print("us per agent-solve: numpy / compiled on CPU time (min of repeats, median of steps); osqp on wall time")
+    hdr = (f"{'N':>5} {'numpy us':>9} {'numba us':>9} {'|dv| n-c':>9} {'osqp us/solve':>13} {'(mean)':>7} "
+           f"{'osqp setup us':>13} {'solved b/o':>11} {'check(osqp solved)':>18} {'infeas':>6} {'infeas agree':>12} "
+           f"{'max|dv|':>8}")
     print(hdr)
     for n in args.sizes:
-        r = bench(n, args.slots, args.steps, args.repeat, args.d_min, args.seed)
-        print(f"{n:5d} {r['batched_us']:16.2f} {r['osqp_us']:13.1f} {r['osqp_us_mean']:7.1f} {r['osqp_setup_us']:13.1f} "
+        r = bench(n, args.slots, args.steps, args.repeat, args.d_min, args.seed, run_osqp=not args.no_osqp)
+        if args.no_osqp:
+            print(f"{n:5d} {r['batched_us']:9.2f} {r['compiled_us']:9.2f} {r['compiled_dv']:9.1e}")
+            continue
+        print(f"{n:5d} {r['batched_us']:9.2f} {r['compiled_us']:9.2f} {r['compiled_dv']:9.1e} {r['osqp_us']:13.1f} "
+              f"{r['osqp_us_mean']:7.1f} {r['osqp_setup_us']:13.1f} "
               f"{r['batched_solved']:5.3f}/{r['osqp_solved']:5.3f} {r['osqp_check_of_solved']:18.4f} "
               f"{r['infeasible']:6.3f} {r['osqp_infeas_agree']:12.3f} {r['max_dv']:8.1e}")
     if args.sweep:

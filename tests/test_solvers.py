@@ -430,3 +430,29 @@ def test_many_random_instances_agree_incl_infeasible(seed):
     sb = BatchedSolver().solve(qp)
     both, inf = _compare(qp, so, sb)
     assert inf.mean() > 0.05 and both.mean() > 0.3
+
+
+def test_stalled_line_search_counts_as_stationary():
+    """A Newton step just above the tolerance whose exact line search cannot move is treated as
+    stationary (multiplier test next), not repeated until max_iter (tests/test_compiled_solver.py
+    has the instance where the scalar port hit this)."""
+    qp = random_qp_batch(np.random.default_rng(7), 500, 14, d_min=0.3)
+    bs = BatchedSolver(warm_start=False)
+    sb = bs.solve(qp)
+    so = OsqpSolver(qp.n_agents, qp.n_slots).solve(qp)
+    _compare(qp, so, sb)
+    inf = sb.status == STATUS_FALLBACK_INFEASIBLE
+    assert np.all(sb.status[~inf] == STATUS_SOLVED) and bs.last_iterations.max() < 20
+
+
+def test_fallback_leaves_out_rows_with_non_finite_data():
+    """One NaN row must not spoil the command: the moving-neighbour fallback stays the same."""
+    qp = _one()
+    _box(qp)
+    x, xj, vj = np.zeros(2), np.array([0.6, 0.0]), np.array([-5.0, 0.0])
+    rel = x - xj
+    _soft(qp, 4, -2 * rel, -2 * rel @ vj, 0.7**2 - rel @ rel, lo=0.0, hi=50.0)
+    clean = fallback_velocity(qp, np.array([0]))
+    qp.active[0, 5], qp.A[0, 5], qp.b[0, 5] = True, [np.nan, 1.0], 1.0
+    np.testing.assert_allclose(fallback_velocity(qp, np.array([0])), clean, atol=1e-12)
+    np.testing.assert_allclose(clean[0], [-5.0, 0.0], atol=1e-4)

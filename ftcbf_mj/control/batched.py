@@ -238,6 +238,7 @@ def _active_set(L: Lines, vx: np.ndarray, vy: np.ndarray, max_iter: int, tol: fl
             freeF[j2[c2], c2] = 0.0
             n_eq = has1.astype(np.int64) + has2
     alive = np.ones(n, dtype=bool)
+    stalled = np.zeros(n, dtype=bool)
     it = 0
     while idx.size and it < max_iter:
         it += 1
@@ -262,7 +263,10 @@ def _active_set(L: Lines, vx: np.ndarray, vy: np.ndarray, max_iter: int, tol: fl
         px = np.where(n_eq == 0, p0x, np.where(n_eq == 1, tau * ux, 0.0))
         py = np.where(n_eq == 0, p0y, np.where(n_eq == 1, tau * uy, 0.0))
         pn = np.hypot(px, py)
-        stat = pn <= tol * (1.0 + np.hypot(vx, vy))
+        # stationary: no step, or the last line search could not move (rounding: a step just
+        # above tol whose exact line search ends at t = 0 would otherwise repeat forever)
+        stat = (pn <= tol * (1.0 + np.hypot(vx, vy))) | stalled
+        stalled = np.zeros(stat.shape, dtype=bool)
         px = np.where(stat, 0.0, px)
         py = np.where(stat, 0.0, py)
         # ---- multiplier test where stationary ------------------------------------------
@@ -349,6 +353,7 @@ def _active_set(L: Lines, vx: np.ndarray, vy: np.ndarray, max_iter: int, tol: fl
                     tf = np.where(act_w, t, tf)  # safety net if the loop runs out
                 t_fin[w] = tf
             blocked = move & (t_fin >= t_block) & (t_block < 0.5 * _BIG)
+            stalled = move & ~blocked & (t_fin * pn <= tol * (1.0 + np.hypot(vx + t_fin * px, vy + t_fin * py)))
             vx = vx + t_fin * px
             vy = vy + t_fin * py
             e = ax * vx + ay * vy - d
@@ -395,9 +400,9 @@ def _active_set(L: Lines, vx: np.ndarray, vy: np.ndarray, max_iter: int, tol: fl
             if (~alive).sum() * 2 >= nn or nn < 64:
                 keep = alive
                 idx = idx[keep]
-                (vx, vy, i1, i2, n_eq, a1x, a1y, a2x, a2y, k1, k2, al1, al2, w0, w1, f0, f1, alive) = (
+                (vx, vy, i1, i2, n_eq, a1x, a1y, a2x, a2y, k1, k2, al1, al2, w0, w1, f0, f1, alive, stalled) = (
                     x[keep] for x in (vx, vy, i1, i2, n_eq, a1x, a1y, a2x, a2y, k1, k2, al1, al2, w0, w1, f0, f1,
-                                      alive))
+                                      alive, stalled))
                 (ax, ay, d, alpha, beta, emaxB, wall_f, e, onf, kinkE, freeF, hard_b, smooth_f, nonsm_f,
                  bxx, bxy, byy) = (x[:, keep] for x in (
                     ax, ay, d, alpha, beta, emaxB, wall_f, e, onf, kinkE, freeF, hard_b, smooth_f, nonsm_f,
@@ -561,7 +566,9 @@ class BatchedSolver:
             L, bad, nonfinite = eliminate(qp)
             vx, vy, viol, c1 = phase1(L, self.max_iter, None if start is None else (start[:, 0], start[:, 1]))
             scale = 1.0 + np.max(np.where(np.isfinite(L.emax), np.abs(L.d), 0.0), axis=1)
-            infeas = bad | (viol > self.feas_tol * scale)
+            # Non-finite data: the solver cannot say anything about feasibility (status
+            # "solver") unless the data are already known to be infeasible.
+            infeas = bad | (~nonfinite & (viol > self.feas_tol * scale))
             ok = ~infeas & ~nonfinite
             conv = np.zeros(n, dtype=bool)
             iters = np.zeros(n, dtype=np.int64)

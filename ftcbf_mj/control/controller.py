@@ -653,12 +653,24 @@ class FleetController:
 
 
 def make_solver(name: str, n_agents: int, n_slots: int):
-    """The QP solver by name: ``"osqp"`` (per agent, the reference) or ``"batched"`` (exact, vectorised)."""
+    """The QP solver by name: ``"osqp"`` (per agent, the reference) or ``"batched"`` (exact: compiled
+    with numba when it is installed, vectorised numpy otherwise)."""
     if name == "osqp":
         from .osqp_solver import OsqpSolver
 
         return OsqpSolver(n_agents, n_slots)
     if name == "batched":
+        # The compiled twin (numba, same answers and statuses) when numba imports; the numpy
+        # path otherwise, or when FTCBF_MJ_BATCHED=numpy (docs/performance.md).
+        import os
+
+        if os.environ.get("FTCBF_MJ_BATCHED", "").lower() != "numpy":
+            try:
+                from .compiled import CompiledSolver
+            except ImportError:
+                pass
+            else:
+                return CompiledSolver()
         from .batched import BatchedSolver
 
         return BatchedSolver()

@@ -12,7 +12,8 @@ where ``viol_k(v)`` is the violation of slack row ``k`` when its slack takes the
 value inside its bounds that relaxes it most (``lo`` if ``c > 0``, ``hi`` if
 ``c < 0``), measured as a distance in velocity space (the row divided by
 ``|A_k|``).  Rows whose slack can relax them without limit (the CLF row) never
-count.  Hard rows are the rows without slack and slack rows with ``c = 0``.
+count.  Hard rows are the rows without slack and slack rows with ``c = 0``.  Rows with
+non-finite data (``b`` or ``A`` not finite, or an infinite relaxation) are left out.
 
 This is the same 2-D convex piecewise quadratic problem the batched solver
 handles, and it is solved exactly with its active-set code.  If even the hard
@@ -34,7 +35,8 @@ FALLBACK_REG = 1e-6  # pull toward v = 0, relative to a unit of squared violatio
 
 def fallback_lines(qp: QPBatch):
     """The fallback problem of every agent of ``qp`` as batched ``Lines``."""
-    act = qp.active & np.isfinite(qp.b)
+    # rows with non-finite data are left out (a NaN in one row must not spoil the command)
+    act = qp.active & np.isfinite(qp.b) & np.all(np.isfinite(qp.A), axis=2)
     soft = act & qp.has_slack & (qp.c != 0)
     hard = act & ~soft
     relax = np.where(qp.c > 0, qp.slack_lo, qp.slack_hi)
