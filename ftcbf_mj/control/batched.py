@@ -61,6 +61,7 @@ _EQ_KINK = 1
 _EQ_WALL = 2
 
 _ZERO_ROW = 1e-12  # rows with ||a|| below this are constants in v
+C_HARD = 1e-5  # |c| < C_HARD sqrt(w): the row is a wall at its preferred slack (curvature w/c^2 > 1e10)
 _PHASE1_REG = 1e-9  # regularisation of the phase-1 exact penalty
 
 
@@ -136,10 +137,15 @@ def eliminate(qp: QPBatch) -> tuple[Lines, np.ndarray, np.ndarray]:
     s_star = np.where(soft & np.isfinite(s_star), s_star, 0.0)
     interior = (s_free >= lo) & (s_free <= hi)
     c = np.where(soft, qp.c, 0.0)
-    c = np.where(np.abs(c) < 1e-12, 0.0, c)
+    d = np.where(soft, b - c * s_star, b)
+    # A slack whose coefficient nearly vanishes (V ~ 0 on the goal boundary, h~ ~ 0 at the reach)
+    # would give the row a curvature w / c^2 beyond 1e10: numerically a wall. Treat it as the hard
+    # row A v <= b - c s* (the slack held at its preferred value): the row still holds exactly, and
+    # the optimum moves by O(1e-10). A curvature of 2e17 made the active set fail (tests/test_solver_regressions.py).
+    with np.errstate(invalid="ignore"):
+        c = np.where(np.isfinite(w) & (np.abs(c) < C_HARD * np.sqrt(w)), 0.0, c)
     has_c = c != 0.0
     c_safe = np.where(has_c, c, 1.0)
-    d = np.where(soft, b - c * s_star, b)
     with np.errstate(invalid="ignore"):
         room = np.where(c > 0, s_star - lo, hi - s_star)  # >= 0, may be inf
         emax = np.where(has_c, np.abs(c) * room, 0.0)

@@ -45,6 +45,7 @@ from .problem import (
 )
 
 _ZERO_ROW = 1e-12  # as batched._ZERO_ROW
+_C_HARD = 1e-5  # as batched.C_HARD
 _PHASE1_REG = 1e-9  # as batched._PHASE1_REG
 _BIG = 1e30  # as batched._BIG
 _FALLBACK_REG = 1e-6  # as fallback.FALLBACK_REG
@@ -449,11 +450,11 @@ def _eliminate(i, A, b, c, has_slack, active, slack_lo, slack_hi, slack_w, slack
                 s_star = 0.0
             interior = (s_free >= lo) and (s_free <= hi)
             ck = c[i, k]
-            if abs(ck) < 1e-12:
+            dk = bk - ck * s_star
+            if _finite(w) and abs(ck) < _C_HARD * math.sqrt(w):  # as batched.C_HARD: a wall at the preferred slack
                 ck = 0.0
             has_c = ck != 0.0
             c_safe = ck if has_c else 1.0
-            dk = bk - ck * s_star
             if has_c:
                 room = (s_star - lo) if ck > 0 else (hi - s_star)
                 em = abs(ck) * room

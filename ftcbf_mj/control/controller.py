@@ -96,6 +96,7 @@ class FleetParams:
     has_ellipse: np.ndarray
     ellipse_center: np.ndarray
     ellipse_Q: np.ndarray
+    ellipse_lambda_max: np.ndarray  # largest eigenvalue of Q, 1/m^2
     has_box: np.ndarray
     box_lo: np.ndarray
     box_hi: np.ndarray
@@ -178,6 +179,7 @@ class FleetParams:
             has_ellipse=has_ell,
             ellipse_center=ell_c,
             ellipse_Q=sets.ellipse_matrix(ell_ax, ell_an),
+            ellipse_lambda_max=1.0 / np.min(ell_ax, axis=1) ** 2,
             has_box=has_box,
             box_lo=box_lo,
             box_hi=box_hi,
@@ -384,6 +386,10 @@ class FleetController:
                 h = sets.ellipse_value(x[e], p.ellipse_center[e], p.ellipse_Q[e])
                 self._barrier_row(qp, e, k, sets.ellipse_gradient(x[e], p.ellipse_center[e], p.ellipse_Q[e]), h,
                                   ROW_SAFE_SET, p.w_safe[e])
+                # Discrete time: h(x + dt v) = h + dt grad.v + dt^2 v^T Q v, so the row gets the
+                # second-order term's bound dt lambda_max(Q) s_max^2 on its right-hand side; then
+                # h_{k+1} <= (1 - delta dt) h_k <= 0 exactly for a single integrator.
+                qp.b[e, k] = -p.control_dt * p.ellipse_lambda_max[e] * p.max_speed[e] ** 2
                 hS[e] = h
             if np.any(p.has_box):
                 bx = p.has_box
