@@ -238,8 +238,33 @@ def _is_value_table(key: str) -> bool:
     return key.split(".")[-1] in ("safe_ellipse", "safe_set", "robot_params", "box", "ellipse")
 
 
+_CODE_FINGERPRINT: str | None = None
+
+
+def code_fingerprint() -> str:
+    """A hash of this package's sources and robot models: part of every run id, so a sweep resumed
+    after the controller changed re-runs instead of mixing old and new results."""
+    global _CODE_FINGERPRINT
+    if _CODE_FINGERPRINT is None:
+        from .assets_path import assets_dir
+
+        root = Path(__file__).resolve().parent
+        files = sorted(root.rglob("*.py"))
+        try:
+            files += sorted(assets_dir().rglob("*.xml"))
+        except FileNotFoundError:
+            pass
+        h = hashlib.sha1()
+        for f in files:
+            h.update(f.name.encode("utf-8"))
+            h.update(f.read_bytes())
+        _CODE_FINGERPRINT = h.hexdigest()
+    return _CODE_FINGERPRINT
+
+
 def _run_id(scene_hash: str, overrides: dict) -> str:
-    blob = json.dumps({"scene": scene_hash, "overrides": overrides}, sort_keys=True, separators=(",", ":"))
+    blob = json.dumps({"scene": scene_hash, "overrides": overrides, "code": code_fingerprint()}, sort_keys=True,
+                      separators=(",", ":"))
     return hashlib.sha1(blob.encode("utf-8")).hexdigest()[:12]
 
 
