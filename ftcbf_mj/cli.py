@@ -1,7 +1,10 @@
 """``ftcbf-mj``: run | check | view (and sweep | reproduce | bench). A thin layer over ftcbf_mj.api.
 
 Exit codes: 0 done; 1 ``--check`` found a safety or arrival problem; 2 bad input (one
-line on stderr, no traceback); 130 interrupted (outputs flushed, marked interrupted).
+line on stderr, no traceback); 3 internal error (one line; ``FTCBF_TRACEBACK=1`` shows the
+traceback); 130 interrupted (outputs flushed, marked interrupted).  Scene warnings
+(:class:`~ftcbf_mj.scene.SceneWarning`, e.g. a goal unreachable before T) are one
+``warning: ...`` line each on stderr and do not change the exit code.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ from typing import Sequence
 from .errors import FtcbfError
 
 EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_INTERNAL_ERROR = 3
 
 
 class _Parser(argparse.ArgumentParser):
@@ -121,9 +125,17 @@ def cmd_run(args: argparse.Namespace) -> int:
         if args.seed < 0:
             raise FtcbfError(f"error: --seed: must be >= 0, got {args.seed}")
         overrides.append(f"seed={args.seed}")
-    scene = load_scene(args.scene, overrides or None)
-    out = Path(args.out)
-    prepare_out_dir(out)
+    if not str(args.out).strip():
+        raise FtcbfError("error: --out: must be a folder path, got an empty string")
+    import warnings
+
+    with warnings.catch_warnings(record=True) as caught:  # shown once the input is known good
+        warnings.simplefilter("always")
+        scene = load_scene(Path(args.scene), overrides or None)
+        out = Path(args.out)
+        prepare_out_dir(out)
+    for w in caught:
+        warnings.showwarning(w.message, w.category, w.filename, w.lineno)
     stop = _StopFlag()
     stop.install()
     progress = None if args.quiet else terminal_progress()
@@ -142,7 +154,7 @@ def cmd_run(args: argparse.Namespace) -> int:
 def cmd_validate(args: argparse.Namespace) -> int:
     from .scene import load_scene
 
-    scene = load_scene(args.scene, args.overrides or None)
+    scene = load_scene(Path(args.scene), args.overrides or None)
     print(f"{args.scene}: ok ({scene.n_agents} agents, {scene.duration:g} s, engine {scene.engine})")
     return EXIT_OK
 
@@ -163,7 +175,25 @@ def cmd_view(args: argparse.Namespace) -> int:
     return open_viewer(rrd)
 
 
+def _one_line_warnings() -> None:
+    """Scene warnings as one ``warning: src: key: problem`` line each (no source line)."""
+    import warnings
+
+    from .scene import SceneWarning
+
+    default = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, SceneWarning):
+            sys.stderr.write(f"warning: {message}\n")
+        else:
+            default(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    _one_line_warnings()
     parser = build_parser()
     args = parser.parse_args(argv)
     handlers = {"run": cmd_run, "validate": cmd_validate, "view": cmd_view, "bench": cmd_bench}
@@ -182,6 +212,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         return EXIT_OK
+    except Exception as exc:  # a bug, not bad input: say so in one line (FTCBF_TRACEBACK=1 for the traceback)
+        import os
+
+        if os.environ.get("FTCBF_TRACEBACK"):
+            raise
+        msg = " ".join(str(exc).split())[:300]
+        sys.stderr.write(f"error: internal error: {type(exc).__name__}: {msg} (please report it; "
+                         f"FTCBF_TRACEBACK=1 shows the traceback)\n")
+        return EXIT_INTERNAL_ERROR
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -8,8 +8,8 @@ scene's duration).  Kinds and their extra keys:
 * ``delay``: the agent's position estimates are ``steps`` control steps old;
 * ``saturate``: the agent's command norm is clipped to ``limit`` m/s (an actuator that
   saturates below what the QP asked for);
-* ``dead``: the agent's actuators lose their authority (``gain``, default 0);
-* ``push``: an external force ``force = [fx, fy]`` N on the agent's body.
+* ``dead``: the agent's actuators lose their authority (``gain`` in [0, 1], default 0);
+* ``push``: an external force ``force = [fx, fy]`` N on the agent's body (|force| <= 1e5 N).
 
 Uncontrolled traffic is not a fault: it is ``avoids_agents = false`` on an agent.
 The controller never sees which fault is on; the recording and the summary do.
@@ -26,6 +26,7 @@ import numpy as np
 from .errors import SceneError
 from .sensing import MODEL_WORST_CASE, Observations
 
+MAX_PUSH_N = 1e5  # N: a larger push throws a robot out of any sensible arena in one step
 FAULT_KINDS = ("dropout", "worst_case", "delay", "saturate", "dead", "push")
 _EXTRA_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
                "dead": ("gain",), "push": ("force",)}
@@ -75,36 +76,46 @@ def parse_faults(raw: Any, src: str, n_agents: int, duration: float) -> tuple[Fa
                 raise err(key, f"must be an agent index 0..{n_agents - 1}, got {v!r}")
             return v
 
-        def number(key: str, default: float, lo: float | None = None) -> float:
+        def number(key: str, default: float | None, lo: float | None = None, hi: float | None = None,
+                   what: str = "a number") -> float:
+            if key not in f and default is None:
+                raise err(key, f"missing ({what} is required)")
             v = f.get(key, default)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
                 raise err(key, f"must be a finite number, got {v!r}")
             if lo is not None and v < lo:
                 raise err(key, f"must be >= {lo:g}, got {v:g}")
+            if hi is not None and v > hi:
+                raise err(key, f"must be <= {hi:g}, got {v:g}")
             return float(v)
 
         agent = index("agent", True)
-        start = number("start", 0.0, 0.0)
+        start = number("start", 0.0, 0.0, duration)
         end = number("end", duration, 0.0)
         if end < start:
             raise err("end", f"must be >= start = {start:g}, got {end:g}")
         spec = FaultSpec(kind=kind, agent=agent, start=start, end=end)
         if kind == "dropout":
-            spec = FaultSpec(**{**spec.__dict__, "neighbor": index("neighbor", False)})
+            nb = index("neighbor", False)
+            if nb is not None and nb == agent:
+                raise err("neighbor", f"must be another agent than agent = {agent} (an agent does not sense itself)")
+            spec = FaultSpec(**{**spec.__dict__, "neighbor": nb})
         elif kind == "delay":
             steps = f.get("steps")
             if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= 1000:
                 raise err("steps", f"must be an integer 1..1000, got {steps!r}")
             spec = FaultSpec(**{**spec.__dict__, "steps": steps})
         elif kind == "saturate":
-            spec = FaultSpec(**{**spec.__dict__, "limit": number("limit", 0.0, 0.0)})
+            spec = FaultSpec(**{**spec.__dict__, "limit": number("limit", None, 0.0, what="the command norm limit in m/s")})
         elif kind == "dead":
-            spec = FaultSpec(**{**spec.__dict__, "gain": number("gain", 0.0, 0.0)})
+            spec = FaultSpec(**{**spec.__dict__, "gain": number("gain", 0.0, 0.0, 1.0)})
         elif kind == "push":
             force = f.get("force")
             if not isinstance(force, list) or len(force) != 2 or not all(
                     isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in force):
                 raise err("force", f"must be 2 finite numbers [fx, fy] in N, got {force!r}")
+            if math.hypot(*force) > MAX_PUSH_N:
+                raise err("force", f"must be at most {MAX_PUSH_N:g} N in magnitude, got {math.hypot(*force):g}")
             spec = FaultSpec(**{**spec.__dict__, "force": (float(force[0]), float(force[1]))})
         out.append(spec)
     return tuple(out)

@@ -30,6 +30,8 @@ def _f(x) -> float | None:
 def arrival_times(run: RunData) -> np.ndarray:
     """(N,) first time each controlled point was inside its goal set (inf if never)."""
     inside = run.V <= 0
+    if inside.shape[0] == 0:  # interrupted before the first step
+        return np.full(inside.shape[1], np.inf)
     first = np.argmax(inside, axis=0)
     ever = inside.any(axis=0)
     return np.where(ever, run.t[first] if len(run.t) else np.inf, np.inf)

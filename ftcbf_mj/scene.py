@@ -12,6 +12,7 @@ from __future__ import annotations
 import copy
 import math
 import tomllib
+import warnings
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any, Mapping
@@ -20,6 +21,14 @@ import numpy as np
 
 from .errors import SceneError
 from .robots import DIFFDRIVE, HOLONOMIC, ROBOT_KINDS, RobotParams, default_params
+
+MAX_COORDINATE = 1e6  # m: larger coordinates overflow V = ||x - goal||^2 terms
+MAX_AGENT_STEPS = 25_000_000  # agents x control steps a run keeps in memory (~130 B each)
+
+
+class SceneWarning(UserWarning):
+    """A scene that runs but probably not as meant; one line ``src: key: problem`` like SceneError."""
+
 
 NEIGHBOR_POLICIES = ("noncooperative", "noncooperative_plain", "all")
 ESTIMATE_MODELS = ("uniform", "worst_case")
@@ -337,6 +346,8 @@ class _Table:
                 raise self.err(name, f"must be {_sizes(sizes)} numbers, got {_show(x)}")
             if not math.isfinite(float(x)):
                 raise self.err(name, f"must be finite numbers, got {x}")
+            if abs(float(x)) > MAX_COORDINATE:
+                raise self.err(name, f"must be numbers within +-{MAX_COORDINATE:g}, got {x:g}")
         return tuple(float(x) for x in v)
 
     def table(self, name: str) -> "_Table | None":
@@ -389,7 +400,7 @@ def _controller_params(t: _Table, base: ControllerParams) -> ControllerParams:
         elif name == "solver":
             values[name] = t.string(name, choices=SOLVERS)
         elif isinstance(default, int):
-            values[name] = t.integer(name, ge=0)
+            values[name] = t.integer(name, ge=0, le=1000 if name == "max_neighbors" else None)
         else:
             values[name] = t.number(name)
     return replace(base, **values)
@@ -403,6 +414,8 @@ def _check_controller(c: ControllerParams, src: str, path: str) -> None:
         raise bad("fixed_time", f"must be > 0 s, got {c.fixed_time:g}")
     if c.mu <= 1:
         raise bad("mu", f"must be > 1 (the fixed-time exponents need it), got {c.mu:g}")
+    if c.mu > 1000:
+        raise bad("mu", f"must be <= 1000 (the gains mu pi / 2T overflow beyond), got {c.mu:g}")
     if c.safety_distance <= 0:
         raise bad("safety_distance", f"must be > 0 m, got {c.safety_distance:g}")
     if c.measurement_error < 0:
@@ -430,7 +443,7 @@ def _safe_set(t: _Table | None) -> EllipseSet | BoxSet | None:
         return None
     kinds = [k for k in ("ellipse", "box") if t.has(k)]
     if len(kinds) != 1:
-        raise t.err("", "must hold exactly one of ellipse = {...} or box = {...}") if not t.data else \
+        raise SceneError(t.src, t.path, "must hold exactly one of ellipse = {...} or box = {...}") if not t.data else \
             t.err(next(iter(t.data)), "must be exactly one of ellipse = {center, semi_axes, angle} or box = {lo, hi}")
     sub = t.table(kinds[0])
     assert sub is not None
@@ -473,8 +486,8 @@ def _robot(kind: str, overrides: dict, src: str, path: str) -> RobotParams:
     values = {}
     for name in _ROBOT_FIELDS:
         if t.has(name):
-            values[name] = t.number(name, ge=0.0)
-    t.finish()
+            values[name] = t.number(name, gt=0.0) if name in ("radius", "mass", "kv") else t.number(name, ge=0.0)
+    t.finish(allowed_extra=_ROBOT_FIELDS)
     try:
         return default_params(kind, **values)
     except ValueError as exc:
@@ -545,21 +558,46 @@ def _generate_fleet(ft: _Table, seed: int, controller: ControllerParams) -> list
 
 
 def _random_points(rng, count, lo, hi, spacing, ft: _Table, key: str) -> np.ndarray:
-    """Rejection sampling with a minimum spacing; a clear error when the box is too small."""
+    """Rejection sampling with a minimum spacing; a clear error when the box is too small.
+
+    Accepted points are kept in a grid of cells ``spacing`` wide, so each candidate is
+    checked against the 3 x 3 cells around it only (the same decisions as checking every
+    accepted point, in O(count) instead of O(count^2))."""
+    area = float(np.prod(hi - lo))
+    # Random sequential packing of discs jams near 55 % coverage: beyond that, do not try.
+    padded = float(np.prod(hi - lo + spacing))
+    if count * math.pi * spacing**2 / 4 > 0.55 * padded:
+        raise ft.err(key, f"cannot place {count} points {spacing:g} m apart in a {area:g} m^2 box: "
+                          f"enlarge lo/hi or lower count")
     pts = np.empty((count, 2))
+    cells: dict[tuple[int, int], list[int]] = {}
+    s2 = spacing**2
     n = 0
     tries = 0
     while n < count:
         batch = rng.uniform(lo, hi, size=(max(64, count), 2))
-        for p in batch:
-            if n == 0 or np.min(np.sum((pts[:n] - p) ** 2, axis=1)) >= spacing**2:
+        keys = np.floor((batch - lo) / spacing).astype(np.int64)
+        for p, (cx, cy) in zip(batch, keys.tolist()):
+            ok = True
+            for dx in (-1, 0, 1):
+                for dy in (-1, 0, 1):
+                    for idx in cells.get((cx + dx, cy + dy), ()):
+                        q = pts[idx]
+                        if (q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2 < s2:
+                            ok = False
+                            break
+                    if not ok:
+                        break
+                if not ok:
+                    break
+            if ok:
                 pts[n] = p
+                cells.setdefault((cx, cy), []).append(n)
                 n += 1
                 if n == count:
                     break
         tries += 1
-        if tries > 200:
-            area = float(np.prod(hi - lo))
+        if tries > 200 or (tries > 20 and count > 1000):
             raise ft.err(key, f"cannot place {count} points {spacing:g} m apart in a {area:g} m^2 box: "
                               f"enlarge lo/hi or lower count")
     return pts
@@ -700,6 +738,18 @@ def check_physical_sense(scene: Scene) -> None:
                     raise SceneError(src, f"{_agent_path(scene, a)}.{label}",
                                      f"{list(p)} is outside the agent's {set_name}: move it inside or enlarge the set")
     n = len(scene.agents)
+    steps = int(round(scene.duration / scene.control_dt))
+    if n * steps > MAX_AGENT_STEPS:
+        raise SceneError(src, "duration", f"{n} agents x {steps} control steps = {n * steps:.3g} agent-steps is over the "
+                                          f"{MAX_AGENT_STEPS:.3g} a run keeps in memory: shorten duration, raise "
+                                          f"control_dt or use fewer agents")
+    short = [a for a in scene.agents if a.controller.fixed_time < scene.control_dt]
+    if short:
+        a = short[0]
+        same = len({b.controller.fixed_time for b in scene.agents}) == 1
+        raise SceneError(src, "controller.fixed_time" if same else f"{_agent_path(scene, a)}.fixed_time",
+                         f"must be at least one control period ({scene.control_dt:g} s), got {a.controller.fixed_time:g}")
+    _warn_unreachable_goals(scene)
     if n < 2:
         return
     from scipy.spatial import cKDTree
@@ -707,6 +757,7 @@ def check_physical_sense(scene: Scene) -> None:
     tree = cKDTree(starts)
     reach = max(a.controller.safety_distance + 2 * a.controller.measurement_error for a in scene.agents)
     reach = max(reach, 2 * max(a.robot.radius for a in scene.agents))
+    reach += 2 * max(a.robot.lookahead for a in scene.agents) + max(a.controller.tracking_margin for a in scene.agents)
     pairs = tree.query_pairs(reach, output_type="ndarray")
     for i, j in pairs:
         ai, aj = scene.agents[i], scene.agents[j]
@@ -723,6 +774,86 @@ def check_physical_sense(scene: Scene) -> None:
             raise SceneError(src, f"{_agent_path(scene, aj)}.start",
                              f"{ai.name} and {aj.name} start {d:.3f} m apart, Theorem 2 needs more than "
                              f"safety_distance + 2 measurement_error = {need:.3f} m: space the starts out")
+        # The controller's rows act on the controlled points q = p + l [cos, sin], with the
+        # reach inflated by both lookaheads (and the tracking margin): Theorem 2's
+        # precondition holds in those coordinates, so check it there too.
+        li, lj = ai.robot.lookahead, aj.robot.lookahead
+        if li > 0 or lj > 0 or ai.controller.tracking_margin > 0 or aj.controller.tracking_margin > 0:
+            qi = starts[i] + li * np.array([math.cos(ai.start[2]), math.sin(ai.start[2])])
+            qj = starts[j] + lj * np.array([math.cos(aj.start[2]), math.sin(aj.start[2])])
+            dq = float(np.linalg.norm(qi - qj))
+            need_q = need + li + lj + max(ai.controller.tracking_margin, aj.controller.tracking_margin)
+            if dq <= need_q:
+                raise SceneError(src, f"{_agent_path(scene, aj)}.start",
+                                 f"{ai.name} and {aj.name}: controlled points start {dq:.3f} m apart, Theorem 2 needs "
+                                 f"more than safety_distance + 2 measurement_error + both lookaheads + tracking_margin "
+                                 f"= {need_q:.3f} m: space the starts out or turn the robots")
+    _warn_goal_pairs_and_bodies(scene)
+
+
+def _warn(scene: Scene, key: str, problem: str) -> None:
+    warnings.warn(f"{scene.source}: {key}: {problem}", SceneWarning, stacklevel=3)
+
+
+def _warn_unreachable_goals(scene: Scene) -> None:
+    """A goal the input limits cannot reach before T: warn with the shortest possible arrival time."""
+    from .robots import DIFFDRIVE as _DD, max_point_speed
+
+    ags = scene.agents
+    start = np.array([a.start for a in ags], dtype=float)
+    la = np.array([a.robot.lookahead for a in ags])
+    q = start[:, :2] + la[:, None] * np.stack([np.cos(start[:, 2]), np.sin(start[:, 2])], axis=1)
+    goal = np.array([a.goal for a in ags], dtype=float)
+    dist = np.maximum(np.linalg.norm(goal - q, axis=1) - np.array([a.controller.goal_radius for a in ags]), 0.0)
+    e = (goal - q) / np.maximum(np.linalg.norm(goal - q, axis=1, keepdims=True), 1e-12)
+    lim = np.array([a.controller.input_limit for a in ags])
+    # holonomic: the box |u_x|, |u_y| <= u_max allows u_max / max(|e_x|, |e_y|) along e;
+    # diffdrive: the wheel-limit diamond's far vertex bounds the point's speed in any direction
+    speed = np.where(np.array([a.robot.kind == _DD for a in ags]),
+                     np.array([max_point_speed(a.robot, a.controller.input_limit) for a in ags]),
+                     lim / np.maximum(np.max(np.abs(e), axis=1), 1e-12))
+    t_min = dist / speed
+    T = np.array([a.controller.fixed_time for a in ags])
+    late = np.flatnonzero(t_min > T + 1e-9)
+    if late.size == 0:
+        return
+    i = int(late[np.argmax(t_min[late] - T[late])])
+    a = ags[i]
+    more = f" (and {late.size - 1} more agents)" if late.size > 1 else ""
+    after = f", longer than the run's duration {scene.duration:g} s" if t_min[i] > scene.duration else ""
+    _warn(scene, f"{_agent_path(scene, a)}.goal",
+          f"unreachable before T = {T[i]:g} s at the input limits{more}: {dist[i]:.3g} m at most {speed[i]:.3g} m/s "
+          f"takes at least {t_min[i]:.3g} s{after}")
+
+
+def _warn_goal_pairs_and_bodies(scene: Scene) -> None:
+    """Goals too close for both agents to arrive safely; d_s below the bodies' size."""
+    from scipy.spatial import cKDTree
+
+    ags = scene.agents
+    goals = np.array([a.goal for a in ags], dtype=float)
+    ds = np.array([a.controller.safety_distance for a in ags])
+    gr = np.array([a.controller.goal_radius for a in ags])
+    av = np.array([a.avoids_agents for a in ags])
+    pairs = cKDTree(goals).query_pairs(float(ds.max() + 2 * gr.max()), output_type="ndarray")
+    if pairs.size:
+        i, j = pairs[:, 0], pairs[:, 1]
+        far = np.linalg.norm(goals[i] - goals[j], axis=1) + gr[i] + gr[j]
+        bad = np.flatnonzero((far < np.maximum(ds[i], ds[j])) & (av[i] | av[j]))
+        if bad.size:
+            k = int(bad[0])
+            a, b = ags[int(i[k])], ags[int(j[k])]
+            more = f" (and {bad.size - 1} more pairs)" if bad.size > 1 else ""
+            _warn(scene, f"{_agent_path(scene, b)}.goal",
+                  f"{a.name} and {b.name} cannot both reach their goals {far[k]:.3f} m apart at most, under "
+                  f"safety_distance = {max(ds[i[k]], ds[j[k]]):g} m{more}: move the goals apart")
+    radii = np.array([a.robot.radius for a in ags])
+    body = 2 * radii.max()
+    if np.any(av) and ds.min() < body:
+        a = ags[int(np.argmin(ds))]
+        _warn(scene, "controller.safety_distance" if len({x for x in ds}) == 1 else f"{_agent_path(scene, a)}.safety_distance",
+              f"{ds.min():g} m is under the bodies' size ({body:g} m, two robot radii): robots can touch while every "
+              f"barrier holds")
 
 
 def _agent_path(scene: Scene, a: AgentSpec) -> str:
