@@ -389,6 +389,7 @@ _ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
 def _controller_params(t: _Table, base: ControllerParams) -> ControllerParams:
     """Read every controller key present in ``t`` over ``base``."""
     values: dict[str, Any] = {}
+    t.used.update(_CONTROLLER_FIELDS)  # all allowed here: an unknown-key error then lists them all
     for name, f in _CONTROLLER_FIELDS.items():
         if not t.has(name):
             continue
