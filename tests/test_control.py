@@ -215,3 +215,15 @@ def test_delta1_nonpositive_is_infeasible_beyond_r_star():
     res = run({"duration": 0.05, "engine": "ideal", "controller": {"input_limit": 10.0},
                "agents": [{"start": [0.0, 0.0], "goal": [r_star + 2.0, 0.0]}]}, engine="ideal")
     assert res.trajectory["delta1"][0, 0] > 0
+
+
+def test_pair_row_is_robust_to_the_velocity_error_bound():
+    sc = _two_agent_scene(velocity_error=0.3)
+    p = FleetParams.from_scene(sc)
+    x = np.array([[0.0, 0.0], [1.0, 0.0]])
+    vj = np.array([[-1.0, 0.5], [0.3, 0.0]])
+    qp, _ = FleetController(p).assemble(_obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]], est_vel=vj))
+    col = p.pair_base
+    r = x[0] - x[1]
+    # the worst velocity within eps_v of the estimate: -2 r.v_j <= -2 r.v^_j + 2 |r| eps_v
+    assert qp.b[0, col] == pytest.approx(-2 * r @ vj[0] - 2 * np.linalg.norm(r) * 0.3)

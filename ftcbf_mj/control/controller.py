@@ -453,7 +453,10 @@ class FleetController:
                 h = reach[order] ** 2 - np.sum(rr * rr, axis=1)
                 qp.A[gi, cols] = -2.0 * rr
                 qp.c[gi, cols] = h
-                qp.b[gi, cols] = -2.0 * np.sum(rr * vhat[order], axis=1)
+                # -2 r.v^_j, made robust to the velocity estimate's error bound eps_v: the true
+                # -2 r.v_j is at most -2 r.v^_j + 2 |r| eps_v.
+                qp.b[gi, cols] = (-2.0 * np.sum(rr * vhat[order], axis=1)
+                                  - 2.0 * np.linalg.norm(rr, axis=1) * p.velocity_error[gi])
                 qp.has_slack[gi, cols] = True
                 qp.active[gi, cols] = True
                 qp.kind[gi, cols] = ROW_PAIR
