@@ -16,12 +16,14 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 
-def nearest_distances(x: np.ndarray) -> np.ndarray:
-    """(N,) distance from each point to its nearest other point (inf when alone)."""
+def nearest_distances(x: np.ndarray, tree: cKDTree | None = None) -> np.ndarray:
+    """(N,) distance from each point to its nearest other point (inf when alone).
+
+    Pass ``tree`` (a cKDTree of ``x``) when the caller needs the tree for more queries."""
     n = x.shape[0]
     if n < 2:
         return np.full(n, np.inf)
-    d, _ = cKDTree(x).query(x, k=2)
+    d, _ = (tree if tree is not None else cKDTree(x)).query(x, k=2)
     return d[:, 1]
 
 

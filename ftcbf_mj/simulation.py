@@ -252,11 +252,12 @@ def simulate(
         timing["physics_s"] += time.perf_counter() - tp
 
         tm = time.perf_counter()
-        nn = nearest_distances(centres)
+        tree = cKDTree(centres) if n > 1 else None  # one tree for both queries
+        nn = nearest_distances(centres, tree)
         margin[k] = nn - ds
         min_distance[k] = float(np.min(nn)) if n > 1 else np.nan
         if n > 1:
-            cand = cKDTree(centres).query_pairs(check_r, output_type="ndarray")
+            cand = tree.query_pairs(check_r, output_type="ndarray")
             if cand.size:
                 d = np.linalg.norm(log.centres[:, cand[:, 0]] - log.centres[:, cand[:, 1]], axis=2)  # (sub, M)
                 dmin = d.min(axis=0)
