@@ -17,6 +17,9 @@ from .scene import BoxSet, EllipseSet, Scene, load_scene
 from .simulation import Event, RunData, simulate
 
 
+CONTROLLERS = ("distributed", "centralized", "orca")  # the paper's QPs, and the two benchmark baselines
+
+
 @dataclass
 class Result:
     """What a run produced: summary figures, trajectory arrays, events, and where it was written."""
@@ -138,6 +141,7 @@ def run(
     nominal_velocity: np.ndarray | None = None,
     progress: Callable[[int, int, float], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    controller: str = "distributed",
 ) -> Result:
     """Run a scene and return its :class:`Result`.
 
@@ -166,6 +170,13 @@ def run(
         raise SceneError("<api>", "engine", f"must be 'mujoco' or 'ideal', got {engine!r}")
     if solver is not None and solver not in ("osqp", "batched"):
         raise SceneError("<api>", "solver", f"must be 'osqp' or 'batched', got {solver!r}")
+    if controller not in CONTROLLERS:
+        raise SceneError("<api>", "controller", f"must be one of {', '.join(map(repr, CONTROLLERS))}, got {controller!r}")
+    if controller == "orca":
+        try:
+            import pyrvo  # noqa: F401
+        except ImportError:
+            raise SceneError("<api>", "controller", "'orca' needs pyrvo: pip install -e '.[bench]'") from None
     _check_extensions(scene, barriers, goal_sets)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -179,11 +190,12 @@ def run(
     try:
         data = simulate(scene, engine=engine, solver=solver, recorder=recorder, progress=progress,
                         should_stop=should_stop, barriers=barriers, goal_sets=goal_sets,
-                        nominal_velocity=nominal_velocity)
+                        nominal_velocity=nominal_velocity, controller=controller)
     finally:
         if recorder is not None:
             recorder.close()
     summary = summarize(data)
+    summary["controller"] = controller
     summary["recording"] = str(out / "recording.rrd") if recorder is not None else None
     problems = safety_verdict(summary, data)
     summary["check_problems"] = problems

@@ -58,6 +58,9 @@ def _add_run_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key by dotted path, e.g. controller.measurement_error=0.3 (repeatable)")
     p.add_argument("--solver", choices=("osqp", "batched"), default=None, help="QP solver (default: the scene's)")
+    p.add_argument("--controller", choices=("distributed", "centralized", "orca"), default="distributed",
+                   help="the paper's distributed QPs (default), or a baseline: one centralised barrier-certificate "
+                        "QP over all agents, or ORCA (needs pyrvo)")
     p.add_argument("--check", action="store_true",
                    help="exit 1 if safety broke (pair under d_s, collision, safe-set exit) or an agent did not arrive")
     p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
@@ -140,7 +143,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     stop.install()
     progress = None if args.quiet else terminal_progress()
     result = run(scene, engine=args.engine, out_dir=out, recording=not args.no_recording, solver=args.solver,
-                 progress=progress, should_stop=stop)
+                 progress=progress, should_stop=stop, controller=args.controller)
     if not args.quiet:
         _print_table(result.summary, result.problems, out)
     if result.summary["interrupted"]:

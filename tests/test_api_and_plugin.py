@@ -75,6 +75,7 @@ def test_run_result_has_arrays_margins_and_stats(tmp_path):
     [
         ({"engine": "warp"}, "engine: must be 'mujoco' or 'ideal'"),
         ({"solver": "cvx"}, "solver: must be 'osqp' or 'batched'"),
+        ({"controller": "mpc"}, "controller: must be one of 'distributed', 'centralized', 'orca'"),
         ({"seed": -1}, "seed: must be an integer >= 0"),
         ({"overrides": {"controller.safety_distance": 0}}, "controller.safety_distance: must be > 0"),
         ({"overrides": {"controller.typo": 1}}, "controller.typo: unknown key"),
@@ -194,3 +195,10 @@ def test_plugin_checks_a_folder_of_scenes(pytester):
     result = pytester.runpytest("-p", "no:cacheprovider", "--ftcbf-scenes", str(folder), "-v")
     result.assert_outcomes(passed=1, failed=1)
     result.stdout.fnmatch_lines(["*bad.toml*", "*agent_0 and agent_1 came*"])
+
+
+def test_centralized_baseline_runs_through_the_same_api():
+    res = fm.run(SAFE_SCENE, recording=False, controller="centralized")
+    assert res.summary["controller"] == "centralized"
+    fm.assert_safe(res)
+    fm.assert_arrives(res)
