@@ -27,21 +27,9 @@ from ftcbf_mj.control.controller import FleetController, FleetParams
 from ftcbf_mj.control.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
 from ftcbf_mj.recording import verify
 from ftcbf_mj.scene import SceneWarning, load_scene
+from scene_texts import GOOD
 
 ROOT = Path(__file__).resolve().parents[1]
-
-GOOD = """
-name = "two"
-duration = 1.0
-[controller]
-safety_distance = 0.5
-[[agents]]
-start = [0.0, 0.0]
-goal = [3.0, 0.0]
-[[agents]]
-start = [0.0, 2.0]
-goal = [3.0, 2.0]
-"""
 
 
 def R(old: str, new: str) -> str:

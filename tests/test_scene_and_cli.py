@@ -12,22 +12,10 @@ import pytest
 from ftcbf_mj.cli import main
 from ftcbf_mj.errors import SceneError
 from ftcbf_mj.scene import apply_overrides, load_scene, parse_override
+from scene_texts import GOOD
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENES = sorted((ROOT / "scenes").glob("*.toml"))
-
-GOOD = """
-name = "two"
-duration = 1.0
-[controller]
-safety_distance = 0.5
-[[agents]]
-start = [0.0, 0.0]
-goal = [3.0, 0.0]
-[[agents]]
-start = [0.0, 2.0]
-goal = [3.0, 2.0]
-"""
 
 
 def write(tmp_path: Path, text: str, name: str = "s.toml") -> Path:

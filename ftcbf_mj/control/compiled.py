@@ -587,28 +587,21 @@ def _fallback_agent(i, A, b, c, has_slack, active, slack_lo, slack_hi,
 
 
 @njit(cache=True)
+def _scratch(kk):
+    """Per-agent work arrays of K rows, shared by every agent of a kernel call (one allocation)."""
+    f = [np.empty(kk) for _ in range(14)]
+    return (f[0], f[1], f[2], f[3], f[4], f[5], f[6], f[7], f[8], f[9], f[10], f[11], f[12], f[13],
+            np.zeros(kk, dtype=np.bool_), np.zeros(kk, dtype=np.bool_), np.zeros(kk, dtype=np.int64))
+
+
+@njit(cache=True)
 def solve_kernel(A, b, c, has_slack, active, slack_lo, slack_hi, slack_w, slack_f, v_w, v_f, v_prev,
                  use_prev, max_iter, check_tol, feas_tol, v_out, s_out, status_out, iters_out):
     """Solve every agent's QP; fills v_out (N, 2), s_out (N, K), status_out, iters_out."""
     n, k_all = b.shape
     kk = max(k_all, 1)
-    ax = np.empty(kk)
-    ay = np.empty(kk)
-    d = np.empty(kk)
-    alpha = np.empty(kk)
-    beta = np.empty(kk)
-    emax = np.empty(kk)
-    pax = np.empty(kk)
-    pay = np.empty(kk)
-    pd = np.empty(kk)
-    palpha = np.empty(kk)
-    pbeta = np.empty(kk)
-    pemax = np.empty(kk)
-    e = np.empty(kk)
-    tau_c = np.empty(kk)
-    on = np.zeros(kk, dtype=np.bool_)
-    s0 = np.zeros(kk, dtype=np.bool_)
-    held = np.zeros(kk, dtype=np.int64)
+    (ax, ay, d, alpha, beta, emax, pax, pay, pd, palpha, pbeta, pemax, e, tau_c, on, s0,
+     held) = _scratch(kk)
     for i in range(n):
         m, bad, nonfinite = _eliminate(i, A, b, c, has_slack, active, slack_lo, slack_hi, slack_w, slack_f,
                                        ax, ay, d, alpha, beta, emax)
@@ -661,23 +654,8 @@ def solve_kernel(A, b, c, has_slack, active, slack_lo, slack_hi, slack_w, slack_
 def fallback_kernel(A, b, c, has_slack, active, slack_lo, slack_hi, agents, v_out):
     """fallback.fallback_velocity for the given agents: fills v_out (len(agents), 2)."""
     kk = max(b.shape[1], 1)
-    ax = np.empty(kk)
-    ay = np.empty(kk)
-    d = np.empty(kk)
-    alpha = np.empty(kk)
-    beta = np.empty(kk)
-    emax = np.empty(kk)
-    pax = np.empty(kk)
-    pay = np.empty(kk)
-    pd = np.empty(kk)
-    palpha = np.empty(kk)
-    pbeta = np.empty(kk)
-    pemax = np.empty(kk)
-    e = np.empty(kk)
-    tau_c = np.empty(kk)
-    on = np.zeros(kk, dtype=np.bool_)
-    s0 = np.zeros(kk, dtype=np.bool_)
-    held = np.zeros(kk, dtype=np.int64)
+    (ax, ay, d, alpha, beta, emax, pax, pay, pd, palpha, pbeta, pemax, e, tau_c, on, s0,
+     held) = _scratch(kk)
     for r in range(agents.shape[0]):
         vx, vy = _fallback_agent(agents[r], A, b, c, has_slack, active, slack_lo, slack_hi,
                                  ax, ay, d, alpha, beta, emax, pax, pay, pd, palpha, pbeta, pemax,
