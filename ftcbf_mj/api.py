@@ -11,7 +11,7 @@ from typing import Any, Callable, Mapping, Sequence
 import numpy as np
 
 from .control.barriers import Barrier, GoalSet
-from .errors import FtcbfError, SceneError
+from .errors import SceneError
 from .results import safety_verdict, summarize, trajectory_arrays, write_json_atomic, write_outputs
 from .scene import BoxSet, EllipseSet, Scene, load_scene
 from .simulation import Event, RunData, simulate

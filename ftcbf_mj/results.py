@@ -67,13 +67,12 @@ def summarize(run: RunData) -> dict:
     path = np.linalg.norm(np.diff(run.position, axis=0), axis=2).sum(axis=0) if S > 1 else np.zeros(n)
     n_viol, worst_excess = input_violations(run)
     status = run.qp_status
-    controlled = np.ones(n, dtype=bool)
     solves = int(status.size)
     failures = int(np.count_nonzero(status != STATUS_SOLVED))
     ctrl_s = run.timing["neighbors_s"] + run.timing["assembly_s"] + run.timing["solve_s"]
     agent_steps = max(n * S, 1)
     sim_time = S * sc.control_dt
-    tracking = run.tracking_error[: max(S - 0, 0)]
+    tracking = run.tracking_error
     min_ctrl = float(np.nanmin(run.min_distance)) if S and n > 1 else math.inf
     min_pair = min(run.substep_min_covered, min_ctrl if np.all([a.avoids_agents for a in sc.agents]) else math.inf)
     safe_viol_steps = int(np.count_nonzero(run.hS > 1e-9))
@@ -139,7 +138,6 @@ def summarize(run: RunData) -> dict:
                                                                        "deadlock", "fault")},
         **run.fault_summary,
     }
-    del controlled
     return summary
 
 

@@ -13,7 +13,6 @@ import math
 import sys
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
@@ -22,10 +21,10 @@ from scipy.spatial import cKDTree
 from .control.barriers import Barrier, GoalSet
 from .control.controller import FleetController, FleetParams
 from .control.problem import STATUS_NAMES, STATUS_SOLVED
-from .engines import make_engine
+from .engines import Actuation, make_engine
 from .faults import FaultInjector
 from .metrics import ContactCounter, covered_min_distance, nearest_distances, overlap_pairs
-from .robots import DIFFDRIVE, controlled_points, unicycle_to_wheels
+from .robots import controlled_points
 from .scene import Scene
 from .sensing import Sensor, neighbour_pairs
 
@@ -135,6 +134,7 @@ def simulate(
     avoids = params.avoids
     all_avoid = bool(np.all(avoids))
     is_dd = params.is_diffdrive
+    actuation = Actuation.from_robots([a.robot for a in scene.agents])
     check_r = _check_radius(scene, params)
 
     f32 = np.float32
@@ -239,10 +239,7 @@ def simulate(
         solve_us[k] = out.solve_time_s * 1e6
         deadlocked[k] = out.deadlocked
         if np.any(is_dd):
-            from .robots import point_velocity_to_unicycle
-
-            v_, w_ = point_velocity_to_unicycle(cmd[is_dd], yaw[is_dd], params.lookahead[is_dd])
-            wheel[k, is_dd] = unicycle_to_wheels(v_, w_, params.wheel_radius[is_dd], params.track_width[is_dd])
+            wheel[k, is_dd] = actuation.targets(cmd, yaw)[is_dd]  # the wheel targets the engine is given
         if recorder is not None:
             links.append((out.pair_i, out.pair_j, out.pair_constrained))
 

@@ -65,7 +65,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
 
-from .errors import FtcbfError, SceneError
+from .errors import SceneError
 
 BACKENDS = ("process", "ray")
 SWEEP_KEYS = ("scene", "seeds", "recording", "description", "name", "set", "grid")

@@ -211,7 +211,6 @@ def _active_set(L: Lines, vx: np.ndarray, vy: np.ndarray, max_iter: int, tol: fl
     hard_b = emax_inf == 0
     smooth_f = ((alpha == 0) & ~hard_b).astype(float)  # breakpoint at e = 0 is C1
     nonsm_f = (~(alpha == 0) & ~hard_b).astype(float)
-    notHard_f = (~hard_b).astype(float)
     onf = ((e > 0) & ~hard_b).astype(float)  # row on its quadratic piece
     kinkE = np.zeros((m, n))  # 1: row held at its kink (working set)
     freeF = np.ones((m, n))  # 0: row in the working set

@@ -24,7 +24,7 @@ import mujoco
 import numpy as np
 
 from ftcbf_mj.assets_path import arena_xml, robot_xml
-from ftcbf_mj.robots import DIFFDRIVE, HOLONOMIC, RobotParams
+from ftcbf_mj.robots import DIFFDRIVE, RobotParams
 
 __all__ = ["MujocoFleet", "SubstepLog", "agent_prefix"]
 
