@@ -27,21 +27,19 @@ def nearest_distances(x: np.ndarray, tree: cKDTree | None = None) -> np.ndarray:
     return d[:, 1]
 
 
-def covered_min_distance(x: np.ndarray, avoids: np.ndarray) -> tuple[float, float]:
+def covered_min_distance(x: np.ndarray, avoids: np.ndarray, nearest: np.ndarray | None = None) -> tuple[float, float]:
     """(covered, uncovered) minimum centre distance.
 
     Covered pairs have at least one avoiding agent a, so their minimum is the minimum of
     a's nearest-neighbour distance over avoiding a (exact).  Uncovered pairs are pairs of
-    two non-avoiding agents.
+    two non-avoiding agents.  ``nearest`` (``nearest_distances(x)``) saves a tree build.
     """
     n = x.shape[0]
     if n < 2:
         return np.inf, np.inf
-    tree = cKDTree(x)
-    covered = np.inf
-    if np.any(avoids):
-        d, _ = tree.query(x[avoids], k=2)
-        covered = float(np.min(d[:, 1]))
+    if nearest is None:
+        nearest = nearest_distances(x)
+    covered = float(np.min(nearest[avoids])) if np.any(avoids) else np.inf
     uncovered = np.inf
     if np.count_nonzero(~avoids) >= 2:
         uncovered = float(np.min(nearest_distances(x[~avoids])))

@@ -132,7 +132,6 @@ def simulate(
     ds = params.safety_distance
     radii = np.array([a.robot.radius for a in scene.agents])
     avoids = params.avoids
-    all_avoid = bool(np.all(avoids))
     is_dd = params.is_diffdrive
     actuation = Actuation.from_robots([a.robot for a in scene.agents])
     check_r = _check_radius(scene, params)
@@ -263,10 +262,7 @@ def simulate(
                     sub_cov = min(sub_cov, float(dmin[cov].min()))
                 if np.any(~cov):
                     sub_unc = min(sub_unc, float(dmin[~cov].min()))
-            if all_avoid:  # every pair is covered: the nearest distances already give the minimum
-                c_now, u_now = float(np.min(nn)), math.inf
-            else:
-                c_now, u_now = covered_min_distance(centres, avoids)
+            c_now, u_now = covered_min_distance(centres, avoids, nn)
             sub_cov, sub_unc = min(sub_cov, c_now), min(sub_unc, u_now)
         for i, j in contacts.update(k, log.contact_pairs):
             pairs_seen.add((i, j))
