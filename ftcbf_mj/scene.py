@@ -33,6 +33,8 @@ class SceneWarning(UserWarning):
 NEIGHBOR_POLICIES = ("noncooperative", "noncooperative_plain", "all")
 ESTIMATE_MODELS = ("uniform", "worst_case")
 SOLVERS = ("osqp", "batched")
+NEIGHBOR_VELOCITY_MODES = ("worst", "filtered")
+INSIDE_REACH_MODES = ("robust", "robust_all", "paper")
 ENGINES = ("mujoco", "ideal")
 LAYOUTS = ("antipodal", "random")
 
@@ -66,6 +68,18 @@ class ControllerParams:
     velocity_error: float = 0.0  # m/s, bound on neighbour velocity estimate error
     estimate_model: str = "uniform"  # "uniform" in the eps-disc, or "worst_case" (toward the observer)
     velocity_filter: float = 0.03  # s, time constant of the velocity estimate low-pass filter (0: raw)
+    # neighbor_velocity "worst": pair rows hold for both the filtered and the latest (unfiltered)
+    # velocity estimate, so the filter's lag cannot hide a neighbour that just accelerated;
+    # "filtered": the filtered one only (control/controller.py, "Neighbour velocity")
+    neighbor_velocity: str = "worst"
+    # inside_reach: inside the robust reach (h~_ij > 0, where Lemma 5 no longer applies) "robust"
+    # replaces row (11e) against neighbours that do not avoid (nobody else acts on the pair) by two
+    # cone rows that keep the true distance from shrinking for every neighbour position in the
+    # eps-disc and push it back out at recovery_gain * depth; "robust_all": against every
+    # neighbour; "paper": row (11e) as printed (control/controller.py, "Inside the reach")
+    inside_reach: str = "robust"
+    recovery_gain: float = 2.0  # 1/s, separation speed asked per metre inside the reach (0: hold only)
+    recovery_weight: float = 1000.0  # cost weight of falling short of the recovery speed (s^2/m^2)
     input_limit: float = 10.0  # m/s, box bound on each velocity component (holonomic)
     goal_radius: float = 0.1  # m
     neighbor_policy: str = "noncooperative"
@@ -400,6 +414,10 @@ def _controller_params(t: _Table, base: ControllerParams) -> ControllerParams:
             values[name] = t.string(name, choices=ESTIMATE_MODELS)
         elif name == "solver":
             values[name] = t.string(name, choices=SOLVERS)
+        elif name == "neighbor_velocity":
+            values[name] = t.string(name, choices=NEIGHBOR_VELOCITY_MODES)
+        elif name == "inside_reach":
+            values[name] = t.string(name, choices=INSIDE_REACH_MODES)
         elif isinstance(default, int):
             values[name] = t.integer(name, ge=0, le=1000 if name == "max_neighbors" else None)
         else:
@@ -428,11 +446,12 @@ def _check_controller(c: ControllerParams, src: str, path: str) -> None:
             f"got {c.sensing_radius:g}",
         )
     for name in ("velocity_error", "velocity_filter", "tracking_margin", "slack_max", "deadlock_bias", "weight_smoothing",
-                 "diffdrive_accel_limit", "holonomic_accel_limit", "speed_limit", "goal_damping"):
+                 "diffdrive_accel_limit", "holonomic_accel_limit", "speed_limit", "goal_damping", "recovery_gain"):
         if getattr(c, name) < 0:
             raise bad(name, f"must be >= 0, got {getattr(c, name):g}")
     for name in ("input_limit", "goal_radius", "cooperation_gain", "guard_factor", "weight_input", "weight_clf",
-                 "weight_safe_set", "weight_pair", "clf_linear_cost", "deadlock_time", "deadlock_speed"):
+                 "weight_safe_set", "weight_pair", "clf_linear_cost", "deadlock_time", "deadlock_speed",
+                 "recovery_weight"):
         if getattr(c, name) <= 0:
             raise bad(name, f"must be > 0, got {getattr(c, name):g}")
     if c.max_neighbors < 1:

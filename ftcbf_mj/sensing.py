@@ -12,7 +12,10 @@ true state of another agent.  Error models (Assumption 2, ||x_j - x^_j|| <= eps)
 Velocity estimates: the sensor low-pass filters each agent's realised velocity (time
 constant ``velocity_filter``; raw last-step velocities made interacting agents
 chatter in the prototype) and adds an error uniform in the disc of radius
-``velocity_error`` (the paper gives no bound; this is ours, a parameter).
+``velocity_error`` (the paper gives no bound; this is ours, a parameter).  It also
+reports the latest unfiltered velocity (same error sample): a filter lags a neighbour
+that accelerates (by about a * tau), and the controller's pair rows can be asked to
+hold for both (``neighbor_velocity = "worst"``).
 """
 
 from __future__ import annotations
@@ -37,7 +40,8 @@ class Observations:
     pair_i: np.ndarray  # (P,) observer
     pair_j: np.ndarray  # (P,) observed neighbour (its identity is known)
     est_position: np.ndarray  # (P, 2) x^_j as seen by i
-    est_velocity: np.ndarray  # (P, 2) (dx_j/dt)^ as seen by i
+    est_velocity: np.ndarray  # (P, 2) (dx_j/dt)^ as seen by i (low-pass filtered)
+    est_velocity_recent: np.ndarray | None = None  # (P, 2) the latest unfiltered velocity, same error
 
     @property
     def n_agents(self) -> int:
@@ -119,7 +123,8 @@ class Sensor:
             dist = np.maximum(np.linalg.norm(r, axis=1, keepdims=True), 1e-12)
             err[worst] = eps[worst, None] * r / dist
         est_pos = points[j] + err
-        est_vel = v_f[j] + disc_samples(self.rng, p, self.vel_err[i])
+        v_err = disc_samples(self.rng, p, self.vel_err[i])
+        est_vel = v_f[j] + v_err
         return Observations(
             own_position=points.copy(),
             own_velocity=v_f.copy(),
@@ -128,4 +133,5 @@ class Sensor:
             pair_j=j.copy(),
             est_position=est_pos,
             est_velocity=est_vel,
+            est_velocity_recent=velocities[j] + v_err,
         )

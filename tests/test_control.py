@@ -227,3 +227,136 @@ def test_pair_row_is_robust_to_the_velocity_error_bound():
     r = x[0] - x[1]
     # the worst velocity within eps_v of the estimate: -2 r.v_j <= -2 r.v^_j + 2 |r| eps_v
     assert qp.b[0, col] == pytest.approx(-2 * r @ vj[0] - 2 * np.linalg.norm(r) * 0.3)
+
+
+def _inside_setup(**controller):
+    """Agent 0 at the origin, its neighbour's estimate 0.45 m away: inside D = 0.5 + 0.1."""
+    sc = _two_agent_scene(**{"inside_reach": "robust_all", **controller})
+    p = FleetParams.from_scene(sc)
+    x = np.array([[0.0, 0.0], [0.45, 0.0]])
+    return sc, p, x
+
+
+def test_inside_the_reach_a_pair_gets_two_cone_rows():
+    sc, p, x = _inside_setup()
+    vj = np.array([[-0.2, 0.1], [0.0, 0.0]])
+    qp, diag = FleetController(p).assemble(_obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]], est_vel=vj))
+    col = p.pair_base
+    assert diag["n_pair"][0] == 1  # one neighbour, two rows
+    assert (qp.kind[0, col:col + 2] == ROW_PAIR).all() and qp.neighbor[0, col + 1] == 1
+    assert not qp.active[0, col + 2]
+    sin_b = 0.1 / 0.45
+    s_rec = min(2.0 * (0.6 - 0.45), 0.5 * p.max_speed[0])
+    for k in (col, col + 1):
+        u = -qp.A[0, k]
+        assert np.linalg.norm(u) == pytest.approx(1.0)
+        # the edge directions are +-beta off the estimate's direction (-x: from the neighbour to 0)
+        assert abs(u @ np.array([-1.0, 0.0])) == pytest.approx(math.sqrt(1 - sin_b**2))
+        assert qp.c[0, k] == -1.0 and qp.slack_lo[0, k] == 0.0 and qp.slack_hi[0, k] == pytest.approx(s_rec)
+        assert qp.b[0, k] == pytest.approx(-(u @ vj[0]) - s_rec)
+    assert qp.A[0, col, 1] == pytest.approx(-qp.A[0, col + 1, 1])
+
+
+def test_cone_rows_keep_the_true_distance_for_every_position_in_the_eps_disc():
+    """Whatever the QP picks, the true separation speed is >= 0 for any x_j within eps of x^_j."""
+    sc, p, _ = _inside_setup(weight_smoothing=0.0)
+    ctrl = FleetController(p)
+    rng = np.random.default_rng(3)
+    checked = 0
+    for _ in range(200):
+        x = np.zeros((2, 2))
+        ang = rng.uniform(0, 2 * np.pi)
+        x[1] = rng.uniform(0.15, 0.59) * np.array([np.cos(ang), np.sin(ang)])  # estimate inside the reach
+        vj = rng.normal(size=(2, 2))
+        out = ctrl.step(_obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]], est_vel=vj))
+        if out.status[0] != 0:
+            continue
+        v = out.command[0]
+        e = rng.normal(size=(500, 2))
+        e *= (0.1 * np.sqrt(rng.uniform(0, 1, 500)) / np.linalg.norm(e, axis=1))[:, None]
+        xj = x[1] + e  # possible true positions
+        r = x[0] - xj
+        sep = np.sum(r * (v - vj[0]), axis=1) / np.linalg.norm(r, axis=1)
+        if np.linalg.norm(x[1]) > 0.1 / math.sin(np.deg2rad(75.0)):  # beta below its cap: exact
+            assert sep.min() >= -1e-7
+            checked += 1
+    assert checked > 100
+
+
+def test_paper_mode_keeps_one_row_inside_the_reach():
+    sc, p, x = _inside_setup(inside_reach="paper")
+    qp, diag = FleetController(p).assemble(_obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]]))
+    col = p.pair_base
+    assert qp.c[0, col] == pytest.approx(0.6**2 - 0.45**2) and not qp.active[0, col + 1]
+
+
+def test_pair_rows_hold_for_the_latest_velocity_when_it_closes_faster():
+    sc = _two_agent_scene()
+    x = np.array([[0.0, 0.0], [1.0, 0.0]])
+    filtered = np.array([[0.0, 0.0], [0.0, 0.0]])
+    latest = np.array([[-3.0, 0.0], [0.0, 0.0]])  # the neighbour just sped toward agent 0
+    obs = _obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]], est_vel=filtered)
+    obs.est_velocity_recent = latest
+    r = x[0] - x[1]
+    col = FleetParams.from_scene(sc).pair_base
+    qp, _ = FleetController(FleetParams.from_scene(sc)).assemble(obs)
+    assert qp.b[0, col] == pytest.approx(-2 * r @ latest[0])  # the more closing of the two
+    sc2 = _two_agent_scene(neighbor_velocity="filtered")
+    qp2, _ = FleetController(FleetParams.from_scene(sc2)).assemble(obs)
+    assert qp2.b[0, col] == pytest.approx(-2 * r @ filtered[0])
+    obs.est_velocity_recent = -latest  # moving away: the filtered estimate is the worse one
+    qp3, _ = FleetController(FleetParams.from_scene(sc)).assemble(obs)
+    assert qp3.b[0, col] == pytest.approx(-2 * r @ filtered[0])
+
+
+@pytest.mark.parametrize("solver", ["osqp", "batched"])
+def test_inside_rows_solve_alike_in_every_solver(solver):
+    """Cone rows (c = -1, slack in [0, s_rec]) through OSQP, the numpy and the compiled solver."""
+    from ftcbf_mj.control.batched import BatchedSolver
+    from ftcbf_mj.control.osqp_solver import OsqpSolver
+
+    sc, p, _ = _inside_setup()
+    ctrl = FleetController(p, solver=solver)
+    rng = np.random.default_rng(5)
+    for _ in range(40):
+        x = np.zeros((2, 2))
+        x[1] = rng.uniform(0.2, 0.58) * np.array([1.0, 0.0]) + rng.normal(size=2) * 0.05
+        out = ctrl.step(_obs(x, rng.normal(size=(2, 2)), [[0, 1], [1, 0]], est_vel=rng.normal(size=(2, 2))))
+        ref = OsqpSolver(out.qp.n_agents, out.qp.n_slots).solve(out.qp)
+        alt = BatchedSolver().solve(out.qp)
+        ok = (ref.status == 0) & (alt.status == 0) & (out.status == 0)
+        np.testing.assert_allclose(out.command[ok], ref.v[ok], atol=1e-5)
+        np.testing.assert_allclose(alt.v[ok], ref.v[ok], atol=1e-5)
+
+
+def test_by_default_cone_rows_only_against_neighbours_that_do_not_avoid():
+    """Both agents avoid: each keeps the paper's row inside the reach (both rows act on the pair)."""
+    sc = _two_agent_scene()
+    p = FleetParams.from_scene(sc)
+    x = np.array([[0.0, 0.0], [0.45, 0.0]])
+    qp, _ = FleetController(p).assemble(_obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]]))
+    col = p.pair_base
+    assert qp.c[0, col] == pytest.approx(0.6**2 - 0.45**2) and not qp.active[0, col + 1]
+    p.avoids = np.array([True, False])  # agent 1 ignores others: agent 0 alone acts on the pair
+    p.surprise = np.zeros(2)
+    qp, _ = FleetController(p).assemble(_obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]]))
+    assert qp.c[0, col] == -1.0 and qp.active[0, col + 1]
+
+
+def test_surprise_margin_widens_the_reach_to_agents_that_do_not_avoid():
+    from ftcbf_mj.control.controller import surprise_margin
+
+    sc = load_scene({"duration": 1.0, "controller": {"input_limit": 5.0}, "agents": [
+        {"start": [0.0, 0.0], "goal": [5.0, 0.0]},
+        {"start": [3.0, 0.0], "goal": [-5.0, 0.0], "avoids_agents": False},
+        {"start": [0.0, 3.0], "goal": [0.0, -5.0], "avoids_agents": False, "holonomic_accel_limit": 20.0}]})
+    p = FleetParams.from_scene(sc)
+    dt = sc.control_dt
+    # holonomic without a rate limit: a reversal at top speed (2 v_max) within one period
+    assert p.surprise[0] == 0.0
+    assert p.surprise[1] == pytest.approx(2 * 5.0 * math.sqrt(2) * dt)
+    assert p.surprise[2] == pytest.approx(20.0 * math.sqrt(2) * dt * dt)
+    reach = p.pair_reach(np.array([0, 0]), np.array([1, 2]))
+    base = 0.5 + 0.2
+    np.testing.assert_allclose(reach, base + p.surprise[1:])
+    assert surprise_margin(sc, np.zeros(3), np.full(3, np.inf))[1] == 0.0  # unbounded speed: no finite margin

@@ -37,6 +37,45 @@ default off):
   s_brake(gap)", a class-K function the robot can follow, instead of a near-step one
   that it cannot.
 
+Inside the reach (this project's addition).  Lemma 5 protects the true distance only
+while h~_ij <= 0.  Once a pair is inside its robust reach (after a fallback, a fault, an
+uncontrolled neighbour, or routinely when the true distance is under d_s + 2 eps), row
+(11e) with delta_j >= 0 only stops the *estimate* x^_j from coming closer; with a fresh
+estimate error every step the true distance then ratchets down (measured: stress seeds 7
+and 589 lost 0.11 m that way, 673 and 840 never left the reach).  So against a
+neighbour that does not avoid (``inside_reach = "robust"``, the default; every neighbour
+with ``"robust_all"``) that row is replaced by two cone rows.  The directions from the
+neighbour's possible true positions (the eps-disc around x^_j) to x_i lie within
++-beta of the estimate's direction, sin beta = eps / |r^| (capped at 75 degrees); for
+both edge directions u_+-,
+
+    u . v_i >= max(u . v^_j, u . v^_j,latest) + eps_v + s_rec - sigma,   0 <= sigma <= s_rec,
+
+so, for every neighbour position the estimate allows, the true separation speed is at
+least s_rec - sigma >= 0: the true distance cannot shrink.  The hard part (sigma = s_rec)
+asks only that the agent keep up with the neighbour's velocity.  s_rec = min(
+``recovery_gain`` (D - |r^|), 0.5 v_max) pushes the pair back out; falling short of
+it costs ``recovery_weight`` sigma^2 / 2, so it yields only to the hard rows.  Such a pair
+takes two pair slots.  Between two agents that both avoid, both rows act on the pair and
+the paper's row is kept: ``robust_all`` there cost the differential-drive paper scene
+60 % more fallbacks and one safe-set exit (a fresh estimate error every period moves the
+cone faster than a torque-limited robot can follow), and no stress seed needed it.
+
+Surprise margin.  A row built at t_k cannot foresee what a neighbour does within the
+period.  Against a neighbour that does not avoid, the reach D_ij grows by
+``surprise_margin``: min(2 v_max, a dt) dt, the most it can close beyond the forecast
+(0.28 m for a holonomic robot in the paper's 10 m/s box, top speed 14.1 m/s, with
+dt = 0.01 s: its 3000 N actuators change its velocity within one period; 0.3 mm for a
+rate-limited differential drive).  A
+rammer at 10 m/s from 0.62 m (start spacing just over d_s + 2 eps) brought its avoider to
+0.488 m without it, 0.503 m with it (d_s = 0.5).
+
+Neighbour velocity.  With ``neighbor_velocity = "worst"`` (default) every pair row holds for both
+the filtered velocity estimate and the latest unfiltered one (the larger closing speed
+of the two): the filter (time constant tau) lags an accelerating neighbour by about
+a tau, which let an uncontrolled robot that accelerated from rest close 0.25 m on its
+avoider before the estimate caught up (stress seed 954).
+
 Discrete time: the paper's slacks are free; here delta_2 and delta_j are bounded below
 by 0 and above by ``slack_max`` (default 0.5 / control_dt, since the two rows of a pair
 add).  Without the lower bound a noisy h~ > 0 relaxes the row through delta < 0 and
@@ -75,6 +114,10 @@ from .problem import (
 )
 
 N_INPUT_ROWS = 4
+BETA_MAX = np.deg2rad(75.0)  # cone half-width cap when the estimate is within ~eps of the agent
+RECOVERY_SPEED_FRACTION = 0.5  # recovery asks at most this fraction of the agent's top speed
+INSIDE_PAPER, INSIDE_UNAVOIDING, INSIDE_ALL = 0, 1, 2
+INSIDE_MODES = {"paper": INSIDE_PAPER, "robust": INSIDE_UNAVOIDING, "robust_all": INSIDE_ALL}
 
 
 @dataclass
@@ -131,6 +174,11 @@ class FleetParams:
     speed_cap: np.ndarray | None = None  # (N,) m/s cap on the controlled point's speed, inf = none
     brake_accel: np.ndarray | None = None  # (N,) m/s^2 isotropic braking capability, inf = unlimited
     goal_damping: np.ndarray | None = None  # (N,) weight of the damped goal approach, in units of w_u
+    worst_velocity: np.ndarray | None = None  # (N,) bool: pair rows hold for the latest velocity too
+    inside_mode: np.ndarray | None = None  # (N,) INSIDE_*: where cone rows replace (11e) inside the reach
+    recovery_gain: np.ndarray | None = None  # (N,) 1/s
+    surprise: np.ndarray | None = None  # (N,) m: one period's unforeseeable closing by this agent (0 if it avoids)
+    recovery_weight: np.ndarray | None = None  # (N,)
 
     @classmethod
     def from_scene(cls, scene, barriers: Sequence[Barrier] = (), goal_sets: Sequence[GoalSet] = ()) -> "FleetParams":
@@ -213,6 +261,11 @@ class FleetParams:
             speed_cap=cap,
             brake_accel=brake,
             goal_damping=np.array([x.goal_damping for x in c]),
+            worst_velocity=np.array([x.neighbor_velocity == "worst" for x in c]),
+            inside_mode=np.array([INSIDE_MODES[x.inside_reach] for x in c], dtype=np.int64),
+            recovery_gain=np.array([x.recovery_gain for x in c]),
+            surprise=surprise_margin(scene, accel, vmax),
+            recovery_weight=np.array([x.recovery_weight for x in c]),
         )
 
     # -- row layout ------------------------------------------------------------------
@@ -234,9 +287,11 @@ class FleetParams:
 
     def pair_reach(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """Robust reach D_ij between controlled points, from i's parameters:
-        d_s + eps + l_i + l_j + tracking margin (Lemma 5 plus the diffeomorphism offsets)."""
-        return (self.safety_distance[i] + self.measurement_error[i] + self.lookahead[i] + self.lookahead[j]
-                + self.tracking_margin[i])
+        d_s + eps + l_i + l_j + tracking margin (Lemma 5 plus the diffeomorphism offsets),
+        plus j's one-period surprise when j does not avoid (``surprise_margin``)."""
+        d = (self.safety_distance[i] + self.measurement_error[i] + self.lookahead[i] + self.lookahead[j]
+             + self.tracking_margin[i])
+        return d + self.surprise[j] if self.surprise is not None else d
 
 
 def brake_capability(robot, accel_limit: float) -> float:
@@ -295,6 +350,33 @@ def acceleration_params(scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.n
         brake.append(ab)
         vmax.append(min(v_model, v_cap))
     return np.array(accel, float), np.array(cap, float), np.array(brake, float), np.array(vmax, float)
+
+
+def surprise_margin(scene, accel: np.ndarray, vmax: np.ndarray) -> np.ndarray:
+    """(N,) m: how much closer than its observers foresaw an agent that ignores others can come
+    in one control period; 0 for agents that avoid (both rows of such a pair act).
+
+    A row built at t_k uses the neighbour's velocity then; within the period the neighbour may
+    change it by up to min(2 v_max, a dt) (reversal at top speed, or its acceleration limit:
+    the rate box's largest point acceleration), so it closes up to that times dt more.  A
+    holonomic robot without ``holonomic_accel_limit`` changes velocity within one period
+    (3000 N actuators), so against it this is 2 v_max dt: 0.28 m in the paper's 10 m/s box
+    (top speed 14.1 m/s) at dt = 0.01 s.
+    """
+    dt = scene.control_dt
+    out = np.zeros(scene.n_agents)
+    for k, a in enumerate(scene.agents):
+        if a.avoids_agents:
+            continue
+        rb = a.robot
+        if accel[k] > 0:
+            c = 2.0 * rb.lookahead / rb.track_width if rb.kind == DIFFDRIVE else 1.0
+            a_pt = accel[k] * np.hypot(1.0, c)  # the rate box's farthest corner
+            dv = min(2.0 * vmax[k], a_pt * dt)
+        else:
+            dv = 2.0 * vmax[k]
+        out[k] = dv * dt if np.isfinite(dv) else 0.0
+    return out
 
 
 @dataclass
@@ -439,36 +521,99 @@ class FleetController:
             constrained &= p.avoids[pi]
             sel = np.flatnonzero(constrained)
             if sel.size:
-                order = sel[np.lexsort((dist[sel], pi[sel]))]
-                gi = pi[order]
-                first = np.searchsorted(gi, gi, side="left")
-                rank = np.arange(len(order)) - first
-                fits = rank < p.max_neighbors[gi]
-                overflow = int(np.count_nonzero(~fits))
-                if overflow:
-                    constrained[order[~fits]] = False
-                order, gi, rank = order[fits], gi[fits], rank[fits]
-                cols = p.pair_base + rank
-                rr = r[order]
-                h = reach[order] ** 2 - np.sum(rr * rr, axis=1)
-                qp.A[gi, cols] = -2.0 * rr
-                qp.c[gi, cols] = h
-                # -2 r.v^_j, made robust to the velocity estimate's error bound eps_v: the true
-                # -2 r.v_j is at most -2 r.v^_j + 2 |r| eps_v.
-                qp.b[gi, cols] = (-2.0 * np.sum(rr * vhat[order], axis=1)
-                                  - 2.0 * np.linalg.norm(rr, axis=1) * p.velocity_error[gi])
-                qp.has_slack[gi, cols] = True
-                qp.active[gi, cols] = True
-                qp.kind[gi, cols] = ROW_PAIR
-                qp.slack_lo[gi, cols] = 0.0
-                qp.slack_hi[gi, cols] = np.minimum(p.slack_max[gi], self._braking_slack(
-                    gi, pj[order], np.sqrt(np.sum(rr * rr, axis=1)), reach[order]))
-                qp.slack_w[gi, cols] = p.w_pair[gi]
-                qp.neighbor[gi, cols] = pj[order]
-                np.add.at(n_pair, gi, 1)
+                n_pair, overflow = self._pair_rows(qp, obs, sel, pi, pj, r, dist, reach, constrained)
         diag = {"V": V, "hS": hS, "constrained": constrained, "overflow": overflow, "n_pair": n_pair,
                 "safe_cols": safe_cols}
         return qp, diag
+
+    def _pair_rows(self, qp: QPBatch, obs: Observations, sel: np.ndarray, pi: np.ndarray, pj: np.ndarray,
+                   r: np.ndarray, dist: np.ndarray, reach: np.ndarray, constrained: np.ndarray
+                   ) -> tuple[np.ndarray, int]:
+        """Rows (11e) of the constrained pairs ``sel``, nearest first, into each agent's pair slots.
+
+        Outside the robust reach (h~ <= 0) a pair takes one slot: the paper's row.  Inside it
+        (h~ > 0, where Lemma 5 no longer protects the true distance and the plain row only
+        stops the *estimate* from coming closer) an agent with ``inside_robust`` gets two
+        cone rows instead (module doc, "Inside the reach").  Pairs that do not fit in
+        ``max_neighbors`` slots are dropped (farthest first) and counted as overflow.
+        Marks dropped pairs in ``constrained``; returns (constrained pairs per agent, overflow).
+        """
+        p = self.p
+        n = p.n
+        order = sel[np.lexsort((dist[sel], pi[sel]))]
+        gi = pi[order]
+        rr = r[order]
+        D = reach[order]
+        dd = dist[order]
+        h = D ** 2 - dd ** 2
+        mode = p.inside_mode[gi]
+        unavoiding = ~p.avoids[pj[order]]
+        cone = (mode == INSIDE_ALL) | ((mode == INSIDE_UNAVOIDING) & unavoiding)
+        worst_v = p.worst_velocity[gi]
+        inside = (h > 0) & cone & (dd > 1e-9)
+        width = 1 + inside.astype(np.int64)  # slots each pair takes
+        csum = np.cumsum(width)
+        first = np.searchsorted(gi, gi, side="left")
+        offset = csum - width - (csum[first] - width[first])  # slots used by nearer pairs of the same agent
+        fits = offset + width <= p.max_neighbors[gi]
+        overflow = int(np.count_nonzero(~fits))
+        if overflow:
+            constrained[order[~fits]] = False
+        keep = fits
+        order, gi, rr, D, dd, h, inside, offset, worst_v = (
+            a[keep] for a in (order, gi, rr, D, dd, h, inside, offset, worst_v))
+        cols = p.pair_base + offset
+        vhat = obs.est_velocity[order]
+        vrec = obs.est_velocity_recent[order] if obs.est_velocity_recent is not None else vhat
+        e_v = p.velocity_error[gi]
+
+        def closing(direction: np.ndarray, m: np.ndarray) -> np.ndarray:
+            """Largest speed of the neighbour along ``direction`` the rows ``m`` must allow for."""
+            a = np.sum(direction * vhat[m], axis=1)
+            b = np.where(worst_v[m], np.sum(direction * vrec[m], axis=1), a)
+            return np.maximum(a, b)
+
+        out = ~inside
+        if np.any(out):
+            # the paper's row: -2 r.v_i + h~ delta_j <= -2 r.v^_j, made robust to the velocity
+            # estimate's error bound eps_v (the true -2 r.v_j is at most -2 r.v^_j + 2 |r| eps_v)
+            g, c = gi[out], cols[out]
+            ro = rr[out]
+            qp.A[g, c] = -2.0 * ro
+            qp.c[g, c] = h[out]
+            qp.b[g, c] = -2.0 * closing(ro, out) - 2.0 * dd[out] * e_v[out]
+            qp.has_slack[g, c] = True
+            qp.active[g, c] = True
+            qp.kind[g, c] = ROW_PAIR
+            qp.slack_lo[g, c] = 0.0
+            qp.slack_hi[g, c] = np.minimum(p.slack_max[g], self._braking_slack(g, pj[order[out]], dd[out], D[out]))
+            qp.slack_w[g, c] = p.w_pair[g]
+            qp.neighbor[g, c] = pj[order[out]]
+        if np.any(inside):
+            g, c0 = gi[inside], cols[inside]
+            unit = rr[inside] / dd[inside, None]
+            # directions from the neighbour's possible true positions (eps-disc) to i span
+            # +-beta around the estimate's direction; both edges bound the true separation speed
+            sin_b = np.minimum(p.measurement_error[g] / dd[inside], np.sin(BETA_MAX))
+            cos_b = np.sqrt(1.0 - sin_b ** 2)
+            s_rec = np.minimum(p.recovery_gain[g] * (D[inside] - dd[inside]), RECOVERY_SPEED_FRACTION * p.max_speed[g])
+            for side, col in ((1.0, c0), (-1.0, c0 + 1)):
+                u = np.stack([unit[:, 0] * cos_b - side * unit[:, 1] * sin_b,
+                              side * unit[:, 0] * sin_b + unit[:, 1] * cos_b], axis=1)
+                # u.v_i >= max u.v_j + eps_v + s_rec - sigma,  sigma in [0, s_rec]
+                qp.A[g, col] = -u
+                qp.c[g, col] = -1.0
+                qp.b[g, col] = -closing(u, inside) - e_v[inside] - s_rec
+                qp.has_slack[g, col] = True
+                qp.active[g, col] = True
+                qp.kind[g, col] = ROW_PAIR
+                qp.slack_lo[g, col] = 0.0
+                qp.slack_hi[g, col] = s_rec
+                qp.slack_w[g, col] = p.recovery_weight[g]
+                qp.neighbor[g, col] = pj[order[inside]]
+        n_pair = np.zeros(n, dtype=np.int64)
+        np.add.at(n_pair, gi, 1)
+        return n_pair, overflow
 
     def _input_rows(self, obs: Observations) -> tuple[np.ndarray, np.ndarray]:
         """Rows (11b) A_u v <= b_u in slots [0:4]: input box / wheel limits, rate rows, speed cap.
