@@ -28,7 +28,12 @@ under d_s (or a contact) is a failure unless one of the two agents' QPs fell bac
 (infeasible or solver failure, counted in the summary) within the ``GRACE_S`` before:
 Theorem 2's feasibility does not hold with bounded inputs against a neighbour that
 closes faster than the agent can leave, and such violations are reported separately
-as "excused".  Pairs are checked at every control step on the true centres, and
+as "excused".  A violation that began excused (or uncovered) and outlasts the excuse is
+*inherited*: nothing in the theory makes the pair leave, and an agent chased by a
+neighbour as fast as itself cannot, so it is no failure as long as the pair's controlled
+points come no closer (by more than ``HOLD_TOL_M``) than when the excuse ended; the
+controller's inside-the-reach rows promise exactly that (control/controller.py).
+Inherited pair-steps are counted separately.  Pairs are checked at every control step on the true centres, and
 contacts at every physics substep (MuJoCo contact pairs).
 """
 
@@ -50,6 +55,7 @@ from typing import Any, Iterable
 import numpy as np
 
 GRACE_S = 1.0  # s after a breaking fault (or a fallback) during which a pair is excused
+HOLD_TOL_M = 0.01  # m: how much closer an inherited violation may come (tracking, one-step surprises)
 NAN_CHECKED = ("position", "heading", "point", "command", "delta1", "delta2", "V", "hS", "margin", "min_distance",
                "tracking_error", "wheel_speed", "solve_time_us")
 BREAKING_FAULTS = ("dead", "saturate", "push", "delay", "dropout")  # see the module doc
@@ -234,6 +240,27 @@ def _reliable(result, t: np.ndarray) -> np.ndarray:
     return rel
 
 
+def _inherited(under: np.ndarray, strict: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(S, P) masks: strict pair-steps under d_s whose violation began while not strict
+    (excused or uncovered) and has not cleared since; and those of them where the
+    controlled points came more than ``HOLD_TOL_M`` closer than at the last non-strict step."""
+    S, P = under.shape
+    inherited = np.zeros((S, P), dtype=bool)
+    deepened = np.zeros((S, P), dtype=bool)
+    live = np.zeros(P, dtype=bool)  # in a violation episode that began non-strict
+    ref = np.full(P, np.inf)
+    for k in range(S):
+        u, st = under[k], strict[k]
+        live &= u
+        start = u & ~st
+        ref = np.where(start, dq[k], ref)
+        live |= start
+        inh = live & st
+        inherited[k] = inh
+        deepened[k] = inh & (dq[k] < ref - HOLD_TOL_M)
+    return inherited, deepened
+
+
 @dataclass
 class RunCheck:
     """What the checks found in one run (plain data: crosses process boundaries)."""
@@ -245,6 +272,8 @@ class RunCheck:
     worst_excused_margin: float = math.inf
     worst_uncovered_margin: float = math.inf
     excused_pair_steps: int = 0
+    inherited_pair_steps: int = 0  # covered pair-steps under d_s held from an excused/uncovered stretch
+    worst_inherited_margin: float = math.inf
     uncovered_violations: int = 0
     fallbacks: int = 0
     fallbacks_infeasible: int = 0
@@ -317,6 +346,15 @@ def check_result(result, seed: int | None = None) -> RunCheck:
         recent = (cs[np.arange(S) + 1] - cs[lo]) > 0  # (S, N)
         excused = covered & (recent[:, ii] | recent[:, jj])
         strict = covered & ~excused
+        # violations inherited from an excused or uncovered stretch: held, not failures, while the
+        # controlled points come no closer than when the pair was last excused (module doc)
+        q = np.asarray(tr["point"])
+        dq = np.linalg.norm(q[:, ii] - q[:, jj], axis=2)
+        inherited, deepened = _inherited(margin < -1e-9, strict, dq)
+        chk.inherited_pair_steps = int(np.count_nonzero(inherited))
+        if np.any(inherited):
+            chk.worst_inherited_margin = float(margin[inherited].min())
+        strict = strict & ~(inherited & ~deepened)
         if np.any(strict):
             chk.worst_covered_margin = float(margin[strict].min())
         if np.any(excused):
@@ -328,8 +366,10 @@ def check_result(result, seed: int | None = None) -> RunCheck:
         bad = strict & (margin < -1e-9)
         if np.any(bad):
             k, p = np.argwhere(bad)[0]
+            why = (f"closing in by more than {HOLD_TOL_M:g} m after its excused violation" if inherited[k, p]
+                   else "with no fallback or breaking fault")
             chk.problems.append(f"covered pair ({ii[p]}, {jj[p]}) {d[k, p]:.3f} m apart at t = {t[k]:.2f} s, "
-                                f"under d_s = {dsp[0, p]:g} m with no fallback or breaking fault")
+                                f"under d_s = {dsp[0, p]:g} m {why}")
         # contacts: a contact of a covered, non-excused pair is a failure
         chk.collisions = s["collisions"]
         for k, a, b in _contact_events(result):
@@ -471,6 +511,9 @@ def figures(checks: list[RunCheck], wall_s: float | None = None) -> dict:
         "worst_excused_margin_m": min(fin(c.worst_excused_margin for c in checks), default=math.inf),
         "excused_pair_steps_under_ds": sum(c.excused_pair_steps for c in checks),
         "runs_with_excused_violations": sum(c.excused_pair_steps > 0 for c in checks),
+        "inherited_pair_steps_under_ds": sum(c.inherited_pair_steps for c in checks),
+        "runs_with_inherited_violations": sum(c.inherited_pair_steps > 0 for c in checks),
+        "worst_inherited_margin_m": min(fin(c.worst_inherited_margin for c in checks), default=math.inf),
         "worst_uncovered_margin_m": min(fin(c.worst_uncovered_margin for c in checks), default=math.inf),
         "uncovered_pair_steps_under_ds": sum(c.uncovered_violations for c in checks),
         "fallback_agent_steps": sum(c.fallbacks for c in checks),

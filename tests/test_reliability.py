@@ -475,7 +475,12 @@ def test_perfectly_symmetric_ten_robot_swap_finishes(engine):
     res = run(stress.symmetric_swap(10, radius=10.0, eps=0.0, duration=8.0), engine=engine, recording=False)
     s = res.summary
     assert s["goals_reached"] == 10, s["arrival_time_s"]
-    assert s["deadlocks"] > 0 and s["deadlocked_at_end"] == 0
+    # Every detected deadlock was resolved.  On MuJoCo the jam always forms and the bias ends
+    # it; on the ideal engine floating-point round-off in the latest-velocity estimates can
+    # break the symmetry first (docs/reliability.md, swap table), so detection is not asserted.
+    assert s["deadlocked_at_end"] == 0
+    if engine == "mujoco":
+        assert s["deadlocks"] > 0
     assert s["events"]["deadlock"] == s["deadlocks"]
     assert s["min_pair_distance_m"] >= s["safety_distance_m"]
     assert s["collisions"] == 0
@@ -621,3 +626,27 @@ def test_stress_run_seed_checks_a_run():
     chk = stress.run_seed(4, engine="ideal")
     assert chk.seed == 4 and chk.n_agents >= 2
     assert isinstance(chk.problems, list)
+
+
+def test_inherited_violations_are_held_not_excused_forever():
+    """A violation that began excused is no failure while the pair comes no closer; it is once
+    the points close in by more than HOLD_TOL_M, and a violation that began strict always is."""
+    tol = stress.HOLD_TOL_M
+    # one pair, 6 steps: under d_s throughout; excused (not strict) at steps 0-1
+    under = np.ones((6, 3), dtype=bool)
+    strict = np.ones((6, 3), dtype=bool)
+    strict[:2, :2] = False  # pairs 0 and 1 start excused; pair 2 is strict from the start
+    dq = np.array([[0.50, 0.50, 0.50],
+                   [0.48, 0.48, 0.48],
+                   [0.48, 0.48 - 0.5 * tol, 0.47],
+                   [0.49, 0.48 - 2 * tol, 0.47],
+                   [0.50, 0.46, 0.47],
+                   [0.52, 0.46, 0.47]])
+    inh, deep = stress._inherited(under, strict, dq)
+    assert inh[2:, 0].all() and not deep[:, 0].any()  # held, then recovering
+    assert inh[2:, 1].all() and deep[3:, 1].all() and not deep[2, 1]  # closes in past the tolerance
+    assert not inh[:, 2].any()  # began strict: never inherited
+    # a step above d_s ends the episode: a later violation is new (strict) again
+    under[3, 0] = False
+    inh, _ = stress._inherited(under, strict, dq)
+    assert inh[2, 0] and not inh[4:, 0].any()

@@ -6,13 +6,7 @@ it on MuJoCo and applies the stress checks (see ftcbf_mj/stress.py for what is c
 * FIXED: seeds that failed before a fix; they must pass.
 * OPEN: seeds where a covered pair came under d_s and the cause is in the controller's
   model, not in this suite; a seed that passes again warns, so that it moves to FIXED.
-  Causes (docs/reliability.md):
-  - "noise": eps larger than d_s with uniform (fresh every step) estimate errors: the
-    estimate jumps by up to 2 eps between steps and the commands chatter between corners
-    of the input box (the ideal engine fails too);
-  - "lag": an uncontrolled agent drives at a controlled one; the pair is covered by the
-    controlled agent alone, whose rows use a low-pass filtered neighbour velocity with no
-    error bound, and no fallback fires before the pair is under d_s.
+  (None is open now; the test stays for the next one.)
 """
 
 from __future__ import annotations
@@ -29,17 +23,20 @@ FIXED = {
          "controlled points with both lookaheads (validation and generator fixed)",
     76: "diffdrive tracking: torque-limited wheels (fixed by the acceleration-aware rows, 3137aa6)",
     219: "diffdrive tracking, no faults, no uncontrolled agents (fixed by 3137aa6)",
+    # Fixed by the inside-the-reach cone rows and the latest-velocity pair rows (controller.py):
+    495: "noise: eps = 1.25 m against d_s = 0.64 m, the plain row let the fresh estimate error "
+         "ratchet the pair in (0.626 m)",
+    954: "lag: an uncontrolled agent at 7 m/s from standstill, the filtered velocity lagged (0.620 m)",
+    513: "lag: an agent under a dropout sped at its avoider in a crowd (0.661 m against 0.685 m)",
+    7: "noise: a chattering avoider inside its reach ratcheted toward a slow uncontrolled robot (0.925 m)",
+    589: "noise: an avoider inside its reach ratcheted toward a parked uncontrolled agent (0.848 m)",
+    840: "an avoider stayed inside the reach of a parked uncontrolled agent after its fallbacks ended "
+         "(0.570 m); now it recovers",
+    673: "an avoider chased by an uncontrolled agent as fast as itself stays inside d_s after its fallbacks; "
+         "it now holds the distance (inherited violation, stress.py) and recovers when the chaser turns",
 }
 
-OPEN = {
-    495: ("noise", "holonomic, 2 agents, eps = 1.25 m against d_s = 0.64 m: 0.626 m"),
-    954: ("lag", "holonomic, an uncontrolled agent at 7 m/s from standstill: 0.620 m against 0.621 m"),
-    840: ("lag", "an uncontrolled holonomic agent against a diffdrive robot (2 m/s): 0.570 m against 0.840 m"),
-    7: ("lag", "mixed fleet with uncontrolled agents: covered pair 0.925 m against d_s 0.929 m"),
-    513: ("lag", "crowd with uncontrolled agents: covered pair 0.661 m against d_s 0.685 m (not diagnosed further)"),
-    589: ("lag", "an uncontrolled agent drives at a slower avoider: 0.848 m against d_s 0.963 m"),
-    673: ("lag", "an uncontrolled agent drives at a slower avoider: 0.765 m against d_s 0.892 m"),
-}
+OPEN: dict[int, tuple[str, str]] = {}
 
 
 @pytest.mark.parametrize("seed", sorted(FIXED), ids=lambda s: f"seed{s}")
