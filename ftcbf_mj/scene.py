@@ -34,7 +34,7 @@ NEIGHBOR_POLICIES = ("noncooperative", "noncooperative_plain", "all")
 ESTIMATE_MODELS = ("uniform", "worst_case")
 SOLVERS = ("osqp", "batched")
 NEIGHBOR_VELOCITY_MODES = ("worst", "filtered")
-INSIDE_REACH_MODES = ("robust", "robust_all", "paper")
+INSIDE_REACH_MODES = ("robust", "paper")
 ENGINES = ("mujoco", "ideal")
 LAYOUTS = ("antipodal", "random")
 
@@ -73,13 +73,12 @@ class ControllerParams:
     # "filtered": the filtered one only (control/controller.py, "Neighbour velocity")
     neighbor_velocity: str = "worst"
     # inside_reach: inside the robust reach (h~_ij > 0, where Lemma 5 no longer applies) "robust"
-    # replaces row (11e) against neighbours that do not avoid (nobody else acts on the pair) by two
-    # cone rows that keep the true distance from shrinking for every neighbour position in the
-    # eps-disc and push it back out at recovery_gain * depth; "robust_all": against every
-    # neighbour; "paper": row (11e) as printed (control/controller.py, "Inside the reach")
+    # replaces row (11e) by two cone rows that keep the true distance from shrinking for every
+    # neighbour position in the eps-disc and push it back out at recovery_gain * depth;
+    # "paper": row (11e) as printed (control/controller.py, "Inside the reach")
     inside_reach: str = "robust"
     recovery_gain: float = 2.0  # 1/s, separation speed asked per metre inside the reach (0: hold only)
-    recovery_weight: float = 1000.0  # cost weight of falling short of the recovery speed (s^2/m^2)
+    recovery_weight: float = 100.0  # cost weight of falling short of the recovery speed (s^2/m^2)
     input_limit: float = 10.0  # m/s, box bound on each velocity component (holonomic)
     goal_radius: float = 0.1  # m
     neighbor_policy: str = "noncooperative"

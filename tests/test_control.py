@@ -231,7 +231,7 @@ def test_pair_row_is_robust_to_the_velocity_error_bound():
 
 def _inside_setup(**controller):
     """Agent 0 at the origin, its neighbour's estimate 0.45 m away: inside D = 0.5 + 0.1."""
-    sc = _two_agent_scene(**{"inside_reach": "robust_all", **controller})
+    sc = _two_agent_scene(**controller)
     p = FleetParams.from_scene(sc)
     x = np.array([[0.0, 0.0], [0.45, 0.0]])
     return sc, p, x
@@ -327,20 +327,6 @@ def test_inside_rows_solve_alike_in_every_solver(solver):
         ok = (ref.status == 0) & (alt.status == 0) & (out.status == 0)
         np.testing.assert_allclose(out.command[ok], ref.v[ok], atol=1e-5)
         np.testing.assert_allclose(alt.v[ok], ref.v[ok], atol=1e-5)
-
-
-def test_by_default_cone_rows_only_against_neighbours_that_do_not_avoid():
-    """Both agents avoid: each keeps the paper's row inside the reach (both rows act on the pair)."""
-    sc = _two_agent_scene()
-    p = FleetParams.from_scene(sc)
-    x = np.array([[0.0, 0.0], [0.45, 0.0]])
-    qp, _ = FleetController(p).assemble(_obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]]))
-    col = p.pair_base
-    assert qp.c[0, col] == pytest.approx(0.6**2 - 0.45**2) and not qp.active[0, col + 1]
-    p.avoids = np.array([True, False])  # agent 1 ignores others: agent 0 alone acts on the pair
-    p.surprise = np.zeros(2)
-    qp, _ = FleetController(p).assemble(_obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]]))
-    assert qp.c[0, col] == -1.0 and qp.active[0, col + 1]
 
 
 def test_surprise_margin_widens_the_reach_to_agents_that_do_not_avoid():

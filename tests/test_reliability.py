@@ -650,3 +650,26 @@ def test_inherited_violations_are_held_not_excused_forever():
     under[3, 0] = False
     inh, _ = stress._inherited(under, strict, dq)
     assert inh[2, 0] and not inh[4:, 0].any()
+
+
+def chase_scene(gap: float, limit: float, **controller) -> dict:
+    """An uncontrolled holonomic robot starts ``gap`` from a standing one and drives through it."""
+    return {"name": "chase", "duration": 1.5, "seed": 1, "engine": "mujoco",
+            "controller": {"measurement_error": 0.05, "input_limit": limit, **controller},
+            "agents": [{"name": "stander", "start": [0.0, 0.0], "goal": [0.0, 0.0]},
+                       {"name": "rammer", "start": [-gap, 0.0], "goal": [6.0, 0.0], "avoids_agents": False}]}
+
+
+@pytest.mark.parametrize("gap,limit", [(0.62, 10.0), (0.7, 10.0), (0.62, 5.0)])
+def test_rammer_accelerating_from_rest_is_dodged(gap, limit):
+    """Theorem 2's start spacing (0.62 > d_s + 2 eps = 0.6) against a rammer that reaches 10-14 m/s
+    within one period: the latest-velocity rows and the surprise margin keep the pair >= d_s."""
+    res = run(chase_scene(gap, limit), recording=False)
+    assert res.summary["min_pair_distance_m"] >= 0.5, res.summary["min_pair_distance_m"]
+    assert res.summary["collisions"] == 0 and not stress.check_result(res).problems
+
+
+def test_rammer_beats_the_filtered_velocity_rows():
+    """The control experiment: with the old rows (filtered velocity) the same rammer gets within 0.36 m."""
+    res = run(chase_scene(0.7, 10.0, neighbor_velocity="filtered"), recording=False)
+    assert res.summary["min_pair_distance_m"] < 0.45

@@ -42,9 +42,9 @@ while h~_ij <= 0.  Once a pair is inside its robust reach (after a fallback, a f
 uncontrolled neighbour, or routinely when the true distance is under d_s + 2 eps), row
 (11e) with delta_j >= 0 only stops the *estimate* x^_j from coming closer; with a fresh
 estimate error every step the true distance then ratchets down (measured: stress seeds 7
-and 589 lost 0.11 m that way, 673 and 840 never left the reach).  So against a
-neighbour that does not avoid (``inside_reach = "robust"``, the default; every neighbour
-with ``"robust_all"``) that row is replaced by two cone rows.  The directions from the
+and 589 lost 0.11 m that way, 4819 next to a saturated robot 0.11 m, 673 and 840 never
+left the reach).  So with ``inside_reach = "robust"`` (the default) that row is replaced
+by two cone rows.  The directions from the
 neighbour's possible true positions (the eps-disc around x^_j) to x_i lie within
 +-beta of the estimate's direction, sin beta = eps / |r^| (capped at 75 degrees); for
 both edge directions u_+-,
@@ -52,14 +52,18 @@ both edge directions u_+-,
     u . v_i >= max(u . v^_j, u . v^_j,latest) + eps_v + s_rec - sigma,   0 <= sigma <= s_rec,
 
 so, for every neighbour position the estimate allows, the true separation speed is at
-least s_rec - sigma >= 0: the true distance cannot shrink.  The hard part (sigma = s_rec)
-asks only that the agent keep up with the neighbour's velocity.  s_rec = min(
-``recovery_gain`` (D - |r^|), 0.5 v_max) pushes the pair back out; falling short of
-it costs ``recovery_weight`` sigma^2 / 2, so it yields only to the hard rows.  Such a pair
-takes two pair slots.  Between two agents that both avoid, both rows act on the pair and
-the paper's row is kept: ``robust_all`` there cost the differential-drive paper scene
-60 % more fallbacks and one safe-set exit (a fresh estimate error every period moves the
-cone faster than a torque-limited robot can follow), and no stress seed needed it.
+least s_rec - sigma >= 0: the true distance cannot shrink.  The hard part (sigma =
+s_rec) asks only that the agent keep up with the neighbour's velocity.  s_rec = min(
+``recovery_gain`` (D - |r^|), 0.5 v_max) pushes the pair back out; falling short of it
+costs ``recovery_weight`` sigma^2 / 2.  Such a pair takes two pair slots.
+
+Cost, measured on the differential-drive paper scene (eps = 0.2: a fresh estimate error
+every period moves the cone faster than a torque-limited robot follows): 1934 fallbacks
+in 35 000 QPs against 1072 with the printed row inside the reach, last arrival 20.0 s
+against 22.1 s.  A recovery weight of 1000 instead of 100 overrode the safe-set row there
+(19 safe-set exit steps).  Keeping the printed row between two agents that both avoid
+looked cheaper, but failed next to a robot whose command was saturated by a fault
+(stress seed 4819): its partner's row is then the only one acting.
 
 Surprise margin.  A row built at t_k cannot foresee what a neighbour does within the
 period.  Against a neighbour that does not avoid, the reach D_ij grows by
@@ -116,8 +120,6 @@ from .problem import (
 N_INPUT_ROWS = 4
 BETA_MAX = np.deg2rad(75.0)  # cone half-width cap when the estimate is within ~eps of the agent
 RECOVERY_SPEED_FRACTION = 0.5  # recovery asks at most this fraction of the agent's top speed
-INSIDE_PAPER, INSIDE_UNAVOIDING, INSIDE_ALL = 0, 1, 2
-INSIDE_MODES = {"paper": INSIDE_PAPER, "robust": INSIDE_UNAVOIDING, "robust_all": INSIDE_ALL}
 
 
 @dataclass
@@ -175,7 +177,7 @@ class FleetParams:
     brake_accel: np.ndarray | None = None  # (N,) m/s^2 isotropic braking capability, inf = unlimited
     goal_damping: np.ndarray | None = None  # (N,) weight of the damped goal approach, in units of w_u
     worst_velocity: np.ndarray | None = None  # (N,) bool: pair rows hold for the latest velocity too
-    inside_mode: np.ndarray | None = None  # (N,) INSIDE_*: where cone rows replace (11e) inside the reach
+    inside_robust: np.ndarray | None = None  # (N,) bool: cone rows replace (11e) inside the reach
     recovery_gain: np.ndarray | None = None  # (N,) 1/s
     surprise: np.ndarray | None = None  # (N,) m: one period's unforeseeable closing by this agent (0 if it avoids)
     recovery_weight: np.ndarray | None = None  # (N,)
@@ -262,7 +264,7 @@ class FleetParams:
             brake_accel=brake,
             goal_damping=np.array([x.goal_damping for x in c]),
             worst_velocity=np.array([x.neighbor_velocity == "worst" for x in c]),
-            inside_mode=np.array([INSIDE_MODES[x.inside_reach] for x in c], dtype=np.int64),
+            inside_robust=np.array([x.inside_reach == "robust" for x in c]),
             recovery_gain=np.array([x.recovery_gain for x in c]),
             surprise=surprise_margin(scene, accel, vmax),
             recovery_weight=np.array([x.recovery_weight for x in c]),
@@ -546,11 +548,8 @@ class FleetController:
         D = reach[order]
         dd = dist[order]
         h = D ** 2 - dd ** 2
-        mode = p.inside_mode[gi]
-        unavoiding = ~p.avoids[pj[order]]
-        cone = (mode == INSIDE_ALL) | ((mode == INSIDE_UNAVOIDING) & unavoiding)
         worst_v = p.worst_velocity[gi]
-        inside = (h > 0) & cone & (dd > 1e-9)
+        inside = (h > 0) & p.inside_robust[gi] & (dd > 1e-9)
         width = 1 + inside.astype(np.int64)  # slots each pair takes
         csum = np.cumsum(width)
         first = np.searchsorted(gi, gi, side="left")

@@ -34,6 +34,11 @@ FIXED = {
          "(0.570 m); now it recovers",
     673: "an avoider chased by an uncontrolled agent as fast as itself stays inside d_s after its fallbacks; "
          "it now holds the distance (inherited violation, stress.py) and recovers when the chaser turns",
+    # Found in seeds 1000..4999 while the cone rows acted only against agents that do not avoid:
+    1567: "a blind agent (dropout of all) and a diffdrive robot, eps = 0.75 m against d_s = 0.49 m, "
+          "worst-case estimates: the printed row drove the robot into the blind agent after fallbacks",
+    4819: "an avoider ratcheted into a robot whose command was saturated by a fault (0.654 m against "
+          "0.664 m): its partner's row is the only one acting, so mutual pairs get the cone rows too",
 }
 
 OPEN: dict[int, tuple[str, str]] = {}
