@@ -260,6 +260,8 @@ def test_inside_the_reach_a_pair_gets_two_cone_rows():
 def test_cone_rows_keep_the_true_distance_for_every_position_in_the_eps_disc():
     """Whatever the QP picks, the true separation speed is >= 0 for any x_j within eps of x^_j."""
     sc, p, _ = _inside_setup(weight_smoothing=0.0)
+    p.avoids = np.array([True, False])  # agent 1 ignores others: cone rows anywhere inside the reach
+    p.surprise = np.zeros(2)
     ctrl = FleetController(p)
     rng = np.random.default_rng(3)
     checked = 0
@@ -346,3 +348,20 @@ def test_surprise_margin_widens_the_reach_to_agents_that_do_not_avoid():
     base = 0.5 + 0.2
     np.testing.assert_allclose(reach, base + p.surprise[1:])
     assert surprise_margin(sc, np.zeros(3), np.full(3, np.inf))[1] == 0.0  # unbounded speed: no finite margin
+
+
+def test_between_two_avoiders_cone_rows_start_at_d_minus_eps():
+    """Both avoid: the printed row while the estimate is in [D - eps, D), cone rows below D - eps."""
+    sc = _two_agent_scene()
+    p = FleetParams.from_scene(sc)
+    col = p.pair_base
+    for dist, cone in ((0.55, False), (0.45, True)):  # D = 0.6, eps = 0.1
+        x = np.array([[0.0, 0.0], [dist, 0.0]])
+        qp, _ = FleetController(p).assemble(_obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]]))
+        assert (qp.c[0, col] == -1.0) == cone and qp.active[0, col + 1] == cone
+        if not cone:
+            assert qp.c[0, col] == pytest.approx(0.6**2 - dist**2)
+    p.avoids = np.array([True, False])  # a neighbour that does not avoid: cone rows at once
+    p.surprise = np.zeros(2)
+    qp, _ = FleetController(p).assemble(_obs(np.array([[0.0, 0.0], [0.55, 0.0]]), np.zeros((2, 2)), [[0, 1], [1, 0]]))
+    assert qp.c[0, col] == -1.0 and qp.active[0, col + 1]

@@ -44,7 +44,10 @@ uncontrolled neighbour, or routinely when the true distance is under d_s + 2 eps
 estimate error every step the true distance then ratchets down (measured: stress seeds 7
 and 589 lost 0.11 m that way, 4819 next to a saturated robot 0.11 m, 673 and 840 never
 left the reach).  So with ``inside_reach = "robust"`` (the default) that row is replaced
-by two cone rows.  The directions from the
+by two cone rows: against a neighbour that does not avoid, anywhere inside the reach
+(nobody else acts on the pair); against one that avoids, once the estimate is inside
+D - eps (d_s plus the offsets), where the partner's row has evidently not been enough
+(a fault may have disabled it).  The directions from the
 neighbour's possible true positions (the eps-disc around x^_j) to x_i lie within
 +-beta of the estimate's direction, sin beta = eps / |r^| (capped at 75 degrees); for
 both edge directions u_+-,
@@ -57,13 +60,15 @@ s_rec) asks only that the agent keep up with the neighbour's velocity.  s_rec = 
 ``recovery_gain`` (D - |r^|), 0.5 v_max) pushes the pair back out; falling short of it
 costs ``recovery_weight`` sigma^2 / 2.  Such a pair takes two pair slots.
 
-Cost, measured on the differential-drive paper scene (eps = 0.2: a fresh estimate error
-every period moves the cone faster than a torque-limited robot follows): 1934 fallbacks
-in 35 000 QPs against 1072 with the printed row inside the reach, last arrival 20.0 s
-against 22.1 s.  A recovery weight of 1000 instead of 100 overrode the safe-set row there
-(19 safe-set exit steps).  Keeping the printed row between two agents that both avoid
-looked cheaper, but failed next to a robot whose command was saturated by a fault
-(stress seed 4819): its partner's row is then the only one acting.
+Cost.  Cone rows wherever a pair of avoiders is inside the reach (eps = 0.2: a fresh
+estimate error every period moves the cone faster than a torque-limited robot follows)
+made ``diffdrive_100``'s last robot arrive at 28.5 s instead of 16.4 s (T = 25) and the
+differential-drive paper scene fall back 1934 times in 35 000 QPs instead of 1072; with
+the D - eps trigger for avoiding neighbours they arrive by 17.5 s and fall back 1057
+times.  The printed row between two avoiders everywhere failed next to a robot whose
+command a fault saturated (stress seed 4819) or that a dropout blinded (1567): its
+partner's row is then the only one acting.  A recovery weight of 1000 instead of 100
+overrode the safe-set row on the differential-drive paper scene (19 exit steps).
 
 Surprise margin.  A row built at t_k cannot foresee what a neighbour does within the
 period.  Against a neighbour that does not avoid, the reach D_ij grows by
@@ -549,7 +554,9 @@ class FleetController:
         dd = dist[order]
         h = D ** 2 - dd ** 2
         worst_v = p.worst_velocity[gi]
-        inside = (h > 0) & p.inside_robust[gi] & (dd > 1e-9)
+        # against a neighbour that avoids, only once the estimate is inside D - eps (see doc)
+        deep = ~p.avoids[pj[order]] | (dd < D - p.measurement_error[gi])
+        inside = (h > 0) & deep & p.inside_robust[gi] & (dd > 1e-9)
         width = 1 + inside.astype(np.int64)  # slots each pair takes
         csum = np.cumsum(width)
         first = np.searchsorted(gi, gi, side="left")
