@@ -6,7 +6,8 @@ agents, faults); the same seed always gives the same scene.  ``run_seed(seed)`` 
 on MuJoCo and returns a compact record whose ``problems`` list is empty when every check
 holds.  ``python -m ftcbf_mj.stress --seeds 0:1000 --jobs 2`` runs a batch and prints the
 figures that docs/reliability.md reports; ``tests/test_stress.py`` runs the same under
-``pytest -m stress``.
+``pytest -m stress``.  ``--set KEY=VALUE`` runs the same seeds and checks on a variant
+(e.g. ``--set controller.neighbor_policy=noncooperative_plain``).
 
 What "covered" means here (the theory's reach, stated exactly).  Agent i is a
 *reliable observer* of j at time t when
@@ -413,11 +414,18 @@ def recording_event_texts(path: str | Path) -> list[str]:
 
 
 def run_seed(seed: int, *, recording_dir: str | Path | None = None, engine: str = "mujoco",
-             duration: float | None = None) -> RunCheck:
-    """Run the stress scene of ``seed`` and check it; with ``recording_dir`` also record and verify."""
+             duration: float | None = None, overrides: list[str] | None = None) -> RunCheck:
+    """Run the stress scene of ``seed`` and check it; with ``recording_dir`` also record and verify.
+
+    ``overrides`` (``--set`` strings such as ``"controller.inside_reach=paper"``) are applied to
+    every seed's scene: the same suite, checks and seeds, on a variant of the controller.
+    """
     from .api import run
+    from .scene import apply_overrides
 
     data = scene_for_seed(seed, duration=duration)
+    if overrides:
+        data = apply_overrides(data, overrides)
     t0 = time.perf_counter()
     out = Path(recording_dir) / f"seed_{seed}" if recording_dir is not None else None
     try:
@@ -455,12 +463,13 @@ def run_seed(seed: int, *, recording_dir: str | Path | None = None, engine: str 
 
 
 def _work(args) -> dict:
-    seed, rec_dir = args
-    return run_seed(seed, recording_dir=rec_dir).__dict__
+    seed, rec_dir, overrides = args
+    return run_seed(seed, recording_dir=rec_dir, overrides=overrides).__dict__
 
 
 def run_many(seeds: Iterable[int], *, jobs: int | None = None, record_every: int = 0,
-             recording_dir: str | Path | None = None, progress=None) -> list[RunCheck]:
+             recording_dir: str | Path | None = None, progress=None,
+             overrides: list[str] | None = None) -> list[RunCheck]:
     """Run many seeds in a process pool; every ``record_every``-th seed is recorded and verified."""
     seeds = list(seeds)
     jobs = jobs or os.cpu_count() or 1
@@ -468,7 +477,7 @@ def run_many(seeds: Iterable[int], *, jobs: int | None = None, record_every: int
     if record_every and recording_dir is None:
         tmp = tempfile.TemporaryDirectory(prefix="ftcbf-stress-")
         recording_dir = tmp.name
-    tasks = [(s, str(recording_dir) if record_every and k % record_every == 0 else None)
+    tasks = [(s, str(recording_dir) if record_every and k % record_every == 0 else None, overrides)
              for k, s in enumerate(seeds)]
     out: list[RunCheck] = []
     try:
@@ -553,8 +562,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=None)
     ap.add_argument("--record-every", type=int, default=20, help="record and verify every k-th seed (0: none)")
     ap.add_argument("--json", default=None, help="write every run's record and the figures here")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scene key in every seed's scene, e.g. controller.inside_reach=paper")
     args = ap.parse_args(argv)
-    seeds = _parse_seeds(args.seeds)
+    try:
+        seeds = _parse_seeds(args.seeds)
+    except ValueError:
+        print(f"error: --seeds: must be A:B (a half-open range) or a comma list of integers, got {args.seeds!r}",
+              file=sys.stderr)
+        return 2
+    if args.set:  # one clear line for a bad override, before any run starts
+        from .errors import SceneError
+        from .scene import apply_overrides, load_scene
+
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                load_scene(apply_overrides(scene_for_seed(seeds[0] if seeds else 0), args.set))
+        except SceneError as exc:
+            print(f"error: --set: {exc.key}: {exc.problem}", file=sys.stderr)
+            return 2
     t0 = time.perf_counter()
 
     def progress(done, total, c):
@@ -563,7 +590,8 @@ def main(argv: list[str] | None = None) -> int:
         if done % 50 == 0 or done == total:
             print(f"{done}/{total} runs, {time.perf_counter() - t0:.0f} s", flush=True)
 
-    checks = run_many(seeds, jobs=args.jobs, record_every=args.record_every, progress=progress)
+    checks = run_many(seeds, jobs=args.jobs, record_every=args.record_every, progress=progress,
+                      overrides=args.set or None)
     figs = figures(checks, time.perf_counter() - t0)
     print(json.dumps(figs, indent=2))
     if args.json:

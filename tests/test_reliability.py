@@ -677,3 +677,18 @@ def test_rammer_beats_the_filtered_velocity_rows():
     """The control experiment: with the old rows (filtered velocity) the same rammer gets within 0.36 m."""
     res = run(chase_scene(0.7, 10.0, neighbor_velocity="filtered"), recording=False)
     assert res.summary["min_pair_distance_m"] < 0.45
+
+
+def test_stress_cli_rejects_bad_seeds_and_overrides_in_one_line(capsys):
+    assert stress.main(["--seeds", "x"]) == 2
+    assert stress.main(["--seeds", "0:2", "--set", "controller.recovery_gain=-2"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["error: --seeds: must be A:B (a half-open range) or a comma list of integers, got 'x'",
+                   "error: --set: controller.recovery_gain: must be >= 0, got -2"]
+
+
+def test_stress_seed_runs_on_a_variant_of_the_controller():
+    base = stress.run_seed(4, engine="ideal")
+    paper = stress.run_seed(4, engine="ideal", overrides=["controller.neighbor_velocity=filtered"])
+    assert base.seed == paper.seed == 4 and base.n_agents == paper.n_agents
+    assert not any(p.startswith("run raised") for p in paper.problems), paper.problems
