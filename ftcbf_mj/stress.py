@@ -34,8 +34,8 @@ as "excused".  A violation that began excused (or uncovered) and outlasts the ex
 neighbour as fast as itself cannot, so it is no failure as long as the pair's controlled
 points come no closer (by more than ``HOLD_TOL_M``) than when the excuse ended; the
 controller's inside-the-reach rows promise exactly that (control/controller.py).
-Inherited pair-steps are counted separately.  Pairs are checked at every control step on the true centres, and
-contacts at every physics substep (MuJoCo contact pairs).
+Inherited pair-steps are counted separately.  Pairs are checked at every control step on
+the true centres, and contacts at every physics substep (MuJoCo contact pairs).
 """
 
 from __future__ import annotations

@@ -455,15 +455,8 @@ class FleetController:
             V[i] = float(np.asarray(g.value(x[i : i + 1])).reshape(-1)[0])
             gradV[i] = np.asarray(g.gradient(x[i : i + 1]), dtype=float).reshape(2)
         k = N_INPUT_ROWS
-        qp.A[:, k] = gradV
-        qp.c[:, k] = -V
-        qp.b[:, k] = -sets.fixed_time_decay(V, p.gains)
-        qp.has_slack[:, k] = True
-        qp.active[:, k] = True
-        qp.kind[:, k] = ROW_CLF
-        qp.slack_lo[:, k], qp.slack_hi[:, k] = -np.inf, np.inf
-        qp.slack_w[:, k] = p.w_clf
-        qp.slack_f[:, k] = p.q
+        qp.set_slack_rows((slice(None), k), A=gradV, c=-V, b=-sets.fixed_time_decay(V, p.gains), kind=ROW_CLF,
+                          lo=-np.inf, hi=np.inf, w=p.w_clf, f=p.q)
         k += 1
 
         # (11d) safe set
@@ -565,9 +558,8 @@ class FleetController:
         overflow = int(np.count_nonzero(~fits))
         if overflow:
             constrained[order[~fits]] = False
-        keep = fits
         order, gi, rr, D, dd, h, inside, offset, worst_v = (
-            a[keep] for a in (order, gi, rr, D, dd, h, inside, offset, worst_v))
+            a[fits] for a in (order, gi, rr, D, dd, h, inside, offset, worst_v))
         cols = p.pair_base + offset
         vhat = obs.est_velocity[order]
         vrec = obs.est_velocity_recent[order] if obs.est_velocity_recent is not None else vhat
@@ -583,18 +575,11 @@ class FleetController:
         if np.any(out):
             # the paper's row: -2 r.v_i + h~ delta_j <= -2 r.v^_j, made robust to the velocity
             # estimate's error bound eps_v (the true -2 r.v_j is at most -2 r.v^_j + 2 |r| eps_v)
-            g, c = gi[out], cols[out]
-            ro = rr[out]
-            qp.A[g, c] = -2.0 * ro
-            qp.c[g, c] = h[out]
-            qp.b[g, c] = -2.0 * closing(ro, out) - 2.0 * dd[out] * e_v[out]
-            qp.has_slack[g, c] = True
-            qp.active[g, c] = True
-            qp.kind[g, c] = ROW_PAIR
-            qp.slack_lo[g, c] = 0.0
-            qp.slack_hi[g, c] = np.minimum(p.slack_max[g], self._braking_slack(g, pj[order[out]], dd[out], D[out]))
-            qp.slack_w[g, c] = p.w_pair[g]
-            qp.neighbor[g, c] = pj[order[out]]
+            g, ro, nb = gi[out], rr[out], pj[order[out]]
+            qp.set_slack_rows((g, cols[out]), A=-2.0 * ro, c=h[out],
+                              b=-2.0 * closing(ro, out) - 2.0 * dd[out] * e_v[out], kind=ROW_PAIR, lo=0.0,
+                              hi=np.minimum(p.slack_max[g], self._braking_slack(g, nb, dd[out], D[out])),
+                              w=p.w_pair[g], neighbor=nb)
         if np.any(inside):
             g, c0 = gi[inside], cols[inside]
             unit = rr[inside] / dd[inside, None]
@@ -607,16 +592,9 @@ class FleetController:
                 u = np.stack([unit[:, 0] * cos_b - side * unit[:, 1] * sin_b,
                               side * unit[:, 0] * sin_b + unit[:, 1] * cos_b], axis=1)
                 # u.v_i >= max u.v_j + eps_v + s_rec - sigma,  sigma in [0, s_rec]
-                qp.A[g, col] = -u
-                qp.c[g, col] = -1.0
-                qp.b[g, col] = -closing(u, inside) - e_v[inside] - s_rec
-                qp.has_slack[g, col] = True
-                qp.active[g, col] = True
-                qp.kind[g, col] = ROW_PAIR
-                qp.slack_lo[g, col] = 0.0
-                qp.slack_hi[g, col] = s_rec
-                qp.slack_w[g, col] = p.recovery_weight[g]
-                qp.neighbor[g, col] = pj[order[inside]]
+                qp.set_slack_rows((g, col), A=-u, c=-1.0, b=-closing(u, inside) - e_v[inside] - s_rec,
+                                  kind=ROW_PAIR, lo=0.0, hi=s_rec, w=p.recovery_weight[g],
+                                  neighbor=pj[order[inside]])
         n_pair = np.zeros(n, dtype=np.int64)
         np.add.at(n_pair, gi, 1)
         return n_pair, overflow
@@ -717,15 +695,7 @@ class FleetController:
     def _barrier_row(self, qp: QPBatch, mask: np.ndarray, col: int, grad: np.ndarray, h: np.ndarray, kind: int,
                      weight: np.ndarray) -> None:
         """grad . v + h delta <= 0 with delta in [0, slack_max] (rows (11d) and user barriers)."""
-        qp.A[mask, col] = grad
-        qp.c[mask, col] = h
-        qp.b[mask, col] = 0.0
-        qp.has_slack[mask, col] = True
-        qp.active[mask, col] = True
-        qp.kind[mask, col] = kind
-        qp.slack_lo[mask, col] = 0.0
-        qp.slack_hi[mask, col] = self.p.slack_max[mask]
-        qp.slack_w[mask, col] = weight
+        qp.set_slack_rows((mask, col), A=grad, c=h, b=0.0, kind=kind, lo=0.0, hi=self.p.slack_max[mask], w=weight)
 
     # -- deadlock (Remark 4) -------------------------------------------------------------
     def _deadlock_bias(self, qp: QPBatch, obs: Observations, V: np.ndarray) -> None:

@@ -107,6 +107,22 @@ class QPBatch:
         """The batch restricted to agents ``idx`` (index array or bool mask)."""
         return QPBatch(**{name: getattr(self, name)[idx] for name in self.__dataclass_fields__})
 
+    def set_slack_rows(self, idx, *, A, c, b, kind: int, lo, hi, w, f=0.0, neighbor=None) -> None:
+        """Fill the active rows ``A v + c s <= b``, ``lo <= s <= hi``, cost ``1/2 w s^2 + f s``
+        at ``idx`` (an index tuple into (N, K), e.g. ``(agents, cols)`` or ``(mask, col)``)."""
+        self.A[idx] = A
+        self.c[idx] = c
+        self.b[idx] = b
+        self.has_slack[idx] = True
+        self.active[idx] = True
+        self.kind[idx] = kind
+        self.slack_lo[idx] = lo
+        self.slack_hi[idx] = hi
+        self.slack_w[idx] = w
+        self.slack_f[idx] = f
+        if neighbor is not None:
+            self.neighbor[idx] = neighbor
+
     def rows_per_agent(self) -> np.ndarray:
         """(N,) number of active rows of each agent's QP."""
         return self.active.sum(axis=1)
