@@ -1,4 +1,12 @@
-"""One root exception, so callers (the CLI, the pytest plugin, user code) catch one type."""
+"""The package's exceptions: one root, so callers (the CLI, the pytest plugin, user code) catch one type.
+
+* :class:`SceneError`: a scene, sweep file, override or API argument is malformed or impossible.
+* :class:`UsageError`: a command-line flag or an optional dependency the user asked for is wrong or
+  missing (not a scene problem).
+* :class:`SolverError`: a QP solver could not be built or broke its own contract.
+
+Every message is one line that names where, what, and the fix.
+"""
 
 from __future__ import annotations
 
@@ -20,3 +28,16 @@ class SceneError(FtcbfError, ValueError):
         where = f"{source}: " if source else ""
         what = f"{key}: " if key else ""
         super().__init__(f"{where}{what}{problem}")
+
+
+class UsageError(FtcbfError, ValueError):
+    """A command-line flag, API argument or missing optional dependency: ``<flag>: <problem and fix>``."""
+
+    def __init__(self, flag: str, problem: str):
+        self.flag = flag
+        self.problem = problem
+        super().__init__(f"{flag}: {problem}" if flag else problem)
+
+
+class SolverError(FtcbfError, RuntimeError):
+    """A QP solver could not be built, or returned something that breaks its contract."""

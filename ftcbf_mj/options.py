@@ -1,0 +1,18 @@
+"""The only copy of every option name list: scene keys, CLI choices and registries all read these.
+
+Nothing here imports the package, so any module (scene reading, the controller, the CLI) may
+import it without creating a cycle.
+"""
+
+from __future__ import annotations
+
+ENGINES = ("mujoco", "ideal")  # physics: MuJoCo, or integrated kinematics (engines/)
+SOLVERS = ("osqp", "batched")  # per-agent OSQP (the reference) or the compiled exact active set
+CONTROLLERS = ("distributed", "centralized", "orca")  # the paper's QPs, and the two baselines
+NEIGHBOR_POLICIES = ("noncooperative", "noncooperative_plain", "all")
+ESTIMATE_MODELS = ("uniform", "worst_case")
+NEIGHBOR_VELOCITY_MODES = ("worst", "filtered")
+INSIDE_REACH_MODES = ("robust", "paper")
+LAYOUTS = ("antipodal", "random")
+ROBOT_KINDS = ("holonomic", "diffdrive")
+SWEEP_BACKENDS = ("process", "ray")
