@@ -46,12 +46,13 @@ def make_chunk(rng, n: int, k0: int, steps: int, dt: float, pos: np.ndarray, lin
     lj = (li + rng.integers(1, max(n, 2), L)) % max(n, 1)
     f = lambda: rng.random((steps, n))  # noqa: E731
     return R.StepChunk(
-        step=np.arange(k0, k0 + steps), t=np.arange(k0, k0 + steps) * dt, centres=c,
-        headings=rng.uniform(-np.pi, np.pi, (steps, n)), points=c + 0.1, commands=vel,
-        V=f(), hS=-f(), delta1=f() - 0.5, delta2=f(), agent_margin=f(), min_distance=rng.random(steps),
-        input_norm=f(), solve_time_us=40 + 20 * f(), qp_status=(f() < 0.01).astype(int),
-        n_rows=rng.integers(3, 10, (steps, n)), link_step=ls, link_i=li, link_j=lj,
-        link_constrained=rng.random(L) < 0.33,
+        step=np.arange(k0, k0 + steps), t=np.arange(k0, k0 + steps) * dt, position=c,
+        heading=rng.uniform(-np.pi, np.pi, (steps, n)), point=c + 0.1, command=vel,
+        V=f(), hS=-f(), delta1=f() - 0.5, delta2=f(), margin=f(), min_distance=rng.random(steps),
+        solve_time_us=40 + 20 * f(), qp_status=(f() < 0.01).astype(int),
+        n_rows=rng.integers(3, 10, (steps, n)), n_pair_rows=np.zeros((steps, n)), n_neighbors=np.zeros((steps, n)),
+        tracking_error=np.zeros((steps, n)), wheel_speed=np.zeros((steps, n, 2)), deadlocked=np.zeros((steps, n), bool),
+        link_step=ls, link_i=li, link_j=lj, link_constrained=rng.random(L) < 0.33,
     )
 
 

@@ -27,17 +27,7 @@ from .metrics import ContactCounter, covered_min_distance, nearest_distances, ov
 from .robots import controlled_points
 from .scene import Scene
 from .sensing import Sensor, neighbour_pairs
-
-
-@dataclass
-class Event:
-    """Something a person should see in the log: fallback, contact, goal reached, deadlock, fault."""
-
-    t: float
-    step: int
-    agent: int | None
-    kind: str
-    message: str
+from .steps import Event
 
 
 @dataclass
@@ -186,7 +176,7 @@ def simulate(
         links = []
 
     def _chunk(a: int, b: int):
-        from .recording import StepChunk
+        from .recording.types import StepChunk
 
         li = [x[0] for x in links]
         lj = [x[1] for x in links]
@@ -194,12 +184,12 @@ def simulate(
         ls = [np.full(len(x[0]), k, dtype=np.int64) for k, x in enumerate(links)]
         cat = (lambda xs, dt_: np.concatenate(xs).astype(dt_) if xs else np.zeros(0, dt_))
         return StepChunk(
-            step=np.arange(a, b), t=t[a:b], centres=position[a:b], headings=heading[a:b], points=point[a:b],
-            commands=command[a:b], V=V[a:b], hS=hS[a:b], delta1=delta1[a:b], delta2=delta2[a:b],
-            agent_margin=margin[a:b], min_distance=min_distance[a:b],
-            input_norm=np.linalg.norm(command[a:b], axis=2), solve_time_us=solve_us[a:b],
-            qp_status=qp_status[a:b], n_rows=n_rows[a:b], link_step=cat(ls, np.int64), link_i=cat(li, np.int64),
-            link_j=cat(lj, np.int64), link_constrained=cat(lc, bool),
+            step=np.arange(a, b), t=t[a:b], position=position[a:b], heading=heading[a:b], point=point[a:b],
+            command=command[a:b], V=V[a:b], hS=hS[a:b], delta1=delta1[a:b], delta2=delta2[a:b],
+            margin=margin[a:b], min_distance=min_distance[a:b], solve_time_us=solve_us[a:b],
+            qp_status=qp_status[a:b], n_rows=n_rows[a:b], n_pair_rows=n_pair_rows[a:b], n_neighbors=n_neighbors[a:b],
+            tracking_error=tracking[a:b], wheel_speed=wheel[a:b], deadlocked=deadlocked[a:b],
+            link_step=cat(ls, np.int64), link_i=cat(li, np.int64), link_j=cat(lj, np.int64), link_constrained=cat(lc, bool),
         )
 
     wall0 = time.perf_counter()

@@ -13,6 +13,7 @@ import pytest
 import rerun as rr
 
 from ftcbf_mj import recording as R
+from ftcbf_mj.testing.runs import synthetic_run
 
 
 @pytest.fixture(autouse=True)
@@ -23,7 +24,7 @@ def _strict():
 
 
 def _record(path, n=6, steps=90, chunk=30, **kw):
-    static, chunks, events = R.synthetic_run(n, steps, chunk=chunk)
+    static, chunks, events = synthetic_run(n, steps, chunk=chunk)
     with R.Recorder(path, static, recording_id="test", **kw) as rec:
         for c in chunks:
             rec.log_chunk(c)
@@ -48,7 +49,7 @@ def test_written_rrd_verifies(tmp_path):
 
 def test_min_distance_round_trip_and_safety_line(tmp_path):
     p = tmp_path / "run.rrd"
-    static, chunks, _ = R.synthetic_run(5, 60, chunk=20)
+    static, chunks, _ = synthetic_run(5, 60, chunk=20)
     chunks[1].min_distance[3:7] = np.nan  # nan steps are not logged
     with R.Recorder(p, static) as rec:
         for c in chunks:
@@ -106,9 +107,9 @@ def test_every_agent_has_its_entities_and_series(tmp_path):
 
 def test_margin_alone_is_a_gap_and_links_may_be_empty(tmp_path):
     p = tmp_path / "run.rrd"
-    static, chunks, _ = R.synthetic_run(3, 20, chunk=20)
+    static, chunks, _ = synthetic_run(3, 20, chunk=20)
     c = chunks[0]
-    c.agent_margin[:, 2] = np.inf  # agent 2 alone
+    c.margin[:, 2] = np.inf  # agent 2 alone
     keep = c.link_step >= 10  # no links in the first 10 steps
     c.link_step, c.link_i, c.link_j, c.link_constrained = (a[keep] for a in
                                                              (c.link_step, c.link_i, c.link_j, c.link_constrained))
@@ -117,7 +118,7 @@ def test_margin_alone_is_a_gap_and_links_may_be_empty(tmp_path):
     t, v = R.read_scalar_series(p, "agents/agent_2/margin")
     assert len(t) == 20 and np.all(np.isnan(v))
     t, v = R.read_scalar_series(p, "agents/agent_0/margin")
-    np.testing.assert_allclose(v, c.agent_margin[:, 0])
+    np.testing.assert_allclose(v, c.margin[:, 0])
     t, v = R.read_scalar_series(p, "metrics/links_constrained")
     assert np.all(v[:10] == 0)
     assert R.verify(p)[0]
@@ -138,7 +139,7 @@ def test_single_agent_and_many_agents(tmp_path):
 
 def test_events_are_text_log_entries_with_levels(tmp_path):
     p = tmp_path / "run.rrd"
-    static, _, _ = R.synthetic_run(3, 10, chunk=10)
+    static, _, _ = synthetic_run(3, 10, chunk=10)
     evs = [R.Event(0.5, 25, 1, "contact", "agent_1 touched agent_2"),
            R.Event(0.1, 5, None, "deadlock", "stalled"),
            R.Event(0.7, 35, 0, "goal_reached", "in goal"),
@@ -158,14 +159,15 @@ def test_events_are_text_log_entries_with_levels(tmp_path):
 
 def test_blueprint_builds_for_all_sizes():
     for n in (1, 10, 300):
-        static, _, _ = R.synthetic_run(n, 2, chunk=2)
+        static, _, _ = synthetic_run(n, 2, chunk=2)
         assert R.make_blueprint(static) is not None
 
 
 CHILD = textwrap.dedent("""
     import sys, time
     from ftcbf_mj import recording as R
-    static, chunks, _ = R.synthetic_run(10, 300, chunk=50)
+    from ftcbf_mj.testing.runs import synthetic_run
+    static, chunks, _ = synthetic_run(10, 300, chunk=50)
     rec = R.Recorder(sys.argv[1], static, recording_id="killed")
     for k, c in enumerate(chunks):
         rec.log_chunk(c)

@@ -1,6 +1,6 @@
-"""Rerun recordings of fleet runs: the only module of the package that imports ``rerun``.
+"""The Rerun recorder of a run: the only writer of ``.rrd`` files.
 
-The simulation loop hands plain numpy data to a :class:`Recorder`:
+The simulation loop hands plain numpy data (recording/types.py) to a :class:`Recorder`:
 
 * once, a :class:`RecordingStatic` (scene, sets, obstacles, per-agent constants);
 * every ~50 control steps, a :class:`StepChunk`, sent in bulk with ``send_columns`` and
@@ -10,7 +10,7 @@ The simulation loop hands plain numpy data to a :class:`Recorder`:
 
 Timelines: ``sim_time`` (a duration, seconds of simulated time) and ``step`` (a sequence).
 
-Entity layout (``<a>`` is the agent name, e.g. ``agent_0``)::
+Entity layout (``<q>`` is a per-agent quantity, see ``SERIES_QUANTITIES``)::
 
     world                     AnnotationContext: class id i = agent i, its name and colour
     world/arena               arena outline                                  (static)
@@ -43,140 +43,28 @@ Entity layout (``<a>`` is the agent name, e.g. ``agent_0``)::
     events                    TextLog
     scene/toml, scene/params  TextDocuments
 
-Why ``agents/<q>`` with N instances rather than ``agents/<name>/<q>``: each entity costs
-one ``send_columns`` call (~60 us) and one Arrow chunk (~2.5 kB) per ``log_chunk``. With
-per-agent entities a 10-agent chunk of 50 steps took 15 ms and 500 steps 3.6 MB; with one
-entity per quantity it takes ~5 ms and 1.3 MB, and the cost no longer grows with N in
-calls. :func:`read_scalar_series` still accepts ``agents/<name>/<q>`` and returns that
-agent's column.
+One entity per quantity with N instances (not ``agents/<name>/<q>``) keeps the number of
+``send_columns`` calls per chunk independent of N; :func:`read_scalar_series` still accepts
+``agents/<name>/<q>`` and returns that agent's column.
 """
 
 from __future__ import annotations
 
 import colorsys
 import os
-import shutil
-import subprocess
-import sys
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import rerun as rr
-import rerun.blueprint as rrb
 
-__all__ = [
-    "EllipseSet",
-    "BoxSet",
-    "CircleObstacle",
-    "RecordingStatic",
-    "StepChunk",
-    "Event",
-    "Recorder",
-    "agent_colors",
-    "make_blueprint",
-    "read_scalar_series",
-    "list_entities",
-    "verify",
-    "open_viewer",
-    "rerun_executable",
-    "SERIES_QUANTITIES",
-]
+from ..scene import BoxSet, EllipseSet
+from ..steps import Event
+from .blueprint import make_blueprint
+from .types import APPLICATION_ID, SERIES_QUANTITIES, STEP_TIMELINE, TIMELINE, RecordingStatic, StepChunk
 
-APPLICATION_ID = "ftcbf_mj"
-TIMELINE = "sim_time"
-STEP_TIMELINE = "step"
-
-# Per-agent scalar quantities: entity leaf name -> StepChunk attribute.
-SERIES_QUANTITIES: dict[str, str] = {
-    "margin": "agent_margin",
-    "V": "V",
-    "h_S": "hS",
-    "delta_1": "delta1",
-    "delta_2": "delta2",
-    "input_norm": "input_norm",
-    "solve_time_us": "solve_time_us",
-    "qp_status": "qp_status",
-    "qp_rows": "n_rows",
-}
-
-
-# --------------------------------------------------------------------------- data types
-@dataclass
-class EllipseSet:
-    center: tuple[float, float]
-    semi_axes: tuple[float, float]
-    angle: float  # rad
-
-
-@dataclass
-class BoxSet:
-    lo: tuple[float, float]
-    hi: tuple[float, float]
-
-
-@dataclass
-class CircleObstacle:
-    center: tuple[float, float]
-    radius: float
-    name: str
-
-
-@dataclass
-class RecordingStatic:
-    scene_name: str
-    scene_text: str
-    params_json: str
-    agent_names: list[str]
-    kinds: list[str]  # "holonomic" | "diffdrive"
-    radii: np.ndarray  # (N,)
-    lookahead: np.ndarray  # (N,)
-    goals: np.ndarray  # (N,2)
-    goal_radius: np.ndarray  # (N,)
-    starts: np.ndarray  # (N,2)
-    safe_sets: list[EllipseSet | BoxSet | None]
-    obstacles: list[CircleObstacle]
-    arena: tuple[float, float, float, float]  # xmin, xmax, ymin, ymax
-    safety_distance: float
-    sensing_radius: np.ndarray  # (N,)
-    input_bound: np.ndarray  # (N,)
-    cooperative: np.ndarray  # (N,) bool
-    avoids_agents: np.ndarray  # (N,) bool
-
-
-@dataclass
-class StepChunk:
-    step: np.ndarray  # (S,) int
-    t: np.ndarray  # (S,) s
-    centres: np.ndarray  # (S,N,2)
-    headings: np.ndarray  # (S,N)
-    points: np.ndarray  # (S,N,2)
-    commands: np.ndarray  # (S,N,2)
-    V: np.ndarray  # (S,N)
-    hS: np.ndarray
-    delta1: np.ndarray
-    delta2: np.ndarray
-    agent_margin: np.ndarray  # (S,N), inf/nan when alone
-    min_distance: np.ndarray  # (S,)
-    input_norm: np.ndarray  # (S,N)
-    solve_time_us: np.ndarray  # (S,N)
-    qp_status: np.ndarray  # (S,N) int
-    n_rows: np.ndarray  # (S,N) int
-    link_step: np.ndarray  # (L,) int index into the chunk
-    link_i: np.ndarray
-    link_j: np.ndarray
-    link_constrained: np.ndarray  # (L,) bool
-
-
-@dataclass
-class Event:
-    t: float
-    step: int
-    agent: int | None
-    kind: str  # "fallback", "contact", "goal_reached", "deadlock", "fault", ...
-    message: str
-
+__all__ = ["Recorder", "agent_colors", "EVENT_LEVELS"]
 
 EVENT_LEVELS = {
     "fallback": "WARN",
@@ -227,91 +115,6 @@ def _box_polyline(b: BoxSet) -> np.ndarray:
     return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]], dtype=float)
 
 
-# --------------------------------------------------------------------------- blueprint
-def make_blueprint(static: RecordingStatic) -> rrb.Blueprint:
-    """Default layout: the arena on the left, safety plots and tabs of internals on the right."""
-    names = static.agent_names
-    xmin, xmax, ymin, ymax = static.arena
-    pad = 0.05 * max(xmax - xmin, ymax - ymin)
-
-    def series(q: str) -> list[str]:
-        return [f"/agents/{q}"]
-
-    def ts(name: str, contents: list[str], legend: bool = False) -> rrb.TimeSeriesView:
-        # one colour per agent everywhere (same as the arena): legends only where they help
-        return rrb.TimeSeriesView(
-            name=name, origin="/", contents=contents,
-            plot_legend=rrb.PlotLegend(corner="RightTop", visible=legend and len(names) <= 12),
-        )
-
-    trail_range = rrb.VisibleTimeRanges(
-        timeline=TIMELINE,
-        start=rrb.TimeRangeBoundary.infinite(),
-        end=rrb.TimeRangeBoundary.cursor_relative(),
-    )
-    arena_view = rrb.Spatial2DView(
-        name="Arena (top-down)",
-        origin="/",
-        contents=["/world/**"],
-        visual_bounds=rrb.VisualBounds2D(
-            x_range=[xmin - pad, xmax + pad],
-            # the world is drawn through a y-flip (see Recorder), so y runs downwards here
-            y_range=[-(ymax + pad), -(ymin - pad)],
-        ),
-        overrides={"/world/trails": trail_range},
-    )
-    safety = rrb.TimeSeriesView(
-        name="Safety margin: min distance vs d_s",
-        origin="/metrics",
-        contents=["/metrics/min_distance", "/metrics/safety_distance"],
-        plot_legend=rrb.PlotLegend(visible=True),
-    )
-    margins = ts("Agent margins: closest neighbour - d_s (m)", series("margin"), legend=True)
-    internals = rrb.Grid(
-        ts("V (goal, m²)", series("V")),
-        ts("h_S (safe set)", series("h_S")),
-        ts("delta_1", series("delta_1")),
-        ts("delta_2", series("delta_2")),
-        grid_columns=2,
-        name="Controller internals",
-    )
-    inputs = ts("Input norm vs bound", series("input_norm") + series("input_bound"))
-    qp = rrb.Grid(
-        ts("QP solve time (us)", series("solve_time_us")),
-        ts("QP status (0 ok, 1 infeasible, 2 solver)", series("qp_status") + ["/metrics/fallbacks"]),
-        ts("QP rows", series("qp_rows")),
-        rrb.TimeSeriesView(
-            name="Links per step",
-            origin="/metrics",
-            contents=["/metrics/links_constrained", "/metrics/links_dropped"],
-        ),
-        grid_columns=2,
-        name="QP",
-    )
-    docs = rrb.Tabs(
-        rrb.TextLogView(name="Events", origin="/events"),
-        rrb.TextDocumentView(name="Scene", origin="/scene/toml"),
-        rrb.TextDocumentView(name="Parameters", origin="/scene/params"),
-        name="Log and scene",
-    )
-    layout = rrb.Horizontal(
-        rrb.Vertical(arena_view, docs, row_shares=[3.0, 1.0]),
-        rrb.Vertical(
-            safety,
-            margins,
-            rrb.Tabs(internals, inputs, qp, active_tab=0),
-            row_shares=[1.0, 1.0, 1.6],
-        ),
-        column_shares=[1.15, 1.0],
-    )
-    return rrb.Blueprint(
-        layout,
-        rrb.BlueprintPanel(state="collapsed"),
-        rrb.SelectionPanel(state="collapsed"),
-        rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state="following"),
-        auto_views=False,
-        auto_layout=False,
-    )
 
 
 # --------------------------------------------------------------------------- recorder
@@ -540,18 +343,18 @@ class Recorder:
         s, send = self._s, self.rec.send_columns
         n = s.n
         per_step = [n] * S
-        centres = np.asarray(chunk.centres, dtype=np.float32).reshape(S * n, 2)
+        centres = np.asarray(chunk.position, dtype=np.float32).reshape(S * n, 2)
         send("world/fleet/bodies", indexes=idx, columns=rr.Ellipses2D.columns(centers=centres).partition(per_step))
-        pts = np.asarray(chunk.points, dtype=np.float32).reshape(S * n, 2)
+        pts = np.asarray(chunk.point, dtype=np.float32).reshape(S * n, 2)
         send("world/fleet/points", indexes=idx, columns=rr.Points2D.columns(positions=pts).partition(per_step))
         if self.draw_commands:
-            cmd = np.asarray(chunk.commands, dtype=np.float32).reshape(S * n, 2) * self.arrow_scale
+            cmd = np.asarray(chunk.command, dtype=np.float32).reshape(S * n, 2) * self.arrow_scale
             send("world/fleet/commands", indexes=idx,
                  columns=rr.Arrows2D.columns(vectors=cmd, origins=pts).partition(per_step))
         dd = s.dd_idx
         if len(dd):
-            c = np.asarray(chunk.centres, dtype=np.float32)[:, dd, :]  # (S,D,2)
-            h = np.asarray(chunk.headings, dtype=np.float32)[:, dd]
+            c = np.asarray(chunk.position, dtype=np.float32)[:, dd, :]  # (S,D,2)
+            h = np.asarray(chunk.heading, dtype=np.float32)[:, dd]
             r = np.asarray(self.static.radii, dtype=np.float32)[dd][None, :]
             tip = c + 1.6 * np.stack([np.cos(h) * r, np.sin(h) * r], axis=-1)  # pokes out of the body
             strips = np.stack([c, tip], axis=2).reshape(S * len(dd), 2, 2)
@@ -569,7 +372,7 @@ class Recorder:
         sel = np.nonzero(steps % self.trail_stride == 0)[0]
         if len(sel) == 0:
             return
-        c = np.asarray(chunk.centres, dtype=np.float32)[sel]  # (K,N,2)
+        c = np.asarray(chunk.position, dtype=np.float32)[sel]  # (K,N,2)
         prev = np.empty_like(c)
         prev[1:] = c[:-1]
         prev[0] = c[0] if self._last_trail is None else self._last_trail
@@ -587,7 +390,7 @@ class Recorder:
         li = np.asarray(chunk.link_i, dtype=np.int64)
         lj = np.asarray(chunk.link_j, dtype=np.int64)
         lc = np.asarray(chunk.link_constrained, dtype=bool)
-        centres = np.asarray(chunk.centres, dtype=np.float32)
+        centres = np.asarray(chunk.position, dtype=np.float32)
         for name, mask in (("constrained", lc), ("dropped", ~lc)):
             m = np.nonzero(mask)[0]
             m = m[np.argsort(ls[m], kind="stable")]
@@ -654,230 +457,3 @@ class Recorder:
     def __exit__(self, *exc) -> None:
         self.close()
 
-
-# --------------------------------------------------------------------------- read-back
-def _chunks(path: str | os.PathLike, entity_path: str | None = None, is_static: bool | None = False):
-    from rerun.chunk import RrdReader
-
-    stream = RrdReader(str(path)).stream()
-    kw = {}
-    if entity_path is not None:
-        kw["content"] = entity_path
-    if is_static is not None:
-        kw["is_static"] = is_static
-    return stream.filter(**kw).to_chunks() if kw else stream.to_chunks()
-
-
-def _norm(p: str) -> str:
-    return "/" + p.strip("/")
-
-
-def _series_names(path: str | os.PathLike, entity_path: str) -> list[str]:
-    for c in _chunks(path, entity_path, True):
-        rb = c.to_record_batch()
-        if "SeriesLines:names" in rb.schema.names and rb.num_rows:
-            return [str(x) for x in (rb.column("SeriesLines:names")[rb.num_rows - 1].as_py() or [])]
-    return []
-
-
-def _read_scalars(path: str | os.PathLike, want: str) -> tuple[np.ndarray, np.ndarray] | None:
-    ts, vs = [], []
-    for c in _chunks(path, want):
-        if _norm(str(c.entity_path)) != want:
-            continue
-        rb = c.to_record_batch()
-        names = rb.schema.names
-        if TIMELINE not in names or "Scalars:scalars" not in names:
-            continue
-        tcol = rb.column(TIMELINE).cast("int64").to_numpy(zero_copy_only=False)
-        scol = rb.column("Scalars:scalars")
-        for k in range(rb.num_rows):
-            v = scol[k].values
-            if v is None:
-                continue
-            ts.append(tcol[k] * 1e-9)
-            vs.append(np.asarray(v.to_numpy(zero_copy_only=False), np.float64))
-    if not ts:
-        return None
-    t = np.asarray(ts)
-    order = np.argsort(t, kind="stable")
-    widths = {len(v) for v in vs}
-    if widths == {1}:
-        vals = np.array([v[0] for v in vs])
-    else:
-        vals = np.full((len(vs), max(widths)), np.nan)
-        for k, v in enumerate(vs):
-            vals[k, : len(v)] = v
-    return t[order], vals[order]
-
-
-def read_scalar_series(path: str | os.PathLike, entity_path: str) -> tuple[np.ndarray, np.ndarray]:
-    """(sim_time in s, values) of one Scalars entity, sorted by time, split chunks concatenated.
-
-    values is (T,) for a single series and (T, N) for a multi-instance one (``agents/<q>``).
-    ``agents/<name>/<q>`` selects that agent's column of ``agents/<q>`` (NaN kept: a NaN is
-    a step where the value did not exist, e.g. a margin with no neighbour).
-    Returns two empty arrays when the entity holds no scalars.
-    """
-    want = _norm(entity_path)
-    got = _read_scalars(path, want)
-    if got is None:
-        parts = want.strip("/").split("/")
-        if len(parts) == 3 and parts[0] == "agents":
-            name, q = parts[1], parts[2]
-            names = [x.removesuffix(" bound") for x in _series_names(path, f"/agents/{q}")]
-            if name in names:
-                multi = _read_scalars(path, f"/agents/{q}")
-                if multi is not None:
-                    t, v = multi
-                    v = v.reshape(len(t), -1)
-                    return t, v[:, names.index(name)]
-        return np.zeros(0), np.zeros(0)
-    return got
-
-
-def list_entities(path: str | os.PathLike) -> list[str]:
-    """Sorted entity paths holding data (static or temporal), excluding recording properties."""
-    out = set()
-    for c in _chunks(path, None, None):
-        p = _norm(str(c.entity_path))
-        if not p.startswith("/__"):
-            out.add(p)
-    return sorted(out)
-
-
-# --------------------------------------------------------------------------- CLI helpers
-def rerun_executable() -> str:
-    """The `rerun` executable of the installed rerun-sdk: next to sys.executable, else on PATH."""
-    here = Path(sys.executable).parent / ("rerun.exe" if os.name == "nt" else "rerun")
-    if here.exists():
-        return str(here)
-    found = shutil.which("rerun")
-    if found:
-        return found
-    raise FileNotFoundError("no `rerun` executable next to the interpreter or on PATH (is rerun-sdk installed?)")
-
-
-def _cli_env() -> dict[str, str]:
-    env = dict(os.environ)
-    env.setdefault("RERUN_ANALYTICS", "0")
-    return env
-
-
-def verify(path: str | os.PathLike, *, check_footers: bool = True, timeout: float = 120.0) -> tuple[bool, str]:
-    """Run ``rerun rrd verify`` on a file: (passed, combined output).
-
-    A file whose writer was killed has no RRD footer; pass ``check_footers=False`` to check
-    only that its data loads (footers are otherwise checked, the CLI default).
-    """
-    cmd = [rerun_executable(), "rrd", "verify", f"--check-footers={'true' if check_footers else 'false'}", str(path)]
-    try:
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=_cli_env())
-    except (OSError, subprocess.TimeoutExpired) as exc:
-        return False, f"{type(exc).__name__}: {exc}"
-    return p.returncode == 0, (p.stdout + p.stderr).strip()
-
-
-def open_viewer(path: str | os.PathLike, *, wait: bool = True) -> int:
-    """Open the Rerun viewer on a recording (or a directory of .rrd files).
-
-    wait=True blocks and returns the viewer's exit code (for a CLI ``main``); wait=False
-    returns the spawned process id at once.
-    """
-    p = Path(path)
-    files = sorted(str(f) for f in p.glob("*.rrd")) if p.is_dir() else [str(p)]
-    if not files:
-        raise FileNotFoundError(f"no .rrd files in {p}")
-    proc = subprocess.Popen([rerun_executable(), *files], env=_cli_env())
-    return proc.wait() if wait else proc.pid
-
-
-# --------------------------------------------------------------------------- synthetic data
-def synthetic_run(
-    n: int = 10,
-    steps: int = 500,
-    *,
-    chunk: int = 50,
-    dt: float = 0.02,
-    radius_m: float = 4.0,
-    seed: int = 0,
-) -> tuple[RecordingStatic, list[StepChunk], list[Event]]:
-    """Antipodal circle swap on straight lines (no controller): data for tests, benches, demos.
-
-    Agents start on a circle and move at constant speed to the opposite point; even agents
-    are holonomic, odd ones differential drive. Quantities are plausible shapes, not physics.
-    """
-    rng = np.random.default_rng(seed)
-    ang = 2 * np.pi * np.arange(n) / max(n, 1)
-    starts = radius_m * np.stack([np.cos(ang), np.sin(ang)], 1)
-    goals = -starts
-    kinds = ["holonomic" if i % 2 == 0 else "diffdrive" for i in range(n)]
-    body = np.full(n, 0.2 if n <= 100 else 0.05)
-    d_s = 2 * float(body[0]) + 0.1
-    safe_sets: list[EllipseSet | BoxSet | None] = []
-    for i in range(n):
-        mid = 0.5 * (starts[i] + goals[i])
-        if i % 3 == 2:
-            safe_sets.append(BoxSet(lo=(mid[0] - 1.2 * radius_m, mid[1] - 0.6), hi=(mid[0] + 1.2 * radius_m, mid[1] + 0.6))
-                             if abs(np.cos(ang[i])) > 0.9 else None)
-        else:
-            safe_sets.append(EllipseSet(center=(float(mid[0]), float(mid[1])), semi_axes=(1.25 * radius_m, 0.8),
-                                        angle=float(ang[i])))
-    static = RecordingStatic(
-        scene_name="antipodal_swap_synthetic",
-        scene_text=f'name = "antipodal_swap_synthetic"\nagents = {n}\ncircle_radius = {radius_m}\n',
-        params_json='{"dt": %g, "safety_distance": %g}' % (dt, d_s),
-        agent_names=[f"agent_{i}" for i in range(n)],
-        kinds=kinds,
-        radii=body,
-        lookahead=np.array([0.0 if k == "holonomic" else 0.1 for k in kinds]),
-        goals=goals,
-        goal_radius=np.full(n, 0.3),
-        starts=starts,
-        safe_sets=safe_sets,
-        obstacles=[CircleObstacle(center=(0.0, 0.0), radius=0.6, name="pillar")] if n <= 100 else [],
-        arena=(-radius_m - 1.0, radius_m + 1.0, -radius_m - 1.0, radius_m + 1.0),
-        safety_distance=d_s,
-        sensing_radius=np.full(n, 1.5),
-        input_bound=np.full(n, 0.5 * np.sqrt(2)),
-        cooperative=np.ones(n, bool),
-        avoids_agents=np.ones(n, bool),
-    )
-    T = steps * dt
-    all_t = np.arange(steps) * dt
-    frac = np.clip(all_t / (0.9 * T), 0, 1)[:, None, None]
-    pos = starts[None] + frac * (goals - starts)[None]  # (steps,N,2)
-    pos = pos + 0.3 * np.sin(np.pi * frac) * np.stack([-np.sin(ang), np.cos(ang)], 1)[None]  # swerve
-    heading = np.broadcast_to(ang[None] + np.pi + 0.3, (steps, n)).copy()
-    vel = np.gradient(pos, dt, axis=0)
-    events: list[Event] = []
-    chunks: list[StepChunk] = []
-    for k0 in range(0, steps, chunk):
-        sl = slice(k0, min(steps, k0 + chunk))
-        c = pos[sl]
-        S = c.shape[0]
-        diff = c[:, :, None, :] - c[:, None, :, :]
-        dist = np.linalg.norm(diff, axis=-1)
-        dist[:, np.arange(n), np.arange(n)] = np.inf
-        nearest = dist.min(axis=2) if n > 1 else np.full((S, n), np.inf)
-        md = nearest.min(axis=1) if n > 1 else np.full(S, np.nan)
-        sd, si, sj = np.nonzero((dist <= 1.5) & (np.arange(n)[None, :, None] < np.arange(n)[None, None, :]))
-        V = np.linalg.norm(c - goals[None], axis=-1) ** 2 - 0.09
-        status = np.zeros((S, n), np.int64)
-        status[rng.random((S, n)) < 0.003] = 1
-        chunks.append(StepChunk(
-            step=np.arange(sl.start, sl.start + S), t=all_t[sl], centres=c, headings=heading[sl],
-            points=c + 0.1 * np.stack([np.cos(heading[sl]), np.sin(heading[sl])], -1),
-            commands=vel[sl], V=V, hS=-0.5 + 0.4 * np.sin(np.pi * frac[sl, :, 0]).repeat(n, 1),
-            delta1=np.tanh(V) - 0.5, delta2=0.1 * rng.standard_normal((S, n)),
-            agent_margin=nearest - d_s, min_distance=md,
-            input_norm=np.linalg.norm(vel[sl], axis=-1), solve_time_us=40 + 10 * rng.random((S, n)),
-            qp_status=status, n_rows=3 + (dist < 1.5).sum(axis=2),
-            link_step=sd, link_i=si, link_j=sj, link_constrained=(dist[sd, si, sj] < 1.0),
-        ))
-        for s_, a_ in zip(*np.nonzero(status)):
-            events.append(Event(t=float(all_t[sl][s_]), step=int(sl.start + s_), agent=int(a_), kind="fallback",
-                                message="QP infeasible, braking"))
-    events.append(Event(t=float(0.9 * T), step=int(0.9 * steps), agent=None, kind="goal_reached",
-                        message="all agents in their goal sets"))
-    return static, chunks, events

@@ -1,0 +1,67 @@
+"""Rerun recordings of fleet runs: the only package that imports ``rerun``.
+
+* types.py: the data a recorder is given (:class:`RecordingStatic`, :class:`StepChunk`), the
+  :class:`RunRecorder` protocol the loop calls and :class:`NullRecorder` (no ``rerun``);
+* blueprint.py: the viewer's default layout;
+* recorder.py: :class:`Recorder`, the writer of ``.rrd`` files (entity layout there);
+* readback.py: reading files back, ``rerun rrd verify`` and the viewer.
+
+Names load on first use, so a run that records nothing never imports ``rerun``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+_EXPORTS = {
+    # data given to a recorder
+    "EllipseSet": "types",
+    "BoxSet": "types",
+    "CircleObstacle": "types",
+    "RecordingStatic": "types",
+    "StepChunk": "types",
+    "Event": "types",
+    "SERIES_QUANTITIES": "types",
+    "TIMELINE": "types",
+    "STEP_TIMELINE": "types",
+    "APPLICATION_ID": "types",
+    "RunRecorder": "types",
+    "NullRecorder": "types",
+    # writing
+    "Recorder": "recorder",
+    "agent_colors": "recorder",
+    "EVENT_LEVELS": "recorder",
+    "make_blueprint": "blueprint",
+    # reading back, the rerun executable
+    "read_scalar_series": "readback",
+    "list_entities": "readback",
+    "verify": "readback",
+    "open_viewer": "readback",
+    "rerun_executable": "readback",
+    "_chunks": "readback",  # raw chunk access, for tests and the stress checks
+    "_series_names": "readback",
+}
+
+__all__ = sorted(name for name in _EXPORTS if not name.startswith("_"))
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'ftcbf_mj.recording' has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(__all__) | set(globals()))
+
+
+if TYPE_CHECKING:  # for type checkers and IDEs
+    from .blueprint import make_blueprint
+    from .readback import _chunks, _series_names, list_entities, open_viewer, read_scalar_series, rerun_executable, verify
+    from .recorder import EVENT_LEVELS, Recorder, agent_colors
+    from .types import (APPLICATION_ID, SERIES_QUANTITIES, STEP_TIMELINE, TIMELINE, BoxSet, CircleObstacle, EllipseSet,
+                        Event, NullRecorder, RecordingStatic, RunRecorder, StepChunk)
