@@ -6,10 +6,13 @@
   of two non-avoiding agents;
 * contacts: robot-robot contact events, debounced per pair (a pair that touches again
   within ``debounce_steps`` control steps is the same event).
+
+:class:`SafetyMonitor` does both for the loop, one control step at a time.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -103,3 +106,77 @@ def fixed_time_certificate(t: np.ndarray, delta1: np.ndarray, arrival: np.ndarra
         t0 = float(t[k0])
         out.append({"t0_s": t0, "arrival_s": float(arrival[i]), "holds": bool(arrival[i] <= t0 + T[i] + 1e-9)})
     return out
+
+
+@dataclass
+class StepSafety:
+    """What :meth:`SafetyMonitor.observe` measured at one control step."""
+
+    margin: np.ndarray  # (N,) m, nearest centre distance minus d_s (inf when alone)
+    min_distance: float  # m, fleet minimum centre distance (NaN when N < 2)
+    new_contacts: list[tuple[int, int]]  # pairs whose (debounced) contact event starts now
+    new_overlaps: list[tuple[int, int]]  # same for body overlaps (engines without contacts)
+
+
+class SafetyMonitor:
+    """Distances and contacts on the true bodies over a run, fed once per control step.
+
+    Pairs whose centres are within ``check_radius`` at a control step are also checked at
+    every physics substep (the minima over covered and uncovered pairs). ``overlaps``: also
+    count overlapping bodies as contacts (for an engine that reports no contacts).
+    """
+
+    def __init__(self, safety_distance: np.ndarray, radii: np.ndarray, avoids: np.ndarray, check_radius: float,
+                 overlaps: bool) -> None:
+        self.safety_distance = safety_distance
+        self.radii = radii
+        self.avoids = avoids
+        self.check_radius = check_radius
+        self.count_overlaps = overlaps
+        self.substep_min_covered = math.inf
+        self.substep_min_uncovered = math.inf
+        self.contacts = ContactCounter()
+        self.overlaps = ContactCounter()
+        self.pairs_seen: set[tuple[int, int]] = set()
+        self.contact_events_covered = 0
+
+    def observe(self, step: int, centres: np.ndarray, substep_centres: np.ndarray,
+                contact_pairs: np.ndarray) -> StepSafety:
+        """One control step: ``centres`` (N, 2) at the step, ``substep_centres`` (substeps, N, 2)
+        during it, ``contact_pairs`` (M, 2) reported by the engine."""
+        n = centres.shape[0]
+        avoids = self.avoids
+        tree = cKDTree(centres) if n > 1 else None  # one tree for both queries
+        nn = nearest_distances(centres, tree)
+        margin = nn - self.safety_distance
+        min_distance = float(np.min(nn)) if n > 1 else np.nan
+        if n > 1:
+            cand = tree.query_pairs(self.check_radius, output_type="ndarray")
+            if cand.size:
+                d = np.linalg.norm(substep_centres[:, cand[:, 0]] - substep_centres[:, cand[:, 1]], axis=2)  # (sub, M)
+                dmin = d.min(axis=0)
+                cov = avoids[cand[:, 0]] | avoids[cand[:, 1]]
+                if np.any(cov):
+                    self.substep_min_covered = min(self.substep_min_covered, float(dmin[cov].min()))
+                if np.any(~cov):
+                    self.substep_min_uncovered = min(self.substep_min_uncovered, float(dmin[~cov].min()))
+            c_now, u_now = covered_min_distance(centres, avoids, nn)
+            self.substep_min_covered = min(self.substep_min_covered, c_now)
+            self.substep_min_uncovered = min(self.substep_min_uncovered, u_now)
+        new_contacts = self._count(self.contacts.update(step, contact_pairs))
+        new_overlaps = []
+        if self.count_overlaps and n > 1:
+            new_overlaps = self._count(self.overlaps.update(step, overlap_pairs(substep_centres[-1], self.radii)))
+        return StepSafety(margin=margin, min_distance=min_distance, new_contacts=new_contacts,
+                          new_overlaps=new_overlaps)
+
+    def _count(self, new: list[tuple[int, int]]) -> list[tuple[int, int]]:
+        for i, j in new:
+            self.pairs_seen.add((i, j))
+            self.contact_events_covered += bool(self.avoids[i] or self.avoids[j])
+        return new
+
+    @property
+    def contact_events(self) -> int:
+        """Every robot-robot contact event so far (contacts and overlaps, debounced per pair)."""
+        return self.contacts.events + self.overlaps.events

@@ -15,8 +15,10 @@ import numpy as np
 
 from .control.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
 from .metrics import fixed_time_certificate
+from .options import ROBOT_KINDS
 from .robots import DIFFDRIVE
-from .simulation import RunData
+from .steps import EVENT_KINDS, step_array_names
+from .trace import RunData
 
 INPUT_TOL = 1e-6  # m/s or rad/s of slack in the input-limit check (solver tolerance)
 
@@ -87,7 +89,7 @@ def summarize(run: RunData) -> dict:
         "solver": run.solver,
         "seed": sc.seed,
         "n_agents": n,
-        "robots": {k: sum(a.robot.kind == k for a in sc.agents) for k in ("holonomic", "diffdrive")},
+        "robots": {k: sum(a.robot.kind == k for a in sc.agents) for k in ROBOT_KINDS},
         "duration_s": sc.duration,
         "simulated_s": sim_time,
         "control_dt_s": sc.control_dt,
@@ -134,8 +136,7 @@ def summarize(run: RunData) -> dict:
         "controller_us_per_agent_step": 1e6 * ctrl_s / agent_steps,
         "timing_us_per_agent_step": {k.removesuffix("_s"): 1e6 * v / agent_steps for k, v in run.timing.items()},
         "qp_solve_us_mean": float(run.solve_time_us.mean()) if S else 0.0,
-        "events": {k: sum(e.kind == k for e in run.events) for k in ("fallback", "contact", "goal_reached",
-                                                                       "deadlock", "fault")},
+        "events": {k: sum(e.kind == k for e in run.events) for k in EVENT_KINDS},
         **run.fault_summary,
     }
     return summary
@@ -169,36 +170,24 @@ def safety_verdict(summary: dict, run: RunData) -> list[str]:
 
 
 def trajectory_arrays(run: RunData) -> dict[str, np.ndarray]:
+    """The arrays of trajectory.npz: every per-step array (steps.StepArrays), the goals and
+    starts after ``command``, then the per-agent constants."""
     sc = run.scene
-    return {
-        "t": run.t,
-        "position": run.position,
-        "heading": run.heading,
-        "point": run.point,
-        "command": run.command,
-        "goal": np.array([a.goal for a in sc.agents], dtype=float),
-        "start": np.array([a.start for a in sc.agents], dtype=float),
-        "delta1": run.delta1,
-        "delta2": run.delta2,
-        "V": run.V,
-        "hS": run.hS,
-        "qp_status": run.qp_status,
-        "n_rows": run.n_rows,
-        "n_pair_rows": run.n_pair_rows,
-        "n_neighbors": run.n_neighbors,
-        "solve_time_us": run.solve_time_us,
-        "margin": run.margin,
-        "min_distance": run.min_distance,
-        "tracking_error": run.tracking_error,
-        "wheel_speed": run.wheel_speed,
-        "deadlocked": run.deadlocked,
+    out: dict[str, np.ndarray] = {}
+    for name in step_array_names():
+        out[name] = getattr(run, name)
+        if name == "command":
+            out["goal"] = np.array([a.goal for a in sc.agents], dtype=float)
+            out["start"] = np.array([a.start for a in sc.agents], dtype=float)
+    out.update({
         "cooperative": np.array([a.cooperative for a in sc.agents]),
         "avoids_agents": np.array([a.avoids_agents for a in sc.agents]),
         "robot": np.array([a.robot.kind for a in sc.agents]),
         "radius": np.array([a.robot.radius for a in sc.agents]),
         "lookahead": np.array([a.robot.lookahead for a in sc.agents]),
         "safety_distance": np.array([a.controller.safety_distance for a in sc.agents]),
-    }
+    })
+    return out
 
 
 def write_json_atomic(path: Path, data: dict) -> None:

@@ -1,0 +1,163 @@
+"""A run's record as it happens: the per-step buffers, the events, the recording chunks, the RunData.
+
+The loop (simulation.py) hands a :class:`Trace` each control step's data in the order it
+becomes known:
+
+1. :meth:`Trace.record_tracking` for the previous step (it needs this step's pose);
+2. :meth:`Trace.record_control`: poses, the controller's output, the neighbour links;
+3. :meth:`Trace.record_wheel_speed` (differential-drive agents);
+4. :meth:`Trace.end_step`: distances and new contacts measured on the true bodies; it adds
+   the step's events (contacts, overlaps, then fallbacks, goals reached, deadlocks).
+
+Events a component finds on its own (faults) are appended to :attr:`Trace.events` directly.
+:meth:`Trace.take_chunk` and :meth:`Trace.take_events` hand out what a recorder has not seen
+yet; :meth:`Trace.run_data` builds the final :class:`RunData` of the steps done.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import numpy as np
+
+from .control.controller import ControlOutput
+from .control.problem import STATUS_NAMES, STATUS_SOLVED
+from .recording.types import StepChunk
+from .scene import Scene
+from .steps import Event, StepArrays
+
+__all__ = ["RunData", "Trace"]
+
+MAX_FALLBACK_EVENTS_PER_STEP = 20  # a fleet-wide failure logs the first agents, not all of them
+
+
+@dataclass
+class RunData(StepArrays):
+    """Everything a run produced: the per-step arrays of the steps done, then the run's totals."""
+
+    scene: Scene
+    engine: str
+    solver: str
+    substep_min_covered: float  # m, at physics substeps, pairs with an avoiding agent
+    substep_min_uncovered: float  # m, pairs of two non-avoiding agents
+    contact_events: int  # every robot-robot contact event (debounced per pair), any engine
+    contact_events_covered: int  # those with at least one agent that avoids others
+    contact_pairs_seen: list  # sorted (i, j)
+    overlap_events: int
+    events: list[Event]
+    steps_done: int
+    interrupted: bool
+    wall_time_s: float
+    timing: dict  # s per part: neighbors, assembly, solve, physics, metrics, recording
+    neighbor_overflow: int
+    fault_summary: dict = field(default_factory=dict)
+
+
+class Trace:
+    """Owns the per-step buffers of one run of ``n_steps`` control steps of ``dt`` seconds."""
+
+    def __init__(self, n_steps: int, dt: float, agent_names: Sequence[str]) -> None:
+        n = len(agent_names)
+        self.names = list(agent_names)
+        self.arrays = StepArrays.empty(n_steps, n)
+        self.arrays.t[:] = np.arange(n_steps) * dt
+        self.events: list[Event] = []
+        self.steps_done = 0
+        self._links: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per step since the last chunk
+        self._chunk_start = 0
+        self._events_taken = 0
+        self._arrived = np.zeros(n, dtype=bool)
+        self._was_deadlocked = np.zeros(n, dtype=bool)
+
+    @property
+    def t(self) -> np.ndarray:
+        """(S,) s, the time of every control step of the run."""
+        return self.arrays.t
+
+    # ------------------------------------------------------------------ one step's data
+    def record_tracking(self, k: int, realised_velocity: np.ndarray) -> None:
+        """Step k's velocity tracking error: |realised - commanded| controlled-point velocity."""
+        a = self.arrays
+        a.tracking_error[k] = np.linalg.norm(realised_velocity - a.command[k], axis=1)
+
+    def record_control(self, k: int, centres: np.ndarray, headings: np.ndarray, points: np.ndarray,
+                       out: ControlOutput) -> None:
+        """Step k's true poses, controlled points and the controller's output (the one read of it)."""
+        a = self.arrays
+        a.position[k], a.heading[k], a.point[k], a.command[k] = centres, headings, points, out.command
+        a.delta1[k], a.delta2[k], a.V[k], a.hS[k] = out.delta1, out.delta2, out.V, out.hS
+        a.qp_status[k], a.n_rows[k], a.n_pair_rows[k], a.n_neighbors[k] = (out.status, out.n_rows, out.n_pair_rows,
+                                                                           out.n_neighbors)
+        a.solve_time_us[k] = out.solve_time_s * 1e6
+        a.deadlocked[k] = out.deadlocked
+        self._links.append((out.pair_i, out.pair_j, out.pair_constrained))
+
+    def record_wheel_speed(self, k: int, agents: np.ndarray, targets: np.ndarray) -> None:
+        """Step k's wheel speed targets (N, 2) of the ``agents`` (mask) that have wheels."""
+        self.arrays.wheel_speed[k, agents] = targets[agents]
+
+    def end_step(self, k: int, margin: np.ndarray, min_distance: float, new_contacts: Sequence[tuple[int, int]],
+                 new_overlaps: Sequence[tuple[int, int]]) -> None:
+        """Step k's distances and new contact events; then its fallback, goal and deadlock events."""
+        a = self.arrays
+        a.margin[k] = margin
+        a.min_distance[k] = min_distance
+        tk = float(a.t[k])
+        names = self.names
+        for i, j in new_contacts:
+            self.events.append(Event(tk, k, i, "contact", f"{names[i]} touched {names[j]}"))
+        for i, j in new_overlaps:
+            self.events.append(Event(tk, k, i, "contact", f"{names[i]} and {names[j]} bodies overlap"))
+        status = a.qp_status[k]
+        for i in np.flatnonzero(status != STATUS_SOLVED)[:MAX_FALLBACK_EVENTS_PER_STEP].tolist():
+            self.events.append(Event(tk, k, i, "fallback",
+                                     f"{names[i]}: QP {STATUS_NAMES[int(status[i])]}, fallback command used"))
+        inside = a.V[k] <= 0
+        for i in np.flatnonzero(inside & ~self._arrived).tolist():
+            self.events.append(Event(tk, k, i, "goal_reached", f"{names[i]} reached its goal at {tk:.2f} s"))
+        self._arrived |= inside
+        deadlocked = a.deadlocked[k]
+        for i in np.flatnonzero(deadlocked & ~self._was_deadlocked).tolist():
+            self.events.append(Event(tk, k, i, "deadlock", f"{names[i]} stalled away from its goal: right-hand bias on"))
+        self._was_deadlocked = deadlocked
+        self.steps_done = k + 1
+
+    # ------------------------------------------------------------------ handing data out
+    @property
+    def steps_pending(self) -> int:
+        """Steps done that no chunk has held yet."""
+        return self.steps_done - self._chunk_start
+
+    def take_chunk(self) -> StepChunk | None:
+        """The steps since the last chunk (views of the buffers), or None when there are none."""
+        a, b = self._chunk_start, self.steps_done
+        if b <= a:
+            return None
+        links = self._links
+        chunk = StepChunk(
+            **self.arrays.rows(a, b),
+            step=np.arange(a, b),
+            link_step=_cat([np.full(len(x[0]), s, dtype=np.int64) for s, x in enumerate(links)], np.int64),
+            link_i=_cat([x[0] for x in links], np.int64),
+            link_j=_cat([x[1] for x in links], np.int64),
+            link_constrained=_cat([x[2] for x in links], bool),
+        )
+        self._chunk_start = b
+        self._links = []
+        return chunk
+
+    def take_events(self) -> list[Event]:
+        """The events added since the last call."""
+        new = self.events[self._events_taken:]
+        self._events_taken = len(self.events)
+        return new
+
+    def run_data(self, **totals) -> RunData:
+        """The :class:`RunData` of the steps done; ``totals`` are its other fields (scene, engine, ...)."""
+        return RunData(**self.arrays.rows(0, self.steps_done), events=self.events, steps_done=self.steps_done,
+                       **totals)
+
+
+def _cat(parts: list[np.ndarray], dtype: type) -> np.ndarray:
+    return np.concatenate(parts).astype(dtype) if parts else np.zeros(0, dtype)
