@@ -10,14 +10,23 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
+from . import recording as _recording  # its names load on first use: rerun only when recording
 from .control.barriers import Barrier, GoalSet
 from .errors import SceneError
+from .options import CONTROLLERS, ENGINES, SOLVERS
+from .recording.types import CircleObstacle, NullRecorder, RecordingStatic, RunRecorder
 from .results import safety_verdict, summarize, trajectory_arrays, write_json_atomic, write_outputs
-from .scene import BoxSet, EllipseSet, Scene, load_scene
-from .simulation import Event, RunData, simulate
+from .robots import HOLONOMIC, controlled_points
+from .scene import BoxSet, EllipseSet, Scene, apply_overrides, build_scene, load_scene, parse_override
+from .simulation import simulate
+from .steps import Event
+from .trace import RunData
 
 
-CONTROLLERS = ("distributed", "centralized", "orca")  # the paper's QPs, and the two benchmark baselines
+def _choices(names: Sequence[str]) -> str:
+    """'a' or 'b' / one of 'a', 'b', 'c' (for error messages)."""
+    quoted = [repr(x) for x in names]
+    return " or ".join(quoted) if len(quoted) == 2 else "one of " + ", ".join(quoted)
 
 
 @dataclass
@@ -66,26 +75,17 @@ class Result:
         return self.trajectory["margin"]
 
 
-def _static_for_recording(scene: Scene, barriers: Sequence[Barrier]):
-    from . import recording as rec
-
-    def conv(s):
-        if isinstance(s, EllipseSet):
-            return rec.EllipseSet(center=s.center, semi_axes=s.semi_axes, angle=s.angle)
-        if isinstance(s, BoxSet):
-            return rec.BoxSet(lo=s.lo, hi=s.hi)
-        return None
-
+def _static_for_recording(scene: Scene, barriers: Sequence[Barrier]) -> RecordingStatic:
     ags = scene.agents
     obstacles = []
     for b in barriers:
         if b.shape and "circle" in b.shape:
             cx, cy, r = b.shape["circle"]
-            obstacles.append(rec.CircleObstacle(center=(float(cx), float(cy)), radius=float(r), name=b.name))
-    safe_sets = [conv(a.safe_set) if a.safe_set is not None else conv(scene.workspace) for a in ags]
-    bound = np.array([a.controller.input_limit * math.sqrt(2) if a.robot.kind == "holonomic"
+            obstacles.append(CircleObstacle(center=(float(cx), float(cy)), radius=float(r), name=b.name))
+    safe_sets = [a.safe_set if a.safe_set is not None else scene.workspace for a in ags]
+    bound = np.array([a.controller.input_limit * math.sqrt(2) if a.robot.kind == HOLONOMIC
                       else a.robot.wheel_radius * a.robot.max_wheel_speed for a in ags])
-    return rec.RecordingStatic(
+    return RecordingStatic(
         scene_name=scene.name,
         scene_text=scene.text,
         params_json=json.dumps(resolved_parameters(scene), indent=2),
@@ -96,7 +96,7 @@ def _static_for_recording(scene: Scene, barriers: Sequence[Barrier]):
         goals=np.array([a.goal for a in ags], dtype=float),
         goal_radius=np.array([a.controller.goal_radius for a in ags]),
         starts=np.array([a.start[:2] for a in ags], dtype=float),
-        safe_sets=safe_sets,
+        safe_sets=[s if isinstance(s, (EllipseSet, BoxSet)) else None for s in safe_sets],
         obstacles=obstacles,
         arena=scene.arena,
         safety_distance=float(min(a.controller.safety_distance for a in ags)),
@@ -153,50 +153,43 @@ def run(
     if not isinstance(scene, Scene) or overrides or seed is not None:
         ov = dict(overrides) if isinstance(overrides, Mapping) else {}
         if isinstance(overrides, list):
-            from .scene import parse_override
-
             ov.update(dict(parse_override(o) for o in overrides))
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
                 raise SceneError("<api>", "seed", f"must be an integer >= 0, got {seed!r}")
             ov["seed"] = seed
         if isinstance(scene, Scene):
-            from .scene import apply_overrides, build_scene
-
             scene = build_scene(apply_overrides(scene.data, ov), scene.source, scene.text)
         else:
             scene = load_scene(scene, ov or None)
-    if engine is not None and engine not in ("mujoco", "ideal"):
-        raise SceneError("<api>", "engine", f"must be 'mujoco' or 'ideal', got {engine!r}")
-    if solver is not None and solver not in ("osqp", "batched"):
-        raise SceneError("<api>", "solver", f"must be 'osqp' or 'batched', got {solver!r}")
+    if engine is not None and engine not in ENGINES:
+        raise SceneError("<api>", "engine", f"must be {_choices(ENGINES)}, got {engine!r}")
+    if solver is not None and solver not in SOLVERS:
+        raise SceneError("<api>", "solver", f"must be {_choices(SOLVERS)}, got {solver!r}")
     if controller not in CONTROLLERS:
-        raise SceneError("<api>", "controller", f"must be one of {', '.join(map(repr, CONTROLLERS))}, got {controller!r}")
+        raise SceneError("<api>", "controller", f"must be {_choices(CONTROLLERS)}, got {controller!r}")
     if controller == "orca":
         try:
-            import pyrvo  # noqa: F401
+            import pyrvo  # noqa: F401  (optional dependency)
         except ImportError:
             raise SceneError("<api>", "controller", "'orca' needs pyrvo: pip install -e '.[bench]'") from None
     _check_extensions(scene, barriers, goal_sets)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
         prepare_out_dir(out)
-    recorder = None
-    if out is not None and recording:
-        from .recording import Recorder
-
-        recorder = Recorder(out / "recording.rrd", _static_for_recording(scene, barriers))
+    records = out is not None and recording
+    recorder: RunRecorder = (_recording.Recorder(out / "recording.rrd", _static_for_recording(scene, barriers))
+                             if records else NullRecorder())
     data: RunData | None = None
     try:
         data = simulate(scene, engine=engine, solver=solver, recorder=recorder, progress=progress,
                         should_stop=should_stop, barriers=barriers, goal_sets=goal_sets,
                         nominal_velocity=nominal_velocity, controller=controller)
     finally:
-        if recorder is not None:
-            recorder.close()
+        recorder.close()
     summary = summarize(data)
     summary["controller"] = controller
-    summary["recording"] = str(out / "recording.rrd") if recorder is not None else None
+    summary["recording"] = str(out / "recording.rrd") if records else None
     problems = safety_verdict(summary, data)
     summary["check_problems"] = problems
     if out is not None:
@@ -207,8 +200,6 @@ def run(
 
 def with_overrides(scene: Scene, overrides: Mapping[str, Any] | list[str]) -> Scene:
     """A copy of ``scene`` with dotted-key overrides applied and validated again."""
-    from .scene import apply_overrides, build_scene
-
     if not isinstance(scene, Scene):
         raise SceneError("<api>", "scene", f"must be a Scene (use load_scene first), got {type(scene).__name__}")
     return build_scene(apply_overrides(scene.data, overrides, "<api>"), scene.source, scene.text)
@@ -249,8 +240,6 @@ def _check_extensions(scene: Scene, barriers: Sequence[Barrier], goal_sets: Sequ
             continue
         x = np.array([scene.agents[i].start[:2] for i in idx], dtype=float)
         # the barrier is on the controlled point
-        from .robots import controlled_points
-
         la = np.array([scene.agents[i].robot.lookahead for i in idx])
         yaw = np.array([scene.agents[i].start[2] for i in idx])
         q = controlled_points(x, yaw, la)

@@ -9,8 +9,10 @@ message a person can act on, e.g.::
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from .api import Result
+from .robots import HOLONOMIC
 
 __all__ = [
     "closest_pairs",
@@ -29,8 +31,6 @@ def closest_pairs(result: Result, covered_only: bool = False) -> list[tuple[int,
     Pairs whose closest approach stays beyond 3 d_s + the sensing radius are left out (they are
     never at risk).  ``covered_only`` keeps pairs in which at least one agent avoids others.
     """
-    from scipy.spatial import cKDTree
-
     tr = result.trajectory
     x = tr["position"]
     t = tr["t"]
@@ -120,13 +120,13 @@ def assert_inputs_within_limits(result: Result, tol: float = 1e-6) -> None:
     problems = []
     for a in result.scene.agents:
         i = a.index
-        if a.robot.kind == "holonomic":
+        if a.robot.kind == HOLONOMIC:
             over = np.abs(tr["command"][:, i]).max(axis=1) - a.controller.input_limit
         else:
             over = np.abs(tr["wheel_speed"][:, i]).max(axis=1) - a.robot.max_wheel_speed
         k = int(np.argmax(over)) if over.size else 0
         if over.size and over[k] > tol:
-            unit = "m/s" if a.robot.kind == "holonomic" else "rad/s"
+            unit = "m/s" if a.robot.kind == HOLONOMIC else "rad/s"
             problems.append(f"{a.name} exceeded its input limit by {over[k]:.4f} {unit} at t = {tr['t'][k]:.2f} s")
     if problems:
         raise AssertionError("; ".join(problems[:5]))
