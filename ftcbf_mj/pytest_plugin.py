@@ -5,13 +5,19 @@
   several assertions on one run cost one simulation.
 * ``@pytest.mark.ftcbf_scene("path.toml", engine=None, overrides=None, seed=None)`` with the
   ``ftcbf_result`` fixture: the marked scene's result.
-* ``pytest --ftcbf-scenes DIR``: every ``*.toml`` scene in DIR becomes a test that checks
-  what ``ftcbf-mj run --check`` checks: no pair under d_s, no contacts, no
+* ``pytest --ftcbf-scenes DIR``: every ``*.toml`` scene in DIR (and its subfolders) becomes a
+  test that checks what ``ftcbf-mj run --check`` checks: no pair under d_s, no contacts, no
   safe-set exit, every agent at its goal by its fixed time, inputs within limits (pairs of two
   agents that both ignore others are checked too, as `--check` does).
   ``--ftcbf-engine`` picks the engine, ``--ftcbf-margin`` adds a margin to d_s.
 
-Importing this module is cheap: the simulator is imported only when a fixture runs.
+Collection with ``--ftcbf-scenes``: without test paths on the command line, the session collects
+the scene files of the given folders ONLY (they replace pytest's default of ``testpaths`` or the
+current folder, and other files inside them are not collected); with test paths named too
+(``pytest tests/ --ftcbf-scenes DIR``) both are collected.
+
+Importing this module is cheap: it reaches the simulator through the lazy ``ftcbf_mj`` names, so
+the simulator is imported only when a fixture or scene check runs.
 """
 
 from __future__ import annotations
@@ -21,6 +27,13 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+
+import ftcbf_mj as fm
+from .errors import FtcbfError
+
+
+_SCENE_DIRS = pytest.StashKey[list[Path]]()  # the --ftcbf-scenes folders, resolved
+_SCENES_ONLY = pytest.StashKey[bool]()  # True: no test paths were named, collect the scene folders only
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
@@ -35,24 +48,47 @@ def pytest_addoption(parser: pytest.Parser) -> None:
 def pytest_configure(config: pytest.Config) -> None:
     config.addinivalue_line(
         "markers", "ftcbf_scene(path, engine=None, overrides=None, seed=None): scene for the ftcbf_result fixture")
-    for d in config.getoption("--ftcbf-scenes") or []:
-        p = Path(d)
-        if not p.is_dir():
-            raise pytest.UsageError(f"--ftcbf-scenes: {d} is not a folder")
-        if str(p) not in config.args:
-            config.args.append(str(p))
+    dirs = _scene_dirs(config)
+    config.stash[_SCENE_DIRS] = dirs
+    if not dirs:
+        return
+    if config.args_source == pytest.Config.ArgsSource.ARGS:
+        # the user named test paths too: collect those and the scene folders
+        config.args += [str(d) for d in dirs if str(d) not in config.args]
+    else:
+        # no test paths named: the scene folders replace testpaths / the current folder
+        config.args = [str(d) for d in dirs]
+        config.args_source = pytest.Config.ArgsSource.ARGS
+        config.stash[_SCENES_ONLY] = True
 
 
 def _scene_dirs(config: pytest.Config) -> list[Path]:
-    return [Path(d).resolve() for d in (config.getoption("--ftcbf-scenes") or [])]
+    """The ``--ftcbf-scenes`` folders, absolute (relative ones are taken from the invocation folder)."""
+    dirs = []
+    for d in config.getoption("--ftcbf-scenes") or []:
+        p = (config.invocation_params.dir / d).resolve()
+        if not p.is_dir():
+            raise pytest.UsageError(f"--ftcbf-scenes: {d} is not a folder")
+        dirs.append(p)
+    return dirs
+
+
+def _in_scene_dirs(path: Path, dirs: list[Path]) -> bool:
+    resolved = path.resolve()
+    return any(resolved.parent == d or d in resolved.parents for d in dirs)
+
+
+def pytest_ignore_collect(collection_path: Path, config: pytest.Config) -> bool | None:
+    """In scenes-only mode, nothing but ``*.toml`` files is collected (no test modules of DIR)."""
+    if not config.stash.get(_SCENES_ONLY, False) or collection_path.is_dir():
+        return None
+    return True if collection_path.suffix != ".toml" else None
 
 
 def pytest_collect_file(file_path: Path, parent: pytest.Collector):
     if file_path.suffix != ".toml":
         return None
-    dirs = _scene_dirs(parent.config)
-    resolved = file_path.resolve()
-    if any(resolved.parent == d or d in resolved.parents for d in dirs):
+    if _in_scene_dirs(file_path, parent.config.stash.get(_SCENE_DIRS, [])):
         return SceneFile.from_parent(parent, path=file_path)
     return None
 
@@ -66,32 +102,26 @@ class SceneItem(pytest.Item):
     """One scene file checked like ``ftcbf-mj run --check``."""
 
     def runtest(self) -> None:
-        from . import assertions as A
-        from .api import run
-
         cfg = self.config
         result = _cache(cfg).get(self.path, engine=cfg.getoption("--ftcbf-engine"))
         self.user_properties.append(("min_pair_distance_m", result.summary["min_pair_distance_m"]))
         margin = float(cfg.getoption("--ftcbf-margin") or 0.0)
         errors = []
-        for check in (lambda: A.assert_safe(result, margin=margin),
-                      lambda: A.assert_no_contacts(result),
-                      lambda: A.assert_in_safe_sets(result),
-                      lambda: A.assert_arrives(result),
-                      lambda: A.assert_inputs_within_limits(result)):
+        for check in (lambda: fm.assert_safe(result, margin=margin),
+                      lambda: fm.assert_no_contacts(result),
+                      lambda: fm.assert_in_safe_sets(result),
+                      lambda: fm.assert_arrives(result),
+                      lambda: fm.assert_inputs_within_limits(result)):
             try:
                 check()
             except AssertionError as exc:
                 errors.append(str(exc))
-        del run
         if errors:
             raise SceneCheckFailed(self.path, errors)
 
     def repr_failure(self, excinfo, style=None):
         if isinstance(excinfo.value, SceneCheckFailed):
             return f"{excinfo.value.path}:\n" + "\n".join(f"  - {e}" for e in excinfo.value.errors)
-        from .errors import FtcbfError
-
         if isinstance(excinfo.value, FtcbfError):
             return f"{self.path}: invalid scene: {excinfo.value}"
         return super().repr_failure(excinfo, style=style)
@@ -127,12 +157,10 @@ class _RunCache:
         return s + "|" + json.dumps(options, sort_keys=True, default=str)
 
     def get(self, scene: Any, **options: Any):
-        from .api import run
-
         key = self._key(scene, **options)
         if key is not None and key in self._results:
             return self._results[key]
-        result = run(scene, **{k: v for k, v in options.items() if v is not None})
+        result = fm.run(scene, **{k: v for k, v in options.items() if v is not None})
         if key is not None:
             self._results[key] = result
         return result
