@@ -1,0 +1,155 @@
+"""The shipped scenes, by name.
+
+Contract:
+
+* :func:`scenes_dir` is the folder of shipped scenes: the copy inside the installed package
+  (``ftcbf_mj/scenes``, a regular wheel install) or, failing that, the checkout's ``scenes/``
+  (an editable install). This mirrors how :mod:`ftcbf_mj.assets_path` finds the MJCF assets.
+* :func:`resolve_scene` turns what a user typed into a scene file: an existing file always wins
+  (a folder does not count: ``run paper_antipodal --out paper_antipodal`` must keep working);
+  otherwise a bare name, with or without ``.toml``, is looked up among the shipped scenes. Anything
+  else raises :class:`~ftcbf_mj.errors.SceneError` with the shipped names and a "did you mean".
+* :func:`shipped_scenes` lists them with a one-line description, agent count and duration, read
+  with :mod:`tomllib` only (the scene package is not imported, so listing is cheap and cannot fail
+  on a scene the current code would reject).
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .errors import SceneError
+
+SUFFIX = ".toml"
+
+
+@dataclass(frozen=True)
+class SceneInfo:
+    """One shipped scene: what ``ftcbf-mj scenes`` prints."""
+
+    name: str  #: the file's stem, the name ``resolve_scene`` accepts
+    path: Path  #: the scene file
+    description: str  #: one line: the ``description`` key, else the file's first comment line, else ""
+    n_agents: int  #: ``[[agents]]`` tables plus every ``[fleet]`` generator's ``count``
+    duration: float | None  #: the ``duration`` key in seconds (None if the file has none)
+
+
+def scenes_dir() -> Path:
+    """The folder of shipped scenes; raises SceneError if neither location exists.
+
+    Looked up in order: the copy shipped inside the package as ``ftcbf_mj/scenes`` (regular
+    install); the checkout's ``scenes/`` beside the package (editable install).
+    """
+    here = Path(__file__).resolve().parent
+    candidates = [here / "scenes", here.parent / "scenes"]
+    for path in candidates:
+        if path.is_dir() and any(path.glob(f"*{SUFFIX}")):
+            return path
+    raise SceneError("", "shipped scenes",
+                     f"not found in {candidates[0]} nor {candidates[1]} (a broken install: reinstall ftcbf-mj)")
+
+
+def shipped_names() -> list[str]:
+    """The names of the shipped scenes, sorted."""
+    return sorted(p.stem for p in scenes_dir().glob(f"*{SUFFIX}") if p.is_file())
+
+
+def _is_bare_name(text: str) -> bool:
+    """True for ``paper_antipodal`` or ``paper_antipodal.toml``; False for anything with a folder part."""
+    return "\n" not in text and os.sep not in text and "/" not in text \
+        and (os.altsep is None or os.altsep not in text) and text not in (".", "..")
+
+
+def _did_you_mean(word: str, names: list[str]) -> str:
+    close = difflib.get_close_matches(word.lower(), [n.lower() for n in names], n=1, cutoff=0.6)
+    if not close:
+        return ""
+    match = next(n for n in names if n.lower() == close[0])
+    return f" (did you mean '{match}'?)"
+
+
+def resolve_scene(name_or_path: str | os.PathLike[str]) -> Path:
+    """The scene file a user means by ``name_or_path``.
+
+    1. An existing file at that path is returned as given (a path always wins over a name).
+    2. A bare name (no folder part), with or without ``.toml``, is a shipped scene:
+       ``scenes_dir() / (name + ".toml")``.
+    3. Anything else raises SceneError naming the shipped scenes (with a "did you mean" for a
+       near miss); a missing path whose file name is a shipped scene points at that name.
+    """
+    text = os.fspath(name_or_path)
+    if not text.strip():
+        raise SceneError("<scene>", "", f"empty scene name; shipped scenes: {', '.join(shipped_names())}")
+    given = Path(text)
+    if given.is_file():
+        return given
+    stem = text[:-len(SUFFIX)] if text.endswith(SUFFIX) else text
+    if not _is_bare_name(text):
+        problem = "is a folder, not a scene file" if given.is_dir() else "no such scene file"
+        try:
+            names = shipped_names()
+        except SceneError:
+            names = []
+        if given.stem in names and given.suffix in ("", SUFFIX):
+            problem += f"; the shipped scene of that name is reached by its name alone: '{given.stem}'"
+        raise SceneError(text, "", problem)
+    names = shipped_names()
+    if stem in names:
+        return scenes_dir() / f"{stem}{SUFFIX}"
+    raise SceneError(text, "", f"no such scene file or shipped scene{_did_you_mean(stem, names)}; shipped scenes: {', '.join(names)}")
+
+
+def _first_comment(text: str) -> str:
+    for line in text.splitlines():
+        stripped = line.strip()
+        if not stripped:
+            continue
+        if stripped.startswith("#"):
+            return stripped.lstrip("#").strip()
+        return ""
+    return ""
+
+
+def _count_agents(data: dict[str, Any]) -> int:
+    agents = data.get("agents", [])
+    n = len(agents) if isinstance(agents, list) else 0
+    fleet = data.get("fleet")
+    fleets = fleet if isinstance(fleet, list) else [fleet] if isinstance(fleet, dict) else []
+    for f in fleets:
+        count = f.get("count") if isinstance(f, dict) else None
+        if isinstance(count, int) and not isinstance(count, bool):
+            n += count
+    return n
+
+
+def scene_info(path: Path) -> SceneInfo:
+    """Read one scene file's name, description, agent count and duration (TOML only, no validation)."""
+    try:
+        text = path.read_text(encoding="utf-8")
+        data = tomllib.loads(text)
+    except (OSError, UnicodeDecodeError) as exc:
+        raise SceneError(str(path), "", f"cannot read: {exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(str(path), "", f"not valid TOML: {exc}") from None
+    description = data.get("description")
+    if not isinstance(description, str) or not description.strip():
+        description = _first_comment(text)
+    duration = data.get("duration")
+    return SceneInfo(
+        name=path.stem,
+        path=path,
+        description=" ".join(description.split()),
+        n_agents=_count_agents(data),
+        duration=float(duration) if isinstance(duration, (int, float)) and not isinstance(duration, bool) else None,
+    )
+
+
+def shipped_scenes() -> list[SceneInfo]:
+    """Every shipped scene (not the sweep files in ``scenes/sweeps/``), sorted by name."""
+    folder = scenes_dir()
+    return [scene_info(folder / f"{name}{SUFFIX}") for name in shipped_names()]
