@@ -9,6 +9,7 @@ Contract:
   (a folder does not count: ``run paper_antipodal --out paper_antipodal`` must keep working);
   otherwise a bare name, with or without ``.toml``, is looked up among the shipped scenes. Anything
   else raises :class:`~ftcbf_mj.errors.SceneError` with the shipped names and a "did you mean".
+* :func:`is_scene_reference` tells a scene reference (a path or a name) from TOML text in a string.
 * :func:`shipped_scenes` lists them with a one-line description, agent count and duration, read
   with :mod:`tomllib` only (the scene package is not imported, so listing is cheap and cannot fail
   on a scene the current code would reject).
@@ -63,6 +64,15 @@ def _is_bare_name(text: str) -> bool:
     """True for ``paper_antipodal`` or ``paper_antipodal.toml``; False for anything with a folder part."""
     return "\n" not in text and os.sep not in text and "/" not in text \
         and (os.altsep is None or os.altsep not in text) and text not in (".", "..")
+
+
+def is_scene_reference(text: str) -> bool:
+    """True if a string names a scene (a path or a shipped name) rather than holding TOML text.
+
+    A reference is one line without ``=``: every scene in TOML has at least one ``key = value``.
+    ``load_scene`` and the CLI use this to decide between :func:`resolve_scene` and parsing.
+    """
+    return bool(text.strip()) and "\n" not in text and "=" not in text
 
 
 def _did_you_mean(word: str, names: list[str]) -> str:

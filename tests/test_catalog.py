@@ -84,6 +84,15 @@ def test_an_empty_name_is_a_scene_error() -> None:
         catalog.resolve_scene("  ")
 
 
+@pytest.mark.parametrize(("text", "reference"), [
+    ("paper_antipodal", True), ("paper_antipodal.toml", True), ("scenes/paper_antipodal.toml", True),
+    ("C:\\scenes\\my scene.toml", True), ('duration = 5', False), ('name = "x"\nduration = 5', False),
+    ("", False), ("   ", False),
+])
+def test_a_scene_reference_is_told_from_toml_text(text: str, reference: bool) -> None:
+    assert catalog.is_scene_reference(text) is reference
+
+
 def test_shipped_scenes_match_what_load_scene_builds() -> None:
     infos = catalog.shipped_scenes()
     assert [i.name for i in infos] == CHECKOUT_SCENES  # the sweep files of scenes/sweeps are not scenes
