@@ -7,6 +7,7 @@ import shutil
 import subprocess
 import sys
 import textwrap
+import zipfile
 from pathlib import Path
 
 import pytest
@@ -150,6 +151,12 @@ def test_a_regular_install_resolves_shipped_scenes_outside_the_clone(tmp_path: P
                            capture_output=True, text=True, timeout=300, env=env)
     assert build.returncode == 0, build.stdout + build.stderr
     (wheel,) = wheels.glob("ftcbf_mj-*.whl")
+    with zipfile.ZipFile(wheel) as zf:
+        shipped = set(zf.namelist())
+    modules = {p.relative_to(src).as_posix() for p in (src / "ftcbf_mj").rglob("*.py")}
+    assert not modules - shipped, "modules missing from the wheel (pyproject's packages list)"
+    assert any(name.endswith(".dist-info/licenses/LICENSE") or name.endswith(".dist-info/LICENSE")
+               for name in shipped), "LICENSE missing from the wheel"
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
     python = venv / ("Scripts/python.exe" if os.name == "nt" else "bin/python")
