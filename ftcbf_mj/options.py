@@ -15,4 +15,6 @@ NEIGHBOR_VELOCITY_MODES = ("worst", "filtered")
 INSIDE_REACH_MODES = ("robust", "paper")
 LAYOUTS = ("antipodal", "random")
 ROBOT_KINDS = ("holonomic", "diffdrive")
+FLEET_ROBOT_KINDS = ROBOT_KINDS + ("mixed",)  # [fleet] robot: one kind for all, or alternating
 SWEEP_BACKENDS = ("process", "ray")
+FAULT_KINDS = ("dropout", "worst_case", "delay", "saturate", "dead", "push")  # [[faults]] kind (faults.py)
