@@ -1,0 +1,154 @@
+"""What a validated scene is: frozen dataclasses, the limits a scene must stay within, and h_S.
+
+A :class:`Scene` is the whole input of a run: timing, the engine, one fully resolved
+:class:`AgentSpec` per agent (robot parameters, start, goal, safe set, controller parameters),
+an optional fleet-wide workspace, the arena drawn around them, and the injected faults.
+Everything is immutable; a changed scene is a new scene (``dataclasses.replace``, or load it
+again with overrides).
+
+Safe sets, with h_S(x) <= 0 inside:
+
+* :class:`EllipseSet`: h_S(x) = (x - c)^T Q (x - c) - 1, with Q = R(theta) diag(1/a^2, 1/b^2) R(theta)^T,
+  i.e. in the ellipse's own axes u = R(theta)^T (x - c): h_S = (u_1/a)^2 + (u_2/b)^2 - 1;
+* :class:`BoxSet`: lo <= x <= hi, one linear barrier per face; h_S(x) = max(x - hi, lo - x).
+
+Units: metres, seconds, radians, newtons.  Option names (engines, solvers, policies, ...) are not
+defined here: they live in :mod:`ftcbf_mj.options`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..robots import RobotParams
+
+MAX_COORDINATE = 1e6  # m: larger coordinates overflow V = ||x - goal||^2 terms
+MAX_AGENT_STEPS = 25_000_000  # agents x control steps a run may keep in memory
+MAX_AGENTS = 100_000  # agents in one scene
+MAX_CONTROL_STEPS = 5e6  # duration / control_dt
+
+
+@dataclass(frozen=True)
+class EllipseSet:
+    """Ellipse safe set h_S(x) = (x-c)^T Q (x-c) - 1 <= 0."""
+
+    center: tuple[float, float]
+    semi_axes: tuple[float, float]
+    angle: float = 0.0  # rad
+
+
+@dataclass(frozen=True)
+class BoxSet:
+    """Axis-aligned box lo <= x <= hi, one linear barrier row per face."""
+
+    lo: tuple[float, float]
+    hi: tuple[float, float]
+
+
+@dataclass(frozen=True)
+class ControllerParams:
+    """Controller parameters of one agent (scene ``[controller]`` defaults, per-agent overrides)."""
+
+    fixed_time: float = 5.0  # T, s
+    mu: float = 2.0  # > 1
+    safety_distance: float = 0.5  # d_s, m (between robot centres)
+    sensing_radius: float = 1.5  # R_s, m
+    measurement_error: float = 0.2  # eps, m (bound on neighbour position error)
+    velocity_error: float = 0.0  # m/s, bound on neighbour velocity estimate error
+    estimate_model: str = "uniform"  # "uniform" in the eps-disc, or "worst_case" (toward the observer)
+    velocity_filter: float = 0.03  # s, time constant of the velocity estimate low-pass filter (0: raw)
+    # neighbor_velocity "worst": pair rows hold for both the filtered and the latest (unfiltered)
+    # velocity estimate, so the filter's lag cannot hide a neighbour that just accelerated;
+    # "filtered": the filtered one only (control/, "Neighbour velocity")
+    neighbor_velocity: str = "worst"
+    # inside_reach: inside the robust reach (h~_ij > 0, where Lemma 5 no longer applies) "robust"
+    # replaces row (11e) by two cone rows that keep the true distance from shrinking for every
+    # neighbour position in the eps-disc and push it back out at recovery_gain * depth;
+    # "paper": row (11e) as printed (control/, "Inside the reach")
+    inside_reach: str = "robust"
+    recovery_gain: float = 2.0  # 1/s, separation speed asked per metre inside the reach (0: hold only)
+    recovery_weight: float = 100.0  # cost weight of falling short of the recovery speed (s^2/m^2)
+    input_limit: float = 10.0  # m/s, box bound on each velocity component (holonomic)
+    goal_radius: float = 0.1  # m
+    neighbor_policy: str = "noncooperative"
+    cooperation_gain: float = 1.0  # alpha_c(y) = gain * y in Definition 2, 1/s
+    guard_factor: float = 1.0  # scale of the safe-dropping guard distance (see control/cooperation.py)
+    weight_input: float = 0.1  # w_u (small against q: agents move out at speed; see README)
+    weight_clf: float = 1.0  # w_1
+    weight_safe_set: float = 1.0  # w_2
+    weight_pair: float = 1.0  # w_n
+    weight_smoothing: float = 0.3  # w_s: cost 1/2 w_s |v - v_prev|^2 on the change of command (0 = the paper's cost)
+    clf_linear_cost: float = 10.0  # q
+    slack_max: float = 0.0  # upper bound of delta_2 and delta_j, 1/s; 0 = 0.5 / control_dt
+    tracking_margin: float = 0.0  # m, added to d_s between controlled points (MuJoCo tracking error)
+    # Acceleration-aware input rows (see control/, "Acceleration-aware rows"):
+    diffdrive_accel_limit: float = 2.5  # m/s^2, per-wheel rim acceleration per control step (0: off)
+    holonomic_accel_limit: float = 0.0  # m/s^2, per-component change of u per control step (0: off)
+    speed_limit: float = 0.0  # m/s, cap on the controlled point's speed; 0: automatic (stop within R_s)
+    goal_damping: float = 30.0  # weight (x weight_input) pulling rate-limited agents to a stoppable goal velocity
+    max_neighbors: int = 24  # pair-row slots per agent
+    solver: str = "batched"  # the compiled exact active set; "osqp" is the per-agent reference (docs/performance.md)
+    deadlock_time: float = 0.5  # s of stalling before an agent counts as deadlocked
+    deadlock_speed: float = 0.05  # m/s, "stalled" threshold
+    deadlock_bias: float = 0.5  # strength of the right-hand cost bias while deadlocked (0 disables)
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """One agent, fully resolved."""
+
+    index: int
+    name: str
+    robot: RobotParams
+    start: tuple[float, float, float]  # x, y, yaw of the robot centre
+    goal: tuple[float, float]
+    safe_set: EllipseSet | BoxSet | None
+    cooperative: bool
+    avoids_agents: bool
+    controller: ControllerParams
+
+
+@dataclass(frozen=True)
+class Scene:
+    """A validated scene, ready to run."""
+
+    name: str
+    source: str  # file path or "<string>"/"<dict>"
+    text: str  # the TOML text (or a rendering of the dict)
+    duration: float
+    seed: int
+    control_dt: float
+    physics_dt: float
+    engine: str
+    agents: tuple[AgentSpec, ...]
+    workspace: BoxSet | None
+    arena: tuple[float, float, float, float]  # xmin, xmax, ymin, ymax
+    faults: tuple = ()  # FaultSpec, see faults.py
+    data: dict = field(repr=False, compare=False, default_factory=dict)  # the raw (overridden) table
+
+    @property
+    def n_agents(self) -> int:
+        return len(self.agents)
+
+    def slack_max(self, c: ControllerParams) -> float:
+        """The bound on the slacks delta_2, delta_j: ``c.slack_max``, or 0.5 / control_dt when it is 0."""
+        return c.slack_max if c.slack_max > 0 else 0.5 / self.control_dt
+
+
+def safe_set_value(s: EllipseSet | BoxSet | None, p: np.ndarray) -> float:
+    """h_S at point p (<= 0 inside); the max over faces for a box; -inf without a set."""
+    if s is None:
+        return -math.inf
+    p = np.asarray(p, dtype=float)
+    if isinstance(s, EllipseSet):
+        c, (a, b), th = np.asarray(s.center), s.semi_axes, s.angle
+        d = p - c
+        ct, st = math.cos(th), math.sin(th)
+        u = ct * d[0] + st * d[1]
+        w = -st * d[0] + ct * d[1]
+        return (u / a) ** 2 + (w / b) ** 2 - 1.0
+    lo, hi = np.asarray(s.lo), np.asarray(s.hi)
+    return float(np.max(np.concatenate([p - hi, lo - p])))

@@ -1,0 +1,347 @@
+"""Scene files into :class:`~.model.Scene`: TOML, ``--set`` overrides, and ``build_scene``.
+
+The path of a scene: text --``tomllib``--> dict --:func:`apply_overrides`--> dict
+--:func:`build_scene`--> :class:`~.model.Scene` --:func:`~.checks.check_physical_sense`--> ready.
+
+:func:`build_scene` reads every key through a :class:`~.table.TableReader` (types, ranges,
+NaN and infinities, unknown keys), expands ``[fleet]`` generators (:mod:`.fleet`) into agent
+tables, resolves each agent over the ``[controller]`` and ``[robots.<kind>]`` defaults, reads
+the ``[[faults]]``, and checks the result.  Every problem is a
+:class:`~ftcbf_mj.errors.SceneError` with one line ``<source>: <key>: <problem>``, e.g.
+``scenes/x.toml: agents[3].goal: must be 2 numbers, got "a"``.  The keys themselves are
+documented in the README ("Scene files").
+
+Overrides are dotted keys with optional indices, ``controller.measurement_error`` or
+``agents[2].goal``; a ``KEY=VALUE`` string's value is a TOML literal, a bare word is a string.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import tomllib
+from dataclasses import fields, replace
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+
+from ..errors import SceneError
+from ..faults import parse_faults
+from ..options import (ENGINES, ESTIMATE_MODELS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES, NEIGHBOR_VELOCITY_MODES,
+                       ROBOT_KINDS, SOLVERS)
+from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
+from .checks import check_controller, check_physical_sense
+from .fleet import generate_fleet
+from .model import MAX_AGENTS, MAX_CONTROL_STEPS, AgentSpec, BoxSet, ControllerParams, EllipseSet, Scene
+from .table import TableReader, show_value
+
+
+def load_scene(
+    source: str | Path | Mapping[str, Any],
+    overrides: Mapping[str, Any] | list[str] | None = None,
+    *,
+    text: str | None = None,
+) -> Scene:
+    """Load a scene from a path, a TOML string or a dict; apply overrides; validate.
+
+    ``overrides`` is either a mapping of dotted keys (``"controller.measurement_error"``)
+    to values, or a list of ``KEY=VALUE`` strings as given to ``--set``.
+    """
+    if isinstance(source, Mapping):
+        data = copy.deepcopy(dict(source))
+        src, text = "<dict>", text or _render_toml(data)
+    elif isinstance(source, Path) or (isinstance(source, str) and "\n" not in source and source.endswith(".toml")):
+        path = Path(source)
+        src = str(source)
+        if not path.is_file():
+            raise SceneError(src, "", "no such scene file" if not path.exists() else "not a file")
+        try:
+            text = path.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise SceneError(src, "", f"cannot read: {exc}") from None
+        data = _parse_toml(text, src)
+    elif isinstance(source, str):
+        src, text = "<string>", source
+        data = _parse_toml(text, src)
+    else:
+        raise SceneError("<api>", "source", f"must be a path, a TOML string or a dict, got {type(source).__name__}")
+    if overrides:
+        data = apply_overrides(data, overrides, src)
+    return build_scene(data, src, text or "")
+
+
+def _parse_toml(text: str, src: str) -> dict:
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(src, "", f"not valid TOML: {exc}") from None
+
+
+def _render_toml(data: dict) -> str:
+    """A readable TOML-ish rendering of a dict scene, for the recording (not re-parsed)."""
+    return "# scene given as a Python dict\n" + json.dumps(data, indent=2, default=str)
+
+
+def parse_override(item: str, src: str = "--set") -> tuple[str, Any]:
+    """``"a.b=1.5"`` -> ("a.b", 1.5); values are TOML literals, bare words are strings."""
+    if "=" not in item:
+        raise SceneError(src, item, "must be KEY=VALUE, e.g. controller.measurement_error=0.3")
+    key, raw = item.split("=", 1)
+    key, raw = key.strip(), raw.strip()
+    if not key:
+        raise SceneError(src, item, "empty key")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        lowered = raw.lower()
+        if lowered in ("nan", "+nan", "-nan", "inf", "+inf", "-inf"):
+            value = float(lowered)
+        elif raw and all(ch.isalnum() or ch in "_-." for ch in raw):
+            value = raw
+        else:
+            raise SceneError(src, key, f"value {raw!r} is not a TOML value (quote strings, e.g. '\"x\"')") from None
+    return key, value
+
+
+def _split_key(key: str) -> list[str | int]:
+    """``agents[2].goal`` -> ["agents", 2, "goal"]."""
+    parts: list[str | int] = []
+    for token in key.split("."):
+        while "[" in token:
+            name, rest = token.split("[", 1)
+            if name:
+                parts.append(name)
+            idx, token = rest.split("]", 1) if "]" in rest else (rest, "")
+            if not idx.strip().lstrip("-").isdigit():
+                raise SceneError("--set", key, f"index [{idx}] must be an integer")
+            parts.append(int(idx))
+        if token:
+            parts.append(token)
+    return parts
+
+
+def apply_overrides(data: dict, overrides: Mapping[str, Any] | list[str], src: str = "--set") -> dict:
+    """Return a copy of ``data`` with dotted-key overrides applied (the sweep and --set path)."""
+    data = copy.deepcopy(data)
+    items = [parse_override(o) for o in overrides] if isinstance(overrides, list) else list(overrides.items())
+    for key, value in items:
+        parts = _split_key(key)
+        node: Any = data
+        for depth, part in enumerate(parts[:-1]):
+            nxt = parts[depth + 1]
+            if isinstance(part, int):
+                if not isinstance(node, list) or not -len(node) <= part < len(node):
+                    raise SceneError("--set", key, f"index {part} out of range")
+                node = node[part]
+            else:
+                if not isinstance(node, dict):
+                    raise SceneError("--set", key, f"{part!r} is not inside a table")
+                if part not in node:
+                    node[part] = [] if isinstance(nxt, int) else {}
+                node = node[part]
+        last = parts[-1]
+        if isinstance(last, int):
+            if not isinstance(node, list) or not -len(node) <= last < len(node):
+                raise SceneError("--set", key, f"index {last} out of range")
+            node[last] = value
+        else:
+            if not isinstance(node, dict):
+                raise SceneError("--set", key, "parent is not a table")
+            node[last] = value
+    return data
+
+
+# --------------------------------------------------------------------------------------
+# building the scene
+# --------------------------------------------------------------------------------------
+
+_CONTROLLER_FIELDS = {f.name: f for f in fields(ControllerParams)}
+_CONTROLLER_CHOICES = {"neighbor_policy": NEIGHBOR_POLICIES, "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
+                       "neighbor_velocity": NEIGHBOR_VELOCITY_MODES, "inside_reach": INSIDE_REACH_MODES}
+_ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
+
+
+def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
+    """Validate a parsed scene table into a :class:`Scene`."""
+    top = TableReader(data, "", src)
+    name = top.string("name", Path(src).stem if src.endswith(".toml") else "scene")
+    duration = top.number("duration", gt=0.0, le=1e6)
+    seed = top.integer("seed", 0, ge=0)
+    control_dt = top.number("control_dt", 0.01, gt=0.0, le=1.0)
+    physics_dt = top.number("physics_dt", 0.002, gt=0.0)
+    if physics_dt > control_dt:
+        raise top.err("physics_dt", f"must be <= control_dt = {control_dt:g} s, got {physics_dt:g}")
+    ratio = control_dt / physics_dt
+    if abs(ratio - round(ratio)) > 1e-6:
+        raise top.err("physics_dt", f"control_dt / physics_dt must be an integer, got {ratio:g}")
+    if duration / control_dt > MAX_CONTROL_STEPS:
+        raise top.err("duration", f"{duration:g} s at control_dt {control_dt:g} s is over 5 million steps")
+    engine = top.string("engine", "mujoco", choices=ENGINES)
+    top.string("description", "")
+
+    ct = top.table("controller") or TableReader({}, "controller", src)
+    base = _controller_params(ct, ControllerParams())
+    ct.finish()
+    check_controller(base, src, "controller")
+
+    robots_t = top.table("robots")
+    robot_defaults: dict[str, dict] = {}
+    if robots_t is not None:
+        for kind in ROBOT_KINDS:
+            sub = robots_t.raw(kind)
+            if sub is not None:
+                if not isinstance(sub, dict):
+                    raise robots_t.err(kind, f"must be a table of robot parameters, got {show_value(sub)}")
+                robot_defaults[kind] = sub
+        robots_t.finish()
+
+    ws_t = top.table("workspace")
+    workspace = _safe_set(ws_t) if ws_t is not None else None
+    if workspace is not None and not isinstance(workspace, BoxSet):
+        raise SceneError(src, "workspace", "must be box = { lo = [x, y], hi = [x, y] }")
+
+    agent_tables: list[tuple[str, dict]] = []
+    raw_agents = top.raw("agents", [])
+    if not isinstance(raw_agents, list):
+        raise top.err("agents", "must be an array of tables ([[agents]])")
+    agent_tables += [(f"agents[{i}]", a) for i, a in enumerate(raw_agents)]
+    fleet_raw = top.raw("fleet")
+    if fleet_raw is not None:
+        fleets = fleet_raw if isinstance(fleet_raw, list) else [fleet_raw]
+        for k, f in enumerate(fleets):
+            path = "fleet" if not isinstance(fleet_raw, list) else f"fleet[{k}]"
+            generated = generate_fleet(TableReader(f, path, src), seed + 1000 * k)
+            agent_tables += [(f"{path}.agent[{i}]", a) for i, a in enumerate(generated)]
+    if not agent_tables:
+        raise SceneError(src, "agents", "the scene has no agents: add [[agents]] tables or a [fleet] generator")
+    if len(agent_tables) > MAX_AGENTS:
+        raise SceneError(src, "agents", f"{len(agent_tables)} agents is more than the {MAX_AGENTS} supported")
+
+    arena_t = top.table("arena")
+    faults = top.raw("faults")  # read below, once the agents are known
+    top.finish()
+
+    agents = [_read_agent(TableReader(a, path, src), idx, base, robot_defaults)
+              for idx, (path, a) in enumerate(agent_tables)]
+
+    names = [a.name for a in agents]
+    if len(set(names)) != len(names):
+        dup = next(n for n in names if names.count(n) > 1)
+        raise SceneError(src, "agents", f"duplicate agent name {dup!r}")
+
+    arena = _arena(arena_t, agents, workspace)
+    scene = Scene(name=name, source=src, text=text, duration=duration, seed=seed, control_dt=control_dt,
+                  physics_dt=physics_dt, engine=engine, agents=tuple(agents), workspace=workspace, arena=arena,
+                  faults=parse_faults(faults, src, len(agents), duration), data=data)
+    check_physical_sense(scene)
+    return scene
+
+
+def _read_agent(at: TableReader, idx: int, base: ControllerParams, robot_defaults: dict[str, dict]) -> AgentSpec:
+    """One ``[[agents]]`` table (or a generated one) over the scene's controller defaults."""
+    src, path = at.src, at.path
+    kind = at.string("robot", HOLONOMIC, choices=ROBOT_KINDS)
+    start = at.vector("start", (2, 3))
+    goal = at.vector("goal", (2,))
+    if len(start) == 2:
+        start = (start[0], start[1], math.atan2(goal[1] - start[1], goal[0] - start[0]))
+    rp = dict(robot_defaults.get(kind, {}))
+    extra = at.raw("robot_params", {})
+    if not isinstance(extra, dict):
+        raise at.err("robot_params", f"must be a table, got {show_value(extra)}")
+    rp.update(extra)
+    robot = _robot(kind, rp, src, f"{path}.robot_params")
+    if robot.kind == DIFFDRIVE and robot.lookahead <= 0:
+        raise SceneError(src, f"{path}.robot_params.lookahead",
+                         f"must be > 0 m for a differential-drive robot, got {robot.lookahead:g}")
+    safe_set = _safe_set(at.table("safe_set"))
+    controller = _controller_params(at, base)
+    check_controller(controller, src, path)
+    agent = AgentSpec(
+        index=idx,
+        name=at.string("name", f"agent_{idx}"),
+        robot=robot,
+        start=(start[0], start[1], start[2]),
+        goal=(goal[0], goal[1]),
+        safe_set=safe_set,
+        cooperative=at.boolean("cooperative", True),
+        avoids_agents=at.boolean("avoids_agents", True),
+        controller=controller,
+    )
+    at.finish()
+    return agent
+
+
+def _controller_params(t: TableReader, base: ControllerParams) -> ControllerParams:
+    """Read every controller key present in ``t`` over ``base``."""
+    values: dict[str, Any] = {}
+    t.used.update(_CONTROLLER_FIELDS)  # all allowed here: an unknown-key error then lists them all
+    for name in _CONTROLLER_FIELDS:
+        if not t.has(name):
+            continue
+        default = getattr(base, name)
+        if name in _CONTROLLER_CHOICES:
+            values[name] = t.string(name, choices=_CONTROLLER_CHOICES[name])
+        elif isinstance(default, int):
+            values[name] = t.integer(name, ge=0, le=1000 if name == "max_neighbors" else None)
+        else:
+            values[name] = t.number(name)
+    return replace(base, **values)
+
+
+def _safe_set(t: TableReader | None) -> EllipseSet | BoxSet | None:
+    if t is None:
+        return None
+    kinds = [k for k in ("ellipse", "box") if t.has(k)]
+    if len(kinds) != 1:
+        raise SceneError(t.src, t.path, "must hold exactly one of ellipse = {...} or box = {...}") if not t.data else \
+            t.err(next(iter(t.data)), "must be exactly one of ellipse = {center, semi_axes, angle} or box = {lo, hi}")
+    sub = t.table(kinds[0])
+    assert sub is not None
+    if kinds[0] == "ellipse":
+        center = sub.vector("center", (2,), default=(0.0, 0.0))
+        axes = sub.vector("semi_axes", (2,))
+        if min(axes) <= 0:
+            raise sub.err("semi_axes", f"must be > 0, got {list(axes)}")
+        angle = sub.number("angle", 0.0)
+        sub.finish()
+        t.finish()
+        return EllipseSet((center[0], center[1]), (axes[0], axes[1]), angle)
+    lo = sub.vector("lo", (2,))
+    hi = sub.vector("hi", (2,))
+    if not (hi[0] > lo[0] and hi[1] > lo[1]):
+        raise sub.err("hi", f"must be above lo in both coordinates, got lo={list(lo)} hi={list(hi)}")
+    sub.finish()
+    t.finish()
+    return BoxSet((lo[0], lo[1]), (hi[0], hi[1]))
+
+
+def _robot(kind: str, overrides: dict, src: str, path: str) -> RobotParams:
+    t = TableReader(overrides, path, src)
+    values = {}
+    for name in _ROBOT_FIELDS:
+        if t.has(name):
+            values[name] = t.number(name, gt=0.0) if name in ("radius", "mass", "kv") else t.number(name, ge=0.0)
+    t.finish(allowed_extra=_ROBOT_FIELDS)
+    try:
+        return default_params(kind, **values)
+    except ValueError as exc:
+        raise SceneError(src, path, str(exc)) from None
+
+
+def _arena(t: TableReader | None, agents: list[AgentSpec],
+           workspace: BoxSet | None) -> tuple[float, float, float, float]:
+    if t is not None:
+        lo = t.vector("lo", (2,))
+        hi = t.vector("hi", (2,))
+        if not (hi[0] > lo[0] and hi[1] > lo[1]):
+            raise t.err("hi", f"must be above lo, got lo={list(lo)} hi={list(hi)}")
+        t.finish()
+        return (lo[0], hi[0], lo[1], hi[1])
+    if workspace is not None:
+        return (workspace.lo[0], workspace.hi[0], workspace.lo[1], workspace.hi[1])
+    pts = np.array([a.start[:2] for a in agents] + [a.goal for a in agents])
+    lo, hi = pts.min(axis=0) - 2.0, pts.max(axis=0) + 2.0
+    return (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))

@@ -1,0 +1,162 @@
+"""The typed table reader: every key of a scene (or a fault, or a fleet) is read through one.
+
+A :class:`TableReader` wraps one parsed TOML table.  Each read (:meth:`~TableReader.number`,
+:meth:`~TableReader.integer`, :meth:`~TableReader.string`, :meth:`~TableReader.vector`, ...)
+checks the value's type and range, rejects NaN and infinities, and raises
+:class:`~ftcbf_mj.errors.SceneError` naming the file and the full dotted key:
+``<source>: <table>.<key>: <problem>``.  :meth:`~TableReader.finish` then names the first key
+of the table that no read asked for, so a typo never passes silently.
+
+Nothing here knows what a scene is; :mod:`.reader`, :mod:`.fleet` and the fault reading use it.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from ..errors import SceneError
+from .model import MAX_COORDINATE
+
+
+class TableReader:
+    """One TOML table being validated: typed reads, and unknown keys reported at the end.
+
+    ``path`` is the table's dotted key (``""`` for the top level, ``"agents[3]"``, ...) and
+    ``src`` the file (or ``"<string>"``); both go into every error.  Each read marks its key
+    as used, with or without a value present; :meth:`finish` then raises on the first key
+    of the table that no read asked for.  A read with a ``default`` returns it, unchecked,
+    when the key is absent; without one, an absent key is an error.
+    """
+
+    def __init__(self, data: Any, path: str, src: str):
+        if not isinstance(data, dict):
+            raise SceneError(src, path, f"must be a table, got {show_value(data)}")
+        self.data, self.path, self.src = data, path, src
+        self.used: set[str] = set()
+
+    def key(self, name: str) -> str:
+        """The full dotted key of ``name`` in this table."""
+        return f"{self.path}.{name}" if self.path else name
+
+    def err(self, name: str, problem: str) -> SceneError:
+        """The error to raise about key ``name`` of this table."""
+        return SceneError(self.src, self.key(name), problem)
+
+    def has(self, name: str) -> bool:
+        return name in self.data
+
+    def raw(self, name: str, default: Any = None) -> Any:
+        """The value as parsed, unchecked (the caller checks it)."""
+        self.used.add(name)
+        return self.data.get(name, default)
+
+    def number(self, name: str, default: float | None = None, *, gt: float | None = None,
+               ge: float | None = None, le: float | None = None) -> float:
+        """A finite int or float (not a bool) as float, optionally bounded: > gt, >= ge, <= le."""
+        self.used.add(name)
+        if name not in self.data:
+            if default is None:
+                raise self.err(name, "missing (a number is required)")
+            return float(default)
+        v = self.data[name]
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise self.err(name, f"must be a number, got {show_value(v)}")
+        v = float(v)
+        if not math.isfinite(v):
+            raise self.err(name, f"must be a finite number, got {v}")
+        if gt is not None and not v > gt:
+            raise self.err(name, f"must be > {gt:g}, got {v:g}")
+        if ge is not None and not v >= ge:
+            raise self.err(name, f"must be >= {ge:g}, got {v:g}")
+        if le is not None and not v <= le:
+            raise self.err(name, f"must be <= {le:g}, got {v:g}")
+        return v
+
+    def integer(self, name: str, default: int | None = None, *, ge: int | None = None, le: int | None = None) -> int:
+        """An integer (a float with an integral value, e.g. 1e3, is accepted), optionally in [ge, le]."""
+        self.used.add(name)
+        if name not in self.data:
+            if default is None:
+                raise self.err(name, "missing (an integer is required)")
+            return int(default)
+        v = self.data[name]
+        if isinstance(v, float) and v.is_integer():
+            v = int(v)
+        if isinstance(v, bool) or not isinstance(v, int):
+            raise self.err(name, f"must be an integer, got {show_value(v)}")
+        if ge is not None and v < ge:
+            raise self.err(name, f"must be >= {ge}, got {v}")
+        if le is not None and v > le:
+            raise self.err(name, f"must be <= {le}, got {v}")
+        return v
+
+    def boolean(self, name: str, default: bool) -> bool:
+        """``true`` or ``false``."""
+        self.used.add(name)
+        v = self.data.get(name, default)
+        if not isinstance(v, bool):
+            raise self.err(name, f"must be true or false, got {show_value(v)}")
+        return v
+
+    def string(self, name: str, default: str | None = None, *, choices: tuple[str, ...] | None = None) -> str:
+        """A string, optionally one of ``choices`` (the error lists them)."""
+        self.used.add(name)
+        if name not in self.data:
+            if default is None:
+                raise self.err(name, "missing (a string is required)")
+            return default
+        v = self.data[name]
+        if not isinstance(v, str):
+            raise self.err(name, f"must be a string, got {show_value(v)}")
+        if choices is not None and v not in choices:
+            raise self.err(name, f"must be one of {', '.join(repr(c) for c in choices)}, got {v!r}")
+        return v
+
+    def vector(self, name: str, sizes: tuple[int, ...], default: Any = None) -> tuple[float, ...]:
+        """A list of ``sizes`` finite numbers (e.g. (2, 3): 2 or 3), each within +-MAX_COORDINATE."""
+        self.used.add(name)
+        if name not in self.data:
+            if default is None:
+                raise self.err(name, f"missing (must be {_sizes(sizes)} numbers)")
+            return tuple(default)
+        v = self.data[name]
+        if not isinstance(v, list) or len(v) not in sizes:
+            raise self.err(name, f"must be {_sizes(sizes)} numbers, got {show_value(v)}")
+        for x in v:
+            if isinstance(x, bool) or not isinstance(x, (int, float)):
+                raise self.err(name, f"must be {_sizes(sizes)} numbers, got {show_value(x)}")
+            if not math.isfinite(float(x)):
+                raise self.err(name, f"must be finite numbers, got {x}")
+            if abs(float(x)) > MAX_COORDINATE:
+                raise self.err(name, f"must be numbers within +-{MAX_COORDINATE:g}, got {x:g}")
+        return tuple(float(x) for x in v)
+
+    def table(self, name: str) -> TableReader | None:
+        """The sub-table ``name`` as its own reader, or None when absent."""
+        self.used.add(name)
+        if name not in self.data:
+            return None
+        return TableReader(self.data[name], self.key(name), self.src)
+
+    def finish(self, allowed_extra: tuple[str, ...] = ()) -> None:
+        """Raise on the first key that was never read: a typo must not pass silently."""
+        for k in self.data:
+            if k not in self.used and k not in allowed_extra:
+                known = sorted(self.used | set(allowed_extra))
+                raise self.err(k, f"unknown key (known here: {', '.join(known)})")
+
+
+def _sizes(sizes: tuple[int, ...]) -> str:
+    return " or ".join(str(s) for s in sizes)
+
+
+def show_value(v: Any) -> str:
+    """A value as an error message shows it: strings quoted, tables and long lists summarised."""
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, dict):
+        return "a table"
+    if isinstance(v, list):
+        return f"a list of {len(v)}" if len(v) > 4 else repr(v)
+    return repr(v)
