@@ -13,112 +13,17 @@ scene's duration).  Kinds and their extra keys:
 
 Uncontrolled traffic is not a fault: it is ``avoids_agents = false`` on an agent.
 The controller never sees which fault is on; the recording and the summary do.
+
+The tables are read and checked with the scene (``scene/reader.py``, into
+:class:`~ftcbf_mj.scene.FaultSpec`); this module only applies them.
 """
 
 from __future__ import annotations
 
-import math
-from dataclasses import dataclass
-from typing import Any
-
 import numpy as np
 
-from .errors import SceneError
+from .scene.model import FaultSpec
 from .sensing import MODEL_WORST_CASE, Observations
-
-MAX_PUSH_N = 1e5  # N: a larger push throws a robot out of any sensible arena in one step
-FAULT_KINDS = ("dropout", "worst_case", "delay", "saturate", "dead", "push")
-_EXTRA_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
-               "dead": ("gain",), "push": ("force",)}
-
-
-@dataclass(frozen=True)
-class FaultSpec:
-    kind: str
-    agent: int
-    start: float
-    end: float
-    neighbor: int | None = None
-    steps: int = 0
-    limit: float = 0.0
-    gain: float = 0.0
-    force: tuple[float, float] = (0.0, 0.0)
-
-
-def parse_faults(raw: Any, src: str, n_agents: int, duration: float) -> tuple[FaultSpec, ...]:
-    """Validate ``[[faults]]`` tables; errors name the fault and key."""
-    if raw is None:
-        return ()
-    if not isinstance(raw, list) or not all(isinstance(f, dict) for f in raw):
-        raise SceneError(src, "faults", "must be an array of tables ([[faults]])")
-    out = []
-    for idx, f in enumerate(raw):
-        path = f"faults[{idx}]"
-
-        def err(key: str, problem: str) -> SceneError:
-            return SceneError(src, f"{path}.{key}", problem)
-
-        kind = f.get("kind")
-        if kind not in FAULT_KINDS:
-            raise err("kind", f"must be one of {', '.join(FAULT_KINDS)}, got {kind!r}")
-        allowed = {"kind", "agent", "start", "end", *_EXTRA_KEYS[kind]}
-        for key in f:
-            if key not in allowed:
-                raise err(key, f"unknown key for a {kind} fault (known: {', '.join(sorted(allowed))})")
-
-        def index(key: str, required: bool) -> int | None:
-            if key not in f:
-                if required:
-                    raise err(key, "missing (an agent index is required)")
-                return None
-            v = f[key]
-            if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < n_agents:
-                raise err(key, f"must be an agent index 0..{n_agents - 1}, got {v!r}")
-            return v
-
-        def number(key: str, default: float | None, lo: float | None = None, hi: float | None = None,
-                   what: str = "a number") -> float:
-            if key not in f and default is None:
-                raise err(key, f"missing ({what} is required)")
-            v = f.get(key, default)
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(float(v)):
-                raise err(key, f"must be a finite number, got {v!r}")
-            if lo is not None and v < lo:
-                raise err(key, f"must be >= {lo:g}, got {v:g}")
-            if hi is not None and v > hi:
-                raise err(key, f"must be <= {hi:g}, got {v:g}")
-            return float(v)
-
-        agent = index("agent", True)
-        start = number("start", 0.0, 0.0, duration)
-        end = number("end", duration, 0.0)
-        if end < start:
-            raise err("end", f"must be >= start = {start:g}, got {end:g}")
-        spec = FaultSpec(kind=kind, agent=agent, start=start, end=end)
-        if kind == "dropout":
-            nb = index("neighbor", False)
-            if nb is not None and nb == agent:
-                raise err("neighbor", f"must be another agent than agent = {agent} (an agent does not sense itself)")
-            spec = FaultSpec(**{**spec.__dict__, "neighbor": nb})
-        elif kind == "delay":
-            steps = f.get("steps")
-            if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= 1000:
-                raise err("steps", f"must be an integer 1..1000, got {steps!r}")
-            spec = FaultSpec(**{**spec.__dict__, "steps": steps})
-        elif kind == "saturate":
-            spec = FaultSpec(**{**spec.__dict__, "limit": number("limit", None, 0.0, what="the command norm limit in m/s")})
-        elif kind == "dead":
-            spec = FaultSpec(**{**spec.__dict__, "gain": number("gain", 0.0, 0.0, 1.0)})
-        elif kind == "push":
-            force = f.get("force")
-            if not isinstance(force, list) or len(force) != 2 or not all(
-                    isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in force):
-                raise err("force", f"must be 2 finite numbers [fx, fy] in N, got {force!r}")
-            if math.hypot(*force) > MAX_PUSH_N:
-                raise err("force", f"must be at most {MAX_PUSH_N:g} N in magnitude, got {math.hypot(*force):g}")
-            spec = FaultSpec(**{**spec.__dict__, "force": (float(force[0]), float(force[1]))})
-        out.append(spec)
-    return tuple(out)
 
 
 class FaultInjector:

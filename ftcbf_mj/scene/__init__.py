@@ -1,8 +1,8 @@
 """Scenes: read, override and validate scene files into frozen dataclasses.
 
-* :mod:`.model`: what a scene is (``Scene``, ``AgentSpec``, ``ControllerParams``, safe sets, faults);
+* :mod:`.model`: what a scene is (``Scene``, ``AgentSpec``, ``ControllerParams``, safe sets, ``FaultSpec``);
 * :mod:`.table`: the typed :class:`TableReader` every key is read through;
-* :mod:`.reader`: TOML and dicts, ``--set`` overrides, ``build_scene`` / ``load_scene``;
+* :mod:`.reader`: TOML and dicts, ``--set`` overrides, ``build_scene`` / ``load_scene``, ``[[faults]]``;
 * :mod:`.fleet`: the ``[fleet]`` generators (antipodal and random layouts);
 * :mod:`.checks`: the checks before a run (errors) and :class:`SceneWarning` (warnings).
 
@@ -12,7 +12,7 @@ Imports go one way: model <- table <- fleet <- reader, and model <- checks <- re
 from __future__ import annotations
 
 from .checks import SceneWarning, check_controller, check_physical_sense, start_check_radius
-from .model import (MAX_AGENT_STEPS, MAX_COORDINATE, AgentSpec, BoxSet, ControllerParams, EllipseSet, Scene,
+from .model import (MAX_AGENT_STEPS, MAX_COORDINATE, AgentSpec, BoxSet, ControllerParams, EllipseSet, FaultSpec, Scene,
                     safe_set_value)
 from .reader import apply_overrides, build_scene, load_scene, parse_override
 from .table import TableReader
@@ -24,6 +24,7 @@ __all__ = [
     "BoxSet",
     "ControllerParams",
     "EllipseSet",
+    "FaultSpec",
     "Scene",
     "SceneWarning",
     "TableReader",

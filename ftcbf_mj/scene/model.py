@@ -29,6 +29,7 @@ MAX_COORDINATE = 1e6  # m: larger coordinates overflow V = ||x - goal||^2 terms
 MAX_AGENT_STEPS = 25_000_000  # agents x control steps a run may keep in memory
 MAX_AGENTS = 100_000  # agents in one scene
 MAX_CONTROL_STEPS = 5e6  # duration / control_dt
+MAX_PUSH_N = 1e5  # N: a larger push throws a robot out of any sensible arena in one step
 
 
 @dataclass(frozen=True)
@@ -112,6 +113,26 @@ class AgentSpec:
 
 
 @dataclass(frozen=True)
+class FaultSpec:
+    """One ``[[faults]]`` table: ``kind`` acts on ``agent`` while start <= t < end (s).
+
+    The kind's own field is set, the others keep their defaults: ``neighbor`` (dropout; None:
+    every neighbour), ``steps`` (delay, control steps), ``limit`` (saturate, m/s), ``gain``
+    (dead, in [0, 1]), ``force`` (push, N).  What each kind does: :mod:`ftcbf_mj.faults`.
+    """
+
+    kind: str
+    agent: int
+    start: float
+    end: float
+    neighbor: int | None = None
+    steps: int = 0
+    limit: float = 0.0
+    gain: float = 0.0
+    force: tuple[float, float] = (0.0, 0.0)
+
+
+@dataclass(frozen=True)
 class Scene:
     """A validated scene, ready to run."""
 
@@ -126,7 +147,7 @@ class Scene:
     agents: tuple[AgentSpec, ...]
     workspace: BoxSet | None
     arena: tuple[float, float, float, float]  # xmin, xmax, ymin, ymax
-    faults: tuple = ()  # FaultSpec, see faults.py
+    faults: tuple[FaultSpec, ...] = ()
     data: dict = field(repr=False, compare=False, default_factory=dict)  # the raw (overridden) table
 
     @property

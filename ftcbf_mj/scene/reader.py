@@ -28,13 +28,13 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import SceneError
-from ..faults import parse_faults
-from ..options import (ENGINES, ESTIMATE_MODELS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES, NEIGHBOR_VELOCITY_MODES,
-                       ROBOT_KINDS, SOLVERS)
+from ..options import (ENGINES, ESTIMATE_MODELS, FAULT_KINDS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES,
+                       NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, SOLVERS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
 from .checks import check_controller, check_physical_sense
 from .fleet import generate_fleet
-from .model import MAX_AGENTS, MAX_CONTROL_STEPS, AgentSpec, BoxSet, ControllerParams, EllipseSet, Scene
+from .model import (MAX_AGENTS, MAX_CONTROL_STEPS, MAX_PUSH_N, AgentSpec, BoxSet, ControllerParams, EllipseSet, FaultSpec,
+                    Scene)
 from .table import TableReader, show_value
 
 
@@ -161,6 +161,9 @@ _CONTROLLER_FIELDS = {f.name: f for f in fields(ControllerParams)}
 _CONTROLLER_CHOICES = {"neighbor_policy": NEIGHBOR_POLICIES, "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
                        "neighbor_velocity": NEIGHBOR_VELOCITY_MODES, "inside_reach": INSIDE_REACH_MODES}
 _ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
+_FAULT_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
+               "dead": ("gain",), "push": ("force",)}  # each kind's own keys, beside kind, agent, start, end
+assert tuple(_FAULT_KEYS) == FAULT_KINDS
 
 
 def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
@@ -220,7 +223,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
         raise SceneError(src, "agents", f"{len(agent_tables)} agents is more than the {MAX_AGENTS} supported")
 
     arena_t = top.table("arena")
-    faults = top.raw("faults")  # read below, once the agents are known
+    faults_raw = top.raw("faults")  # read below, once the agents are known
     top.finish()
 
     agents = [_read_agent(TableReader(a, path, src), idx, base, robot_defaults)
@@ -234,7 +237,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     arena = _arena(arena_t, agents, workspace)
     scene = Scene(name=name, source=src, text=text, duration=duration, seed=seed, control_dt=control_dt,
                   physics_dt=physics_dt, engine=engine, agents=tuple(agents), workspace=workspace, arena=arena,
-                  faults=parse_faults(faults, src, len(agents), duration), data=data)
+                  faults=read_faults(faults_raw, src, len(agents), duration), data=data)
     check_physical_sense(scene)
     return scene
 
@@ -345,3 +348,46 @@ def _arena(t: TableReader | None, agents: list[AgentSpec],
     pts = np.array([a.start[:2] for a in agents] + [a.goal for a in agents])
     lo, hi = pts.min(axis=0) - 2.0, pts.max(axis=0) + 2.0
     return (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
+
+
+def read_faults(raw: Any, src: str, n_agents: int, duration: float) -> tuple[FaultSpec, ...]:
+    """Read the ``[[faults]]`` tables (``raw``: the parsed value, None when absent); errors name the fault and key."""
+    if raw is None:
+        return ()
+    if not isinstance(raw, list) or not all(isinstance(f, dict) for f in raw):
+        raise SceneError(src, "faults", "must be an array of tables ([[faults]])")
+    return tuple(_read_fault(TableReader(f, f"faults[{idx}]", src), n_agents, duration) for idx, f in enumerate(raw))
+
+
+def _read_fault(t: TableReader, n_agents: int, duration: float) -> FaultSpec:
+    kind = t.choice("kind", FAULT_KINDS)
+    t.finish(allowed_extra=("kind", "agent", "start", "end", *_FAULT_KEYS[kind]), where=f"for a {kind} fault")
+    agent = t.integer_in("agent", 0, n_agents - 1, what="an agent index")
+    assert agent is not None
+    start = t.number("start", 0.0, ge=0.0, le=duration, what="a finite number")
+    end = t.number("end", duration, ge=0.0, what="a finite number")
+    if end < start:
+        raise t.err("end", f"must be >= start = {start:g}, got {end:g}")
+    own: dict[str, Any] = {}
+    if kind == "dropout":
+        nb = t.integer_in("neighbor", 0, n_agents - 1, what="an agent index", required=False)
+        if nb is not None and nb == agent:
+            raise t.err("neighbor", f"must be another agent than agent = {agent} (an agent does not sense itself)")
+        own["neighbor"] = nb
+    elif kind == "delay":
+        if not t.has("steps"):
+            raise t.err("steps", "must be an integer 1..1000: a delay fault needs it")
+        own["steps"] = t.integer_in("steps", 1, 1000)
+    elif kind == "saturate":
+        own["limit"] = t.number("limit", ge=0.0, what="a finite command norm limit in m/s")
+    elif kind == "dead":
+        own["gain"] = t.number("gain", 0.0, ge=0.0, le=1.0, what="a finite number")
+    elif kind == "push":
+        what = "2 finite numbers [fx, fy] in N"
+        if not t.has("force"):
+            raise t.err("force", f"must be {what}: a push fault needs it")
+        force = t.vector("force", (2,), what=what, bound=None)
+        if math.hypot(*force) > MAX_PUSH_N:
+            raise t.err("force", f"must be at most {MAX_PUSH_N:g} N in magnitude, got {math.hypot(*force):g}")
+        own["force"] = (force[0], force[1])
+    return FaultSpec(kind=kind, agent=agent, start=start, end=end, **own)

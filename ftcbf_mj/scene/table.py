@@ -52,16 +52,18 @@ class TableReader:
         return self.data.get(name, default)
 
     def number(self, name: str, default: float | None = None, *, gt: float | None = None,
-               ge: float | None = None, le: float | None = None) -> float:
-        """A finite int or float (not a bool) as float, optionally bounded: > gt, >= ge, <= le."""
+               ge: float | None = None, le: float | None = None, what: str = "a number") -> float:
+        """A finite int or float (not a bool) as float, optionally bounded: > gt, >= ge, <= le.
+
+        ``what`` names the value in the missing and wrong-type messages."""
         self.used.add(name)
         if name not in self.data:
             if default is None:
-                raise self.err(name, "missing (a number is required)")
+                raise self.err(name, f"missing ({what} is required)")
             return float(default)
         v = self.data[name]
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise self.err(name, f"must be a number, got {show_value(v)}")
+            raise self.err(name, f"must be {what}, got {show_value(v)}")
         v = float(v)
         if not math.isfinite(v):
             raise self.err(name, f"must be a finite number, got {v}")
@@ -91,6 +93,22 @@ class TableReader:
             raise self.err(name, f"must be <= {le}, got {v}")
         return v
 
+    def integer_in(self, name: str, lo: int, hi: int, *, what: str = "an integer",
+                   required: bool = True) -> int | None:
+        """A TOML integer in lo..hi, strictly: unlike :meth:`integer`, 2.0 and true are refused.
+
+        For indices and counts (an agent index, a number of steps); every failure reads
+        ``must be <what> lo..hi``.  An absent key is an error if ``required``, else None."""
+        self.used.add(name)
+        if name not in self.data:
+            if required:
+                raise self.err(name, f"missing (must be {what} {lo}..{hi})")
+            return None
+        v = self.data[name]
+        if isinstance(v, bool) or not isinstance(v, int) or not lo <= v <= hi:
+            raise self.err(name, f"must be {what} {lo}..{hi}, got {show_value(v)}")
+        return v
+
     def boolean(self, name: str, default: bool) -> bool:
         """``true`` or ``false``."""
         self.used.add(name)
@@ -113,23 +131,39 @@ class TableReader:
             raise self.err(name, f"must be one of {', '.join(repr(c) for c in choices)}, got {v!r}")
         return v
 
-    def vector(self, name: str, sizes: tuple[int, ...], default: Any = None) -> tuple[float, ...]:
-        """A list of ``sizes`` finite numbers (e.g. (2, 3): 2 or 3), each within +-MAX_COORDINATE."""
+    def choice(self, name: str, choices: tuple[str, ...]) -> str:
+        """A required key that selects what the rest of the table means (a fault's ``kind``).
+
+        Every failure, an absent key included, reads ``must be one of a, b, c``: the list is the fix."""
         self.used.add(name)
+        v = self.data.get(name)
+        if not isinstance(v, str) or v not in choices:
+            got = show_value(v) if name in self.data else "nothing"
+            raise self.err(name, f"must be one of {', '.join(choices)}, got {got}")
+        return v
+
+    def vector(self, name: str, sizes: tuple[int, ...], default: Any = None, *, what: str | None = None,
+               bound: float | None = MAX_COORDINATE) -> tuple[float, ...]:
+        """A list of ``sizes`` finite numbers (e.g. (2, 3): 2 or 3), each within +-``bound`` (None: any).
+
+        ``what`` (e.g. "2 finite numbers [fx, fy] in N") replaces "<sizes> numbers" and
+        "finite numbers" in the messages."""
+        self.used.add(name)
+        shape = what or f"{_sizes(sizes)} numbers"
         if name not in self.data:
             if default is None:
-                raise self.err(name, f"missing (must be {_sizes(sizes)} numbers)")
+                raise self.err(name, f"missing (must be {shape})")
             return tuple(default)
         v = self.data[name]
         if not isinstance(v, list) or len(v) not in sizes:
-            raise self.err(name, f"must be {_sizes(sizes)} numbers, got {show_value(v)}")
+            raise self.err(name, f"must be {shape}, got {show_value(v)}")
         for x in v:
             if isinstance(x, bool) or not isinstance(x, (int, float)):
-                raise self.err(name, f"must be {_sizes(sizes)} numbers, got {show_value(x)}")
+                raise self.err(name, f"must be {shape}, got {show_value(x)}")
             if not math.isfinite(float(x)):
-                raise self.err(name, f"must be finite numbers, got {x}")
-            if abs(float(x)) > MAX_COORDINATE:
-                raise self.err(name, f"must be numbers within +-{MAX_COORDINATE:g}, got {x:g}")
+                raise self.err(name, f"must be {what or 'finite numbers'}, got {x}")
+            if bound is not None and abs(float(x)) > bound:
+                raise self.err(name, f"must be numbers within +-{bound:g}, got {x:g}")
         return tuple(float(x) for x in v)
 
     def table(self, name: str) -> TableReader | None:
@@ -139,12 +173,17 @@ class TableReader:
             return None
         return TableReader(self.data[name], self.key(name), self.src)
 
-    def finish(self, allowed_extra: tuple[str, ...] = ()) -> None:
-        """Raise on the first key that was never read: a typo must not pass silently."""
+    def finish(self, allowed_extra: tuple[str, ...] = (), *, where: str = "") -> None:
+        """Raise on the first key that was never read: a typo must not pass silently.
+
+        ``allowed_extra`` are keys allowed without a read; called before the reads with every
+        allowed key there, it checks the keys up front.  ``where`` qualifies the message
+        ("for a dead fault")."""
         for k in self.data:
             if k not in self.used and k not in allowed_extra:
                 known = sorted(self.used | set(allowed_extra))
-                raise self.err(k, f"unknown key (known here: {', '.join(known)})")
+                qualifier = f" {where}" if where else ""
+                raise self.err(k, f"unknown key{qualifier} (known here: {', '.join(known)})")
 
 
 def _sizes(sizes: tuple[int, ...]) -> str:
