@@ -121,7 +121,7 @@ def simulate(
     if controller == "distributed":
         ctrl = FleetController(params, solver=solver_name)
     else:
-        from .control.centralized import make_controller
+        from .baselines import make_controller
 
         ctrl = make_controller(controller, params, solver_name)
     faults = FaultInjector.from_scene(scene, eng, sensor)

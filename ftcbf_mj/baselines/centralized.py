@@ -1,0 +1,92 @@
+"""Centralised barrier certificate (``controller = "centralized"``): one QP over every agent's velocity.
+
+Like the Robotarium's barrier certificates:
+
+    minimise    sum_i |v_i - v_nom_i|^2
+    subject to  2 (x_i - x_j)^T (v_i - v_j) >= -gamma h_ij      every pair closer than r_pairs
+                h_ij = |x_i - x_j|^2 - d_c^2 ,  d_c = d_s + l_i + l_j + margin
+                (gamma max(h, 0) on the right: a pair already inside d_c may not close
+                further, so v = 0 is always feasible)
+                A_u,i v_i <= b_u,i                              every agent's input rows
+
+``v_nom`` is the saturated go-to-goal velocity of :mod:`.base`.  The centre knows every true
+controlled point exactly (no measurement error, no neighbour velocity estimates): it is the
+idealised comparison, not a robust one.  ``gamma = 0.5 / control_dt`` keeps the sampled loop
+from overshooting (h_{k+1} >= h_k (1 - gamma dt) to first order).  Solved with OSQP, set up
+afresh every step (the pair set changes); an OSQP failure falls back to braking (v = 0, which
+satisfies every pair row of this QP).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import osqp
+import scipy.sparse as sp
+from scipy.spatial import cKDTree
+
+from ..control.controller import ControlOutput, FleetParams
+from ..control.problem import STATUS_FALLBACK_SOLVER, STATUS_SOLVED
+from .base import BaselineController, input_rows
+
+
+class CentralizedController(BaselineController):
+    """One barrier-certificate QP over all agents (see module doc). ``step(obs) -> ControlOutput``."""
+
+    def __init__(self, params: FleetParams, margin: float = 0.05, gamma: float | None = None,
+                 pair_radius: float | None = None, k_p: float = 5.0):
+        super().__init__(params, k_p)
+        self.d_c = params.safety_distance + params.lookahead * 2 + margin  # per agent (i's view)
+        self.gamma = gamma if gamma is not None else 0.5 / params.control_dt
+        self.pair_radius = pair_radius if pair_radius is not None else float(np.max(params.sensing_radius))
+        self.last_osqp_status = None
+
+    def step(self, obs) -> ControlOutput:
+        t0 = time.perf_counter()
+        p = self.p
+        n = p.n
+        x = obs.own_position
+        v_nom, V = self._nominal(x, obs.own_velocity)
+        und = cKDTree(x).query_pairs(self.pair_radius, output_type="ndarray") if n > 1 else np.zeros((0, 2), int)
+        pi, pj = (und[:, 0], und[:, 1]) if und.size else (np.zeros(0, int), np.zeros(0, int))
+        # pair rows: -2 r^T v_i + 2 r^T v_j <= gamma h   (r = x_i - x_j)
+        r = x[pi] - x[pj]
+        d_c = np.maximum(self.d_c[pi], self.d_c[pj])
+        h = np.sum(r * r, axis=1) - d_c**2
+        m = len(pi)
+        rows = np.repeat(np.arange(m), 4)
+        cols = np.stack([2 * pi, 2 * pi + 1, 2 * pj, 2 * pj + 1], axis=1).ravel()
+        vals = np.stack([-2 * r[:, 0], -2 * r[:, 1], 2 * r[:, 0], 2 * r[:, 1]], axis=1).ravel()
+        A_in, b_in = input_rows(p, obs.own_heading)
+        k = A_in.shape[1]
+        r_in = m + np.arange(n * k)
+        rows = np.concatenate([rows, np.repeat(r_in, 2)])
+        cols = np.concatenate([cols, (2 * np.repeat(np.arange(n), k)[:, None] + np.array([0, 1])).ravel()])
+        vals = np.concatenate([vals, A_in.reshape(-1)])
+        Acon = sp.csc_matrix((vals, (rows, cols)), shape=(m + n * k, 2 * n))
+        # gamma max(h, 0): once a pair is inside d_c (tracking error) it may not close further;
+        # v = 0 then satisfies every row, so the QP is always feasible
+        u = np.concatenate([self.gamma * np.maximum(h, 0.0), b_in.reshape(-1)])
+        l = np.full(u.shape, -np.inf)
+        P = sp.identity(2 * n, format="csc") * 2.0
+        q = -2.0 * v_nom.reshape(-1)
+        t1 = time.perf_counter()
+        status = np.full(n, STATUS_SOLVED, dtype=np.int64)
+        try:
+            prob = osqp.OSQP()
+            prob.setup(P, q, Acon, l, u, verbose=False, eps_abs=1e-6, eps_rel=1e-6, polishing=False, max_iter=20000)
+            res = prob.solve(raise_error=False)
+            self.last_osqp_status = int(res.info.status_val)
+            ok = res.info.status_val == osqp.SolverStatus.OSQP_SOLVED and np.all(np.isfinite(res.x))
+        except Exception:
+            ok = False
+        if ok:
+            v = res.x.reshape(n, 2).copy()
+        else:
+            v = np.zeros((n, 2))
+            status[:] = STATUS_FALLBACK_SOLVER
+        t2 = time.perf_counter()
+        n_pair = np.bincount(np.concatenate([pi, pj]), minlength=n)
+        return self._output(v, status, V, np.concatenate([pi, pj]), np.concatenate([pj, pi]), n_pair + k, n_pair,
+                            t0, t1, t2)

@@ -1,0 +1,64 @@
+"""ORCA (``controller = "orca"``): RVO2's reciprocal velocity obstacles through ``pyrvo``.
+
+``pyrvo`` is optional (``pip install pyrvo``, or ``pip install ftcbf-mj[bench]``) and imported
+when the controller is built.  Every step each agent's RVO position and velocity are set
+from the simulated robots, its preferred velocity is the saturated go-to-goal velocity of
+:mod:`.base`, and ``do_step`` gives the new velocity, which is the command.  Agent radius
+d_s / 2 + l_i (l_i the lookahead, 0 for a holonomic robot, whose collision-free set is then
+"no pair closer than d_s"), neighbour distance R_s, time horizon ``horizon``.  ORCA's velocity is a
+disc of radius max speed; it is scaled into the input rows (the box of a holonomic robot,
+the wheel rows of a diff-drive) when needed.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ..control.controller import ControlOutput, FleetParams
+from ..control.problem import STATUS_SOLVED
+from ..errors import UsageError
+from .base import BaselineController, input_rows, into_input_set
+
+
+class OrcaController(BaselineController):
+    """ORCA (RVO2) through pyrvo, on the simulated robots' controlled points. ``step(obs) -> ControlOutput``."""
+
+    def __init__(self, params: FleetParams, horizon: float = 1.0, max_neighbors: int = 24, k_p: float = 5.0):
+        try:
+            import pyrvo
+        except ImportError as exc:  # optional bench dependency
+            raise UsageError("", "controller 'orca' needs pyrvo: pip install pyrvo (or pip install ftcbf-mj[bench])"
+                             ) from exc
+        super().__init__(params, k_p)
+        p = params
+        speed = np.minimum(np.where(np.isfinite(p.max_speed), p.max_speed, p.input_limit), p.input_limit)
+        self.sim = pyrvo.RVOSimulator(p.control_dt, float(np.max(p.sensing_radius)), max_neighbors, horizon, horizon,
+                                      float(np.max(p.safety_distance)) / 2 + float(np.max(p.lookahead)),
+                                      float(np.max(speed)))
+        self.ids = [self.sim.add_agent((0.0, 0.0)) for _ in range(p.n)]
+        for i in self.ids:
+            self.sim.set_agent_radius(i, float(p.safety_distance[i]) / 2 + float(p.lookahead[i]))
+            self.sim.set_agent_max_speed(i, float(speed[i]))
+
+    def step(self, obs) -> ControlOutput:
+        t0 = time.perf_counter()
+        p = self.p
+        x = obs.own_position
+        v_nom, V = self._nominal(x, obs.own_velocity)
+        sim = self.sim
+        xs, vs, vn = x.tolist(), obs.own_velocity.tolist(), v_nom.tolist()
+        for i in self.ids:
+            sim.set_agent_position(i, tuple(xs[i]))
+            sim.set_agent_velocity(i, tuple(vs[i]))
+            sim.set_agent_pref_velocity(i, tuple(vn[i]))
+        t1 = time.perf_counter()
+        sim.do_step()
+        v = np.array([sim.get_agent_velocity(i).to_tuple() for i in self.ids], dtype=float)
+        A_in, b_in = input_rows(p, obs.own_heading)
+        v = into_input_set(v, A_in, b_in)
+        t2 = time.perf_counter()
+        z = np.zeros(0, dtype=np.int64)
+        return self._output(v, np.full(p.n, STATUS_SOLVED, dtype=np.int64), V, z, z,
+                            np.full(p.n, A_in.shape[1]), np.zeros(p.n, np.int64), t0, t1, t2)
