@@ -33,7 +33,7 @@ def child(case: str, n: int, repeats: int) -> dict:
 
     import ftcbf_mj.control.controller as ctl
     import ftcbf_mj.simulation as sim
-    from ftcbf_mj.bench import scene_dict
+    from ftcbf_mj.experiments.bench import scene_dict
     from ftcbf_mj.scene import build_scene, load_scene
 
     cpu_clock = types.SimpleNamespace(perf_counter=time.process_time, process_time=time.process_time,

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ftcbf_mj.bench import SHIPPED, scene_toml
+from ftcbf_mj.experiments.bench import SHIPPED, scene_toml
 
 ROOT = Path(__file__).resolve().parents[1]
 

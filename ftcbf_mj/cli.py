@@ -1,7 +1,11 @@
-"""``ftcbf-mj``: run | check | view (and sweep | reproduce | bench). A thin layer over ftcbf_mj.api.
+"""``ftcbf-mj``: run | validate | view | sweep | reproduce | bench, and ``python -m ftcbf_mj.experiments.stress``.
 
-Exit codes: 0 done; 1 ``--check`` found a safety or arrival problem; 2 bad input (one
-line on stderr, no traceback); 3 internal error (one line; ``FTCBF_TRACEBACK=1`` shows the
+Every command-line argument of the package is defined here; each subcommand parses its
+flags, checks them, and calls a plain function (:mod:`ftcbf_mj.api`, :mod:`ftcbf_mj.experiments`).
+
+Exit codes (the only copy): 0 done; 1 a check failed (``run --check`` found a safety or
+arrival problem, a sweep run failed, a stress seed failed); 2 bad input (one line on stderr,
+``error: ...``, no traceback); 3 internal error (one line; ``FTCBF_TRACEBACK=1`` shows the
 traceback); 130 interrupted (outputs flushed, marked interrupted).  Scene warnings
 (:class:`~ftcbf_mj.scene.SceneWarning`, e.g. a goal unreachable before T) are one
 ``warning: ...`` line each on stderr and do not change the exit code.
@@ -10,15 +14,29 @@ traceback); 130 interrupted (outputs flushed, marked interrupted).  Scene warnin
 from __future__ import annotations
 
 import argparse
-import signal
+import json
+import os
 import sys
+import time
+import warnings
 from pathlib import Path
-from typing import Sequence
+from typing import Sequence, TextIO
 
-from .errors import FtcbfError
+from .api import prepare_out_dir, run
+from .errors import FtcbfError, SceneError, UsageError
+from .experiments import bench, reproduce, stress, sweep
+from .experiments.sweep.plan import show_value
+from .options import CONTROLLERS, ENGINES, ROBOT_KINDS, SOLVERS, SWEEP_BACKENDS
+from .recording import open_viewer
+from .scene import SceneWarning, apply_overrides, load_scene
+from .simulation import terminal_progress
+from .stopping import StopFlag
 
-EXIT_OK, EXIT_CHECK_FAILED, EXIT_BAD_INPUT, EXIT_INTERRUPTED = 0, 1, 2, 130
+EXIT_OK = 0
+EXIT_FAILED = 1  # a check, a sweep run or a stress seed failed
+EXIT_BAD_INPUT = 2
 EXIT_INTERNAL_ERROR = 3
+EXIT_INTERRUPTED = 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -28,64 +46,49 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_BAD_INPUT, f"error: {self.prog}: {message} (see --help)\n")
 
 
-class _StopFlag:
-    """Set by SIGINT/SIGTERM: the loop ends at the next step and flushes its outputs."""
-
-    def __init__(self) -> None:
-        self.stop = False
-        self.signal_name = ""
-
-    def __call__(self) -> bool:
-        return self.stop
-
-    def install(self) -> None:
-        def handler(signum, frame):
-            if self.stop:  # a second Ctrl-C: give up at once
-                raise KeyboardInterrupt
-            self.stop = True
-            self.signal_name = signal.Signals(signum).name
-
-        signal.signal(signal.SIGINT, handler)
-        signal.signal(signal.SIGTERM, handler)
+def _comma_list(text: str | None) -> list[str]:
+    return [x.strip() for x in (text or "").split(",") if x.strip()]
 
 
-def _add_run_args(p: argparse.ArgumentParser) -> None:
+def _known(flag: str, names: list[str], known: Sequence[str], what: str) -> list[str]:
+    """``names`` if each is in ``known``; else a UsageError naming the first unknown one."""
+    for name in names:
+        if name not in known:
+            raise UsageError(flag, f"{name}: unknown {what} (known: {', '.join(known)})")
+    return names
+
+
+def _check_workers(workers: int | None) -> None:
+    if workers is not None and workers < 1:
+        raise UsageError("--workers", f"must be >= 1, got {workers}")
+
+
+# --------------------------------------------------------------------------------------
+# run | validate | view
+# --------------------------------------------------------------------------------------
+
+
+def _add_run(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="simulate a scene, write summary.json, trajectory.npz, recording.rrd")
     p.add_argument("scene", help="scene TOML file (see scenes/)")
     p.add_argument("--out", required=True, help="output folder (created)")
-    p.add_argument("--engine", choices=("mujoco", "ideal"), default=None,
+    p.add_argument("--engine", choices=ENGINES, default=None,
                    help="physics engine (default: the scene's 'engine', else mujoco)")
     p.add_argument("--seed", type=int, default=None, help="override the scene seed")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene key by dotted path, e.g. controller.measurement_error=0.3 (repeatable)")
-    p.add_argument("--solver", choices=("osqp", "batched"), default=None, help="QP solver (default: the scene's)")
-    p.add_argument("--controller", choices=("distributed", "centralized", "orca"), default="distributed",
+    p.add_argument("--solver", choices=SOLVERS, default=None, help="QP solver (default: the scene's)")
+    p.add_argument("--controller", choices=CONTROLLERS, default="distributed",
                    help="the paper's distributed QPs (default), or a baseline: one centralised barrier-certificate "
                         "QP over all agents, or ORCA (needs pyrvo)")
     p.add_argument("--check", action="store_true",
                    help="exit 1 if safety broke (pair under d_s, collision, safe-set exit) or an agent did not arrive")
     p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
+    p.set_defaults(handler=cmd_run)
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="ftcbf-mj", description="Distributed robust fixed-time CBF control of robot fleets on MuJoCo.")
-    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    _add_run_args(sub.add_parser("run", help="simulate a scene, write summary.json, trajectory.npz, recording.rrd"))
-    v = sub.add_parser("validate", help="check a scene file without running it")
-    v.add_argument("scene")
-    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
-    w = sub.add_parser("view", help="open a run's recording in the Rerun viewer")
-    w.add_argument("path", help="a run folder or a .rrd file")
-    from .bench import add_bench_parser
-
-    add_bench_parser(sub)
-    from . import sweep
-
-    sweep.add_parsers(sub)
-    return parser
-
-
-def _print_table(summary: dict, problems: list[str], out: Path, stream=sys.stdout) -> None:
+def _print_table(summary: dict, problems: list[str], out: Path, stream: TextIO = sys.stdout) -> None:
     mp = summary["min_pair_distance_m"]
     arr = [t for t in summary["arrival_time_s"] if t is not None]
     ft = summary["fixed_time_s"]
@@ -119,19 +122,13 @@ def _print_table(summary: dict, problems: list[str], out: Path, stream=sys.stdou
 
 
 def cmd_run(args: argparse.Namespace) -> int:
-    from .api import prepare_out_dir, run
-    from .scene import load_scene
-    from .simulation import terminal_progress
-
     overrides = list(args.overrides)
     if args.seed is not None:
         if args.seed < 0:
-            raise FtcbfError(f"error: --seed: must be >= 0, got {args.seed}")
+            raise UsageError("--seed", f"must be >= 0, got {args.seed}")
         overrides.append(f"seed={args.seed}")
     if not str(args.out).strip():
-        raise FtcbfError("error: --out: must be a folder path, got an empty string")
-    import warnings
-
+        raise UsageError("--out", "must be a folder path, got an empty string")
     with warnings.catch_warnings(record=True) as caught:  # shown once the input is known good
         warnings.simplefilter("always")
         scene = load_scene(Path(args.scene), overrides or None)
@@ -139,51 +136,188 @@ def cmd_run(args: argparse.Namespace) -> int:
         prepare_out_dir(out)
     for w in caught:
         warnings.showwarning(w.message, w.category, w.filename, w.lineno)
-    stop = _StopFlag()
+    stop = StopFlag()
     stop.install()
-    progress = None if args.quiet else terminal_progress()
-    result = run(scene, engine=args.engine, out_dir=out, recording=not args.no_recording, solver=args.solver,
-                 progress=progress, should_stop=stop, controller=args.controller)
+    try:
+        progress = None if args.quiet else terminal_progress()
+        result = run(scene, engine=args.engine, out_dir=out, recording=not args.no_recording, solver=args.solver,
+                     progress=progress, should_stop=stop, controller=args.controller)
+    finally:
+        stop.uninstall()
     if not args.quiet:
         _print_table(result.summary, result.problems, out)
     if result.summary["interrupted"]:
         sys.stderr.write(f"interrupted by {stop.signal_name or 'request'}: outputs flushed to {out}\n")
         return EXIT_INTERRUPTED
     if args.check and result.problems:
-        return EXIT_CHECK_FAILED
+        return EXIT_FAILED
     return EXIT_OK
 
 
-def cmd_validate(args: argparse.Namespace) -> int:
-    from .scene import load_scene
+def _add_validate(sub: argparse._SubParsersAction) -> None:
+    v = sub.add_parser("validate", help="check a scene file without running it")
+    v.add_argument("scene")
+    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    v.set_defaults(handler=cmd_validate)
 
+
+def cmd_validate(args: argparse.Namespace) -> int:
     scene = load_scene(Path(args.scene), args.overrides or None)
     print(f"{args.scene}: ok ({scene.n_agents} agents, {scene.duration:g} s, engine {scene.engine})")
     return EXIT_OK
 
 
-def cmd_bench(args: argparse.Namespace) -> int:
-    from .bench import main_bench
-
-    return main_bench(args)
+def _add_view(sub: argparse._SubParsersAction) -> None:
+    w = sub.add_parser("view", help="open a run's recording in the Rerun viewer")
+    w.add_argument("path", help="a run folder or a .rrd file")
+    w.set_defaults(handler=cmd_view)
 
 
 def cmd_view(args: argparse.Namespace) -> int:
-    from .recording import open_viewer
-
     path = Path(args.path)
     rrd = path / "recording.rrd" if path.is_dir() else path
     if not rrd.is_file():
-        raise FtcbfError(f"{rrd}: no recording there (run with a recording, or pass the .rrd file)")
+        raise UsageError(str(rrd), "no recording there (run with a recording, or pass the .rrd file)")
     return open_viewer(rrd)
+
+
+# --------------------------------------------------------------------------------------
+# sweep | reproduce
+# --------------------------------------------------------------------------------------
+
+
+def _add_sweep(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("sweep", help="run a grid of scene variations x seeds in parallel; results.csv")
+    p.add_argument("sweep", help="sweep TOML file (see scenes/sweeps/)")
+    p.add_argument("--out", required=True, help="output folder (created; re-run to resume)")
+    p.add_argument("--workers", type=int, default=None, help="parallel runs (default: the number of CPUs)")
+    p.add_argument("--backend", choices=SWEEP_BACKENDS, default="process",
+                   help="process pool (default) or Ray (pip install 'ftcbf-mj[ray]')")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start a local instance)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--dry-run", action="store_true", help="validate and list the runs, run nothing")
+    p.set_defaults(handler=cmd_sweep)
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    plan = sweep.load_sweep(args.sweep)  # everything validated before any run starts
+    _check_workers(args.workers)
+    if args.address is not None and args.backend != "ray":
+        raise UsageError("--address", "only applies to --backend ray")
+    if args.dry_run:
+        for s in plan.runs:
+            vals = ", ".join(f"{k}={show_value(v)}" for k, v in s.values.items())
+            print(f"{s.index:4d}  runs/{s.run_id}  {vals}{', ' if vals else ''}seed={s.seed}")
+        print(f"{len(plan.runs)} runs ({args.sweep}: ok)")
+        return EXIT_OK
+    flag = StopFlag()
+    flag.install()
+    try:
+        res = sweep.run_sweep(plan, args.out, workers=args.workers, backend=args.backend, address=args.address,
+                              progress=not args.quiet, should_stop=flag)
+    finally:
+        flag.uninstall()
+    done = res.skipped + res.ran
+    print(f"sweep: {res.planned} runs, {done} done ({res.skipped} resumed, {res.ran} now), {res.failed} failed, "
+          f"{res.planned - done - res.failed} pending; {res.wall_time_s:.1f} s -> {res.csv_path}")
+    if res.interrupted:
+        sys.stderr.write(f"interrupted by {flag.signal_name or 'request'}: finished runs kept; "
+                         f"run the same command again to resume\n")
+        return EXIT_INTERRUPTED
+    return EXIT_FAILED if res.failed else EXIT_OK
+
+
+def _add_reproduce(sub: argparse._SubParsersAction) -> None:
+    r = sub.add_parser("reproduce", help="regenerate the paper's Figs. 1-5 (+ QP size, arrival vs T) as PNG")
+    r.add_argument("--out", required=True, help="output folder (figures, sweeps, report.json; resumable)")
+    r.add_argument("--quick", action="store_true", help="fewer seeds and grid points (a smoke test, ~1 min)")
+    r.add_argument("--workers", type=int, default=None, help="parallel runs (default: the number of CPUs)")
+    r.add_argument("--engines", default=None,
+                   help=f"comma list of {','.join(reproduce.CONFIGURATIONS)} (default: all that are available)")
+    r.add_argument("--quiet", action="store_true", help="no progress bars")
+    r.set_defaults(handler=cmd_reproduce)
+
+
+def cmd_reproduce(args: argparse.Namespace) -> int:
+    _check_workers(args.workers)
+    flag = StopFlag()
+    flag.install()
+    try:
+        report = reproduce.reproduce(args.out, quick=args.quick, workers=args.workers,
+                                     engines=_comma_list(args.engines), progress=not args.quiet, should_stop=flag)
+    finally:
+        flag.uninstall()
+    if report.get("interrupted"):
+        sys.stderr.write("interrupted: finished runs kept; run the same command again to resume\n")
+        return EXIT_INTERRUPTED
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------------------
+# bench
+# --------------------------------------------------------------------------------------
+
+
+def _add_bench(sub: argparse._SubParsersAction) -> None:
+    b = sub.add_parser("bench", help="speed and safety of the controller vs ORCA and a centralised QP")
+    b.add_argument("--sizes", default="10,100,1000", help="fleet sizes (default 10,100,1000)")
+    b.add_argument("--kinds", default=",".join(ROBOT_KINDS), help=f"robot kinds (default {','.join(ROBOT_KINDS)})")
+    b.add_argument("--controllers", default=",".join(CONTROLLERS),
+                   help=f"controllers (default {','.join(CONTROLLERS)}): distributed (ours), centralized (one QP), "
+                        "orca (pyrvo)")
+    b.add_argument("--solver", default="batched", choices=SOLVERS, help="QP solver of ours")
+    b.add_argument("--engine", default="mujoco", choices=ENGINES)
+    b.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scene's)")
+    b.add_argument("--diffdrive-1000-duration", type=float, default=4.0,
+                   help="simulated seconds of the 1000 diffdrive cases (default 4: a speed figure, not a swap)")
+    b.add_argument("--max-centralized", type=int, default=1000, help="skip the centralised QP above this N")
+    b.add_argument("--json", default=None, help="also write the rows as JSON here")
+    b.add_argument("--quiet", action="store_true")
+    b.set_defaults(handler=cmd_bench)
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    try:
+        sizes = [int(x) for x in _comma_list(args.sizes)]
+    except ValueError:
+        raise UsageError("--sizes", f"must be a comma list of integers, got {args.sizes!r}") from None
+    kinds = _known("--kinds", _comma_list(args.kinds), ROBOT_KINDS, "robot kind")
+    controllers = _known("--controllers", _comma_list(args.controllers), CONTROLLERS, "controller")
+
+    def log(line: str) -> None:
+        sys.stderr.write(line + "\n")
+
+    def on_row(row: dict) -> None:
+        if not args.quiet:
+            sys.stderr.write(bench.format_table([row]).splitlines()[-1] + "\n")
+
+    rows = bench.run_bench(sizes, kinds, controllers, solver=args.solver, engine=args.engine,
+                           duration=args.duration, diffdrive_1000_duration=args.diffdrive_1000_duration,
+                           max_centralized=args.max_centralized, log=log, on_row=on_row)
+    print(bench.format_table(rows))
+    print(bench.LEGEND)
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(rows, fh, indent=1)
+    return EXIT_OK
+
+
+# --------------------------------------------------------------------------------------
+# ftcbf-mj
+# --------------------------------------------------------------------------------------
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``ftcbf-mj`` parser with every subcommand; each sets ``handler``."""
+    parser = _Parser(prog="ftcbf-mj", description="Distributed robust fixed-time CBF control of robot fleets on MuJoCo.")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for add in (_add_run, _add_validate, _add_view, _add_bench, _add_sweep, _add_reproduce):
+        add(sub)
+    return parser
 
 
 def _one_line_warnings() -> None:
     """Scene warnings as one ``warning: src: key: problem`` line each (no source line)."""
-    import warnings
-
-    from .scene import SceneWarning
-
     default = warnings.showwarning
 
     def show(message, category, filename, lineno, file=None, line=None):
@@ -195,20 +329,20 @@ def _one_line_warnings() -> None:
     warnings.showwarning = show
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    _one_line_warnings()
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    handlers = {"run": cmd_run, "validate": cmd_validate, "view": cmd_view, "bench": cmd_bench}
-    from .sweep import HANDLERS as sweep_handlers
+def _write_error(exc: FtcbfError) -> None:
+    msg = str(exc)
+    sys.stderr.write(msg if msg.startswith("error:") else f"error: {msg}")
+    sys.stderr.write("\n")
 
-    handlers.update(sweep_handlers)
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``ftcbf-mj``: parse the command line, run the subcommand, return the exit code."""
+    _one_line_warnings()
+    args = build_parser().parse_args(argv)
     try:
-        return handlers[args.command](args)
+        return args.handler(args)
     except FtcbfError as exc:
-        msg = str(exc)
-        sys.stderr.write(msg if msg.startswith("error:") else f"error: {msg}")
-        sys.stderr.write("\n")
+        _write_error(exc)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         sys.stderr.write("interrupted\n")
@@ -216,14 +350,72 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BrokenPipeError:
         return EXIT_OK
     except Exception as exc:  # a bug, not bad input: say so in one line (FTCBF_TRACEBACK=1 for the traceback)
-        import os
-
         if os.environ.get("FTCBF_TRACEBACK"):
             raise
         msg = " ".join(str(exc).split())[:300]
         sys.stderr.write(f"error: internal error: {type(exc).__name__}: {msg} (please report it; "
                          f"FTCBF_TRACEBACK=1 shows the traceback)\n")
         return EXIT_INTERNAL_ERROR
+
+
+# --------------------------------------------------------------------------------------
+# python -m ftcbf_mj.experiments.stress
+# --------------------------------------------------------------------------------------
+
+
+def build_stress_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="python -m ftcbf_mj.experiments.stress", description=stress.__doc__.split("\n\n")[0])
+    ap.add_argument("--seeds", default="0:1000", help="A:B (half-open range) or a comma list")
+    ap.add_argument("--jobs", type=int, default=None)
+    ap.add_argument("--record-every", type=int, default=20, help="record and verify every k-th seed (0: none)")
+    ap.add_argument("--json", default=None, help="write every run's record and the figures here")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a scene key in every seed's scene, e.g. controller.inside_reach=paper")
+    return ap
+
+
+def _stress_seeds(args: argparse.Namespace) -> list[int]:
+    try:
+        seeds = stress.parse_seeds(args.seeds)
+    except ValueError:
+        raise UsageError("--seeds", "must be A:B (a half-open range) or a comma list of integers, "
+                                    f"got {args.seeds!r}") from None
+    if args.set:  # one clear line for a bad override, before any run starts
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                load_scene(apply_overrides(stress.scene_for_seed(seeds[0] if seeds else 0), args.set))
+        except SceneError as exc:
+            raise UsageError("--set", f"{exc.key}: {exc.problem}") from None
+    return seeds
+
+
+def stress_main(argv: Sequence[str] | None = None) -> int:
+    """``python -m ftcbf_mj.experiments.stress``: run the seeds, print failures and the figures (JSON).
+
+    Exit 1 if a seed failed a check, 2 on a bad ``--seeds`` or ``--set`` (one line)."""
+    args = build_stress_parser().parse_args(argv)
+    try:
+        seeds = _stress_seeds(args)
+    except FtcbfError as exc:
+        _write_error(exc)
+        return EXIT_BAD_INPUT
+    t0 = time.perf_counter()
+
+    def progress(done: int, total: int, c: stress.RunCheck) -> None:
+        if c.problems:
+            print(f"seed {c.seed}: " + "; ".join(c.problems), flush=True)
+        if done % 50 == 0 or done == total:
+            print(f"{done}/{total} runs, {time.perf_counter() - t0:.0f} s", flush=True)
+
+    checks = stress.run_many(seeds, jobs=args.jobs, record_every=args.record_every, progress=progress,
+                             overrides=args.set or None)
+    figs = stress.figures(checks, time.perf_counter() - t0)
+    print(json.dumps(figs, indent=2))
+    if args.json:
+        Path(args.json).write_text(json.dumps({"figures": figs, "runs": [c.__dict__ for c in checks]}, indent=1,
+                                              default=str))
+    return EXIT_FAILED if figs["failed_seeds"] else EXIT_OK
 
 
 if __name__ == "__main__":  # pragma: no cover

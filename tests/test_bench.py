@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from ftcbf_mj import bench
+from ftcbf_mj.experiments import bench
 from ftcbf_mj.scene import build_scene, load_scene
 from ftcbf_mj.simulation import simulate
 

@@ -20,9 +20,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ftcbf_mj import stress
+from ftcbf_mj.experiments import stress
 from ftcbf_mj.api import run
-from ftcbf_mj.cli import main
+from ftcbf_mj.cli import main, stress_main
 from ftcbf_mj.control.controller import FleetController, FleetParams
 from ftcbf_mj.control.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
 from ftcbf_mj.recording import verify
@@ -623,7 +623,7 @@ def test_stress_scene_for_seed_is_reproducible_and_valid():
         assert 2 <= sc.n_agents <= 20
         # eps never above what the starts allow (Theorem 2's precondition holds)
         ds, eps = a["controller"]["safety_distance"], a["controller"]["measurement_error"]
-        assert stress._start_spacing(a) > ds + 2 * eps
+        assert stress.scenes._start_spacing(a) > ds + 2 * eps
 
 
 def test_stress_run_seed_checks_a_run():
@@ -646,13 +646,13 @@ def test_inherited_violations_are_held_not_excused_forever():
                    [0.49, 0.48 - 2 * tol, 0.47],
                    [0.50, 0.46, 0.47],
                    [0.52, 0.46, 0.47]])
-    inh, deep = stress._inherited(under, strict, dq)
+    inh, deep = stress.checks._inherited(under, strict, dq)
     assert inh[2:, 0].all() and not deep[:, 0].any()  # held, then recovering
     assert inh[2:, 1].all() and deep[3:, 1].all() and not deep[2, 1]  # closes in past the tolerance
     assert not inh[:, 2].any()  # began strict: never inherited
     # a step above d_s ends the episode: a later violation is new (strict) again
     under[3, 0] = False
-    inh, _ = stress._inherited(under, strict, dq)
+    inh, _ = stress.checks._inherited(under, strict, dq)
     assert inh[2, 0] and not inh[4:, 0].any()
 
 
@@ -680,8 +680,8 @@ def test_rammer_beats_the_filtered_velocity_rows():
 
 
 def test_stress_cli_rejects_bad_seeds_and_overrides_in_one_line(capsys):
-    assert stress.main(["--seeds", "x"]) == 2
-    assert stress.main(["--seeds", "0:2", "--set", "controller.recovery_gain=-2"]) == 2
+    assert stress_main(["--seeds", "x"]) == 2
+    assert stress_main(["--seeds", "0:2", "--set", "controller.recovery_gain=-2"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["error: --seeds: must be A:B (a half-open range) or a comma list of integers, got 'x'",
                    "error: --set: controller.recovery_gain: must be >= 0, got -2"]

@@ -20,14 +20,14 @@ from pathlib import Path
 
 import pytest
 
-from ftcbf_mj import stress
+from ftcbf_mj.experiments import stress
 
 pytestmark = pytest.mark.stress
 
 
 def _seeds() -> list[int]:
     spec = os.environ.get("FTCBF_STRESS_SEEDS", "1000")
-    return stress._parse_seeds(spec if ":" in spec or "," in spec else f"0:{int(spec)}")
+    return stress.parse_seeds(spec if ":" in spec or "," in spec else f"0:{int(spec)}")
 
 
 def test_randomised_scenes_on_mujoco(tmp_path):

@@ -15,7 +15,7 @@ import pytest
 
 from ftcbf_mj.cli import main
 from ftcbf_mj.errors import SceneError
-from ftcbf_mj.sweep import (WALL_TIME_FIELDS, comparable, is_wall_time_field, load_sweep, read_csv, run_sweep)
+from ftcbf_mj.experiments.sweep import (WALL_TIME_FIELDS, comparable, is_wall_time_field, load_sweep, read_csv, run_sweep)
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENE = ROOT / "scenes" / "paper_antipodal.toml"
@@ -188,7 +188,7 @@ def test_shipped_sweep_files_validate():
 
 @pytest.mark.slow
 def test_reproduce_quick_makes_every_figure(tmp_path):
-    from ftcbf_mj.reproduce import reproduce
+    from ftcbf_mj.experiments.reproduce import reproduce
 
     rep = reproduce(tmp_path, quick=True, engines="ideal", progress=False, log=lambda s: None)
     import matplotlib.image as mpimg

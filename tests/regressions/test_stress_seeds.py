@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import pytest
 
-from ftcbf_mj import stress
+from ftcbf_mj.experiments import stress
 
 FIXED = {
     49: "every pair uncovered by Theorem 2's precondition made eps infinite (generator)",

@@ -1,17 +1,18 @@
 """``ftcbf-mj reproduce``: the paper's Section V (Figs. 1-5) from fresh runs, plus Remark 1 and arrival vs T.
 
-Every figure comes from sweeps run through :mod:`ftcbf_mj.sweep` (process pool), one
-set per engine:
+Every figure comes from sweeps run through :mod:`ftcbf_mj.experiments.sweep` (one process
+pool for all of them), one set per reproduction configuration (:data:`CONFIGURATIONS`; the
+``--engines`` flag and the report's ``engines`` table name them):
 
-* ``ideal``: exact single integrators (the paper's setting);
+* ``ideal``: exact single integrators on the ideal engine (the paper's setting);
 * ``mujoco``: holonomic MuJoCo robots (mass, velocity actuators, contacts);
 * ``diffdrive``: differential-drive MuJoCo robots, if ``scenes/paper_antipodal_diffdrive.toml``
   exists (near-identity point, wheel-speed limits in the QP).
 
-Sweeps per engine (``OUT/<engine>/<part>/`` are ordinary, resumable sweep folders):
+Sweeps per configuration (``OUT/<configuration>/<part>/`` are ordinary, resumable sweep folders):
 ``base`` (Figs. 1-3), ``noncooperative`` (Fig. 4 and Remark 1: ``fleet.noncooperative``
 = N_nc, several seeds), ``eps`` (Fig. 5), ``fixed_time`` (arrival vs T). On the ideal
-engine two more sweeps test the other readings of Fig. 4 (``fleet.uncontrolled``:
+configuration two more sweeps test the other readings of Fig. 4 (``fleet.uncontrolled``:
 agents that ignore the others; the paper's plain dropping test). Figures go to
 ``OUT/figures/``, the numbers to ``OUT/report.json`` and ``OUT/report.md``.
 """
@@ -23,25 +24,30 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
-from .errors import SceneError
-from .sweep import load_sweep, run_sweep
+from ..errors import SceneError, UsageError
+from ..scene import Scene, load_scene
+from . import plots
+from .sweep import LocalPool, Sweep, SweepOutcome, load_sweep, run_sweep
 
-ENGINES = ("ideal", "mujoco", "diffdrive")
-ENGINE_LABEL = {"ideal": "ideal engine", "mujoco": "MuJoCo holonomic", "diffdrive": "MuJoCo diff-drive"}
-ENGINE_COLOR = {"ideal": "tab:blue", "mujoco": "tab:orange", "diffdrive": "tab:green"}
+# The reproduction configurations: which physics and robots the paper's sweeps run on (not
+# options.ENGINES: "diffdrive" is the MuJoCo engine with differential-drive robots).
+CONFIGURATIONS = ("ideal", "mujoco", "diffdrive")
+CONFIGURATION_LABEL = {"ideal": "ideal engine", "mujoco": "MuJoCo holonomic", "diffdrive": "MuJoCo diff-drive"}
+CONFIGURATION_COLOR = {"ideal": "tab:blue", "mujoco": "tab:orange", "diffdrive": "tab:green"}
 SCENE_OF = {"ideal": "paper_antipodal.toml", "mujoco": "paper_antipodal.toml",
             "diffdrive": "paper_antipodal_diffdrive.toml"}
+ENGINE_OF = {"ideal": "ideal", "mujoco": "mujoco", "diffdrive": "mujoco"}  # the physics engine of each
 SHOWN_SAFE_SETS = (0, 3, 7, 9)  # the paper's Fig. 1 shows agents 1, 4, 8 and 10
 
 
 def scenes_dir() -> Path:
     """Where the paper scenes are: ``$FTCBF_MJ_SCENES``, the checkout's ``scenes/``, or ``ftcbf_mj/scenes``."""
     env = os.environ.get("FTCBF_MJ_SCENES")
-    here = Path(__file__).resolve().parent
+    here = Path(__file__).resolve().parents[1]  # the package (ftcbf_mj/experiments/reproduce.py)
     candidates = [Path(env).expanduser()] if env else [here.parent / "scenes", here / "scenes"]
     for path in candidates:
         if (path / "paper_antipodal.toml").is_file():
@@ -70,8 +76,9 @@ def diffdrive_plan(p: dict, quick: bool) -> dict:
 
 
 def _sweeps(engine: str, p: dict) -> dict[str, dict]:
+    """The sweeps (as sweep dicts) of one configuration."""
     scene = SCENE_OF[engine]
-    eng = "ideal" if engine == "ideal" else "mujoco"
+    eng = ENGINE_OF[engine]
     if engine == "diffdrive":
         p = diffdrive_plan(p, len(p["seeds"]) < 3)
     out = {
@@ -92,7 +99,7 @@ def _sweeps(engine: str, p: dict) -> dict[str, dict]:
     return out
 
 
-def _load_runs(out: Path, sweep) -> list[dict]:
+def _load_runs(out: Path, sweep: Sweep) -> list[dict]:
     """Every run of a finished sweep: its values, seed, summary and trajectory."""
     runs = []
     for spec in sweep.runs:
@@ -110,22 +117,28 @@ def reproduce(
     *,
     quick: bool = False,
     workers: int | None = None,
-    engines: str | None = None,
+    engines: str | Sequence[str] | None = None,
     progress: bool = True,
     should_stop: Callable[[], bool] | None = None,
     log: Callable[[str], None] = print,
 ) -> dict:
-    """Run (or resume) every sweep, then draw the figures and write the report."""
+    """Run (or resume) every sweep, then draw the figures and write the report.
+
+    ``engines``: the configurations to run (names of :data:`CONFIGURATIONS`, as a sequence or a
+    comma list; default: every one whose scene is there).  Returns the report (``{"interrupted":
+    True}`` if ``should_stop`` ended it; the finished runs are kept for a resume).
+    """
     out = Path(out_dir)
     sdir = scenes_dir()
-    available = [e for e in ENGINES if (sdir / SCENE_OF[e]).is_file()]
+    available = [e for e in CONFIGURATIONS if (sdir / SCENE_OF[e]).is_file()]
     if engines:
-        wanted = [e.strip() for e in engines.split(",") if e.strip()]
+        names = engines.split(",") if isinstance(engines, str) else engines
+        wanted = [e.strip() for e in names if e.strip()]
         for e in wanted:
-            if e not in ENGINES:
-                raise SceneError("--engines", e, f"unknown engine (known: {', '.join(ENGINES)})")
+            if e not in CONFIGURATIONS:
+                raise UsageError("--engines", f"{e}: unknown engine (known: {', '.join(CONFIGURATIONS)})")
             if e not in available:
-                raise SceneError("--engines", e, f"needs scenes/{SCENE_OF[e]}, which is not there")
+                raise UsageError("--engines", f"{e}: needs scenes/{SCENE_OF[e]}, which is not there")
         chosen = wanted
     else:
         chosen = available
@@ -136,13 +149,11 @@ def reproduce(
     t_start = time.monotonic()
     timing: dict[str, dict[str, float]] = {}
     counts: dict[str, int] = {}
-    from .sweep import LocalPool
-
     with LocalPool(workers) as pool:  # one pool for every sweep: workers start once
         for e in chosen:
             timing[e] = {}
             for name, sw in sweeps[e].items():
-                log(f"reproduce: {ENGINE_LABEL[e]}: {name} ({len(sw.runs)} runs)")
+                log(f"reproduce: {CONFIGURATION_LABEL[e]}: {name} ({len(sw.runs)} runs)")
                 res = run_sweep(sw, out / e / name, progress=progress, should_stop=should_stop, pool=pool)
                 timing[e][name] = _accumulate_time(out / e / name, res)
                 counts[f"{e}/{name}"] = len(sw.runs)
@@ -151,12 +162,10 @@ def reproduce(
                 if res.failed:
                     raise SceneError("reproduce", f"{e}/{name}", f"{res.failed} run(s) failed: see {res.csv_path}")
     data = {e: {name: _load_runs(out / e / name, sw) for name, sw in sweeps[e].items()} for e in chosen}
-    from . import plots
-
     fig_dir = out / "figures"
     fig_dir.mkdir(exist_ok=True)
     scenes = {e: _base_scene(sdir / SCENE_OF[e], data[e]["base"][0]) for e in chosen}
-    figures = plots.draw_all(fig_dir, data, scenes, ENGINE_LABEL, ENGINE_COLOR, SHOWN_SAFE_SETS)
+    figures = plots.draw_all(fig_dir, data, scenes, CONFIGURATION_LABEL, CONFIGURATION_COLOR, SHOWN_SAFE_SETS)
     report = _report(data, p, timing, counts, quick)
     report["wall_time_total_s"] = time.monotonic() - t_start
     report["figures"] = [str(f.relative_to(out)) for f in figures]
@@ -167,7 +176,7 @@ def reproduce(
     return report
 
 
-def _accumulate_time(folder: Path, res) -> float:
+def _accumulate_time(folder: Path, res: SweepOutcome) -> float:
     """Wall time spent running this sweep, summed over invocations (a resume adds only what it ran)."""
     f = folder / "run_time.json"
     try:
@@ -181,9 +190,7 @@ def _accumulate_time(folder: Path, res) -> float:
     return total
 
 
-def _base_scene(path: Path, run: dict):
-    from .scene import load_scene
-
+def _base_scene(path: Path, run: dict) -> Scene:
     return load_scene(path, {**{"engine": "ideal"}, "seed": run["seed"]})
 
 
@@ -208,6 +215,7 @@ def _by(runs: list[dict], key: str) -> dict:
 
 
 def last_arrival(s: dict) -> float | None:
+    """The last agent's arrival time of a summary, or None if one did not arrive."""
     a = s["arrival_time_s"]
     return None if any(x is None for x in a) else max(a)
 
@@ -297,7 +305,7 @@ def _fmt(x, spec=".2f", unit="") -> str:
 def report_markdown(rep: dict) -> str:
     """The paper-vs-ours table (numbers only; the explanations live in docs/reproduction.md)."""
     es = list(rep["engines"])
-    head = "| quantity | paper | " + " | ".join(ENGINE_LABEL[e] for e in es) + " |"
+    head = "| quantity | paper | " + " | ".join(CONFIGURATION_LABEL[e] for e in es) + " |"
     lines = [head, "|" + "---|" * (2 + len(es))]
 
     def row(name, paper, f):

@@ -1,26 +1,42 @@
-"""Figures of ``ftcbf-mj reproduce`` (matplotlib, Agg: no display needed). Small PNGs."""
+"""Figures of ``ftcbf-mj reproduce`` (matplotlib, Agg: no display needed). Small PNGs.
+
+``data[configuration][sweep]`` is the list of runs :mod:`.reproduce` loads (values, seed,
+summary, trajectory arrays); each ``figN_*`` draws one figure with one panel or one curve per
+configuration and returns the PNG's path.  matplotlib is imported when the first figure is
+drawn, so importing this module (and the CLI) stays cheap.
+"""
 
 from __future__ import annotations
 
+import io
 import math
 from pathlib import Path
+from typing import Any, Sequence
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.patches import Ellipse  # noqa: E402
+from ..scene import Scene
 
 DPI = 80
+Runs = dict[str, dict[str, list[dict[str, Any]]]]  # configuration -> sweep name -> runs (reproduce._load_runs)
+Labels = dict[str, str]  # configuration -> legend label (or colour)
+
+
+def _pyplot():
+    """matplotlib.pyplot on the Agg backend (imported on first use)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
 
 
 def _save(fig, path: Path) -> Path:
     """PNG with a 256-colour palette (about a third of the size of the RGBA file)."""
-    import io
+    from PIL import Image  # matplotlib's own dependency
 
-    from PIL import Image
-
+    plt = _pyplot()
     buf = io.BytesIO()
     fig.savefig(buf, dpi=DPI, bbox_inches="tight", format="png")
     plt.close(fig)
@@ -30,7 +46,7 @@ def _save(fig, path: Path) -> Path:
     return path
 
 
-def _input_bound(scene) -> float:
+def _input_bound(scene: Scene) -> float:
     a = scene.agents[0]
     if a.robot.kind == "holonomic":
         return a.controller.input_limit * math.sqrt(2.0)
@@ -38,11 +54,15 @@ def _input_bound(scene) -> float:
 
 
 def _panels(n: int, w: float = 4.2, h: float = 3.6, sharey: bool = True):
-    fig, axes = plt.subplots(1, n, figsize=(w * n, h), squeeze=False, sharey=sharey)
+    fig, axes = _pyplot().subplots(1, n, figsize=(w * n, h), squeeze=False, sharey=sharey)
     return fig, axes[0]
 
 
-def fig1_paths(path: Path, data, scenes, label, shown) -> Path:
+def fig1_paths(path: Path, data: Runs, scenes: dict[str, Scene], label: Labels, shown: Sequence[int]) -> Path:
+    """Fig. 1: every agent's path, start and goal, and the safe sets of the ``shown`` agents."""
+    from matplotlib.patches import Ellipse
+
+    plt = _pyplot()
     es = list(data)
     fig, axes = _panels(len(es), 4.3, 4.3)
     fig.subplots_adjust(wspace=0.08)
@@ -73,7 +93,8 @@ def fig1_paths(path: Path, data, scenes, label, shown) -> Path:
     return _save(fig, path)
 
 
-def fig2_inputs(path: Path, data, scenes, label) -> Path:
+def fig2_inputs(path: Path, data: Runs, scenes: dict[str, Scene], label: Labels) -> Path:
+    """Fig. 2: every agent's input norm over time, with the input bound."""
     es = list(data)
     fig, axes = _panels(len(es), 4.0, 3.0, sharey=False)
     for ax, e in zip(axes, es):
@@ -100,7 +121,8 @@ def _tmax(run) -> float:
     return min(float(run["traj"]["t"][-1]), 1.2 * max(arr) + 0.3) if arr else float(run["traj"]["t"][-1])
 
 
-def fig3_min_distance(path: Path, data, label, color) -> Path:
+def fig3_min_distance(path: Path, data: Runs, label: Labels, color: Labels) -> Path:
+    """Fig. 3: the minimum pair distance over time of the Fig. 1 run, with d_s."""
     es = list(data)
     fig, axes = _panels(len(es), 4.0, 3.2)
     for ax, e in zip(axes, es):
@@ -136,7 +158,9 @@ def _band(ax, runs, key, field, color, label, marker="o", band=True, ls="-"):
     return xs
 
 
-def fig4_path_length(path: Path, data, label, color) -> Path:
+def fig4_path_length(path: Path, data: Runs, label: Labels, color: Labels) -> Path:
+    """Fig. 4: total path length against the number of non-cooperative agents."""
+    plt = _pyplot()
     ideal = data.get("ideal", {})
     extra = "uncontrolled" in ideal
     fig, axes = plt.subplots(1, 2 if extra else 1, figsize=(10.0 if extra else 5.2, 3.6), squeeze=False)
@@ -170,7 +194,9 @@ def fig4_path_length(path: Path, data, label, color) -> Path:
     return _save(fig, path)
 
 
-def fig5_eps(path: Path, data, label) -> Path:
+def fig5_eps(path: Path, data: Runs, label: Labels) -> Path:
+    """Fig. 5: minimum pair distance over time for each measurement error eps."""
+    plt = _pyplot()
     es = list(data)
     fig, axes = _panels(len(es), 4.0, 3.2)
     for ax, e in zip(axes, es):
@@ -194,8 +220,9 @@ def fig5_eps(path: Path, data, label) -> Path:
     return _save(fig, path)
 
 
-def fig6_qp_size(path: Path, data, label, color) -> Path:
+def fig6_qp_size(path: Path, data: Runs, label: Labels, color: Labels) -> Path:
     """Remark 1 measured: rows in the QP against N_nc, and what a row costs in solve time."""
+    plt = _pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(12.5, 3.4))
     for e in data:
         runs = data[e]["noncooperative"]
@@ -230,7 +257,8 @@ def fig6_qp_size(path: Path, data, label, color) -> Path:
     return _save(fig, path)
 
 
-def fig7_arrival_vs_T(path: Path, data, label, color) -> Path:
+def fig7_arrival_vs_T(path: Path, data: Runs, label: Labels, color: Labels) -> Path:
+    """Arrival time of every agent against the fixed time T (with arrival = T)."""
     groups = [[e for e in data if e != "diffdrive"], [e for e in data if e == "diffdrive"]]
     groups = [g for g in groups if g]
     fig, axes = _panels(len(groups), 4.6, 3.8, sharey=False)
@@ -262,7 +290,9 @@ def fig7_arrival_vs_T(path: Path, data, label, color) -> Path:
     return _save(fig, path)
 
 
-def draw_all(fig_dir: Path, data, scenes, label, color, shown) -> list[Path]:
+def draw_all(fig_dir: Path, data: Runs, scenes: dict[str, Scene], label: Labels, color: Labels,
+             shown: Sequence[int]) -> list[Path]:
+    """Every figure into ``fig_dir``; returns their paths."""
     return [
         fig1_paths(fig_dir / "fig1_paths.png", data, scenes, label, shown),
         fig2_inputs(fig_dir / "fig2_inputs.png", data, scenes, label),

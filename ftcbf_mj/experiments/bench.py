@@ -2,14 +2,27 @@
 centralised barrier-certificate QP on the same circle-swap scenes.
 
 Scenes are tiled circle swaps (:func:`circle_tiles`): circles of ``per_circle`` robots
-on a square grid, each robot swapping with the antipodal robot of its own circle.
+on a square grid, each robot swapping with the antipodal robot of its own circle, so the
+density is the same at every N.  Each case runs in a child process
+(``python -m ftcbf_mj.experiments.bench --one ...``): its own peak memory, no interference
+between cases.  Figures are per agent-step (one control step of one agent); see :data:`LEGEND`.
 """
 
 from __future__ import annotations
 
+import json
 import math
+import os
+import resource
+import subprocess
+import sys
+import time
+from typing import Callable, Sequence
 
 import numpy as np
+
+from ..scene import build_scene
+from ..simulation import simulate
 
 PITCH = 10.0  # m between circle centres
 CIRCLE_RADIUS = 4.0  # m
@@ -114,13 +127,6 @@ def scene_toml(name: str, **kw) -> str:
 def run_case(kind: str, n: int, controller: str, solver: str = "batched", engine: str = "mujoco",
              duration: float | None = None) -> dict:
     """Simulate one tiled circle-swap scene and return its figures (plain dict)."""
-    import os
-    import resource
-    import time
-
-    from .scene import build_scene
-    from .simulation import simulate
-
     scene = build_scene(scene_dict(f"{'circle' if kind == 'holonomic' else 'diffdrive'}_{n}", n=n, robot=kind,
                                    duration=duration, solver=solver))
     wall0, cpu0 = time.perf_counter(), time.process_time()
@@ -154,11 +160,7 @@ def run_case(kind: str, n: int, controller: str, solver: str = "batched", engine
 
 
 def _child(args: list[str]) -> dict:
-    import json
-    import subprocess
-    import sys
-
-    cmd = [sys.executable, "-m", "ftcbf_mj.bench", *args]
+    cmd = [sys.executable, "-m", "ftcbf_mj.experiments.bench", *args]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
         return {"error": (res.stderr.strip().splitlines() or ["failed"])[-1]}
@@ -180,6 +182,7 @@ HEADERS = {"neighbors_us": "nbr", "assembly_us": "asm", "solve_us": "solve", "co
 
 
 def format_table(rows: list[dict]) -> str:
+    """The rows as a fixed-width table (header line first; a failed case is one ERROR line)."""
     head = "  ".join(f"{HEADERS.get(k, k):>{w}}" for k, _, w in COLUMNS)
     out = [head]
     for r in rows:
@@ -211,7 +214,9 @@ arr = robots that reached their goal; t_arr = last arrival (s); fb = QP fallback
 load = 1-min load average when the case ended (2 cores: above ~2 the timings include waiting)."""
 
 
-def default_cases(sizes, kinds, controllers, max_centralized: int) -> list[tuple[str, int, str]]:
+def default_cases(sizes: Sequence[int], kinds: Sequence[str], controllers: Sequence[str],
+                  max_centralized: int) -> list[tuple[str, int, str]]:
+    """Every (kind, n, controller), kinds outermost; the centralised QP only up to ``max_centralized`` agents."""
     cases = []
     for kind in kinds:
         for n in sizes:
@@ -222,65 +227,41 @@ def default_cases(sizes, kinds, controllers, max_centralized: int) -> list[tuple
     return cases
 
 
-def main_bench(args) -> int:
-    """``ftcbf-mj bench``: run the cases one after another (each in a child process) and print the table."""
-    import json
-    import sys
+def run_bench(sizes: Sequence[int], kinds: Sequence[str], controllers: Sequence[str], *, solver: str = "batched",
+              engine: str = "mujoco", duration: float | None = None, diffdrive_1000_duration: float = 4.0,
+              max_centralized: int = 1000, log: Callable[[str], None] = lambda line: None,
+              on_row: Callable[[dict], None] | None = None) -> list[dict]:
+    """Run the cases one after another, each in a child process; return their rows.
 
-    sizes = [int(x) for x in args.sizes.split(",")]
-    kinds = args.kinds.split(",")
-    controllers = args.controllers.split(",")
+    ORCA is left out (with a ``log`` line) when pyrvo is not installed.  ``duration`` (simulated
+    seconds) overrides the scenes'; the 1000-robot diff-drive cases run ``diffdrive_1000_duration``
+    unless ``duration`` is given.  ``on_row`` is called with each row as it finishes.
+    """
+    controllers = list(controllers)
     if "orca" in controllers:
         try:
             import pyrvo  # noqa: F401
         except ImportError:
-            sys.stderr.write("pyrvo is not installed (pip install pyrvo): ORCA is skipped\n")
+            log("pyrvo is not installed (pip install pyrvo): ORCA is skipped")
             controllers = [c for c in controllers if c != "orca"]
     rows = []
-    cases = default_cases(sizes, kinds, controllers, args.max_centralized)
-    for kind, n, c in cases:
-        dur = args.duration
+    for kind, n, c in default_cases(sizes, kinds, controllers, max_centralized):
+        dur = duration
         if dur is None and kind == "diffdrive" and n >= 1000:
-            dur = args.diffdrive_1000_duration
-        child = ["--one", kind, str(n), c, args.solver, args.engine, "" if dur is None else str(dur)]
-        sys.stderr.write(f"bench: {kind} N={n} {c} ...\n")
+            dur = diffdrive_1000_duration
+        child = ["--one", kind, str(n), c, solver, engine, "" if dur is None else str(dur)]
+        log(f"bench: {kind} N={n} {c} ...")
         r = _child(child)
         r.setdefault("kind", kind)
         r.setdefault("n", n)
         r.setdefault("controller", c)
         rows.append(r)
-        if not args.quiet:
-            sys.stderr.write(format_table([r]).splitlines()[-1] + "\n")
-    print(format_table(rows))
-    print(LEGEND)
-    if args.json:
-        with open(args.json, "w") as fh:
-            json.dump(rows, fh, indent=1)
-    return 0
+        if on_row is not None:
+            on_row(r)
+    return rows
 
 
-def add_bench_parser(sub) -> None:
-    """Register ``bench`` on the CLI's subparsers."""
-    b = sub.add_parser("bench", help="speed and safety of the controller vs ORCA and a centralised QP")
-    b.add_argument("--sizes", default="10,100,1000", help="fleet sizes (default 10,100,1000)")
-    b.add_argument("--kinds", default="holonomic,diffdrive", help="robot kinds (default holonomic,diffdrive)")
-    b.add_argument("--controllers", default="distributed,orca,centralized",
-                   help="controllers: distributed (ours), orca (pyrvo), centralized (one QP)")
-    b.add_argument("--solver", default="batched", choices=("batched", "osqp"), help="QP solver of ours")
-    b.add_argument("--engine", default="mujoco", choices=("mujoco", "ideal"))
-    b.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scene's)")
-    b.add_argument("--diffdrive-1000-duration", type=float, default=4.0,
-                   help="simulated seconds of the 1000 diffdrive cases (default 4: a speed figure, not a swap)")
-    b.add_argument("--max-centralized", type=int, default=1000, help="skip the centralised QP above this N")
-    b.add_argument("--json", default=None, help="also write the rows as JSON here")
-    b.add_argument("--quiet", action="store_true")
-    b.set_defaults(handler_name="bench")
-
-
-if __name__ == "__main__":  # child process: python -m ftcbf_mj.bench --one kind n controller solver engine dur
-    import json
-    import sys
-
+if __name__ == "__main__":  # the child: python -m ftcbf_mj.experiments.bench --one kind n controller solver engine dur
     if len(sys.argv) >= 8 and sys.argv[1] == "--one":
         kind, n, c, solver, engine, dur = sys.argv[2], int(sys.argv[3]), sys.argv[4], sys.argv[5], sys.argv[6], sys.argv[7]
         r = run_case(kind, n, c, solver=solver, engine=engine, duration=float(dur) if dur else None)
