@@ -22,20 +22,20 @@ import json
 import os
 import subprocess
 import sys
+import time
+import types
 from pathlib import Path
+
+import ftcbf_mj.control.controller as ctl
+import ftcbf_mj.simulation as sim
+from ftcbf_mj.experiments.bench import scene_dict
+from ftcbf_mj.scene import build_scene, load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def child(case: str, n: int, repeats: int) -> dict:
-    import time
-    import types
-
-    import ftcbf_mj.control.controller as ctl
-    import ftcbf_mj.simulation as sim
-    from ftcbf_mj.experiments.bench import scene_dict
-    from ftcbf_mj.scene import build_scene, load_scene
-
+    """One case in this (child) process, timed on process CPU time: the fastest of ``repeats`` runs."""
     cpu_clock = types.SimpleNamespace(perf_counter=time.process_time, process_time=time.process_time,
                                       time=time.time, monotonic=time.monotonic, sleep=time.sleep)
     sim.time = cpu_clock

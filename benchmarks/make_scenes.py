@@ -2,7 +2,7 @@
 
     python benchmarks/make_scenes.py
 
-The scenes are tiled circle swaps (``ftcbf_mj.bench.circle_tiles``): circles of 10
+The scenes are tiled circle swaps (``ftcbf_mj.experiments.bench.circle_tiles``): circles of 10
 robots, radius 4 m, on a 10 m grid; every robot swaps with the antipodal robot of its
 own circle.  The density is the same at every N (0.1 robot per m^2, the paper's
 circle of 10 repeated), so N = 10, 100, 1000 differ only in size: the test of linear

@@ -14,6 +14,7 @@ import sys
 from pathlib import Path
 
 from ftcbf_mj.api import run
+from ftcbf_mj.options import ENGINES
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -33,7 +34,7 @@ def row(path: Path, engine: str, overrides: list[str]) -> str:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenes", nargs="*", type=Path)
-    ap.add_argument("--engine", default="mujoco", choices=("mujoco", "ideal"))
+    ap.add_argument("--engine", default="mujoco", choices=ENGINES)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="scene override (repeatable)")
     a = ap.parse_args(argv)
     scenes = a.scenes or sorted((ROOT / "scenes").glob("*.toml"))

@@ -1,9 +1,9 @@
 """The randomised stress suite: ``pytest -m stress`` (not in the default run).
 
 Runs ``FTCBF_STRESS_SEEDS`` (default 1000) seeded scenes from
-:func:`ftcbf_mj.stress.scene_for_seed` on MuJoCo in a process pool (one worker per
+:func:`ftcbf_mj.experiments.stress.scene_for_seed` on MuJoCo in a process pool (one worker per
 core), every 20th one recorded and its recording verified, and applies
-:func:`ftcbf_mj.stress.check_result` to each: no NaN, no covered pair under d_s and no
+:func:`ftcbf_mj.experiments.stress.check_result` to each: no NaN, no covered pair under d_s and no
 contact of a covered pair (the module doc states exactly which pairs the theory
 covers), every fallback and deadlock counted in the summary and the event log, every
 fault in the summary and, when recorded, in the recording's event log.  The figures go

@@ -33,7 +33,7 @@ def _pyplot():
 
 
 def _save(fig, path: Path) -> Path:
-    """PNG with a 256-colour palette (about a third of the size of the RGBA file)."""
+    """PNG with a 256-colour palette (smaller than the RGBA file matplotlib writes)."""
     from PIL import Image  # matplotlib's own dependency
 
     plt = _pyplot()

@@ -67,8 +67,9 @@ def plan(quick: bool) -> dict:
 
 
 def diffdrive_plan(p: dict, quick: bool) -> dict:
-    """Diff-drive runs last 35 s (T = 30 s, 2 m/s robots), about 19 s of wall time each: a
-    lighter grid keeps the MuJoCo part under 10 minutes on 2 cores."""
+    """The lighter grid of the diff-drive configuration, whose runs last 35 s (T = 30 s, 2 m/s robots).
+
+    Its cost is in docs/design-notes/experiments.md."""
     if quick:
         return {**p, "seeds": [1], "n_nc": [0, 10], "eps": [0.05, 0.5], "T": [20.0, 30.0]}
     return {**p, "seeds": [1, 2], "n_nc": [0, 5, 10], "eps": [0.05, 0.2, 0.35, 0.5],

@@ -1,7 +1,7 @@
 """Stress-suite seeds that failed, as regular tests (reproduced from their number alone).
 
-``ftcbf_mj.stress.run_seed(seed)`` rebuilds the scene with ``scene_for_seed(seed)``, runs
-it on MuJoCo and applies the stress checks (see ftcbf_mj/stress.py for what is covered).
+``ftcbf_mj.experiments.stress.run_seed(seed)`` rebuilds the scene with ``scene_for_seed(seed)``, runs
+it on MuJoCo and applies the stress checks (see ftcbf_mj/experiments/stress/checks.py for what is covered).
 
 * FIXED: seeds that failed before a fix; they must pass.
 * OPEN: seeds where a covered pair came under d_s and the cause is in the controller's

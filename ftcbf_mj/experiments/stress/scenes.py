@@ -28,7 +28,7 @@ def symmetric_swap(n: int, *, radius: float = 10.0, bias: float | None = None, e
     """A perfectly symmetric antipodal swap of ``n`` agents on a circle (no jitter).
 
     With eps = 0 (or ``estimate_model = "worst_case"``, whose error is deterministic) no
-    noise breaks the symmetry, so only the deadlock mechanism can (Remark 4).
+    noise breaks the symmetry: the deadlock mechanism is what is meant to (Remark 4).
     ``bias = 0`` switches the mechanism off; ``None`` keeps the default.
     """
     ctrl: dict[str, Any] = {"measurement_error": float(eps), "estimate_model": estimate_model}
