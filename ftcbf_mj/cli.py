@@ -263,8 +263,8 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     b.add_argument("--sizes", default="10,100,1000", help="fleet sizes (default 10,100,1000)")
     b.add_argument("--kinds", default=",".join(ROBOT_KINDS), help=f"robot kinds (default {','.join(ROBOT_KINDS)})")
     b.add_argument("--controllers", default=",".join(CONTROLLERS),
-                   help=f"controllers (default {','.join(CONTROLLERS)}): distributed (ours), centralized (one QP), "
-                        "orca (pyrvo)")
+                   help=f"comma list of controllers (default {','.join(CONTROLLERS)}; see run --help; orca needs "
+                        "pyrvo)")
     b.add_argument("--solver", default="batched", choices=SOLVERS, help="QP solver of ours")
     b.add_argument("--engine", default="mujoco", choices=ENGINES)
     b.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scene's)")

@@ -20,7 +20,6 @@ from .centralized import CentralizedController
 from .orca import OrcaController
 
 
-
 class Controller(Protocol):
     """What the simulation loop needs of a fleet controller."""
 

@@ -144,7 +144,6 @@ def _hms(s: float) -> str:
     return f"{s // 3600}:{s // 60 % 60:02d}:{s % 60:02d}" if s >= 3600 else f"{s // 60}:{s % 60:02d}"
 
 
-
 def run_sweep(
     sweep: Sweep | str | Path | Mapping[str, Any],
     out_dir: str | Path,

@@ -23,7 +23,6 @@ from .plan import RunSpec, Sweep
 # two runs of the same scene and are left out of "identical results" comparisons.
 WALL_TIME_FIELDS = ("wall_time_s", "real_time_factor", "controller_us_per_agent_step", "qp_solve_us_mean")
 WALL_TIME_PREFIXES = ("timing_us_per_agent_step.",)
-LEAD_COLUMNS = ("index", "run_id", "run_dir", "status")
 
 
 def run_complete(run_dir: Path) -> bool:
@@ -62,7 +61,6 @@ def write_atomic(path: Path, blob: bytes) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_bytes(blob)
     os.replace(tmp, path)
-
 
 
 def flatten_summary(summary: dict) -> dict:
