@@ -16,6 +16,7 @@ import time
 from pathlib import Path
 
 import ftcbf_mj as fm
+from ftcbf_mj.options import ENGINES
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -32,7 +33,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("scene", nargs="?", default=str(ROOT / "scenes" / "paper_antipodal.toml"))
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--engine", default="mujoco")
+    ap.add_argument("--engine", default="mujoco", choices=ENGINES)
     ap.add_argument("--solver", default=None)
     args = ap.parse_args()
     one(args.scene, args.engine, args.solver, False)  # warm-up: imports, model compile caches
