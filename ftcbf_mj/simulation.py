@@ -17,8 +17,8 @@ from typing import Callable, Sequence, TextIO
 import numpy as np
 
 from .control.barriers import Barrier, GoalSet
-from .control.centralized import make_controller
-from .control.controller import FleetController, FleetParams
+from .baselines import make_controller
+from .control.controller import FleetParams
 from .engines import Actuation, make_engine
 from .errors import UsageError
 from .faults import FaultInjector
@@ -52,9 +52,7 @@ def _fleet_params(scene: Scene, barriers: Sequence[Barrier], goal_sets: Sequence
 
 
 def _controller(name: str, params: FleetParams, solver: str):
-    """The fleet controller: ``step(Observations) -> ControlOutput``."""
-    if name == "distributed":
-        return FleetController(params, solver=solver)
+    """The fleet controller by name (the registry in baselines/): ``step(Observations) -> ControlOutput``."""
     return make_controller(name, params, solver)
 
 
