@@ -17,14 +17,13 @@ Contract:
 
 from __future__ import annotations
 
-import difflib
 import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import SceneError
+from .errors import SceneError, did_you_mean
 
 SUFFIX = ".toml"
 
@@ -75,14 +74,6 @@ def is_scene_reference(text: str) -> bool:
     return bool(text.strip()) and "\n" not in text and "=" not in text
 
 
-def _did_you_mean(word: str, names: list[str]) -> str:
-    close = difflib.get_close_matches(word.lower(), [n.lower() for n in names], n=1, cutoff=0.6)
-    if not close:
-        return ""
-    match = next(n for n in names if n.lower() == close[0])
-    return f" (did you mean '{match}'?)"
-
-
 def resolve_scene(name_or_path: str | os.PathLike[str]) -> Path:
     """The scene file a user means by ``name_or_path``.
 
@@ -111,7 +102,7 @@ def resolve_scene(name_or_path: str | os.PathLike[str]) -> Path:
     names = shipped_names()
     if stem in names:
         return scenes_dir() / f"{stem}{SUFFIX}"
-    raise SceneError(text, "", f"no such scene file or shipped scene{_did_you_mean(stem, names)}; shipped scenes: {', '.join(names)}")
+    raise SceneError(text, "", f"no such scene file or shipped scene{did_you_mean(stem, names)}; shipped scenes: {', '.join(names)}")
 
 
 def _first_comment(text: str) -> str:

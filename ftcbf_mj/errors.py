@@ -5,10 +5,14 @@
   missing (not a scene problem).
 * :class:`SolverError`: a QP solver could not be built or broke its own contract.
 
-Every message is one line that names where, what, and the fix.
+Every message is one line that names where, what, and the fix; :func:`did_you_mean` gives the
+suggestion for a misspelt name.
 """
 
 from __future__ import annotations
+
+import difflib
+from typing import Iterable
 
 
 class FtcbfError(Exception):
@@ -41,3 +45,13 @@ class UsageError(FtcbfError, ValueError):
 
 class SolverError(FtcbfError, RuntimeError):
     """A QP solver could not be built, or returned something that breaks its contract."""
+
+
+def did_you_mean(word: str, names: Iterable[str]) -> str:
+    """``" (did you mean 'x'?)"`` for the known name closest to ``word`` (case-insensitive), or ``""``."""
+    names = list(names)
+    close = difflib.get_close_matches(word.lower(), [n.lower() for n in names], n=1, cutoff=0.6)
+    if not close:
+        return ""
+    match = next(n for n in names if n.lower() == close[0])
+    return f" (did you mean '{match}'?)"

@@ -267,6 +267,19 @@ def max_point_speed(params: RobotParams, box_limit: float | None = None) -> floa
     return float(np.sqrt(2.0) * box_limit) if box_limit is not None else float("inf")
 
 
+def speed_toward(params: RobotParams, box_limit: float, direction: np.ndarray) -> float:
+    """Largest speed of the controlled point along the unit ``direction`` (the speed toward a goal).
+
+    Holonomic: the box |u_x|, |u_y| <= box_limit allows box_limit / max(|e_x|, |e_y|) along e.
+    Diffdrive: the wheel-limit diamond's far vertex (:func:`max_point_speed`), since the robot
+    can turn to face any direction.
+    """
+    if params.kind == DIFFDRIVE:
+        return max_point_speed(params, box_limit)
+    e = np.asarray(direction, dtype=float)
+    return float(box_limit / max(float(np.max(np.abs(e))), 1e-12))
+
+
 def isotropic_point_speed(params: RobotParams, box_limit: float | None = None) -> float:
     """Speed the controlled point can reach in every direction (inscribed circle of the
     input set). Diffdrive: a c / sqrt(a^2 + c^2); holonomic: box_limit (or inf)."""

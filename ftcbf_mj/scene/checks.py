@@ -13,7 +13,8 @@ Errors (:class:`~ftcbf_mj.errors.SceneError`, one line ``src: key: problem``):
     need = max(d_s,i + 2 eps_i, d_s,j + 2 eps_j) apart, and the controlled points
     q = p + l [cos psi, sin psi] more than need + l_i + l_j + max(tracking margins) apart.
 
-Warnings (:class:`SceneWarning`, same one-line form): a goal the input limits cannot reach
+Warnings (:class:`SceneWarning`, same one-line form): a controller preset known to be unsafe
+(:data:`.presets.PRESET_WARNINGS`); a goal the input limits cannot reach
 before T (t_min = (||goal - q|| - goal_radius) / v_max, v_max the largest speed along the goal
 direction: u_max / max(|e_x|, |e_y|) for the holonomic box, the wheel diamond's far vertex for a
 differential drive); two goals closer than d_s once both agents sit anywhere in their goal
@@ -29,8 +30,9 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..errors import SceneError
-from ..robots import DIFFDRIVE, max_point_speed
+from ..robots import speed_toward
 from .model import MAX_AGENT_STEPS, AgentSpec, ControllerParams, Scene, safe_set_value
+from .presets import PRESET_WARNINGS
 
 
 class SceneWarning(UserWarning):
@@ -106,6 +108,7 @@ def check_physical_sense(scene: Scene) -> None:
         same = len({b.controller.fixed_time for b in scene.agents}) == 1
         raise SceneError(src, "controller.fixed_time" if same else f"{_agent_path(scene, a)}.fixed_time",
                          f"must be at least one control period ({scene.control_dt:g} s), got {a.controller.fixed_time:g}")
+    _warn_presets(scene)
     _warn_unreachable_goals(scene)
     if n < 2:
         return
@@ -148,6 +151,16 @@ def _warn(scene: Scene, key: str, problem: str) -> None:
     warnings.warn(f"{scene.source}: {key}: {problem}", SceneWarning, stacklevel=3)
 
 
+def _warn_presets(scene: Scene) -> None:
+    """A preset with a known problem (:data:`.presets.PRESET_WARNINGS`): one line per preset used."""
+    used = {a.controller.preset for a in scene.agents}
+    for name in sorted(used & set(PRESET_WARNINGS)):
+        users = [a for a in scene.agents if a.controller.preset == name]
+        key = "controller.preset" if len(users) == len(scene.agents) else f"{_agent_path(scene, users[0])}.preset"
+        more = f" ({len(users)} of {len(scene.agents)} agents)" if len(users) < len(scene.agents) else ""
+        _warn(scene, key, PRESET_WARNINGS[name] + more)
+
+
 def _warn_unreachable_goals(scene: Scene) -> None:
     """A goal the input limits cannot reach before T: warn with the shortest possible arrival time."""
     ags = scene.agents
@@ -157,12 +170,7 @@ def _warn_unreachable_goals(scene: Scene) -> None:
     goal = np.array([a.goal for a in ags], dtype=float)
     dist = np.maximum(np.linalg.norm(goal - q, axis=1) - np.array([a.controller.goal_radius for a in ags]), 0.0)
     e = (goal - q) / np.maximum(np.linalg.norm(goal - q, axis=1, keepdims=True), 1e-12)
-    lim = np.array([a.controller.input_limit for a in ags])
-    # holonomic: the box |u_x|, |u_y| <= u_max allows u_max / max(|e_x|, |e_y|) along e;
-    # diffdrive: the wheel-limit diamond's far vertex bounds the point's speed in any direction
-    speed = np.where(np.array([a.robot.kind == DIFFDRIVE for a in ags]),
-                     np.array([max_point_speed(a.robot, a.controller.input_limit) for a in ags]),
-                     lim / np.maximum(np.max(np.abs(e), axis=1), 1e-12))
+    speed = np.array([speed_toward(a.robot, a.controller.input_limit, e[k]) for k, a in enumerate(ags)])
     t_min = dist / speed
     T = np.array([a.controller.fixed_time for a in ags])
     late = np.flatnonzero(t_min > T + 1e-9)

@@ -51,8 +51,13 @@ class BoxSet:
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Controller parameters of one agent (scene ``[controller]`` defaults, per-agent overrides)."""
+    """Controller parameters of one agent (scene ``[controller]`` defaults, per-agent overrides).
 
+    ``preset`` names the preset the values were resolved over (:mod:`.presets`); the other
+    fields are the resolved values, whatever the preset.
+    """
+
+    preset: str = "default"  # "default" or "paper" (options.CONTROLLER_PRESETS)
     fixed_time: float = 5.0  # T, s
     mu: float = 2.0  # > 1
     safety_distance: float = 0.5  # d_s, m (between robot centres)

@@ -28,13 +28,14 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import SceneError
-from ..options import (ENGINES, ESTIMATE_MODELS, FAULT_KINDS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES,
+from ..options import (CONTROLLER_PRESETS, ENGINES, ESTIMATE_MODELS, FAULT_KINDS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES,
                        NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, SOLVERS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
 from .checks import check_controller, check_physical_sense
 from .fleet import generate_fleet
 from .model import (MAX_AGENTS, MAX_CONTROL_STEPS, MAX_PUSH_N, AgentSpec, BoxSet, ControllerParams, EllipseSet, FaultSpec,
                     Scene)
+from .presets import preset_values
 from .table import TableReader, show_value
 
 
@@ -158,7 +159,7 @@ def apply_overrides(data: dict, overrides: Mapping[str, Any] | list[str], src: s
 # --------------------------------------------------------------------------------------
 
 _CONTROLLER_FIELDS = {f.name: f for f in fields(ControllerParams)}
-_CONTROLLER_CHOICES = {"neighbor_policy": NEIGHBOR_POLICIES, "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
+_CONTROLLER_CHOICES = {"preset": CONTROLLER_PRESETS, "neighbor_policy": NEIGHBOR_POLICIES, "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
                        "neighbor_velocity": NEIGHBOR_VELOCITY_MODES, "inside_reach": INSIDE_REACH_MODES}
 _ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
 _FAULT_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
@@ -185,9 +186,9 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     top.string("description", "")
 
     ct = top.table("controller") or TableReader({}, "controller", src)
-    base = _controller_params(ct, ControllerParams())
+    scene_keys = _controller_keys(ct)
     ct.finish()
-    check_controller(base, src, "controller")
+    check_controller(resolve_controller(scene_keys), src, "controller")
 
     robots_t = top.table("robots")
     robot_defaults: dict[str, dict] = {}
@@ -226,7 +227,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     faults_raw = top.raw("faults")  # read below, once the agents are known
     top.finish()
 
-    agents = [_read_agent(TableReader(a, path, src), idx, base, robot_defaults)
+    agents = [_read_agent(TableReader(a, path, src), idx, scene_keys, robot_defaults)
               for idx, (path, a) in enumerate(agent_tables)]
 
     names = [a.name for a in agents]
@@ -242,7 +243,8 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     return scene
 
 
-def _read_agent(at: TableReader, idx: int, base: ControllerParams, robot_defaults: dict[str, dict]) -> AgentSpec:
+def _read_agent(at: TableReader, idx: int, scene_keys: dict[str, Any],
+                robot_defaults: dict[str, dict]) -> AgentSpec:
     """One ``[[agents]]`` table (or a generated one) over the scene's controller defaults."""
     src, path = at.src, at.path
     kind = at.string("robot", HOLONOMIC, choices=ROBOT_KINDS)
@@ -260,7 +262,7 @@ def _read_agent(at: TableReader, idx: int, base: ControllerParams, robot_default
         raise SceneError(src, f"{path}.robot_params.lookahead",
                          f"must be > 0 m for a differential-drive robot, got {robot.lookahead:g}")
     safe_set = _safe_set(at.table("safe_set"))
-    controller = _controller_params(at, base)
+    controller = resolve_controller(scene_keys, _controller_keys(at))
     check_controller(controller, src, path)
     agent = AgentSpec(
         index=idx,
@@ -277,21 +279,39 @@ def _read_agent(at: TableReader, idx: int, base: ControllerParams, robot_default
     return agent
 
 
-def _controller_params(t: TableReader, base: ControllerParams) -> ControllerParams:
-    """Read every controller key present in ``t`` over ``base``."""
+def _controller_keys(t: TableReader) -> dict[str, Any]:
+    """The controller keys set in ``t`` (``preset`` among them), each read and checked for its type."""
     values: dict[str, Any] = {}
     t.used.update(_CONTROLLER_FIELDS)  # all allowed here: an unknown-key error then lists them all
+    defaults = ControllerParams()
     for name in _CONTROLLER_FIELDS:
         if not t.has(name):
             continue
-        default = getattr(base, name)
+        default = getattr(defaults, name)
         if name in _CONTROLLER_CHOICES:
             values[name] = t.string(name, choices=_CONTROLLER_CHOICES[name])
         elif isinstance(default, int):
             values[name] = t.integer(name, ge=0, le=1000 if name == "max_neighbors" else None)
         else:
             values[name] = t.number(name)
-    return replace(base, **values)
+    return values
+
+
+def resolve_controller(scene_keys: dict[str, Any], agent_keys: dict[str, Any] | None = None) -> ControllerParams:
+    """An agent's controller parameters: defaults < scene preset < agent preset < scene keys < agent keys.
+
+    ``scene_keys`` and ``agent_keys`` are the keys set in ``[controller]`` and in the agent's
+    table (:mod:`.presets` explains the order: a key set anywhere beats every preset).
+    """
+    agent_keys = agent_keys or {}
+    scene_preset = scene_keys.get("preset", "default")
+    preset = agent_keys.get("preset", scene_preset)
+    values = preset_values(scene_preset)
+    if "preset" in agent_keys:
+        values.update(preset_values(agent_keys["preset"]))
+    values.update({k: v for k, v in scene_keys.items() if k != "preset"})
+    values.update({k: v for k, v in agent_keys.items() if k != "preset"})
+    return replace(ControllerParams(), **values, preset=preset)
 
 
 def _safe_set(t: TableReader | None) -> EllipseSet | BoxSet | None:

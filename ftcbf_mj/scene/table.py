@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ..errors import SceneError
+from ..errors import SceneError, did_you_mean
 from .model import MAX_COORDINATE
 
 
@@ -118,7 +118,7 @@ class TableReader:
         return v
 
     def string(self, name: str, default: str | None = None, *, choices: tuple[str, ...] | None = None) -> str:
-        """A string, optionally one of ``choices`` (the error lists them)."""
+        """A string, optionally one of ``choices`` (the error lists them, and suggests the closest)."""
         self.used.add(name)
         if name not in self.data:
             if default is None:
@@ -128,7 +128,8 @@ class TableReader:
         if not isinstance(v, str):
             raise self.err(name, f"must be a string, got {show_value(v)}")
         if choices is not None and v not in choices:
-            raise self.err(name, f"must be one of {', '.join(repr(c) for c in choices)}, got {v!r}")
+            raise self.err(name, f"must be one of {', '.join(repr(c) for c in choices)}, got {v!r}"
+                                 f"{did_you_mean(v, choices)}")
         return v
 
     def choice(self, name: str, choices: tuple[str, ...]) -> str:
@@ -139,7 +140,8 @@ class TableReader:
         v = self.data.get(name)
         if not isinstance(v, str) or v not in choices:
             got = show_value(v) if name in self.data else "nothing"
-            raise self.err(name, f"must be one of {', '.join(choices)}, got {got}")
+            hint = did_you_mean(v, choices) if isinstance(v, str) else ""
+            raise self.err(name, f"must be one of {', '.join(choices)}, got {got}{hint}")
         return v
 
     def vector(self, name: str, sizes: tuple[int, ...], default: Any = None, *, what: str | None = None,

@@ -1,0 +1,62 @@
+"""Controller presets: named tables of ``[controller]`` key -> value (data only).
+
+A scene selects one with ``[controller] preset = "<name>"`` (or ``preset`` in one agent's
+table, or ``--set controller.preset=<name>``).  An agent's controller parameters are resolved in
+this order, each step overriding the one before:
+
+    ControllerParams() defaults  <  the scene's preset  <  the agent's preset
+                                 <  keys set in [controller]  <  keys set in the agent's table
+
+so any key set beside a preset wins over it, wherever it is set.  The names are
+:data:`ftcbf_mj.options.CONTROLLER_PRESETS`.
+
+* ``default``: this project's controller, every addition on (the ControllerParams defaults).
+* ``paper``: QP (11) of Garg & Panagou (2020) as printed, with the two misprints fixed (the sign
+  of the dx_i/dt term of Definition 2's (9), and the factor 2 of the last term of (11e); both
+  are in the code whatever the preset, see docs/design-notes and the README), and every addition
+  of this project turned off.  What stays, because the paper leaves it open and a run needs
+  it: the slack bounds delta_2, delta_j in [0, slack_max] (:data:`PAPER_KEEPS`), the fallback
+  when a QP is infeasible, the independent row check, the weights (the paper gives none) and the
+  pair-slot cap ``max_neighbors``.
+
+Each preset may carry a one-line warning (:data:`PRESET_WARNINGS`), printed when a scene that
+uses it is loaded; its figures are measured by the command docs/reproduction.md names.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..options import CONTROLLER_PRESETS
+
+PRESETS: dict[str, dict[str, Any]] = {
+    "default": {},
+    "paper": {
+        "weight_smoothing": 0.0,  # (11a): the printed cost has no 1/2 w_s |v - v_prev|^2 term
+        "velocity_filter": 0.0,  # the neighbour velocity estimate is the latest realised velocity, unfiltered
+        "neighbor_velocity": "filtered",  # (11e) holds for that one estimate (with no filter: the raw one)
+        "inside_reach": "paper",  # row (11e) as printed inside the robust reach too (no cone rows)
+        "neighbor_policy": "noncooperative_plain",  # Definition 2's test alone drops neighbours (Remark 1)
+        "tracking_margin": 0.0,  # d_s + eps, nothing added between controlled points
+        "holonomic_accel_limit": 0.0,  # (11b) is the input box only: no rate rows ...
+        "diffdrive_accel_limit": 0.0,  # ... for either robot kind (so no braking slack bound either)
+        "speed_limit": 0.0,  # 0 with no rate rows: no speed cap
+        "goal_damping": 0.0,  # no damped goal approach in the cost
+        "deadlock_bias": 0.0,  # Remark 4 leaves deadlock open: no right-hand bias
+    },
+}
+assert tuple(PRESETS) == CONTROLLER_PRESETS, "options.CONTROLLER_PRESETS must name every preset, in order"
+
+# What the paper preset keeps of this project's discrete-time decisions, and why (README, "paper preset").
+PAPER_KEEPS = ("slack bounds delta_2, delta_j in [0, slack_max]", "fallback on an infeasible QP",
+               "independent row check", "weights", "max_neighbors")
+
+PRESET_WARNINGS: dict[str, str] = {
+    "paper": ("preset 'paper' runs QP (11) as printed, which is known to be unsafe in discrete time: "
+              "see docs/reproduction.md"),
+}
+
+
+def preset_values(name: str) -> dict[str, Any]:
+    """The key -> value table of preset ``name`` (a copy); ``name`` must be in CONTROLLER_PRESETS."""
+    return dict(PRESETS[name])
