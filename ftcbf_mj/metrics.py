@@ -5,7 +5,12 @@
   the theory covers (at least one of the two avoids agents) and, separately, over pairs
   of two non-avoiding agents;
 * contacts: robot-robot contact events, debounced per pair (a pair that touches again
-  within ``debounce_steps`` control steps is the same event).
+  within ``debounce_steps`` control steps is the same event);
+* the fixed time: :func:`fixed_time_consistency` (an after-the-fact consistency check) and
+  :func:`theorem2_iii` (where Theorem 2 (iii)'s condition, delta_1 <= 0 on [0, T], holds, with
+  the radius r* of :func:`clf_reach_radius` within which it can);
+* motion: :func:`path_lengths` (raw and resampled, to tell chatter from detour) and
+  :func:`reversal_fraction` (commands that reverse direction between steps).
 
 :class:`SafetyMonitor` does both for the loop, one control step at a time.
 """
@@ -81,11 +86,14 @@ def overlap_pairs(x: np.ndarray, radii: np.ndarray) -> np.ndarray:
     return pairs[d < radii[pairs[:, 0]] + radii[pairs[:, 1]]]
 
 
-def fixed_time_certificate(t: np.ndarray, delta1: np.ndarray, arrival: np.ndarray, T: np.ndarray) -> list[dict]:
-    """Per agent: t_0 from which delta_1 <= 0 held until arrival, and whether arrival <= t_0 + T.
+def fixed_time_consistency(t: np.ndarray, delta1: np.ndarray, arrival: np.ndarray, T: np.ndarray) -> list[dict]:
+    """Per agent, an after-the-fact consistency check (not Theorem 2 (iii)): t_0 and whether arrival <= t_0 + T.
 
-    Theorem 2 (iii) asks delta_1 <= 0 on [0, T]; far from the goal that is infeasible at the
-    input limits, so the checkable certificate starts where delta_1 <= 0 starts to hold.
+    t_0 is the step after the last step with delta_1 > 0 before arrival (0 if there is none), so
+    delta_1 <= 0 held on [t_0, arrival); "holds" is arrival <= t_0 + T.  It is computed from the
+    finished run, so it says only that the run is consistent with the fixed-time bound restarted
+    at t_0: with arrival - t_0 far below T it cannot fail.  ``t0_s`` is None when delta_1 > 0 at
+    the last step before arrival; every field is None / False for an agent that never arrived.
     """
     out = []
     for i in range(delta1.shape[1]):
@@ -94,7 +102,7 @@ def fixed_time_certificate(t: np.ndarray, delta1: np.ndarray, arrival: np.ndarra
             continue
         k_arr = int(np.searchsorted(t, arrival[i], side="left"))
         k_arr = min(k_arr, len(t))
-        ok = delta1[:k_arr, i] <= 1e-9
+        ok = delta1[:k_arr, i] <= DELTA1_TOL
         if k_arr == 0:
             out.append({"t0_s": 0.0, "arrival_s": float(arrival[i]), "holds": True})
             continue
@@ -106,6 +114,109 @@ def fixed_time_certificate(t: np.ndarray, delta1: np.ndarray, arrival: np.ndarra
         t0 = float(t[k0])
         out.append({"t0_s": t0, "arrival_s": float(arrival[i]), "holds": bool(arrival[i] <= t0 + T[i] + 1e-9)})
     return out
+
+
+DELTA1_TOL = 1e-9  # delta_1 <= this counts as delta_1 <= 0 (solver round-off)
+
+
+def clf_reach_radius(a1: float, a2: float, g1: float, g2: float, goal_radius: float, speed: float) -> float:
+    """r*: the largest distance d to the goal from which delta_1 <= 0 is feasible in row (11c).
+
+    With V = d^2 - r_G^2 and |grad V| = 2 d, row (11c) with delta_1 <= 0 needs some input with
+    2 d s >= a_1 V^g_1 + a_2 V^g_2, s the largest speed toward the goal; for mu = 2 and a point
+    goal that is d <= sqrt((2 s - a_2) / a_1).  Found by bisection on the sign change of
+    a_1 V^g_1 + a_2 V^g_2 - 2 d s beyond the goal disc (the left side grows faster than 2 d s);
+    0 when it is infeasible everywhere outside the disc, inf when the speed is unbounded.
+    """
+    if not math.isfinite(speed):
+        return math.inf
+
+    def excess(d: float) -> float:
+        V = max(d * d - goal_radius * goal_radius, 0.0)
+        return a1 * V ** g1 + a2 * V ** g2 - 2.0 * d * speed
+
+    lo = goal_radius
+    hi = max(2.0 * goal_radius, 1.0)
+    while excess(hi) <= 0.0:
+        lo, hi = hi, 2.0 * hi
+        if hi > 1e12:
+            return math.inf
+    if excess(lo) > 0.0:  # infeasible just outside the goal disc: look for a feasible point
+        grid = np.linspace(goal_radius, hi, 4097)[1:]
+        ok = [d for d in grid if excess(float(d)) <= 0.0]
+        if not ok:
+            return 0.0
+        lo = float(max(ok))
+        hi = float(next(d for d in grid if d > lo))
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        if excess(mid) <= 0.0:
+            lo = mid
+        else:
+            hi = mid
+    return lo
+
+
+def theorem2_iii(t: np.ndarray, delta1: np.ndarray, V: np.ndarray, goal_radius: np.ndarray, T: np.ndarray,
+                 r_star: np.ndarray, consistency: list[dict]) -> list[dict]:
+    """Per agent, where Theorem 2 (iii)'s own condition (max of delta_1 over [0, T] <= 0) holds.
+
+    * ``delta1_nonpositive_from_s``: the time from which delta_1 <= 0 held until arrival (the
+      consistency check's t_0; None if it did not hold at the last step before arrival);
+    * ``distance_at_that_time_m``: the controlled point's distance to its goal then, beside
+    * ``r_star_m``: the distance within which delta_1 <= 0 can hold (:func:`clf_reach_radius`),
+      and ``start_distance_m``: the distance at t = 0;
+    * ``held_on_0_T``: delta_1 <= 0 at every control step with t <= T, which is what the theorem
+      asks (impossible when the agent starts beyond r*).
+    """
+    d = np.sqrt(np.maximum(V + goal_radius[None, :] ** 2, 0.0)) if V.size else V
+    out = []
+    for i in range(delta1.shape[1]):
+        t0 = consistency[i]["t0_s"]
+        k0 = int(np.searchsorted(t, t0 - 1e-12)) if t0 is not None else None
+        upto = t <= T[i] + 1e-9
+        out.append({
+            "delta1_nonpositive_from_s": t0,
+            "distance_at_that_time_m": float(d[k0, i]) if k0 is not None and k0 < len(t) else None,
+            "r_star_m": float(r_star[i]) if math.isfinite(r_star[i]) else None,
+            "start_distance_m": float(d[0, i]) if len(t) else None,
+            "held_on_0_T": bool(len(t) and np.all(delta1[upto, i] <= DELTA1_TOL)),
+        })
+    return out
+
+
+def path_lengths(position: np.ndarray, t: np.ndarray, interval: float) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) path length of each agent: every control step (raw), and resampled every ``interval`` s.
+
+    Resampling keeps one position per ``interval`` (and the last): a path that zig-zags within
+    an interval counts its net motion only, so raw minus resampled is chatter, while a detour
+    lengthens both.
+    """
+    S, n = position.shape[:2]
+    if S < 2:
+        return np.zeros(n), np.zeros(n)
+    raw = np.linalg.norm(np.diff(position, axis=0), axis=2).sum(axis=0)
+    dt = float(t[1] - t[0]) if len(t) > 1 else interval
+    stride = max(1, int(round(interval / dt)))
+    idx = np.arange(0, S, stride)
+    if idx[-1] != S - 1:
+        idx = np.append(idx, S - 1)
+    coarse = np.linalg.norm(np.diff(position[idx], axis=0), axis=2).sum(axis=0)
+    return raw, coarse
+
+
+def reversal_fraction(command: np.ndarray, t: np.ndarray, arrival: np.ndarray) -> float:
+    """Fraction of agent-steps before arrival whose command reverses direction: u_k . u_{k-1} < 0.
+
+    Counted over the steps k >= 1 at which the agent has not arrived yet (t_k < arrival, every
+    step for an agent that never arrives); NaN if there is none.
+    """
+    if command.shape[0] < 2:
+        return math.nan
+    dot = np.sum(command[1:] * command[:-1], axis=2)  # (S-1, N)
+    before = t[1:, None] < arrival[None, :]
+    total = int(np.count_nonzero(before))
+    return float(np.count_nonzero((dot < 0) & before) / total) if total else math.nan
 
 
 @dataclass

@@ -14,13 +14,15 @@ from pathlib import Path
 import numpy as np
 
 from .control.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
-from .metrics import fixed_time_certificate
+from .control import sets
+from .metrics import (clf_reach_radius, fixed_time_consistency, path_lengths, reversal_fraction, theorem2_iii)
 from .options import ROBOT_KINDS
-from .robots import DIFFDRIVE
+from .robots import DIFFDRIVE, speed_toward
 from .steps import EVENT_KINDS, step_array_names
 from .trace import RunData
 
 INPUT_TOL = 1e-6  # m/s or rad/s of slack in the input-limit check (solver tolerance)
+COARSE_PATH_INTERVAL_S = 0.1  # s: the resampling interval of total_path_length_coarse_m
 
 
 def _f(x) -> float | None:
@@ -57,6 +59,22 @@ def input_violations(run: RunData) -> tuple[int, float]:
     return count, max(worst, 0.0)
 
 
+def r_star(run: RunData) -> np.ndarray:
+    """(N,) r* of each agent: the distance to its goal within which delta_1 <= 0 is feasible
+    (:func:`~ftcbf_mj.metrics.clf_reach_radius`), at the largest speed along its start-to-goal line."""
+    sc = run.scene
+    out = np.full(sc.n_agents, np.inf)
+    start = run.point[0] if run.steps_done else np.array([a.start[:2] for a in sc.agents])
+    for i, a in enumerate(sc.agents):
+        c = a.controller
+        g = sets.fixed_time_gains(np.array([c.fixed_time]), np.array([c.mu]))
+        e = np.asarray(a.goal) - start[i]
+        e = e / max(float(np.linalg.norm(e)), 1e-12)
+        s = speed_toward(a.robot, c.input_limit, e)
+        out[i] = clf_reach_radius(float(g.a1[0]), float(g.a2[0]), float(g.g1[0]), float(g.g2[0]), c.goal_radius, s)
+    return out
+
+
 def summarize(run: RunData) -> dict:
     """Every figure of summary.json (see README 'Outputs')."""
     sc = run.scene
@@ -65,8 +83,13 @@ def summarize(run: RunData) -> dict:
     ds = float(min(a.controller.safety_distance for a in sc.agents))
     arrival = arrival_times(run)
     T = np.array([a.controller.fixed_time for a in sc.agents])
-    cert = fixed_time_certificate(run.t, run.delta1, arrival, T)
-    path = np.linalg.norm(np.diff(run.position, axis=0), axis=2).sum(axis=0) if S > 1 else np.zeros(n)
+    consistency = fixed_time_consistency(run.t, run.delta1, arrival, T)
+    goal_radius = np.array([a.controller.goal_radius for a in sc.agents])
+    thm = theorem2_iii(run.t, run.delta1, run.V, goal_radius, T, r_star(run), consistency)
+    path, path_coarse = path_lengths(run.position, run.t, COARSE_PATH_INTERVAL_S)
+    goals = np.array([a.goal for a in sc.agents], dtype=float)
+    straight = np.maximum(np.linalg.norm(goals - (run.point[0] if S else goals), axis=1) - goal_radius, 0.0)
+    reversals = reversal_fraction(run.command, run.t, arrival)
     n_viol, worst_excess = input_violations(run)
     status = run.qp_status
     solves = int(status.size)
@@ -109,10 +132,16 @@ def summarize(run: RunData) -> dict:
         "goals_reached": int(np.count_nonzero(np.isfinite(arrival))),
         "arrival_time_s": [_f(x) for x in arrival],
         "fixed_time_s": [float(x) for x in T] if len(set(T.tolist())) > 1 else float(T[0]),
-        "fixed_time_certificate": cert,
+        "fixed_time_consistency": consistency,
+        "fixed_time_consistent_agents": sum(bool(c["holds"]) for c in consistency),
+        "theorem2_iii": thm,
+        "theorem2_iii_held_agents": sum(bool(c["held_on_0_T"]) for c in thm),
         "arrived_before_fixed_time": int(np.count_nonzero(arrival <= T + 1e-9)),
         "total_path_length_m": float(path.sum()),
+        "total_path_length_coarse_m": float(path_coarse.sum()),
+        "straight_line_length_m": float(straight.sum()),
         "path_length_m": [float(x) for x in path],
+        "command_reversal_fraction": _f(reversals),
         "max_input_norm": float(np.linalg.norm(run.command, axis=2).max(initial=0.0)),
         "input_limit_violations": n_viol,
         "input_limit_worst_excess": worst_excess,

@@ -198,7 +198,7 @@ def test_single_agent_reaches_goal_before_T_with_delta1_nonpositive(distance):
     assert arr is not None and arr < T
     k = int(round(arr / sc_dt(res)))
     assert np.all(res.trajectory["delta1"][:k, 0] <= 1e-9), "delta_1 > 0 before arrival"
-    cert = res.summary["fixed_time_certificate"][0]
+    cert = res.summary["fixed_time_consistency"][0]
     assert cert["t0_s"] == 0.0 and cert["holds"]
 
 

@@ -145,7 +145,7 @@ def test_run_writes_outputs_and_check_passes(tmp_path, capsys):
     s = json.loads((out / "summary.json").read_text())
     for key in ("scene", "engine", "seed", "n_agents", "duration_s", "steps", "safety_distance_m", "min_pair_distance_m",
                 "collisions", "safe_set_violations", "goals_reached", "arrival_time_s", "fixed_time_s",
-                "fixed_time_certificate", "total_path_length_m", "max_input_norm", "input_limit_violations",
+                "fixed_time_consistency", "theorem2_iii", "total_path_length_m", "total_path_length_coarse_m", "command_reversal_fraction", "max_input_norm", "input_limit_violations",
                 "qp_solves", "qp_failures", "wall_time_s", "real_time_factor", "controller_us_per_agent_step"):
         assert key in s, key
     import numpy as np
