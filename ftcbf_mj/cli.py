@@ -26,7 +26,7 @@ from .api import prepare_out_dir, run
 from .errors import FtcbfError, SceneError, UsageError
 from .experiments import bench, reproduce, stress, sweep
 from .experiments.sweep.plan import show_value
-from .options import CONTROLLERS, ENGINES, ROBOT_KINDS, SOLVERS, SWEEP_BACKENDS
+from .options import CONTROLLER_PRESETS, CONTROLLERS, ENGINES, ROBOT_KINDS, SOLVERS, SWEEP_BACKENDS
 from .recording import open_viewer
 from .scene import SceneWarning, apply_overrides, load_scene
 from .simulation import terminal_progress
@@ -234,6 +234,8 @@ def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--workers", type=int, default=None, help="parallel runs (default: the number of CPUs)")
     r.add_argument("--engines", default=None,
                    help=f"comma list of {','.join(reproduce.CONFIGURATIONS)} (default: all that are available)")
+    r.add_argument("--presets", default=None,
+                   help=f"comma list of controller presets {','.join(CONTROLLER_PRESETS)} (default: all)")
     r.add_argument("--quiet", action="store_true", help="no progress bars")
     r.set_defaults(handler=cmd_reproduce)
 
@@ -244,7 +246,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     flag.install()
     try:
         report = reproduce.reproduce(args.out, quick=args.quick, workers=args.workers,
-                                     engines=_comma_list(args.engines), progress=not args.quiet, should_stop=flag)
+                                     engines=_comma_list(args.engines), presets=_comma_list(args.presets),
+                                     progress=not args.quiet, should_stop=flag)
     finally:
         flag.uninstall()
     if report.get("interrupted"):

@@ -198,5 +198,6 @@ def test_reproduce_quick_makes_every_figure(tmp_path):
         assert img.shape[0] > 200 and img.shape[1] > 200, f
         colours = np.unique((img[..., :3] * 255).astype(np.uint8).reshape(-1, 3), axis=0)
         assert len(colours) > 20, (f, len(colours))
-    g = rep["engines"]["ideal"]["all_runs"]
+    assert set(rep["series"]) == {"default/ideal", "paper/ideal"}  # both presets
+    g = rep["series"]["default/ideal"]["all_runs"]
     assert g["below_ds"] == 0 and g["collisions"] == 0 and g["input_limit_violations"] == 0
