@@ -1,7 +1,7 @@
-"""Controller and whole-loop cost on process CPU time, numpy vs compiled batched solver.
+"""Controller and whole-loop cost on process CPU time, per QP solver.
 
     python benchmarks/bench_cpu.py                       # circle scenes N = 10, 100, 1000 + paper scene
-    python benchmarks/bench_cpu.py --sizes 1000 --backends numba --repeats 3
+    python benchmarks/bench_cpu.py --sizes 1000 --solvers batched,osqp --repeats 3
 
 Why: on a shared machine the wall-clock figures of ``ftcbf-mj bench`` (which times with
 ``time.perf_counter``) include waiting for a core.  Here each case runs in a fresh child
@@ -11,8 +11,7 @@ and metrics are CPU-time figures, and ``rtf_cpu`` = simulated s / CPU s of the w
 The child warms up first (imports, numba cache load, MuJoCo model compile: a 0.1 s run of the
 same scene), then times ``--repeats`` runs and reports the fastest.
 
-Backends: ``numpy`` = ``FTCBF_MJ_BATCHED=numpy`` (the vectorised numpy solver), ``numba`` =
-the compiled solver (the default of ``solver = "batched"`` when numba is installed).
+Solvers: ``batched`` (the compiled exact solver, the default) and ``osqp`` (the reference).
 """
 
 from __future__ import annotations
@@ -27,7 +26,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def child(case: str, n: int, repeats: int) -> dict:
+def child(case: str, n: int, repeats: int, solver: str) -> dict:
     import time
     import types
 
@@ -47,12 +46,12 @@ def child(case: str, n: int, repeats: int) -> dict:
                               None if duration is None else {"duration": duration})
         return build_scene(scene_dict(f"circle_{n}", n=n, robot="holonomic", duration=duration))
 
-    sim.simulate(scene(0.1), engine="mujoco")  # warm-up
+    sim.simulate(scene(0.1), engine="mujoco", solver=solver)  # warm-up
     best = None
     for _ in range(repeats):
         sc = scene()
         c0, w0 = time.process_time(), time.perf_counter()
-        data = sim.simulate(sc, engine="mujoco")
+        data = sim.simulate(sc, engine="mujoco", solver=solver)
         cpu, wall = time.process_time() - c0, time.perf_counter() - w0
         if best is None or cpu < best[0]:
             best = (cpu, wall, data, sc)
@@ -76,33 +75,32 @@ def child(case: str, n: int, repeats: int) -> dict:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--sizes", default="10,100,1000")
-    ap.add_argument("--backends", default="numpy,numba")
+    ap.add_argument("--solvers", default="batched")
     ap.add_argument("--no-paper", action="store_true")
     ap.add_argument("--repeats", type=int, default=2)
     ap.add_argument("--json", default=None)
-    ap.add_argument("--child", nargs=3, help=argparse.SUPPRESS)
+    ap.add_argument("--child", nargs=4, help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
-        print(json.dumps(child(args.child[0], int(args.child[1]), int(args.child[2]))))
+        print(json.dumps(child(args.child[0], int(args.child[1]), int(args.child[2]), args.child[3])))
         return
     cases = [("circle", int(n)) for n in args.sizes.split(",") if n]
     if not args.no_paper:
         cases.append(("paper", 10))
     rows = []
-    hdr = (f"{'scene':>12} {'backend':>7} {'nbr':>6} {'asm':>6} {'solve':>7} {'ctrl':>7} {'phys+':>7} {'metr':>6} "
+    hdr = (f"{'scene':>12} {'solver':>7} {'nbr':>6} {'asm':>6} {'solve':>7} {'ctrl':>7} {'phys+':>7} {'metr':>6} "
            f"{'rtf_cpu':>7} {'rtf':>6} {'fb':>4} {'load':>4}")
     print("us per agent-step on process CPU time (phys+ = physics per agent control step, 5 substeps)")
     print(hdr)
     for case, n in cases:
-        for be in args.backends.split(","):
-            env = dict(os.environ, FTCBF_MJ_BATCHED=be)
-            out = subprocess.run([sys.executable, __file__, "--child", case, str(n), str(args.repeats)], env=env,
+        for be in args.solvers.split(","):
+            out = subprocess.run([sys.executable, __file__, "--child", case, str(n), str(args.repeats), be],
                                  capture_output=True, text=True)
             if out.returncode != 0:
                 print(f"{case} {n} {be}: ERROR {out.stderr.strip().splitlines()[-1:]}")
                 continue
             r = json.loads(out.stdout.strip().splitlines()[-1])
-            r["backend"] = be
+            r["solver"] = be
             rows.append(r)
             name = "paper (10)" if case == "paper" else f"circle_{n}"
             print(f"{name:>12} {be:>7} {r['nbr']:6.2f} {r['asm']:6.2f} {r['solve']:7.2f} {r['ctrl']:7.2f} "

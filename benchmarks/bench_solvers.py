@@ -4,12 +4,10 @@
     python benchmarks/bench_solvers.py --sweep    # also OSQP tolerance settings
     python benchmarks/bench_solvers.py --compile-time   # numba: cold compile and cached load
 
-The batched solver is timed twice: the numpy path (``BatchedSolver``) and, when numba is
-installed, its compiled twin (``CompiledSolver``, what ``solver = "batched"`` uses then),
-on process CPU time (``time.process_time``: robust to other load on a shared machine),
-with the largest difference between the two answers.
+The exact solver (``CompiledSolver``, what ``solver = "batched"`` uses) is timed on process
+CPU time (``time.process_time``: robust to other load on a shared machine).
 
-Instances are ``problem.random_qp_batch`` (realistic rows: input box or wheel
+Instances are ``ftcbf_mj.testing.qp.random_qp_batch`` (realistic rows: input box or wheel
 limits, CLF with V up to ~400, ellipse safe set, pair rows, padding).  Each run
 is a short "control loop": ``--steps`` solves of the same fleet with the data
 drifting a little (1 %), so OSQP's update + warm start path is what is timed
@@ -25,19 +23,9 @@ import time
 
 import numpy as np
 
-from ftcbf_mj.control.batched import BatchedSolver
-try:
-    from ftcbf_mj.control.compiled import CompiledSolver
-except ImportError:  # numba not installed
-    CompiledSolver = None
-from ftcbf_mj.control.osqp_solver import OsqpSolver
-from ftcbf_mj.control.problem import (
-    STATUS_FALLBACK_INFEASIBLE,
-    STATUS_SOLVED,
-    best_slacks,
-    check_rows,
-    random_qp_batch,
-)
+from ftcbf_mj.control.solvers import CompiledSolver, OsqpSolver
+from ftcbf_mj.control.solvers.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_SOLVED, best_slacks, check_rows
+from ftcbf_mj.testing.qp import random_qp_batch
 
 
 def drift(rng, base, steps, rel=0.01):
@@ -54,7 +42,7 @@ def bench(n, k, steps, repeat, d_min, seed, osqp_settings=None, run_osqp=True):
     rng = np.random.default_rng(seed)
     seq = drift(rng, random_qp_batch(rng, n, k, d_min=d_min), steps)
     out = {}
-    bs = BatchedSolver()
+    bs = CompiledSolver()
     t_b, sols_b = [], []
     for q in seq:
         best = np.inf
@@ -67,21 +55,6 @@ def bench(n, k, steps, repeat, d_min, seed, osqp_settings=None, run_osqp=True):
     st_b = np.concatenate([s.status for s in sols_b])
     feas = st_b != STATUS_FALLBACK_INFEASIBLE
     out["batched_us"] = 1e6 * float(np.median(t_b)) / n
-    out["compiled_us"] = out["compiled_dv"] = float("nan")
-    if CompiledSolver is not None:
-        cs = CompiledSolver()
-        t_c, dvc = [], []
-        for q, sb in zip(seq, sols_b):
-            best = np.inf
-            for _ in range(repeat):
-                c0 = time.process_time()
-                sc = cs.solve(q)
-                best = min(best, time.process_time() - c0)
-            t_c.append(best)
-            dvc.append(float(np.abs(sc.v - sb.v).max()))
-            assert np.array_equal(sc.status, sb.status)
-        out["compiled_us"] = 1e6 * float(np.median(t_c)) / n
-        out["compiled_dv"] = max(dvc)
     out["batched_solved"] = float(np.mean(st_b[feas] == STATUS_SOLVED)) if feas.any() else float("nan")
     out["infeasible"] = float(np.mean(~feas))
     out["batched_check"] = float(np.mean(np.concatenate(
@@ -115,7 +88,7 @@ def bench(n, k, steps, repeat, d_min, seed, osqp_settings=None, run_osqp=True):
 
 def compile_time():
     """Cold compile of the numba kernels (empty NUMBA_CACHE_DIR) and the cached load, each in a
-    fresh process: import + ``compiled.warm_up()``, wall and CPU seconds."""
+    fresh process: import + ``solvers.warm_up()``, wall and CPU seconds."""
     import os
     import subprocess
     import sys
@@ -123,7 +96,7 @@ def compile_time():
 
     code = ("import time; w, c = time.perf_counter(), time.process_time(); "
             "import numba; wi, ci = time.perf_counter() - w, time.process_time() - c; "
-            "from ftcbf_mj.control import compiled; compiled.warm_up(); "
+            "from ftcbf_mj.control.solvers import warm_up; warm_up(); "
             "print(wi, ci, time.perf_counter() - w, time.process_time() - c)")
     with tempfile.TemporaryDirectory() as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
@@ -145,24 +118,24 @@ def main():
     ap.add_argument("--sweep", action="store_true", help="OSQP tolerance sweep at N = 100")
     ap.add_argument("--compile-time", action="store_true",
                     help="numba kernels: cold compile (empty cache) and cached load, in fresh processes")
-    ap.add_argument("--no-osqp", action="store_true", help="time the batched solvers only")
+    ap.add_argument("--no-osqp", action="store_true", help="time the exact solver only")
     args = ap.parse_args()
     if args.compile_time:
         compile_time()
         return
 
     print(f"K = {args.slots} slots, {args.steps} drifting steps, d_min = {args.d_min}")
-    print("us per agent-solve: numpy / compiled on CPU time (min of repeats, median of steps); osqp on wall time")
-    hdr = (f"{'N':>5} {'numpy us':>9} {'numba us':>9} {'|dv| n-c':>9} {'osqp us/solve':>13} {'(mean)':>7} "
+    print("us per agent-solve: exact (compiled) on CPU time (min of repeats, median of steps); osqp on wall time")
+    hdr = (f"{'N':>5} {'exact us':>9} {'osqp us/solve':>13} {'(mean)':>7} "
            f"{'osqp setup us':>13} {'solved b/o':>11} {'check(osqp solved)':>18} {'infeas':>6} {'infeas agree':>12} "
            f"{'max|dv|':>8}")
     print(hdr)
     for n in args.sizes:
         r = bench(n, args.slots, args.steps, args.repeat, args.d_min, args.seed, run_osqp=not args.no_osqp)
         if args.no_osqp:
-            print(f"{n:5d} {r['batched_us']:9.2f} {r['compiled_us']:9.2f} {r['compiled_dv']:9.1e}")
+            print(f"{n:5d} {r['batched_us']:9.2f}")
             continue
-        print(f"{n:5d} {r['batched_us']:9.2f} {r['compiled_us']:9.2f} {r['compiled_dv']:9.1e} {r['osqp_us']:13.1f} "
+        print(f"{n:5d} {r['batched_us']:9.2f} {r['osqp_us']:13.1f} "
               f"{r['osqp_us_mean']:7.1f} {r['osqp_setup_us']:13.1f} "
               f"{r['batched_solved']:5.3f}/{r['osqp_solved']:5.3f} {r['osqp_check_of_solved']:18.4f} "
               f"{r['infeasible']:6.3f} {r['osqp_infeas_agree']:12.3f} {r['max_dv']:8.1e}")

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .control.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
+from .control.solvers.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
 from .metrics import fixed_time_certificate
 from .robots import DIFFDRIVE
 from .simulation import RunData

@@ -20,7 +20,7 @@ from scipy.spatial import cKDTree
 
 from .control.barriers import Barrier, GoalSet
 from .control.controller import FleetController, FleetParams
-from .control.problem import STATUS_NAMES, STATUS_SOLVED
+from .control.solvers.problem import STATUS_NAMES, STATUS_SOLVED
 from .engines import Actuation, make_engine
 from .faults import FaultInjector
 from .metrics import ContactCounter, covered_min_distance, nearest_distances, overlap_pairs

@@ -17,7 +17,8 @@ from ftcbf_mj.control.cooperation import (
     guard_distance,
     robustly_cooperative,
 )
-from ftcbf_mj.control.problem import ROW_CLF, ROW_PAIR, ROW_SAFE_SET, check_rows
+from ftcbf_mj.control.solvers import CompiledSolver, OsqpSolver
+from ftcbf_mj.control.solvers.problem import ROW_CLF, ROW_PAIR, ROW_SAFE_SET, check_rows
 from ftcbf_mj.scene import load_scene
 from ftcbf_mj.sensing import Observations
 
@@ -313,10 +314,7 @@ def test_pair_rows_hold_for_the_latest_velocity_when_it_closes_faster():
 
 @pytest.mark.parametrize("solver", ["osqp", "batched"])
 def test_inside_rows_solve_alike_in_every_solver(solver):
-    """Cone rows (c = -1, slack in [0, s_rec]) through OSQP, the numpy and the compiled solver."""
-    from ftcbf_mj.control.batched import BatchedSolver
-    from ftcbf_mj.control.osqp_solver import OsqpSolver
-
+    """Cone rows (c = -1, slack in [0, s_rec]) through OSQP and the compiled solver."""
     sc, p, _ = _inside_setup()
     ctrl = FleetController(p, solver=solver)
     rng = np.random.default_rng(5)
@@ -325,7 +323,7 @@ def test_inside_rows_solve_alike_in_every_solver(solver):
         x[1] = rng.uniform(0.2, 0.58) * np.array([1.0, 0.0]) + rng.normal(size=2) * 0.05
         out = ctrl.step(_obs(x, rng.normal(size=(2, 2)), [[0, 1], [1, 0]], est_vel=rng.normal(size=(2, 2))))
         ref = OsqpSolver(out.qp.n_agents, out.qp.n_slots).solve(out.qp)
-        alt = BatchedSolver().solve(out.qp)
+        alt = CompiledSolver().solve(out.qp)
         ok = (ref.status == 0) & (alt.status == 0) & (out.status == 0)
         np.testing.assert_allclose(out.command[ok], ref.v[ok], atol=1e-5)
         np.testing.assert_allclose(alt.v[ok], ref.v[ok], atol=1e-5)

@@ -24,7 +24,7 @@ from ftcbf_mj import stress
 from ftcbf_mj.api import run
 from ftcbf_mj.cli import main
 from ftcbf_mj.control.controller import FleetController, FleetParams
-from ftcbf_mj.control.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
+from ftcbf_mj.control.solvers.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
 from ftcbf_mj.recording import verify
 from ftcbf_mj.scene import SceneWarning, load_scene
 from scene_texts import GOOD
@@ -416,7 +416,7 @@ def test_solver_answer_is_judged_by_the_row_check(monkeypatch):
     alone gets the fallback (cause: solver), the others keep their solutions."""
     import osqp
 
-    from ftcbf_mj.control import osqp_solver
+    from ftcbf_mj.control.solvers import osqp as osqp_solver
 
     orig = osqp_solver.OsqpSolver._solve_one
     solved = int(osqp.SolverStatus.OSQP_SOLVED)

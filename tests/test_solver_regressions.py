@@ -5,7 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from ftcbf_mj.control.problem import ROW_CLF, ROW_INPUT, ROW_SAFE_SET, STATUS_SOLVED, QPBatch, check_rows, objective
+from ftcbf_mj.control.solvers import CompiledSolver, OsqpSolver
+from ftcbf_mj.control.solvers.problem import (
+    ROW_CLF,
+    ROW_INPUT,
+    ROW_SAFE_SET,
+    STATUS_SOLVED,
+    QPBatch,
+    check_rows,
+    objective,
+)
 
 
 def agent_on_goal_boundary(c_clf: float) -> QPBatch:
@@ -29,10 +38,7 @@ def agent_on_goal_boundary(c_clf: float) -> QPBatch:
 
 
 def _solve(name: str, qp: QPBatch):
-    from ftcbf_mj.control.batched import BatchedSolver
-    from ftcbf_mj.control.osqp_solver import OsqpSolver
-
-    return BatchedSolver().solve(qp) if name == "batched" else OsqpSolver(1, qp.n_slots).solve(qp)
+    return CompiledSolver().solve(qp) if name == "batched" else OsqpSolver(1, qp.n_slots).solve(qp)
 
 
 @pytest.mark.parametrize("c_clf", [0.0, 2.2006747431302376e-09, 1e-14, -1e-12, 1e-7, 1e-5, 1e-3])

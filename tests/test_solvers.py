@@ -1,14 +1,14 @@
-"""OSQP reference solver, batched exact solver and fallback on QP (11) instances."""
+"""OSQP reference solver, the exact (compiled) solver and the fallback on QP (11) instances."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from ftcbf_mj.control.batched import BatchedSolver
-from ftcbf_mj.control.fallback import fallback_lines, fallback_velocity
-from ftcbf_mj.control.osqp_solver import OsqpSolver
-from ftcbf_mj.control.problem import (
+from ftcbf_mj.control.solvers import CompiledSolver, active_set
+from ftcbf_mj.control.solvers.fallback import fallback_velocity
+from ftcbf_mj.control.solvers.osqp import OsqpSolver
+from ftcbf_mj.control.solvers.problem import (
     ROW_INPUT,
     ROW_PAIR,
     STATUS_FALLBACK_INFEASIBLE,
@@ -18,9 +18,9 @@ from ftcbf_mj.control.problem import (
     best_slacks,
     check_rows,
     objective,
-    random_qp_batch,
     row_violation,
 )
+from ftcbf_mj.testing.qp import fallback_problem, random_qp_batch
 
 TOL = 1e-6
 
@@ -95,7 +95,7 @@ def test_generic_random_instances_agree(seed):
     rng = np.random.default_rng(100 + seed)
     qp = generic_batch(rng, 150)
     so = OsqpSolver(qp.n_agents, qp.n_slots).solve(qp)
-    sb = BatchedSolver().solve(qp)
+    sb = CompiledSolver().solve(qp)
     both, inf = _compare(qp, so, sb)
     # the mix is really mixed, and the batched solver never fails on feasible ones
     assert 0.2 < both.mean() and inf.mean() > 0.05
@@ -110,7 +110,7 @@ def test_realistic_instances_agree(d_min):
     rng = np.random.default_rng(7)
     qp = random_qp_batch(rng, 300, 12, d_min=d_min)
     so = OsqpSolver(qp.n_agents, qp.n_slots).solve(qp)
-    sb = BatchedSolver().solve(qp)
+    sb = CompiledSolver().solve(qp)
     both, inf = _compare(qp, so, sb)
     assert np.all(sb.status[~inf] == STATUS_SOLVED)
     assert np.mean(so.status[~inf] == STATUS_SOLVED) > 0.99
@@ -121,7 +121,7 @@ def test_osqp_warm_start_sequence_and_reshape():
     rng = np.random.default_rng(3)
     base = random_qp_batch(rng, 40, 12)
     so = OsqpSolver(40, 12)
-    bs = BatchedSolver()
+    bs = CompiledSolver()
     for _ in range(4):
         q = base.take(np.arange(40))
         q.b = base.b + 0.01 * np.abs(base.b) * rng.normal(size=base.b.shape)
@@ -160,7 +160,7 @@ def _soft(qp, k, a, b, c, lo=-np.inf, hi=np.inf, w=1.0, f=0.0, i=0):
 
 def _solve_both(qp):
     so = OsqpSolver(qp.n_agents, qp.n_slots).solve(qp)
-    sb = BatchedSolver().solve(qp)
+    sb = CompiledSolver().solve(qp)
     _compare(qp, so, sb)
     return so, sb
 
@@ -264,7 +264,7 @@ def test_nan_data_never_nan_never_raises():
     qp.A[1, 6, 0] = np.nan
     qp.b[2, 4] = np.nan
     qp.v_w[3, 0] = np.nan
-    for sol in (OsqpSolver(6, 10).solve(qp), BatchedSolver().solve(qp)):
+    for sol in (OsqpSolver(6, 10).solve(qp), CompiledSolver().solve(qp)):
         assert np.all(np.isfinite(sol.v)) and np.all(np.isfinite(sol.s))
         assert np.all(sol.status[[1, 2, 3]] != STATUS_SOLVED)
         assert np.all(sol.solve_time_s >= 0)
@@ -275,10 +275,9 @@ def test_nan_data_never_nan_never_raises():
 
 def _fallback_metric(qp, v):
     """Sum of squared normalised violations of the slack rows at their most relaxing slack."""
-    L = fallback_lines(qp)
-    e = L.ax * v[:, None, 0] + L.ay * v[:, None, 1] - L.d
-    soft = L.beta > 0
-    return np.sum(np.where(soft, np.maximum(e, 0.0) ** 2 * L.beta, 0.0), axis=1)
+    P, soft = fallback_problem(qp)
+    e = np.einsum("nkd,nd->nk", P.A, v) - P.b
+    return np.sum(np.where(soft, np.maximum(e, 0.0) ** 2, 0.0), axis=1)
 
 
 def _hard_ok(qp, v, tol=1e-7):
@@ -338,7 +337,7 @@ def test_fallback_inconsistent_hard_rows_is_finite_and_least_violating():
 def test_statuses_are_known_codes():
     rng = np.random.default_rng(2)
     qp = generic_batch(rng, 60)
-    for sol in (OsqpSolver(60, qp.n_slots).solve(qp), BatchedSolver().solve(qp)):
+    for sol in (OsqpSolver(60, qp.n_slots).solve(qp), CompiledSolver().solve(qp)):
         assert set(np.unique(sol.status)) <= {STATUS_SOLVED, STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER}
 
 
@@ -355,16 +354,16 @@ def _drift(rng, qp, rel=0.02):
 @pytest.mark.parametrize("seed", range(3))
 def test_warm_start_and_slot_groups_match_cold_solves(seed):
     """A sequence of drifting instances: the warm-started solver (last v as the start, walls it
-    sits on as the working set; agents grouped by used slots) gives the cold answers."""
+    sits on as the working set) gives the cold answers."""
     rng = np.random.default_rng(40 + seed)
-    # n >= 64 with a spread of pair-row counts so that the two slot groups are used
+    # n >= 64 with a spread of pair-row counts (the numpy solver once grouped agents by slots used)
     base = random_qp_batch(rng, 200, 16)
-    warm, cold_osqp = BatchedSolver(), OsqpSolver(200, 16)
+    warm, cold_osqp = CompiledSolver(), OsqpSolver(200, 16)
     q = base
     for step in range(5):
         q = _drift(rng, q)
         sw = warm.solve(q)
-        sc = BatchedSolver(warm_start=False).solve(q)
+        sc = CompiledSolver(warm_start=False).solve(q)
         so = cold_osqp.solve(q)
         _compare(q, so, sw)
         both = (sw.status == STATUS_SOLVED) & (sc.status == STATUS_SOLVED)
@@ -380,7 +379,7 @@ def test_warm_start_from_an_infeasible_start_is_not_used():
     qp = _one()
     _box(qp, u=1.0)
     qp.v_f[0] = [-5.0, 0.0]
-    bs = BatchedSolver()
+    bs = CompiledSolver()
     bs._v_prev = np.array([[5.0, 5.0]])  # outside the box
     sol = bs.solve(qp)
     assert sol.status[0] == STATUS_SOLVED
@@ -389,7 +388,7 @@ def test_warm_start_from_an_infeasible_start_is_not_used():
     np.testing.assert_allclose(bs.solve(qp).v[0], [1.0, 0.0], atol=1e-9)
 
 
-def test_every_fallback_path_gives_finite_row_respecting_commands():
+def test_every_fallback_path_gives_finite_row_respecting_commands(monkeypatch):
     """Infeasible rows, non-finite data, unsupported weights, an exception inside the solver and
     a non-converged active set: each goes to the fallback, finite, with the hard rows kept."""
     rng = np.random.default_rng(9)
@@ -398,25 +397,33 @@ def test_every_fallback_path_gives_finite_row_respecting_commands():
     qp.A[1, 6, 0] = np.inf  # non-finite coefficient
     qp.slack_w[2, 6] = 0.0  # unsupported slack weight
     qp.slack_lo[3, 6], qp.slack_hi[3, 6] = 1.0, 0.0  # empty slack interval
-    sol = BatchedSolver().solve(qp)
+    sol = CompiledSolver().solve(qp)
     assert sol.status[0] == STATUS_FALLBACK_INFEASIBLE and sol.status[3] == STATUS_FALLBACK_INFEASIBLE
     assert sol.status[1] == STATUS_FALLBACK_SOLVER and sol.status[2] == STATUS_FALLBACK_SOLVER
     assert np.all(sol.status[4:] == STATUS_SOLVED)
     assert np.all(np.isfinite(sol.v)) and np.all(_hard_ok(qp.take([0, 2, 3]), sol.v[[0, 2, 3]]))
     # the iteration limit: not converged -> fallback, never an unchecked answer
     q2 = random_qp_batch(np.random.default_rng(10), 50, 12, d_min=0.5)
-    s_lim = BatchedSolver(max_iter=1, warm_start=False).solve(q2)
-    s_ref = BatchedSolver().solve(q2)
+    s_lim = CompiledSolver(max_iter=1, warm_start=False).solve(q2)
+    s_ref = CompiledSolver().solve(q2)
     lim_ok = s_lim.status == STATUS_SOLVED
     np.testing.assert_allclose(s_lim.v[lim_ok], s_ref.v[lim_ok], atol=1e-9)
     assert np.any(s_lim.status == STATUS_FALLBACK_SOLVER)
     assert np.all(np.isfinite(s_lim.v))
 
-    class Boom(BatchedSolver):
-        def _solve_core(self, qp, start):
-            raise RuntimeError("boom")
+    # an exception inside the compiled kernel: OSQP answers that call (counted) ...
+    def boom(*args, **kwargs):
+        raise RuntimeError("boom")
 
-    s_boom = Boom().solve(q2)
+    monkeypatch.setattr(active_set, "solve_kernel", boom)
+    cs = CompiledSolver()
+    s_osqp = cs.solve(q2)
+    ref = OsqpSolver(q2.n_agents, q2.n_slots).solve(q2)
+    assert cs.kernel_failures == 1 and np.array_equal(s_osqp.status, ref.status)
+    np.testing.assert_allclose(s_osqp.v, ref.v, atol=1e-12)
+    # ... and if OSQP raises too, every agent gets the fallback
+    monkeypatch.setattr(OsqpSolver, "solve", boom)
+    s_boom = CompiledSolver().solve(q2)
     assert np.all(s_boom.status == STATUS_FALLBACK_SOLVER) and np.all(np.isfinite(s_boom.v))
     np.testing.assert_allclose(s_boom.v, fallback_velocity(q2, np.arange(q2.n_agents)))
 
@@ -427,7 +434,7 @@ def test_many_random_instances_agree_incl_infeasible(seed):
     rng = np.random.default_rng(300 + seed)
     qp = random_qp_batch(rng, 400, 14, d_min=0.3)
     so = OsqpSolver(qp.n_agents, qp.n_slots).solve(qp)
-    sb = BatchedSolver().solve(qp)
+    sb = CompiledSolver().solve(qp)
     both, inf = _compare(qp, so, sb)
     assert inf.mean() > 0.05 and both.mean() > 0.3
 
@@ -437,7 +444,7 @@ def test_stalled_line_search_counts_as_stationary():
     stationary (multiplier test next), not repeated until max_iter (tests/test_compiled_solver.py
     has the instance where the scalar port hit this)."""
     qp = random_qp_batch(np.random.default_rng(7), 500, 14, d_min=0.3)
-    bs = BatchedSolver(warm_start=False)
+    bs = CompiledSolver(warm_start=False)
     sb = bs.solve(qp)
     so = OsqpSolver(qp.n_agents, qp.n_slots).solve(qp)
     _compare(qp, so, sb)

@@ -45,7 +45,7 @@ from scipy.spatial import cKDTree
 
 from ..robots import box_rows, wheel_limit_rows
 from .controller import ControlOutput, FleetParams
-from .problem import STATUS_FALLBACK_SOLVER, STATUS_SOLVED
+from .solvers.problem import STATUS_FALLBACK_SOLVER, STATUS_SOLVED
 
 CONTROLLERS = ("distributed", "centralized", "orca")
 

@@ -111,7 +111,8 @@ from ..sensing import MODEL_CODES, Observations
 from . import sets
 from .barriers import Barrier, GoalSet
 from .cooperation import POLICY_CODES, constrained_mask, guard_distance, robustly_cooperative
-from .problem import (
+from .solvers import make_solver
+from .solvers.problem import (
     ROW_CLF,
     ROW_INPUT,
     ROW_PAIR,
@@ -780,28 +781,3 @@ class FleetController:
             qp=qp,
             solution=sol,
         )
-
-
-def make_solver(name: str, n_agents: int, n_slots: int):
-    """The QP solver by name: ``"osqp"`` (per agent, the reference) or ``"batched"`` (exact: compiled
-    with numba when it is installed, vectorised numpy otherwise)."""
-    if name == "osqp":
-        from .osqp_solver import OsqpSolver
-
-        return OsqpSolver(n_agents, n_slots)
-    if name == "batched":
-        # The compiled twin (numba, same answers and statuses) when numba imports; the numpy
-        # path otherwise, or when FTCBF_MJ_BATCHED=numpy (docs/performance.md).
-        import os
-
-        if os.environ.get("FTCBF_MJ_BATCHED", "").lower() != "numpy":
-            try:
-                from .compiled import CompiledSolver
-            except ImportError:
-                pass
-            else:
-                return CompiledSolver()
-        from .batched import BatchedSolver
-
-        return BatchedSolver()
-    raise ValueError(f"unknown solver {name!r}: use 'osqp' or 'batched'")

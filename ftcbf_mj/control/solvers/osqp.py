@@ -15,6 +15,9 @@ Every answer is checked independently (``problem.check_rows`` at ``check_tol``):
 OSQP solved and the check holds -> STATUS_SOLVED; primal infeasible ->
 STATUS_FALLBACK_INFEASIBLE; anything else -> STATUS_FALLBACK_SOLVER, and those
 agents get ``fallback.fallback_velocity``.
+
+Settings: tolerance 1e-7 with polishing (``DEFAULT_SETTINGS``); OSQP's defaults (1e-3, no
+polishing) miss rows of these instances by far more than the row check allows.
 """
 
 from __future__ import annotations
@@ -36,8 +39,7 @@ from .problem import (
     check_rows,
 )
 
-# Chosen by measurement (benchmarks/bench_solvers.py, tests/test_solvers.py):
-# the defaults (1e-3, no polishing) miss rows by up to ~0.2 on these instances.
+# benchmarks/bench_solvers.py --sweep compares settings (docs/design-notes/control.md)
 DEFAULT_SETTINGS = dict(
     verbose=False,
     eps_abs=1e-7,

@@ -1,0 +1,6 @@
+"""Synthetic inputs for tests and benchmarks, kept out of the production modules.
+
+* :mod:`ftcbf_mj.testing.qp`: random instances of QP (11) (``random_qp_batch``) and the
+  fallback problem written as a QP (``fallback_problem``), for checking the solvers against
+  each other.
+"""
