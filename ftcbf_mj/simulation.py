@@ -18,11 +18,12 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.spatial import cKDTree
 
+from .control import FleetController, FleetParams
 from .control.barriers import Barrier, GoalSet
-from .control.controller import FleetController, FleetParams
 from .control.solvers.problem import STATUS_NAMES, STATUS_SOLVED
 from .engines import Actuation, make_engine
 from .faults import FaultInjector
+from .inputs import fleet_params
 from .metrics import ContactCounter, covered_min_distance, nearest_distances, overlap_pairs
 from .robots import controlled_points
 from .scene import Scene
@@ -110,9 +111,7 @@ def simulate(
     "centralized" (one barrier-certificate QP over all agents) or "orca" (pyrvo); see
     control/centralized.py."""
     engine_name = engine or scene.engine
-    params = FleetParams.from_scene(scene, barriers=barriers, goal_sets=goal_sets)
-    if nominal_velocity is not None:
-        params.nominal_velocity = np.asarray(nominal_velocity, dtype=float).reshape(params.n, 2)
+    params = fleet_params(scene, barriers=barriers, goal_sets=goal_sets, nominal_velocity=nominal_velocity)
     solver_name = solver or scene.agents[0].controller.solver
     eng = make_engine(engine_name, scene)
     rng = np.random.default_rng(np.random.SeedSequence([scene.seed, 1]))

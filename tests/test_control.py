@@ -2,13 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from ftcbf_mj.control import sets
-from ftcbf_mj.control.controller import FleetController, FleetParams, N_INPUT_ROWS
+from ftcbf_mj.control import reach, sets
+from ftcbf_mj.control.barriers import halfplane
+from ftcbf_mj.control import FleetController
+from ftcbf_mj.control.params import N_INPUT_ROWS, FleetParams
 from ftcbf_mj.control.cooperation import (
     POLICY_ALL,
     POLICY_NONCOOPERATIVE,
@@ -19,6 +22,8 @@ from ftcbf_mj.control.cooperation import (
 )
 from ftcbf_mj.control.solvers import CompiledSolver, OsqpSolver
 from ftcbf_mj.control.solvers.problem import ROW_CLF, ROW_PAIR, ROW_SAFE_SET, check_rows
+from ftcbf_mj.errors import SceneError
+from ftcbf_mj.inputs import fleet_params, surprise_margin
 from ftcbf_mj.scene import load_scene
 from ftcbf_mj.sensing import Observations
 
@@ -144,7 +149,7 @@ def _obs(points, vel, pairs, est=None, est_vel=None):
 
 def test_assembled_rows_are_the_papers_rows():
     sc = _two_agent_scene()
-    p = FleetParams.from_scene(sc)
+    p = fleet_params(sc)
     ctrl = FleetController(p)
     x = np.array([[0.0, 0.0], [1.0, 0.0]])
     vj = np.array([[-1.0, 0.5], [0.3, 0.0]])
@@ -169,12 +174,12 @@ def test_assembled_rows_are_the_papers_rows():
     assert qp.c[0, col] == pytest.approx(0.6**2 - 1.0)
     assert qp.b[0, col] == pytest.approx(-2 * r @ vj[0])
     assert qp.slack_lo[0, col] == 0.0 and qp.slack_hi[0, col] == pytest.approx(0.5 / sc.control_dt)
-    assert diag["constrained"].all()  # inside the guard: both pairs are rows
+    assert diag.constrained.all()  # inside the guard: both pairs are rows
 
 
 def test_every_solution_satisfies_its_rows():
     sc = _two_agent_scene()
-    ctrl = FleetController(FleetParams.from_scene(sc))
+    ctrl = FleetController(fleet_params(sc))
     for _ in range(50):
         x = np.array([[0.0, 0.0], [0.0, 0.0]]) + RNG.normal(size=(2, 2)) * 0.5
         x[1] = x[0] + np.array([0.8, 0.0]) + RNG.normal(size=2) * 0.1
@@ -220,7 +225,7 @@ def test_delta1_nonpositive_is_infeasible_beyond_r_star():
 
 def test_pair_row_is_robust_to_the_velocity_error_bound():
     sc = _two_agent_scene(velocity_error=0.3)
-    p = FleetParams.from_scene(sc)
+    p = fleet_params(sc)
     x = np.array([[0.0, 0.0], [1.0, 0.0]])
     vj = np.array([[-1.0, 0.5], [0.3, 0.0]])
     qp, _ = FleetController(p).assemble(_obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]], est_vel=vj))
@@ -233,7 +238,7 @@ def test_pair_row_is_robust_to_the_velocity_error_bound():
 def _inside_setup(**controller):
     """Agent 0 at the origin, its neighbour's estimate 0.45 m away: inside D = 0.5 + 0.1."""
     sc = _two_agent_scene(**controller)
-    p = FleetParams.from_scene(sc)
+    p = fleet_params(sc)
     x = np.array([[0.0, 0.0], [0.45, 0.0]])
     return sc, p, x
 
@@ -243,7 +248,7 @@ def test_inside_the_reach_a_pair_gets_two_cone_rows():
     vj = np.array([[-0.2, 0.1], [0.0, 0.0]])
     qp, diag = FleetController(p).assemble(_obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]], est_vel=vj))
     col = p.pair_base
-    assert diag["n_pair"][0] == 1  # one neighbour, two rows
+    assert diag.n_pair[0] == 1  # one neighbour, two rows
     assert (qp.kind[0, col:col + 2] == ROW_PAIR).all() and qp.neighbor[0, col + 1] == 1
     assert not qp.active[0, col + 2]
     sin_b = 0.1 / 0.45
@@ -301,14 +306,14 @@ def test_pair_rows_hold_for_the_latest_velocity_when_it_closes_faster():
     obs = _obs(x, np.zeros((2, 2)), [[0, 1], [1, 0]], est_vel=filtered)
     obs.est_velocity_recent = latest
     r = x[0] - x[1]
-    col = FleetParams.from_scene(sc).pair_base
-    qp, _ = FleetController(FleetParams.from_scene(sc)).assemble(obs)
+    col = fleet_params(sc).pair_base
+    qp, _ = FleetController(fleet_params(sc)).assemble(obs)
     assert qp.b[0, col] == pytest.approx(-2 * r @ latest[0])  # the more closing of the two
     sc2 = _two_agent_scene(neighbor_velocity="filtered")
-    qp2, _ = FleetController(FleetParams.from_scene(sc2)).assemble(obs)
+    qp2, _ = FleetController(fleet_params(sc2)).assemble(obs)
     assert qp2.b[0, col] == pytest.approx(-2 * r @ filtered[0])
     obs.est_velocity_recent = -latest  # moving away: the filtered estimate is the worse one
-    qp3, _ = FleetController(FleetParams.from_scene(sc)).assemble(obs)
+    qp3, _ = FleetController(fleet_params(sc)).assemble(obs)
     assert qp3.b[0, col] == pytest.approx(-2 * r @ filtered[0])
 
 
@@ -330,13 +335,11 @@ def test_inside_rows_solve_alike_in_every_solver(solver):
 
 
 def test_surprise_margin_widens_the_reach_to_agents_that_do_not_avoid():
-    from ftcbf_mj.control.controller import surprise_margin
-
     sc = load_scene({"duration": 1.0, "controller": {"input_limit": 5.0}, "agents": [
         {"start": [0.0, 0.0], "goal": [5.0, 0.0]},
         {"start": [3.0, 0.0], "goal": [-5.0, 0.0], "avoids_agents": False},
         {"start": [0.0, 3.0], "goal": [0.0, -5.0], "avoids_agents": False, "holonomic_accel_limit": 20.0}]})
-    p = FleetParams.from_scene(sc)
+    p = fleet_params(sc)
     dt = sc.control_dt
     # holonomic without a rate limit: a reversal at top speed (2 v_max) within one period
     assert p.surprise[0] == 0.0
@@ -351,7 +354,7 @@ def test_surprise_margin_widens_the_reach_to_agents_that_do_not_avoid():
 def test_between_two_avoiders_cone_rows_start_at_d_minus_eps():
     """Both avoid: the printed row while the estimate is in [D - eps, D), cone rows below D - eps."""
     sc = _two_agent_scene()
-    p = FleetParams.from_scene(sc)
+    p = fleet_params(sc)
     col = p.pair_base
     for dist, cone in ((0.55, False), (0.45, True)):  # D = 0.6, eps = 0.1
         x = np.array([[0.0, 0.0], [dist, 0.0]])
@@ -363,3 +366,28 @@ def test_between_two_avoiders_cone_rows_start_at_d_minus_eps():
     p.surprise = np.zeros(2)
     qp, _ = FleetController(p).assemble(_obs(np.array([[0.0, 0.0], [0.55, 0.0]]), np.zeros((2, 2)), [[0, 1], [1, 0]]))
     assert qp.c[0, col] == -1.0 and qp.active[0, col + 1]
+
+
+def test_braking_speed_stops_within_the_gap():
+    """s_brake = a (sqrt(dt^2 + 2 g / a) - dt): one period at s, then braking at a, covers g exactly."""
+    dt = 0.01
+    for g, a in ((0.5, 2.0), (3.0, 5.0), (1e-3, 0.5)):
+        s = reach.braking_speed(g, a, dt)
+        assert s * dt + s * s / (2 * a) == pytest.approx(g, rel=1e-12)
+    assert reach.stop_speed(0.0, 2.0, dt) == 0.0 and reach.stop_speed(-1.0, 2.0, dt) == 0.0
+
+
+def test_fleet_params_fields_are_all_required_and_get_neutral_values():
+    assert all(f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
+               for f in dataclasses.fields(FleetParams))
+    sc = _two_agent_scene()
+    p = fleet_params(sc)
+    assert not p.has_workspace and p.n_workspace_slots == 0
+    assert np.all(p.workspace_lo == -np.inf) and np.all(p.workspace_hi == np.inf)
+    np.testing.assert_array_equal(p.nominal_velocity, np.zeros((2, 2)))
+    assert p.barriers == () and p.goal_sets == {}
+    assert p.has_ellipse.tolist() == [True, False] and np.all(np.isinf(p.box_lo))
+    with pytest.raises(SceneError, match=r"nominal_velocity: must be 2 x 2 numbers"):
+        fleet_params(sc, nominal_velocity=np.zeros(3))
+    with pytest.raises(SceneError, match=r"barrier 'wall': agent index out of range 0..1"):
+        fleet_params(sc, barriers=[halfplane("wall", (1.0, 0.0), 5.0, agents=[2])])

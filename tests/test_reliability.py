@@ -23,8 +23,9 @@ import pytest
 from ftcbf_mj import stress
 from ftcbf_mj.api import run
 from ftcbf_mj.cli import main
-from ftcbf_mj.control.controller import FleetController, FleetParams
+from ftcbf_mj.control import FleetController
 from ftcbf_mj.control.solvers.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
+from ftcbf_mj.inputs import fleet_params
 from ftcbf_mj.recording import verify
 from ftcbf_mj.scene import SceneWarning, load_scene
 from scene_texts import GOOD
@@ -451,7 +452,7 @@ def test_solver_answer_is_judged_by_the_row_check(monkeypatch):
 def test_deadlock_bias_is_cost_only():
     """The bias changes the linear cost on v and nothing else: every row is the same."""
     sc = load_scene(stress.symmetric_swap(4, radius=3.0, duration=1.0))
-    params = FleetParams.from_scene(sc)
+    params = fleet_params(sc)
     ctrl = FleetController(params)
     from ftcbf_mj.sensing import Sensor, neighbour_pairs
 
@@ -461,10 +462,10 @@ def test_deadlock_bias_is_cost_only():
     obs = sensor.observe(pts, np.zeros((4, 2)), np.zeros(4), neighbour_pairs(pts, params.sensing_radius))
     qp0, diag = ctrl.assemble(obs)
     qp1, _ = ctrl.assemble(obs)
-    ctrl._last_delta1[:] = 1.0
-    ctrl._stall[:] = 10.0  # stalled for long: deadlocked
-    ctrl._deadlock_bias(qp1, obs, diag["V"])
-    assert ctrl._deadlocked.all()
+    ctrl.deadlock.last_delta1[:] = 1.0
+    ctrl.deadlock.stall[:] = 10.0  # stalled for long: deadlocked
+    ctrl.deadlock.apply(qp1, params, obs.own_velocity, diag.V)
+    assert ctrl.deadlock.deadlocked.all()
     for name in qp0.__dataclass_fields__:
         if name != "v_f":
             assert np.array_equal(getattr(qp0, name), getattr(qp1, name)), name

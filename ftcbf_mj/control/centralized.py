@@ -44,7 +44,8 @@ import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
 from ..robots import box_rows, wheel_limit_rows
-from .controller import ControlOutput, FleetParams
+from .diagnostics import ControlOutput
+from .params import FleetParams
 from .solvers.problem import STATUS_FALLBACK_SOLVER, STATUS_SOLVED
 
 CONTROLLERS = ("distributed", "centralized", "orca")

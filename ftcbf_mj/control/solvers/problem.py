@@ -21,9 +21,11 @@ No MuJoCo, no Rerun: this module is plain numpy so it can be tested alone.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
+
+Values = np.ndarray | float  # per-row values, or one for every row
 
 # Row kinds, stored per row so that diagnostics and the recording can tell
 # which constraint is binding or violated.
@@ -69,7 +71,7 @@ class QPBatch:
     slack_f: np.ndarray  # (N, K) linear cost of the slack
     v_w: np.ndarray  # (N, 2) quadratic weight on v (> 0)
     v_f: np.ndarray  # (N, 2) linear cost on v
-    neighbor: np.ndarray = field(default=None)  # (N, K) int, neighbour id of pair rows, -1 otherwise
+    neighbor: np.ndarray  # (N, K) int, neighbour id of pair rows, -1 otherwise
 
     @property
     def n_agents(self) -> int:
@@ -103,11 +105,12 @@ class QPBatch:
         """The batch restricted to agent ``i`` (shape (1, K, ...))."""
         return QPBatch(**{name: getattr(self, name)[i : i + 1] for name in self.__dataclass_fields__})
 
-    def take(self, idx) -> "QPBatch":
+    def take(self, idx: np.ndarray | list[int] | slice) -> "QPBatch":
         """The batch restricted to agents ``idx`` (index array or bool mask)."""
         return QPBatch(**{name: getattr(self, name)[idx] for name in self.__dataclass_fields__})
 
-    def set_slack_rows(self, idx, *, A, c, b, kind: int, lo, hi, w, f=0.0, neighbor=None) -> None:
+    def set_slack_rows(self, idx: tuple, *, A: np.ndarray, c: Values, b: Values, kind: int, lo: Values, hi: Values,
+                       w: Values, f: Values = 0.0, neighbor: np.ndarray | None = None) -> None:
         """Fill the active rows ``A v + c s <= b``, ``lo <= s <= hi``, cost ``1/2 w s^2 + f s``
         at ``idx`` (an index tuple into (N, K), e.g. ``(agents, cols)`` or ``(mask, col)``)."""
         self.A[idx] = A

@@ -1,0 +1,132 @@
+"""Per-agent controller, robot and sensor parameters as plain arrays, and the QP's row layout.
+
+:class:`FleetParams` is built once per run from a scene by :func:`ftcbf_mj.inputs.fleet_params`
+(the only place that reads a scene); this package never sees a scene or a file.  Every field is
+required and holds its neutral value where a feature is off (zeros, inf, False), so no code
+here tests for a missing field.
+
+Row layout of every agent's QP (slots; unused ones are padding):
+
+    [0:4]    input limits (11b): a box (holonomic) or the 4 wheel-speed rows (diffdrive),
+             intersected with the rate rows and the speed cap
+    [4]      fixed-time CLF (11c)
+    [...]    safe set (11d): 1 row for an ellipse or 4 for a box (4 if any agent has a box)
+    [...]    workspace box (4 rows), if the scene has one
+    [...]    user barriers (one row each)
+    [...]    robust pair rows (11e) and cone rows: ``max_neighbors`` slots
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import reach
+from .barriers import Barrier, GoalSet
+from .sets import FixedTimeGains
+
+N_INPUT_ROWS = 4  # slots [0:4]
+CLF_ROW = N_INPUT_ROWS  # slot of row (11c)
+
+
+@dataclass
+class FleetParams:
+    """Per-agent parameters as (N,) arrays (N x 2 for points), units SI."""
+
+    n: int
+    control_dt: float  # s
+    # robots
+    is_diffdrive: np.ndarray  # bool
+    lookahead: np.ndarray  # m, controlled point ahead of the axle (0 holonomic)
+    wheel_radius: np.ndarray  # m
+    track_width: np.ndarray  # m
+    max_wheel_speed: np.ndarray  # rad/s
+    input_limit: np.ndarray  # m/s, box bound on each component of u (holonomic)
+    max_speed: np.ndarray  # m/s, largest controlled-point speed (guard distances, safe-set tightening)
+    accel_limit: np.ndarray  # m/s^2 rate rows (wheel rim / u component), 0 = none
+    speed_cap: np.ndarray  # m/s cap on the controlled point's speed, inf = none
+    brake_accel: np.ndarray  # m/s^2 isotropic braking capability, inf = unlimited
+    # goal and CLF (11c)
+    goal: np.ndarray  # (N, 2) goal of the controlled point
+    goal_radius: np.ndarray  # m
+    gains: FixedTimeGains
+    goal_sets: dict[int, GoalSet]  # agent -> user goal set replacing the disc goal
+    # safe sets (11d), workspace, user barriers
+    has_ellipse: np.ndarray  # bool
+    ellipse_center: np.ndarray  # (N, 2)
+    ellipse_Q: np.ndarray  # (N, 2, 2), 1/m^2
+    ellipse_lambda_max: np.ndarray  # largest eigenvalue of Q, 1/m^2
+    has_box: np.ndarray  # bool
+    box_lo: np.ndarray  # (N, 2), -inf without a box
+    box_hi: np.ndarray  # (N, 2), +inf without a box
+    has_workspace: bool
+    workspace_lo: np.ndarray  # (2,), -inf without a workspace
+    workspace_hi: np.ndarray  # (2,), +inf without a workspace
+    barriers: tuple[Barrier, ...]
+    # neighbours, sensing and pair rows (11e)
+    safety_distance: np.ndarray  # d_s, m
+    measurement_error: np.ndarray  # eps, m
+    sensing_radius: np.ndarray  # R_s, m
+    velocity_error: np.ndarray  # eps_v, m/s
+    estimate_model: np.ndarray  # sensing.MODEL_* codes
+    velocity_filter: np.ndarray  # s, time constant of the velocity estimate filter
+    tracking_margin: np.ndarray  # m
+    surprise: np.ndarray  # m: one period's unforeseeable closing by this agent (0 if it avoids)
+    policy: np.ndarray  # cooperation.POLICY_* codes
+    coop_gain: np.ndarray  # 1/s, alpha_c of Definition 2
+    guard_factor: np.ndarray
+    max_neighbors: np.ndarray  # int64, pair-row slots
+    avoids: np.ndarray  # bool: the agent avoids other agents (has pair rows)
+    cooperative_flag: np.ndarray  # bool: the scene's cooperative flag (False: never dropped)
+    worst_velocity: np.ndarray  # bool: pair rows hold for the latest velocity estimate too
+    inside_robust: np.ndarray  # bool: cone rows replace (11e) inside the reach
+    recovery_gain: np.ndarray  # 1/s
+    recovery_weight: np.ndarray
+    # cost
+    w_input: np.ndarray  # w_u
+    w_clf: np.ndarray  # w_1
+    w_safe: np.ndarray  # w_2 (safe set, workspace, user barriers)
+    w_pair: np.ndarray  # w_n
+    w_smooth: np.ndarray  # w_s
+    q: np.ndarray  # linear cost of delta_1
+    slack_max: np.ndarray  # 1/s, upper bound of delta_2 and delta_j
+    nominal_velocity: np.ndarray  # (N, 2) the cost pulls v toward it with weight w_u (zeros: none)
+    goal_damping: np.ndarray  # weight of the damped goal approach, in units of w_u
+    # deadlock (Remark 4)
+    deadlock_time: np.ndarray  # s
+    deadlock_speed: np.ndarray  # m/s
+    deadlock_bias: np.ndarray  # dimensionless, 0 disables
+
+    # -- row layout ------------------------------------------------------------------
+    @property
+    def n_safe_slots(self) -> int:
+        return 4 if np.any(self.has_box) else (1 if np.any(self.has_ellipse) else 0)
+
+    @property
+    def n_workspace_slots(self) -> int:
+        return 4 if self.has_workspace else 0
+
+    @property
+    def safe_base(self) -> int:
+        """First safe-set slot."""
+        return CLF_ROW + 1
+
+    @property
+    def barrier_base(self) -> int:
+        """First user-barrier slot."""
+        return self.safe_base + self.n_safe_slots + self.n_workspace_slots
+
+    @property
+    def pair_base(self) -> int:
+        """First pair slot."""
+        return N_INPUT_ROWS + 1 + self.n_safe_slots + self.n_workspace_slots + len(self.barriers)
+
+    @property
+    def n_slots(self) -> int:
+        return self.pair_base + int(np.max(self.max_neighbors))
+
+    def pair_reach(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
+        """(P,) robust reach D_ij of pairs (i observes j), from i's parameters (:func:`reach.pair_reach`)."""
+        return reach.pair_reach(self.safety_distance[i], self.measurement_error[i], self.lookahead[i],
+                                self.lookahead[j], self.tracking_margin[i], self.surprise[j])

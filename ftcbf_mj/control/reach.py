@@ -1,0 +1,136 @@
+"""The reach and braking formulas of the controller, each written once.
+
+Robust reach between controlled points (Lemma 5, with the near-identity offsets l of
+differential-drive robots and a margin for the tracking error):
+
+    D_ij = d_s + eps + l_i + l_j + m + sigma_j
+
+with d_s, eps and m (safety distance, measurement error bound, tracking margin) from the
+observer i's parameters, and sigma_j the surprise margin of j (0 when j avoids others).
+h~_ij = D_ij^2 - |x_i - x^_j|^2 <= 0 then keeps the true controlled points d_s + l_i + l_j
+apart, and so the wheel-axle centres d_s apart.
+
+Braking speed: the closing speed from which braking at a, starting one control period dt
+late, stops within a gap g (the positive root of s dt + s^2 / (2 a) = g):
+
+    s_brake(g, a) = a (sqrt(dt^2 + 2 g / a) - dt)
+
+It bounds the pair rows (:func:`braking_slack_bound`), the damped goal approach and the
+automatic speed cap (:func:`speed_cap`).
+
+Every function keeps the floating-point operation order of the formulas above, so the
+controller's rows are bitwise reproducible.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..robots import DIFFDRIVE, RobotParams
+
+SPEED_CAP_FLOOR = 0.1  # m/s: the automatic cap never goes below this (tiny R_s - D)
+CLOSURE_SPEED_CAP = 1e3  # m/s: the largest speed counted in the cap's one-period closure
+
+
+def pair_reach(safety_distance: np.ndarray, measurement_error: np.ndarray, lookahead_i: np.ndarray,
+               lookahead_j: np.ndarray, tracking_margin: np.ndarray, surprise_j: np.ndarray) -> np.ndarray:
+    """(P,) robust reach D_ij = d_s + eps + l_i + l_j + m + sigma_j (module doc), in m."""
+    return safety_distance + measurement_error + lookahead_i + lookahead_j + tracking_margin + surprise_j
+
+
+def like_pair_reach(safety_distance: float, measurement_error: float, lookahead: float,
+                    tracking_margin: float) -> float:
+    """D between two agents with the same parameters that both avoid (sigma = 0): d_s + eps + 2 l + m."""
+    return safety_distance + measurement_error + 2.0 * lookahead + tracking_margin
+
+
+def braking_speed(gap: np.ndarray | float, accel: np.ndarray | float, dt: float) -> np.ndarray | float:
+    """s_brake = a (sqrt(dt^2 + 2 g / a) - dt), elementwise (module doc); needs g >= 0, 0 < a < inf."""
+    return accel * (np.sqrt(dt * dt + 2.0 * gap / accel) - dt)
+
+
+def stop_speed(gap: float, a_pair: float, dt: float) -> float:
+    """Closing speed from which a pair braking at a_pair (after one period) stops within ``gap``;
+    0 if the gap is not positive."""
+    if gap <= 0:
+        return 0.0
+    return float(braking_speed(gap, a_pair, dt))
+
+
+def brake_capability(robot: RobotParams, accel_limit: float) -> float:
+    """Isotropic braking capability (m/s^2) of the controlled point under the rate rows.
+
+    Diffdrive: the rate box |dw_L|, |dw_R| <= a / r per second is, in point-velocity space, a
+    rhombus with half-axes a (forward) and c a (lateral), c = 2 l / b; its inscribed circle has
+    radius a c / sqrt(1 + c^2).  Holonomic: the box |du_x|, |du_y| <= a contains the disc of
+    radius a.  inf without a limit.
+    """
+    if accel_limit <= 0:
+        return float("inf")
+    if robot.kind == DIFFDRIVE:
+        c = 2.0 * robot.lookahead / robot.track_width
+        return float(accel_limit * c / np.hypot(1.0, c))
+    return float(accel_limit)
+
+
+def speed_cap(speed_limit: float, brake: float, v_model: float, sensing_radius: float, measurement_error: float,
+              reach: float, dt: float) -> float:
+    """Cap (m/s) on the controlled point's speed.
+
+    ``speed_limit > 0``: that value.  Otherwise, for an agent with a finite braking capability
+    a_b, the automatic cap: two such agents approaching head-on at the cap v are first sensed at
+    R_s; within one period they close by at most 2 v_max dt more (v_max = ``v_model``, counted up
+    to ``CLOSURE_SPEED_CAP``), then their pair row must brake the closing speed 2 v to zero within
+    the estimated gap R_s - eps - D - 2 v_max dt (D = ``reach``, the reach to a like neighbour),
+    so 2 v = stop_speed(that gap, 2 a_b); never below ``SPEED_CAP_FLOOR``.  inf without a limit.
+    """
+    if speed_limit > 0:
+        return speed_limit
+    if np.isfinite(brake):
+        gap = sensing_radius - measurement_error - reach - 2.0 * min(v_model, CLOSURE_SPEED_CAP) * dt
+        return max(0.5 * stop_speed(gap, 2.0 * brake, dt), SPEED_CAP_FLOOR)
+    return np.inf
+
+
+def surprise_margin(avoids: bool, accel_limit: float, max_speed: float, robot: RobotParams, dt: float) -> float:
+    """How much closer (m) than its observers foresaw an agent that ignores others can come in one
+    control period; 0 for agents that avoid (both rows of such a pair act).
+
+    A row built at t_k uses the neighbour's velocity then; within the period the neighbour may
+    change it by up to min(2 v_max, a_pt dt) (a reversal at top speed, or its acceleration limit:
+    a_pt is the rate box's farthest corner, a sqrt(1 + c^2) with c = 2 l / b for a differential
+    drive, a sqrt(2) for a holonomic robot), so it closes up to that times dt more.  0 if that
+    is not finite.
+    """
+    if avoids:
+        return 0.0
+    if accel_limit > 0:
+        c = 2.0 * robot.lookahead / robot.track_width if robot.kind == DIFFDRIVE else 1.0
+        a_pt = accel_limit * np.hypot(1.0, c)  # the rate box's farthest corner
+        dv = min(2.0 * max_speed, a_pt * dt)
+    else:
+        dv = 2.0 * max_speed
+    return dv * dt if np.isfinite(dv) else 0.0
+
+
+def pair_brake_accel(brake_i: np.ndarray, brake_j: np.ndarray) -> np.ndarray:
+    """Braking capability of a pair, a_p = a_i + min(a_i, a_j): i brakes fully, j at most as hard."""
+    return brake_i + np.minimum(brake_i, brake_j)
+
+
+def braking_slack_bound(dist: np.ndarray, reach: np.ndarray, a_pair: np.ndarray, dt: float) -> np.ndarray:
+    """(P,) upper slack bound that makes pair row (11e) read "closing speed <= s_brake(gap)".
+
+    With g = |r| - D the estimated gap, the row -2 r.v + h~ delta <= ... allows a closing speed of
+    delta (|r|^2 - D^2) / (2 |r|); the bound delta <= 2 |r| s_brake(g, a_p) / (|r|^2 - D^2) makes
+    that the speed from which the pair still stops within g.  inf where a_p is not finite or
+    g <= 0 (the row then keeps ``slack_max``, the paper's form).
+    """
+    gap = dist - reach
+    out = np.full(len(dist), np.inf)
+    ok = np.isfinite(a_pair) & (gap > 0)
+    if np.any(ok):
+        a, g = a_pair[ok], gap[ok]
+        s_brake = braking_speed(g, a, dt)
+        out[ok] = 2.0 * dist[ok] * s_brake / (dist[ok] ** 2 - reach[ok] ** 2)
+    return out

@@ -1,0 +1,197 @@
+"""Each agent's own rows of QP (11) and its cost on v, one function per family (no solving).
+
+Every function writes its family into a :class:`~.solvers.problem.QPBatch` at the slots of the
+layout in :mod:`.params` (or returns the rows, for the input limits), vectorised over agents,
+from the agent's own state only.  Barrier rows read ``grad h . v + h delta <= b`` with their own
+slack ``delta`` in ``[0, slack_max]``: the paper's slacks are free, but in discrete time a
+noisy ``h > 0`` relaxes a row through ``delta < 0``, so the slacks are bounded below by 0 and
+above by ``slack_max`` (default 0.5 / control_dt, since the two rows of a pair add).
+
+Cost on v (a diagonal quadratic, so every row still holds whatever it is):
+
+    1/2 w_u |v - v_nom|^2 + 1/2 w_s |v - v_prev|^2 [+ 1/2 k w_u |v - u_goal|^2]
+
+* smoothing (w_s): the agent's own previous command; it removes the step-to-step chatter that
+  real actuators cannot track.
+* damped goal approach (:func:`goal_approach_cost`, agents with rate rows and ``goal_damping``
+  k > 0): the CLF row pulls v toward the goal as hard as it can; an agent whose velocity changes
+  by at most a dt per period then feels a central force with no damping and orbits its goal.
+  ``u_goal = min(s_brake(d, a_b), cap) (goal - x) / d`` is the speed from which it stops within
+  its distance d to the goal at its braking capability a_b (:func:`.reach.braking_speed`).
+
+Input rows (11b) with the acceleration-aware additions (:func:`input_rows`): the input box
+(holonomic) or the wheel-speed limits (diffdrive), the speed cap, and the rate rows (each wheel's
+speed target changes by at most ``a dt / r`` per period, or each component of u by ``a dt``),
+all boxes in the same coordinates, so their intersection is again 4 rows; the rate box is
+centred on the previous command clipped into the limits, so it is never empty.
+
+Fixed-time CLF (11c) (:func:`clf_row`): ``grad V . v - V delta_1 <= -(a_1 V^g_1 + a_2 V^g_2)``,
+delta_1 free with linear cost q, V = |x - goal|^2 - r^2 or a user goal set's value.
+
+Safe set (11d) (:func:`safe_set_rows`): an ellipse (1 row) or a box (4 face rows).  For the
+ellipse, h(x + dt v) = h + dt grad.v + dt^2 v' Q v, so the row's right-hand side is the
+second-order term's bound -dt lambda_max(Q) s_max^2; then h_{k+1} <= (1 - delta dt) h_k <= 0
+exactly for a single integrator.  The workspace box (:func:`workspace_rows`) and user barriers
+(:func:`barrier_rows`) are rows of the same form.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..robots import box_rows, point_velocity_to_unicycle, unicycle_to_wheels, wheel_limit_rows
+from . import sets
+from .params import CLF_ROW, N_INPUT_ROWS, FleetParams
+from .reach import braking_speed
+from .solvers.problem import ROW_CLF, ROW_INPUT, ROW_SAFE_SET, ROW_USER, QPBatch
+
+
+def cost_terms(qp: QPBatch, p: FleetParams, u_prev: np.ndarray) -> None:
+    """The cost on v: weight w_u + w_s, pull toward the nominal velocity and the previous command."""
+    qp.v_w[:] = p.w_input[:, None]
+    qp.v_f -= p.w_input[:, None] * p.nominal_velocity
+    qp.v_w += p.w_smooth[:, None]
+    qp.v_f -= p.w_smooth[:, None] * u_prev
+
+
+def goal_approach_cost(qp: QPBatch, p: FleetParams, x: np.ndarray) -> None:
+    """Damped goal approach of rate-limited agents (module doc): a cost term only, no row changes."""
+    m = (p.accel_limit > 0) & (p.goal_damping > 0)
+    if not np.any(m):
+        return
+    d_vec = p.goal[m] - x[m]
+    d = np.linalg.norm(d_vec, axis=1)
+    s = braking_speed(d, p.brake_accel[m], p.control_dt)
+    s = np.minimum(s, p.speed_cap[m])
+    u_goal = d_vec * (s / np.maximum(d, 1e-9))[:, None]
+    w = (p.goal_damping[m] * p.w_input[m])[:, None]
+    qp.v_w[m] += w
+    qp.v_f[m] -= w * u_goal
+
+
+def input_rows(p: FleetParams, heading: np.ndarray, u_prev: np.ndarray,
+               prev_heading: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """Rows (11b) ``A_u v <= b_u``, (N, 4, 2) and (N, 4): limits, speed cap and rate rows (module doc).
+
+    ``heading``: the robots' headings now; ``u_prev`` and ``prev_heading``: the last command and
+    the headings it was mapped at (None on the first step: robots start at rest).
+    """
+    n, dt = p.n, p.control_dt
+    A_in, b_in = box_rows(p.input_limit, n)
+    A_in, b_in = A_in.copy(), b_in.copy()
+    rate = p.accel_limit > 0
+    hol = ~p.is_diffdrive
+    if np.any(hol):
+        lim = np.minimum(p.input_limit[hol], p.speed_cap[hol] / np.sqrt(2.0))[:, None]
+        hi = np.broadcast_to(lim, (int(hol.sum()), 2))
+        lo = -hi
+        r = rate[hol]
+        if np.any(r):
+            step = (p.accel_limit[hol] * dt)[:, None]
+            centre = np.clip(u_prev[hol], lo, hi)
+            hi = np.where(r[:, None], np.minimum(hi, centre + step), hi)
+            lo = np.where(r[:, None], np.maximum(lo, centre - step), lo)
+        b_in[hol] = np.stack([hi[:, 0], -lo[:, 0], hi[:, 1], -lo[:, 1]], axis=1)
+    if np.any(p.is_diffdrive):
+        dd = p.is_diffdrive
+        l, rw, tw = p.lookahead[dd], p.wheel_radius[dd], p.track_width[dd]
+        rim = p.speed_cap[dd] / np.maximum(1.0, 2.0 * l / tw)  # rim speed giving point speed <= cap
+        wcap = np.minimum(p.max_wheel_speed[dd], rim / rw)
+        A_w, _ = wheel_limit_rows(heading[dd], l, rw, tw, wcap)
+        hi = np.repeat(wcap[:, None], 2, axis=1)  # [left, right]
+        lo = -hi
+        r = rate[dd]
+        if np.any(r) and prev_heading is not None:
+            v_, w_ = point_velocity_to_unicycle(u_prev[dd], prev_heading[dd], l)
+            centre = np.clip(unicycle_to_wheels(v_, w_, rw, tw), lo, hi)  # last wheel-speed targets
+            step = (p.accel_limit[dd] * dt / rw)[:, None]
+            hi = np.where(r[:, None], np.minimum(hi, centre + step), hi)
+            lo = np.where(r[:, None], np.maximum(lo, centre - step), lo)
+        elif np.any(r):  # first step: robots start at rest
+            step = (p.accel_limit[dd] * dt / rw)[:, None]
+            hi = np.where(r[:, None], np.minimum(hi, step), hi)
+            lo = np.where(r[:, None], np.maximum(lo, -step), lo)
+        A_in[dd] = A_w
+        b_in[dd] = np.stack([hi[:, 0], -lo[:, 0], hi[:, 1], -lo[:, 1]], axis=1)
+    return A_in, b_in
+
+
+def set_input_rows(qp: QPBatch, A_in: np.ndarray, b_in: np.ndarray) -> None:
+    """Write the hard rows (11b) into slots [0:4]."""
+    s = slice(0, N_INPUT_ROWS)
+    qp.A[:, s], qp.b[:, s] = A_in, b_in
+    qp.active[:, s] = True
+    qp.kind[:, s] = ROW_INPUT
+
+
+def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray) -> np.ndarray:
+    """Row (11c) in slot ``CLF_ROW``; returns V (N,)."""
+    V = sets.goal_value(x, p.goal, p.goal_radius)
+    gradV = sets.goal_gradient(x, p.goal)
+    for i, g in p.goal_sets.items():
+        V[i] = float(np.asarray(g.value(x[i : i + 1])).reshape(-1)[0])
+        gradV[i] = np.asarray(g.gradient(x[i : i + 1]), dtype=float).reshape(2)
+    qp.set_slack_rows((slice(None), CLF_ROW), A=gradV, c=-V, b=-sets.fixed_time_decay(V, p.gains), kind=ROW_CLF,
+                      lo=-np.inf, hi=np.inf, w=p.w_clf, f=p.q)
+    return V
+
+
+def _barrier_row(qp: QPBatch, p: FleetParams, mask: np.ndarray, col: int, grad: np.ndarray, h: np.ndarray,
+                 kind: int, weight: np.ndarray) -> None:
+    """grad . v + h delta <= 0 with delta in [0, slack_max] (rows (11d) and user barriers)."""
+    qp.set_slack_rows((mask, col), A=grad, c=h, b=0.0, kind=kind, lo=0.0, hi=p.slack_max[mask], w=weight)
+
+
+def safe_set_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """Rows (11d) from slot ``p.safe_base``; returns (largest safe-set value h_S per agent, -inf
+    without a safe set; the slots used)."""
+    k = p.safe_base
+    n = p.n
+    hS = np.full(n, -np.inf)
+    if not p.n_safe_slots:
+        return hS, []
+    if np.any(p.has_ellipse):
+        e = p.has_ellipse
+        h = sets.ellipse_value(x[e], p.ellipse_center[e], p.ellipse_Q[e])
+        _barrier_row(qp, p, e, k, sets.ellipse_gradient(x[e], p.ellipse_center[e], p.ellipse_Q[e]), h,
+                     ROW_SAFE_SET, p.w_safe[e])
+        qp.b[e, k] = -p.control_dt * p.ellipse_lambda_max[e] * p.max_speed[e] ** 2  # discrete-time tightening
+        hS[e] = h
+    if np.any(p.has_box):
+        bx = p.has_box
+        hb = sets.box_values(x[bx], p.box_lo[bx], p.box_hi[bx])
+        for f in range(4):
+            grad = np.broadcast_to(sets.BOX_GRADIENTS[f], (int(bx.sum()), 2))
+            _barrier_row(qp, p, bx, k + f, grad, hb[:, f], ROW_SAFE_SET, p.w_safe[bx])
+        hS[bx] = np.max(hb, axis=1)
+    return hS, list(range(k, k + p.n_safe_slots))
+
+
+def workspace_rows(qp: QPBatch, p: FleetParams, x: np.ndarray, hS: np.ndarray) -> tuple[np.ndarray, list[int]]:
+    """The workspace box's 4 face rows for every agent, after the safe-set slots; returns (h_S
+    including the workspace faces, the slots used)."""
+    if not p.has_workspace:
+        return hS, []
+    n = p.n
+    k = p.safe_base + p.n_safe_slots
+    lo, hi = p.workspace_lo, p.workspace_hi
+    hw = sets.box_values(x, np.broadcast_to(lo, x.shape), np.broadcast_to(hi, x.shape))
+    allm = np.ones(n, dtype=bool)
+    for f in range(4):
+        _barrier_row(qp, p, allm, k + f, np.broadcast_to(sets.BOX_GRADIENTS[f], (n, 2)), hw[:, f], ROW_SAFE_SET,
+                     p.w_safe)
+    return np.maximum(hS, np.max(hw, axis=1)), list(range(k, k + 4))
+
+
+def barrier_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> None:
+    """One row per user barrier (of the agents it applies to), from slot ``p.barrier_base``."""
+    n = p.n
+    k = p.barrier_base
+    for b in p.barriers:
+        m = np.zeros(n, dtype=bool)
+        m[list(b.agents) if b.agents is not None else slice(None)] = True
+        if np.any(m):
+            h = np.asarray(b.value(x[m]), dtype=float).reshape(-1)
+            g = np.asarray(b.gradient(x[m]), dtype=float).reshape(-1, 2)
+            _barrier_row(qp, p, m, k, g, h, ROW_USER, p.w_safe[m])
+        k += 1

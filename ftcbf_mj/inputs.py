@@ -1,0 +1,164 @@
+"""The one place where a :class:`~ftcbf_mj.scene.Scene` becomes the controller's and the sensor's arrays.
+
+:func:`fleet_params` reads every agent's robot, controller parameters, goal and safe set (and the
+user's barriers, goal sets and nominal velocity) into a :class:`~ftcbf_mj.control.FleetParams`
+of per-agent arrays; the sensor (:class:`~ftcbf_mj.sensing.Sensor`) is built from its
+``sensing_radius``, ``measurement_error``, ``velocity_error``, ``estimate_model`` and
+``velocity_filter``.  Every field gets a value: a feature that is off gets its neutral one
+(no workspace: ``has_workspace = False`` and infinite bounds; no nominal velocity: zeros).
+
+The derived quantities (braking capability, speed cap, surprise margin) use the formulas of
+:mod:`ftcbf_mj.control.reach`.
+"""
+
+from __future__ import annotations
+
+from typing import Callable, Sequence
+
+import numpy as np
+
+from .control import sets
+from .control.barriers import Barrier, GoalSet
+from .control.cooperation import POLICY_CODES
+from .control.params import FleetParams
+from .control.reach import brake_capability, like_pair_reach, speed_cap
+from .control.reach import surprise_margin as agent_surprise_margin
+from .errors import SceneError
+from .robots import DIFFDRIVE, max_point_speed
+from .scene import AgentSpec, BoxSet, EllipseSet, Scene
+from .sensing import MODEL_CODES
+
+
+def acceleration_params(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Per agent: rate-row acceleration limit, speed cap, braking capability, largest point speed.
+
+    The acceleration limit is ``diffdrive_accel_limit`` or ``holonomic_accel_limit`` (0: none);
+    the cap is :func:`~ftcbf_mj.control.reach.speed_cap` with the reach to a like neighbour; the
+    largest point speed is the robot's (at its input limit), at most the cap.
+    """
+    accel, cap, brake, vmax = [], [], [], []
+    dt = scene.control_dt
+    for a in scene.agents:
+        c, rb = a.controller, a.robot
+        lim = c.diffdrive_accel_limit if rb.kind == DIFFDRIVE else c.holonomic_accel_limit
+        ab = brake_capability(rb, lim)
+        v_model = max_point_speed(rb, c.input_limit)
+        reach = like_pair_reach(c.safety_distance, c.measurement_error, rb.lookahead, c.tracking_margin)
+        v_cap = speed_cap(c.speed_limit, ab, v_model, c.sensing_radius, c.measurement_error, reach, dt)
+        accel.append(lim)
+        cap.append(v_cap)
+        brake.append(ab)
+        vmax.append(min(v_model, v_cap))
+    return np.array(accel, float), np.array(cap, float), np.array(brake, float), np.array(vmax, float)
+
+
+def surprise_margin(scene: Scene, accel: np.ndarray, vmax: np.ndarray) -> np.ndarray:
+    """(N,) m: :func:`~ftcbf_mj.control.reach.surprise_margin` of every agent (0 for agents that
+    avoid), from the rate-row limits ``accel`` and the largest point speeds ``vmax``."""
+    out = np.zeros(scene.n_agents)
+    for k, a in enumerate(scene.agents):
+        out[k] = agent_surprise_margin(a.avoids_agents, accel[k], vmax[k], a.robot, scene.control_dt)
+    return out
+
+
+def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: Sequence[GoalSet] = (),
+                 nominal_velocity: np.ndarray | None = None) -> FleetParams:
+    """Every agent's controller, robot and sensor parameters as arrays (module doc).
+
+    ``barriers`` and ``goal_sets`` are the user's extra rows (their agent indices must exist);
+    ``nominal_velocity`` (N x 2, optional) is the velocity the cost pulls each agent toward.
+    Raises :class:`~ftcbf_mj.errors.SceneError` for an agent index out of range or a nominal
+    velocity of the wrong shape.
+    """
+    ags = scene.agents
+    n = len(ags)
+    c = [a.controller for a in ags]
+
+    def arr(get: Callable[[AgentSpec], object], dtype: type = float) -> np.ndarray:
+        return np.array([get(a) for a in ags], dtype=dtype)
+
+    for b in barriers:
+        if b.agents is not None and any(not 0 <= i < n for i in b.agents):
+            raise SceneError("", f"barrier {b.name!r}", f"agent index out of range 0..{n - 1}")
+    gs = {}
+    for g in goal_sets:
+        if not 0 <= g.agent < n:
+            raise SceneError("", f"goal set {g.name!r}", f"agent index {g.agent} out of range 0..{n - 1}")
+        gs[g.agent] = g
+    if nominal_velocity is None:
+        nominal = np.zeros((n, 2))
+    else:
+        nominal = np.asarray(nominal_velocity, dtype=float)
+        if nominal.size != 2 * n:
+            raise SceneError("", "nominal_velocity", f"must be {n} x 2 numbers (one per agent), got shape "
+                             f"{nominal.shape}")
+        nominal = nominal.reshape(n, 2)
+
+    def ellipse(get: Callable[[EllipseSet], object], neutral: object) -> np.ndarray:
+        return np.array([get(a.safe_set) if isinstance(a.safe_set, EllipseSet) else neutral for a in ags])
+
+    def box(get: Callable[[BoxSet], object], neutral: object) -> np.ndarray:
+        return np.array([get(a.safe_set) if isinstance(a.safe_set, BoxSet) else neutral for a in ags])
+
+    ell_ax = ellipse(lambda s: s.semi_axes, (1.0, 1.0))
+    ws = scene.workspace
+    accel, cap, brake, vmax = acceleration_params(scene)
+    return FleetParams(
+        n=n,
+        control_dt=scene.control_dt,
+        is_diffdrive=arr(lambda a: a.robot.kind == DIFFDRIVE, bool),
+        lookahead=arr(lambda a: a.robot.lookahead),
+        wheel_radius=arr(lambda a: a.robot.wheel_radius),
+        track_width=arr(lambda a: a.robot.track_width),
+        max_wheel_speed=arr(lambda a: a.robot.max_wheel_speed),
+        input_limit=arr(lambda a: a.controller.input_limit),
+        max_speed=vmax,
+        accel_limit=accel,
+        speed_cap=cap,
+        brake_accel=brake,
+        goal=arr(lambda a: a.goal),
+        goal_radius=arr(lambda a: a.controller.goal_radius),
+        gains=sets.fixed_time_gains(arr(lambda a: a.controller.fixed_time), arr(lambda a: a.controller.mu)),
+        goal_sets=gs,
+        has_ellipse=arr(lambda a: isinstance(a.safe_set, EllipseSet), bool),
+        ellipse_center=ellipse(lambda s: s.center, (0.0, 0.0)),
+        ellipse_Q=sets.ellipse_matrix(ell_ax, ellipse(lambda s: s.angle, 0.0)),
+        ellipse_lambda_max=1.0 / np.min(ell_ax, axis=1) ** 2,
+        has_box=arr(lambda a: isinstance(a.safe_set, BoxSet), bool),
+        box_lo=box(lambda s: s.lo, (-np.inf, -np.inf)),
+        box_hi=box(lambda s: s.hi, (np.inf, np.inf)),
+        has_workspace=ws is not None,
+        workspace_lo=np.array(ws.lo if ws is not None else (-np.inf, -np.inf), dtype=float),
+        workspace_hi=np.array(ws.hi if ws is not None else (np.inf, np.inf), dtype=float),
+        barriers=tuple(barriers),
+        safety_distance=np.array([x.safety_distance for x in c]),
+        measurement_error=np.array([x.measurement_error for x in c]),
+        sensing_radius=np.array([x.sensing_radius for x in c]),
+        velocity_error=np.array([x.velocity_error for x in c]),
+        estimate_model=np.array([MODEL_CODES[x.estimate_model] for x in c]),
+        velocity_filter=np.array([x.velocity_filter for x in c]),
+        tracking_margin=np.array([x.tracking_margin for x in c]),
+        surprise=surprise_margin(scene, accel, vmax),
+        policy=np.array([POLICY_CODES[x.neighbor_policy] for x in c]),
+        coop_gain=np.array([x.cooperation_gain for x in c]),
+        guard_factor=np.array([x.guard_factor for x in c]),
+        max_neighbors=np.array([x.max_neighbors for x in c], dtype=np.int64),
+        avoids=arr(lambda a: a.avoids_agents, bool),
+        cooperative_flag=arr(lambda a: a.cooperative, bool),
+        worst_velocity=np.array([x.neighbor_velocity == "worst" for x in c]),
+        inside_robust=np.array([x.inside_reach == "robust" for x in c]),
+        recovery_gain=np.array([x.recovery_gain for x in c]),
+        recovery_weight=np.array([x.recovery_weight for x in c]),
+        w_input=np.array([x.weight_input for x in c]),
+        w_clf=np.array([x.weight_clf for x in c]),
+        w_safe=np.array([x.weight_safe_set for x in c]),
+        w_pair=np.array([x.weight_pair for x in c]),
+        w_smooth=np.array([x.weight_smoothing for x in c]),
+        q=np.array([x.clf_linear_cost for x in c]),
+        slack_max=np.array([scene.slack_max(x) for x in c]),
+        nominal_velocity=nominal,
+        goal_damping=np.array([x.goal_damping for x in c]),
+        deadlock_time=np.array([x.deadlock_time for x in c]),
+        deadlock_speed=np.array([x.deadlock_speed for x in c]),
+        deadlock_bias=np.array([x.deadlock_bias for x in c]),
+    )
