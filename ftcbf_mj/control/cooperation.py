@@ -6,10 +6,10 @@ decrease fast enough,
 
     d/dt h~_ij = -2 (x_i - x^_j)^T (v_i - v^_j)  <=  alpha_c(-h~_ij),   alpha_c(y) = k_c y.
 
-The test uses velocities that exist before the QP is solved, so it is a prediction.
-Dropping by the plain test alone was measured unsafe in discrete time: both agents of
-a pair drop each other in the same step and over-react.  The safe policy (the
-default, ``"noncooperative"``) drops a cooperative neighbour only beyond the guard
+The test uses velocities that exist before the QP is solved, so it is a prediction; in
+discrete time both agents of a pair can drop each other in the same step and then
+over-react.  The safe policy (the default, ``"noncooperative"``) therefore drops a
+cooperative neighbour only beyond the guard
 
     D_guard = D_ij + 2 eps + k_g (s_i + s_j) dt
 
@@ -24,10 +24,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..options import NEIGHBOR_POLICIES
+
 POLICY_NONCOOPERATIVE = 0  # safe dropping (guard), the default
-POLICY_PLAIN = 1  # the paper's plain test (measured unsafe in discrete time)
+POLICY_PLAIN = 1  # the paper's plain test (not safe in discrete time: module doc)
 POLICY_ALL = 2  # every neighbour is a constraint
-POLICY_CODES = {"noncooperative": POLICY_NONCOOPERATIVE, "noncooperative_plain": POLICY_PLAIN, "all": POLICY_ALL}
+POLICY_CODES = dict(zip(NEIGHBOR_POLICIES, (POLICY_NONCOOPERATIVE, POLICY_PLAIN, POLICY_ALL)))  # name -> code
 
 
 def robustly_cooperative(

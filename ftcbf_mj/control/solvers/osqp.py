@@ -39,7 +39,7 @@ from .problem import (
     check_rows,
 )
 
-# benchmarks/bench_solvers.py --sweep compares settings (docs/design-notes/control.md)
+# benchmarks/bench_solvers.py --sweep compares settings
 DEFAULT_SETTINGS = dict(
     verbose=False,
     eps_abs=1e-7,
