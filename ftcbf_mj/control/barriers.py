@@ -14,6 +14,8 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from ..errors import SceneError
+
 ValueFn = Callable[[np.ndarray], np.ndarray]  # (M, 2) -> (M,)
 GradFn = Callable[[np.ndarray], np.ndarray]  # (M, 2) -> (M, 2)
 
@@ -44,7 +46,7 @@ def circle_obstacle(name: str, center: Sequence[float], radius: float, agents: S
     c = np.asarray(center, dtype=float).reshape(2)
     r = float(radius)
     if not (np.all(np.isfinite(c)) and np.isfinite(r) and r > 0):
-        raise ValueError(f"circle_obstacle {name!r}: center must be 2 finite numbers and radius > 0")
+        raise SceneError("", f"circle_obstacle {name!r}", "center must be 2 finite numbers and radius > 0")
 
     def value(x: np.ndarray) -> np.ndarray:
         d = np.atleast_2d(x) - c
@@ -61,7 +63,7 @@ def halfplane(name: str, normal: Sequence[float], offset: float, agents: Sequenc
     n = np.asarray(normal, dtype=float).reshape(2)
     norm = float(np.linalg.norm(n))
     if not np.isfinite(norm) or norm == 0 or not np.isfinite(offset):
-        raise ValueError(f"halfplane {name!r}: normal must be a non-zero finite 2-vector and offset finite")
+        raise SceneError("", f"halfplane {name!r}", "normal must be a non-zero finite 2-vector and offset finite")
     n = n / norm
     off = float(offset) / norm
 

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import SceneError
+
 
 @dataclass(frozen=True)
 class FixedTimeGains:
@@ -31,7 +33,7 @@ def fixed_time_gains(fixed_time: np.ndarray | float, mu: np.ndarray | float) -> 
     T = np.asarray(fixed_time, dtype=float)
     mu = np.asarray(mu, dtype=float)
     if np.any(T <= 0) or np.any(mu <= 1):
-        raise ValueError("fixed_time must be > 0 and mu > 1")
+        raise SceneError("", "", "fixed_time must be > 0 and mu > 1")
     a = mu * np.pi / (2.0 * T)
     return FixedTimeGains(a1=a, a2=a.copy(), g1=1.0 + 1.0 / mu, g2=1.0 - 1.0 / mu)
 
