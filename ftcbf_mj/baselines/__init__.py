@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from typing import Callable, Protocol
 
-from ..control.controller import ControlOutput, FleetController, FleetParams
+from ..control import ControlOutput, FleetController, FleetParams
 from ..errors import UsageError
 from ..options import CONTROLLERS
 from ..sensing import Observations

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..control.controller import ControlOutput, FleetParams
+from ..control import ControlOutput, FleetParams
 from ..robots import box_rows, wheel_limit_rows
 
 
