@@ -13,9 +13,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .control.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
 from .control import sets
-from .metrics import (clf_reach_radius, fixed_time_consistency, path_lengths, reversal_fraction, theorem2_iii)
+from .control.solvers.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
+from .metrics import clf_reach_radius, fixed_time_consistency, path_lengths, reversal_fraction, theorem2_iii
 from .options import ROBOT_KINDS
 from .robots import DIFFDRIVE, speed_toward
 from .steps import EVENT_KINDS, step_array_names

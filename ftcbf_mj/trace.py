@@ -21,8 +21,8 @@ from typing import Sequence
 
 import numpy as np
 
-from .control.controller import ControlOutput
-from .control.problem import STATUS_NAMES, STATUS_SOLVED
+from .control import ControlOutput
+from .control.solvers.problem import STATUS_NAMES, STATUS_SOLVED
 from .recording.types import StepChunk
 from .scene import Scene
 from .steps import Event, StepArrays

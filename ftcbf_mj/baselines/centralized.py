@@ -26,8 +26,8 @@ import osqp
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
-from ..control.controller import ControlOutput, FleetParams
-from ..control.problem import STATUS_FALLBACK_SOLVER, STATUS_SOLVED
+from ..control import ControlOutput, FleetParams
+from ..control.solvers.problem import STATUS_FALLBACK_SOLVER, STATUS_SOLVED
 from .base import BaselineController, input_rows
 
 

@@ -16,8 +16,8 @@ import time
 
 import numpy as np
 
-from ..control.controller import ControlOutput, FleetParams
-from ..control.problem import STATUS_SOLVED
+from ..control import ControlOutput, FleetParams
+from ..control.solvers.problem import STATUS_SOLVED
 from ..errors import UsageError
 from .base import BaselineController, input_rows, into_input_set
 
