@@ -54,11 +54,23 @@ def acceleration_params(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 def surprise_margin(scene: Scene, accel: np.ndarray, vmax: np.ndarray) -> np.ndarray:
     """(N,) m: :func:`~ftcbf_mj.control.reach.surprise_margin` of every agent (0 for agents that
-    avoid), from the rate-row limits ``accel`` and the largest point speeds ``vmax``."""
+    avoid), from the rate-row limits ``accel`` and the largest point speeds ``vmax``.  Whether an
+    observer adds it to its reach is the observer's ``surprise_margin`` key (FleetParams.use_surprise).
+    """
     out = np.zeros(scene.n_agents)
     for k, a in enumerate(scene.agents):
         out[k] = agent_surprise_margin(a.avoids_agents, accel[k], vmax[k], a.robot, scene.control_dt)
     return out
+
+
+def slack_bounds(scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) lower and upper bounds of the barrier slacks delta_2, delta_j from ``slack_bounds``:
+    "discrete" [0, slack_max] (slack_max 0 meaning 0.5 / control_dt), "nonnegative" [0, inf),
+    "free" (-inf, inf), the paper's."""
+    lo = np.array([-np.inf if a.controller.slack_bounds == "free" else 0.0 for a in scene.agents])
+    hi = np.array([scene.slack_max(a.controller) if a.controller.slack_bounds == "discrete" else np.inf
+                   for a in scene.agents])
+    return lo, hi
 
 
 def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: Sequence[GoalSet] = (),
@@ -101,6 +113,7 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         return np.array([get(a.safe_set) if isinstance(a.safe_set, BoxSet) else neutral for a in ags])
 
     ell_ax = ellipse(lambda s: s.semi_axes, (1.0, 1.0))
+    slack_lo, slack_hi = slack_bounds(scene)
     ws = scene.workspace
     accel, cap, brake, vmax = acceleration_params(scene)
     return FleetParams(
@@ -124,6 +137,7 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         ellipse_center=ellipse(lambda s: s.center, (0.0, 0.0)),
         ellipse_Q=sets.ellipse_matrix(ell_ax, ellipse(lambda s: s.angle, 0.0)),
         ellipse_lambda_max=1.0 / np.min(ell_ax, axis=1) ** 2,
+        safe_set_tightening=np.array([x.safe_set_tightening for x in c], dtype=bool),
         has_box=arr(lambda a: isinstance(a.safe_set, BoxSet), bool),
         box_lo=box(lambda s: s.lo, (-np.inf, -np.inf)),
         box_hi=box(lambda s: s.hi, (np.inf, np.inf)),
@@ -139,6 +153,7 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         velocity_filter=np.array([x.velocity_filter for x in c]),
         tracking_margin=np.array([x.tracking_margin for x in c]),
         surprise=surprise_margin(scene, accel, vmax),
+        use_surprise=np.array([x.surprise_margin for x in c], dtype=bool),
         policy=np.array([POLICY_CODES[x.neighbor_policy] for x in c]),
         coop_gain=np.array([x.cooperation_gain for x in c]),
         guard_factor=np.array([x.guard_factor for x in c]),
@@ -155,7 +170,8 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         w_pair=np.array([x.weight_pair for x in c]),
         w_smooth=np.array([x.weight_smoothing for x in c]),
         q=np.array([x.clf_linear_cost for x in c]),
-        slack_max=np.array([scene.slack_max(x) for x in c]),
+        slack_min=slack_lo,
+        slack_max=slack_hi,
         nominal_velocity=nominal,
         goal_damping=np.array([x.goal_damping for x in c]),
         deadlock_time=np.array([x.deadlock_time for x in c]),

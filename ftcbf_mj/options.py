@@ -13,6 +13,7 @@ CONTROLLER_PRESETS = ("default", "paper")  # [controller] preset: tables in scen
 NEIGHBOR_POLICIES = ("noncooperative", "noncooperative_plain", "all")
 ESTIMATE_MODELS = ("uniform", "worst_case")
 NEIGHBOR_VELOCITY_MODES = ("worst", "filtered")
+SLACK_BOUNDS = ("discrete", "nonnegative", "free")  # delta_2, delta_j in [0, slack_max], [0, inf) or R
 INSIDE_REACH_MODES = ("robust", "paper")
 LAYOUTS = ("antipodal", "random")
 ROBOT_KINDS = ("holonomic", "diffdrive")

@@ -6,12 +6,13 @@ used only beyond the guard distance by default).
 
 Robust pair row (11e), one slot, for a pair outside its robust reach D (h~ <= 0, :mod:`.reach`):
 
-    -2 r . v_i + h~ delta_j <= -2 r . v^_j - 2 |r| eps_v,     0 <= delta_j <= delta_max,
+    -2 r . v_i + h~ delta_j <= -2 r . v^_j - 2 |r| eps_v,     delta_min <= delta_j <= delta_max,
 
 with r = x_i - x^_j, h~ = D^2 - |r|^2 and eps_v the velocity estimate's error bound (the true
 -2 r . v_j is at most -2 r . v^_j + 2 |r| eps_v).  With ``neighbor_velocity = "worst"`` the row
 holds for both the filtered estimate v^_j and the latest unfiltered one (the larger closing
-speed), since a filter lags an accelerating neighbour.  Braking: ``delta_max = min(slack_max,
+speed), since a filter lags an accelerating neighbour.  ``delta_min`` is ``slack_min`` (0, or -inf as printed: :mod:`.rows`, "Slack bounds").
+Braking: ``delta_max = min(slack_max,
 .reach.braking_slack_bound)``, so that the row reads "closing speed <= s_brake(gap)" for agents
 with a finite braking capability (a class-K function a rate-limited robot can follow).
 
@@ -142,7 +143,7 @@ def robust_pair_rows(qp: QPBatch, p: FleetParams, g: np.ndarray, cols: np.ndarra
                                                                                       p.brake_accel[nb]),
                                                         p.control_dt))
     qp.set_slack_rows((g, cols), A=-2.0 * r, c=h, b=-2.0 * _closing(r, vhat, vrec, worst) - 2.0 * dist * e_v,
-                      kind=ROW_PAIR, lo=0.0, hi=hi, w=p.w_pair[g], neighbor=nb)
+                      kind=ROW_PAIR, lo=p.slack_min[g], hi=hi, w=p.w_pair[g], neighbor=nb)
 
 
 def cone_rows(qp: QPBatch, p: FleetParams, g: np.ndarray, cols: np.ndarray, nb: np.ndarray, r: np.ndarray,

@@ -57,6 +57,7 @@ class FleetParams:
     ellipse_center: np.ndarray  # (N, 2)
     ellipse_Q: np.ndarray  # (N, 2, 2), 1/m^2
     ellipse_lambda_max: np.ndarray  # largest eigenvalue of Q, 1/m^2
+    safe_set_tightening: np.ndarray  # bool: the ellipse row keeps its second-order term (rows.py)
     has_box: np.ndarray  # bool
     box_lo: np.ndarray  # (N, 2), -inf without a box
     box_hi: np.ndarray  # (N, 2), +inf without a box
@@ -73,6 +74,7 @@ class FleetParams:
     velocity_filter: np.ndarray  # s, time constant of the velocity estimate filter
     tracking_margin: np.ndarray  # m
     surprise: np.ndarray  # m: one period's unforeseeable closing by this agent (0 if it avoids)
+    use_surprise: np.ndarray  # bool: this agent's reach to others includes their surprise margin
     policy: np.ndarray  # cooperation.POLICY_* codes
     coop_gain: np.ndarray  # 1/s, alpha_c of Definition 2
     guard_factor: np.ndarray
@@ -90,7 +92,8 @@ class FleetParams:
     w_pair: np.ndarray  # w_n
     w_smooth: np.ndarray  # w_s
     q: np.ndarray  # linear cost of delta_1
-    slack_max: np.ndarray  # 1/s, upper bound of delta_2 and delta_j
+    slack_min: np.ndarray  # 1/s, lower bound of delta_2 and delta_j: 0, or -inf (free, as printed)
+    slack_max: np.ndarray  # 1/s, upper bound of delta_2 and delta_j (inf: none)
     nominal_velocity: np.ndarray  # (N, 2) the cost pulls v toward it with weight w_u (zeros: none)
     goal_damping: np.ndarray  # weight of the damped goal approach, in units of w_u
     # deadlock (Remark 4)
@@ -129,4 +132,5 @@ class FleetParams:
     def pair_reach(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """(P,) robust reach D_ij of pairs (i observes j), from i's parameters (:func:`reach.pair_reach`)."""
         return reach.pair_reach(self.safety_distance[i], self.measurement_error[i], self.lookahead[i],
-                                self.lookahead[j], self.tracking_margin[i], self.surprise[j])
+                                self.lookahead[j], self.tracking_margin[i],
+                                np.where(self.use_surprise[i], self.surprise[j], 0.0))

@@ -3,9 +3,15 @@
 Every function writes its family into a :class:`~.solvers.problem.QPBatch` at the slots of the
 layout in :mod:`.params` (or returns the rows, for the input limits), vectorised over agents,
 from the agent's own state only.  Barrier rows read ``grad h . v + h delta <= b`` with their own
-slack ``delta`` in ``[0, slack_max]``: the paper's slacks are free, but in discrete time a
-noisy ``h > 0`` relaxes a row through ``delta < 0``, so the slacks are bounded below by 0 and
-above by ``slack_max`` (default 0.5 / control_dt, since the two rows of a pair add).
+slack ``delta`` in ``[slack_min, slack_max]``.
+
+Slack bounds.  The paper's slacks are free.  Wherever h < 0 (the states Theorem 2 is about) a
+lower bound 0 changes nothing: a negative delta there only tightens the row and costs more, so
+the QP's solution has delta >= 0 anyway.  In discrete time h > 0 happens (a noisy estimate, a
+sampled overshoot), and there a free delta < 0 relaxes the row: the agent may close in.  So
+``slack_bounds = "discrete"`` (the default) keeps delta in [0, slack_max] (slack_max default
+0.5 / control_dt, since the two rows of a pair add: with delta dt < 1 a sampled row cannot
+overshoot), ``"nonnegative"`` in [0, inf), ``"free"`` as printed.
 
 Cost on v (a diagonal quadratic, so every row still holds whatever it is):
 
@@ -29,9 +35,9 @@ Fixed-time CLF (11c) (:func:`clf_row`): ``grad V . v - V delta_1 <= -(a_1 V^g_1 
 delta_1 free with linear cost q, V = |x - goal|^2 - r^2 or a user goal set's value.
 
 Safe set (11d) (:func:`safe_set_rows`): an ellipse (1 row) or a box (4 face rows).  For the
-ellipse, h(x + dt v) = h + dt grad.v + dt^2 v' Q v, so the row's right-hand side is the
-second-order term's bound -dt lambda_max(Q) s_max^2; then h_{k+1} <= (1 - delta dt) h_k <= 0
-exactly for a single integrator.  The workspace box (:func:`workspace_rows`) and user barriers
+ellipse, h(x + dt v) = h + dt grad.v + dt^2 v' Q v, so with ``safe_set_tightening`` (the
+default) the row's right-hand side is the second-order term's bound -dt lambda_max(Q) s_max^2;
+then h_{k+1} <= (1 - delta dt) h_k <= 0 exactly for a single integrator (0 as printed, without).  The workspace box (:func:`workspace_rows`) and user barriers
 (:func:`barrier_rows`) are rows of the same form.
 """
 
@@ -138,8 +144,9 @@ def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray) -> np.ndarray:
 
 def _barrier_row(qp: QPBatch, p: FleetParams, mask: np.ndarray, col: int, grad: np.ndarray, h: np.ndarray,
                  kind: int, weight: np.ndarray) -> None:
-    """grad . v + h delta <= 0 with delta in [0, slack_max] (rows (11d) and user barriers)."""
-    qp.set_slack_rows((mask, col), A=grad, c=h, b=0.0, kind=kind, lo=0.0, hi=p.slack_max[mask], w=weight)
+    """grad . v + h delta <= 0 with delta in [slack_min, slack_max] (rows (11d) and user barriers)."""
+    qp.set_slack_rows((mask, col), A=grad, c=h, b=0.0, kind=kind, lo=p.slack_min[mask], hi=p.slack_max[mask],
+                      w=weight)
 
 
 def safe_set_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> tuple[np.ndarray, list[int]]:
@@ -155,7 +162,8 @@ def safe_set_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> tuple[np.ndarra
         h = sets.ellipse_value(x[e], p.ellipse_center[e], p.ellipse_Q[e])
         _barrier_row(qp, p, e, k, sets.ellipse_gradient(x[e], p.ellipse_center[e], p.ellipse_Q[e]), h,
                      ROW_SAFE_SET, p.w_safe[e])
-        qp.b[e, k] = -p.control_dt * p.ellipse_lambda_max[e] * p.max_speed[e] ** 2  # discrete-time tightening
+        tight = e & p.safe_set_tightening
+        qp.b[tight, k] = -p.control_dt * p.ellipse_lambda_max[tight] * p.max_speed[tight] ** 2  # discrete time
         hS[e] = h
     if np.any(p.has_box):
         bx = p.has_box

@@ -89,6 +89,11 @@ class ControllerParams:
     weight_smoothing: float = 0.3  # w_s: cost 1/2 w_s |v - v_prev|^2 on the change of command (0 = the paper's cost)
     clf_linear_cost: float = 10.0  # q
     slack_max: float = 0.0  # upper bound of delta_2 and delta_j, 1/s; 0 = 0.5 / control_dt
+    # slack_bounds: "discrete" delta_2, delta_j in [0, slack_max]; "nonnegative" [0, inf); "free" (-inf, inf)
+    # as printed (control/rows.py, "Slack bounds")
+    slack_bounds: str = "discrete"
+    safe_set_tightening: bool = True  # the ellipse row (11d) keeps its second-order term (control/rows.py)
+    surprise_margin: bool = True  # the reach grows by a non-avoiding neighbour's one-period surprise (control/reach.py)
     tracking_margin: float = 0.0  # m, added to d_s between controlled points (MuJoCo tracking error)
     # Acceleration-aware input rows (see control/, "Acceleration-aware rows"):
     diffdrive_accel_limit: float = 2.5  # m/s^2, per-wheel rim acceleration per control step (0: off)

@@ -13,11 +13,15 @@ so any key set beside a preset wins over it, wherever it is set.  The names are
 * ``default``: this project's controller, every addition on (the ControllerParams defaults).
 * ``paper``: QP (11) of Garg & Panagou (2020) as printed, with the two misprints fixed (the sign
   of the dx_i/dt term of Definition 2's (9), and the factor 2 of the last term of (11e); both
-  are in the code whatever the preset, see docs/design-notes and the README), and every addition
-  of this project turned off.  What stays, because the paper leaves it open and a run needs
-  it: the slack bounds delta_2, delta_j in [0, slack_max] (:data:`PAPER_KEEPS`), the fallback
-  when a QP is infeasible, the independent row check, the weights (the paper gives none) and the
-  pair-slot cap ``max_neighbors``.
+  are in the code whatever the preset: control/cooperation.py and control/pair_rows.py), and
+  every addition of this project turned off, the discrete-time slack bounds included: the slacks
+  delta_2, delta_j are free as printed (``slack_bounds = "free"``; set ``"discrete"`` beside the
+  preset to put the project's [0, slack_max] back).  What stays, because the paper gives nothing
+  to run instead (:data:`PAPER_KEEPS`): the weights w_u, w_1, w_2, w_n and q (the paper gives
+  none), the least-violation fallback when a QP is infeasible (with free slacks only an agent
+  exactly on a barrier's boundary can be), the independent row check that decides whether a
+  solution is used, and the pair-slot cap ``max_neighbors``.  The world (eps, the velocity
+  error bound, the estimate model) is the scene's, not the preset's.
 
 Each preset may carry a one-line warning (:data:`PRESET_WARNINGS`), printed when a scene that
 uses it is loaded; its figures are measured by the command docs/reproduction.md names.
@@ -43,13 +47,15 @@ PRESETS: dict[str, dict[str, Any]] = {
         "speed_limit": 0.0,  # 0 with no rate rows: no speed cap
         "goal_damping": 0.0,  # no damped goal approach in the cost
         "deadlock_bias": 0.0,  # Remark 4 leaves deadlock open: no right-hand bias
+        "safe_set_tightening": False,  # (11d) with right-hand side 0, no discrete-time second-order term
+        "surprise_margin": False,  # the reach is d_s + eps (+ lookaheads) against every neighbour
+        "slack_bounds": "free",  # delta_2, delta_j free, as printed (the project bounds them to [0, slack_max])
     },
 }
 assert tuple(PRESETS) == CONTROLLER_PRESETS, "options.CONTROLLER_PRESETS must name every preset, in order"
 
 # What the paper preset keeps of this project's discrete-time decisions, and why (README, "paper preset").
-PAPER_KEEPS = ("slack bounds delta_2, delta_j in [0, slack_max]", "fallback on an infeasible QP",
-               "independent row check", "weights", "max_neighbors")
+PAPER_KEEPS = ("weights", "fallback on an infeasible QP", "independent row check", "max_neighbors")
 
 PRESET_WARNINGS: dict[str, str] = {
     "paper": ("preset 'paper' runs QP (11) as printed, which is known to be unsafe in discrete time: "
