@@ -21,11 +21,13 @@ from ftcbf_mj.control.cooperation import (
     robustly_cooperative,
 )
 from ftcbf_mj.control.solvers import CompiledSolver, OsqpSolver
-from ftcbf_mj.control.solvers.problem import ROW_CLF, ROW_PAIR, ROW_SAFE_SET, check_rows
+from ftcbf_mj.control.solvers.problem import ROW_CLF, ROW_INPUT, ROW_PAIR, ROW_SAFE_SET, check_rows
 from ftcbf_mj.errors import SceneError
 from ftcbf_mj.inputs import fleet_params, surprise_margin
 from ftcbf_mj.scene import load_scene
 from ftcbf_mj.sensing import Observations
+
+import independent_qp
 
 RNG = np.random.default_rng(0)
 
@@ -178,8 +180,14 @@ def test_assembled_rows_are_the_papers_rows():
 
 
 def test_every_solution_satisfies_its_rows():
+    """Each step's command: within the assembled rows (check_rows, as the solver checks itself), and,
+    independently, the KKT point of the QP rebuilt from the observations by tests/independent_qp
+    (its rows equal to the assembled ones); a fallback only where the rebuilt QP is infeasible."""
     sc = _two_agent_scene()
     ctrl = FleetController(fleet_params(sc))
+    kinds = {ROW_INPUT: "input", ROW_CLF: "clf", ROW_SAFE_SET: "safe", ROW_PAIR: "pair"}
+    u_prev = np.zeros((2, 2))
+    solved = 0
     for _ in range(50):
         x = np.array([[0.0, 0.0], [0.0, 0.0]]) + RNG.normal(size=(2, 2)) * 0.5
         x[1] = x[0] + np.array([0.8, 0.0]) + RNG.normal(size=2) * 0.1
@@ -188,6 +196,18 @@ def test_every_solution_satisfies_its_rows():
         ok = check_rows(out.qp, out.solution.v, out.solution.s, 1e-6)
         assert np.all(ok | (out.status != 0))
         assert np.all(np.isfinite(out.command))
+        for i, q in enumerate(independent_qp.rebuild(sc, obs, u_prev)):
+            assert not independent_qp.row_mismatches(q.rows, independent_qp.assembled_rows(out.qp, i, kinds))
+            if out.deadlocked[i]:
+                continue
+            if out.status[i] == 0:
+                r = independent_qp.kkt(q, out.command[i])
+                assert r.primal <= 1e-7 and r.stationarity <= 1e-6 and r.complementarity <= 1e-6, (i, r)
+                solved += 1
+            else:
+                assert not independent_qp.feasible(q)
+        u_prev = out.command.copy()
+    assert solved >= 50
 
 
 @pytest.mark.parametrize("distance", [1.0, 3.0, 5.0])

@@ -21,6 +21,7 @@ from ftcbf_mj.control.solvers.problem import (
     row_violation,
 )
 from ftcbf_mj.testing.qp import fallback_problem, random_qp_batch
+from independent_qp import best_slacks as independent_slacks, feasible, from_batch, kkt
 
 TOL = 1e-6
 
@@ -65,14 +66,28 @@ def generic_batch(rng, n, k=10):
     return qp
 
 
-def _assert_solution_ok(qp, sol):
+def _assert_solution_ok(qp, sol, kkt_tol=1e-6):
+    """Finite; every solved agent's (v, s) within the rows (check_rows, the solver's own test) and,
+    independently of it, a KKT point of that agent's QP as QPBatch's docstring defines it (primal
+    feasibility, stationarity with multipliers >= 0 from NNLS, complementarity: tests/independent_qp);
+    every agent reported infeasible really infeasible (an LP says so)."""
     assert np.all(np.isfinite(sol.v)) and np.all(np.isfinite(sol.s))
     ok = sol.status == STATUS_SOLVED
     assert np.all(check_rows(qp.take(ok), sol.v[ok], sol.s[ok], TOL))
+    for i in np.flatnonzero(ok):
+        q = from_batch(qp, i)
+        r = kkt(q, sol.v[i], act_tol=max(1e-7, kkt_tol / 10))
+        assert r.primal <= kkt_tol and r.stationarity <= kkt_tol, (i, r)
+        soft = np.flatnonzero(qp.active[i] & qp.has_slack[i])
+        unique = qp.slack_w[i, soft] > 0  # a slack with no quadratic cost need not be unique
+        np.testing.assert_allclose(sol.s[i, soft][unique], independent_slacks(q, sol.v[i])[unique], rtol=1e-5,
+                                   atol=kkt_tol * 10)
+    for i in np.flatnonzero(sol.status == STATUS_FALLBACK_INFEASIBLE):
+        assert not feasible(from_batch(qp, i)), f"agent {i} reported infeasible, but an LP finds a point"
 
 
 def _compare(qp, so, sb):
-    _assert_solution_ok(qp, so)
+    _assert_solution_ok(qp, so, kkt_tol=1e-4)  # OSQP: 1e-7 with polishing, on badly scaled rows
     _assert_solution_ok(qp, sb)
     both = (so.status == STATUS_SOLVED) & (sb.status == STATUS_SOLVED)
     dv = np.abs(so.v - sb.v).max(axis=1)
