@@ -9,6 +9,8 @@
     floor   contype 1 conaffinity 0   (touches wheels and casters only)
     wheels  contype 0 conaffinity 1   (touch the floor only)
     chassis contype 2 conaffinity 2   (robot-robot contact only)
+    obstacles contype 2 conaffinity 2 (static world geoms "obstacle_<k>", added by the engine:
+                                       they touch chassis only)
 -->
 <mujoco model="ftcbf_arena">
   <compiler angle="radian" autolimits="true"/>
@@ -26,6 +28,8 @@
     <texture name="grid" type="2d" builtin="checker" rgb1="0.82 0.82 0.8" rgb2="0.72 0.72 0.7"
              width="300" height="300" mark="edge" markrgb="0.6 0.6 0.6"/>
     <material name="grid" texture="grid" texrepeat="1 1" texuniform="true" reflectance="0.05"/>
+    <!-- static obstacles (walls, shelves, pillars) the engine adds from the scene's [[obstacles]] -->
+    <material name="obstacle" rgba="0.55 0.52 0.48 1" specular="0.2" reflectance="0.02"/>
   </asset>
 
   <worldbody>

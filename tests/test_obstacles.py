@@ -254,3 +254,109 @@ def test_api_constructors_validate_too():
         Polygon([[0, 0], [2, 0], [1, 0.3], [1, 2]])
     with pytest.raises(SceneError, match="collinear"):
         convex_ccw([[0, 0], [1, 1], [2, 2]])
+
+
+# --------------------------------------------------------------------------- engines
+
+WALLS = [Box((2.0, 0.0), (0.4, 6.0), 0.0, name="wall"), Circle((0.0, 3.0), 0.5, name="pillar"),
+         Polygon([[-3.0, -1.0], [-2.0, -1.2], [-2.2, 0.5], [-3.5, 0.3]], name="rock")]
+
+
+def test_mujoco_obstacles_are_static_geoms_matching_the_analytic_clearance():
+    mujoco = pytest.importorskip("mujoco")
+    from ftcbf_mj.engines.mujoco_engine import OBSTACLE_HEIGHT, MujocoFleet
+    from ftcbf_mj.robots import DIFFDRIVE, HOLONOMIC, default_params
+
+    hol, dd = default_params(HOLONOMIC), default_params(DIFFDRIVE)
+    starts = np.array([[1.2, 0.3, 0.0], [0.4, 2.0, 0.3], [-1.5, -0.2, 1.0], [-3.0, -1.9, 0.0]])
+    f = MujocoFleet([hol, dd, hol, dd], starts, obstacles=WALLS)
+    m, d = f.model, f.data
+    mat = m.material("obstacle").id
+    for k, g in enumerate(f.obstacle_geom):
+        geom = m.geom(f"obstacle_{k}")
+        assert geom.id == g and m.geom_bodyid[g] == 0 and m.geom_matid[g] == mat
+        assert m.geom_contype[g] == 2 and m.geom_conaffinity[g] == 2  # chassis bits only
+    assert m.geom_type[f.obstacle_geom].tolist() == [int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_CYLINDER),
+                                                     int(mujoco.mjtGeom.mjGEOM_MESH)]
+    mujoco.mj_forward(m, d)
+    cl = body_clearance(f.centres(), f.radii, WALLS)
+    for i in range(4):
+        for k in range(3):
+            dist = mujoco.mj_geomDistance(m, d, int(f.chassis_geom[i]), int(f.obstacle_geom[k]), 10.0, None)
+            assert dist == pytest.approx(cl[i, k], abs=1e-6)
+    aabb_top = m.geom_pos[f.obstacle_geom[0], 2] + m.geom_size[f.obstacle_geom[0], 2]
+    assert aabb_top == pytest.approx(OBSTACLE_HEIGHT)
+
+
+def test_mujoco_without_obstacles_adds_nothing():
+    pytest.importorskip("mujoco")
+    from ftcbf_mj.engines.mujoco_engine import MujocoFleet
+    from ftcbf_mj.robots import HOLONOMIC, default_params
+
+    hol = default_params(HOLONOMIC)
+    plain = MujocoFleet([hol], np.zeros((1, 3)))
+    walled = MujocoFleet([hol], np.zeros((1, 3)), obstacles=WALLS)
+    assert walled.model.ngeom == plain.model.ngeom + 3 and len(plain.obstacle_geom) == 0
+    assert plain.step(2).obstacle_contacts.shape == (0, 3)
+
+
+@pytest.mark.parametrize("kind,obstacle", [("holonomic", 0), ("diffdrive", 0), ("holonomic", 1), ("diffdrive", 2)])
+def test_robot_driven_into_an_obstacle_makes_a_reported_contact_on_mujoco(kind, obstacle):
+    pytest.importorskip("mujoco")
+    from ftcbf_mj.engines import MujocoEngine
+
+    from ftcbf_mj.robots import default_params
+
+    robot = default_params(kind)
+    target = {0: np.array([1.8, 0.0]), 1: np.array([0.0, 2.5]), 2: np.array([-2.6, -0.3])}[obstacle]
+    start = target + {0: np.array([-1.0, 0.0]), 1: np.array([0.0, -1.2]), 2: np.array([1.2, 0.3])}[obstacle]
+    d = target - start
+    yaw = float(np.arctan2(d[1], d[0]))
+    eng = MujocoEngine([robot], np.array([[start[0], start[1], yaw]]), 0.01, 0.002, obstacles=WALLS)
+    contacts, clearance = [], []
+    for _ in range(150):
+        eng.apply((1.0 * d / np.linalg.norm(d))[None])  # 1 m/s straight at it
+        log = eng.advance()
+        contacts.append(log.obstacle_contacts)
+        clearance.append(nearest_clearance(log.centres, robot.radius, WALLS)[0][:, 0])
+    hits = np.concatenate(contacts)
+    assert len(hits) > 0, "no contact reported"
+    assert set(hits[:, 1].tolist()) == {0} and set(hits[:, 2].tolist()) == {obstacle}
+    assert np.all((hits[:, 0] >= 0) & (hits[:, 0] < eng.n_substeps))
+    cl = np.concatenate(clearance)
+    assert cl.min() < 1e-3  # the body met the surface ...
+    assert cl.min() > -0.05  # ... and the obstacle stopped it (no tunnelling)
+    first = next(k for k, c in enumerate(contacts) if len(c))
+    assert cl[first * eng.n_substeps: (first + 1) * eng.n_substeps].min() < 2e-3  # reported when touching
+
+
+def test_ideal_engine_reports_an_overlap():
+    from ftcbf_mj.engines import IdealEngine
+    from ftcbf_mj.robots import HOLONOMIC, default_params
+
+    hol = default_params(HOLONOMIC)
+    eng = IdealEngine([hol, hol], np.array([[0.5, 0.0, 0.0], [-5.0, 5.0, 0.0]]), 0.01, obstacles=WALLS)
+    seen = []
+    for _ in range(150):  # through the wall at 1 m/s: kinematic bodies do not stop
+        eng.apply(np.array([[1.0, 0.0], [0.0, 0.0]]))
+        log = eng.advance()
+        seen.append(log.obstacle_contacts)
+        cl = body_clearance(log.centres[-1], 0.2, WALLS)
+        assert (len(log.obstacle_contacts) > 0) == bool(np.any(cl < 0))
+    hits = np.concatenate(seen)
+    assert len(hits) > 0 and set(map(tuple, hits[:, 1:].tolist())) == {(0, 0)}
+    assert np.all(hits[:, 0] == 0)
+    plain = IdealEngine([hol], np.zeros((1, 3)), 0.01)
+    assert plain.advance().obstacle_contacts.shape == (0, 3)
+
+
+def test_make_engine_passes_obstacles():
+    from types import SimpleNamespace
+
+    from ftcbf_mj.engines import make_engine
+    from ftcbf_mj.robots import HOLONOMIC, default_params
+
+    agent = SimpleNamespace(robot=default_params(HOLONOMIC), start=(0.0, 0.0, 0.0))
+    scene = SimpleNamespace(agents=[agent], control_dt=0.01, physics_dt=0.002, arena=(-5.0, 5.0, -5.0, 5.0))
+    assert len(make_engine("ideal", scene, obstacles=WALLS).obstacles) == 3
+    assert len(make_engine("ideal", scene).obstacles) == 0

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
+from ..obstacles import Obstacle
 from .base import Actuation, AdvanceLog, Engine
 from .ideal import IdealEngine
 
@@ -14,10 +17,11 @@ class MujocoEngine:
     """The MuJoCo fleet behind the Engine interface: point velocities -> actuator targets -> substeps."""
 
     def __init__(self, robots, starts: np.ndarray, control_dt: float, physics_dt: float,
-                 arena_half_extent: float | None = None):
+                 arena_half_extent: float | None = None, obstacles: Sequence[Obstacle] = ()):
         from .mujoco_engine import MujocoFleet  # the only module that imports mujoco
 
-        self.fleet = MujocoFleet(robots, starts, physics_dt=physics_dt, arena_half_extent=arena_half_extent)
+        self.fleet = MujocoFleet(robots, starts, physics_dt=physics_dt, arena_half_extent=arena_half_extent,
+                                 obstacles=obstacles)
         self.n_agents = self.fleet.n_agents
         self.n_substeps = int(round(control_dt / physics_dt))
         self._act = Actuation.from_robots(list(robots))
@@ -39,19 +43,21 @@ class MujocoEngine:
 
     def advance(self) -> AdvanceLog:
         log = self.fleet.step(self.n_substeps)
-        return AdvanceLog(centres=log.centres, contact_pairs=log.contact_pairs)
+        return AdvanceLog(centres=log.centres, contact_pairs=log.contact_pairs,
+                          obstacle_contacts=log.obstacle_contacts)
 
 
-def make_engine(name: str, scene) -> Engine:
-    """Build the named engine for a scene."""
+def make_engine(name: str, scene, obstacles: Sequence[Obstacle] = ()) -> Engine:
+    """Build the named engine for a scene, with the static ``obstacles`` (none by default)."""
     robots = [a.robot for a in scene.agents]
     starts = np.array([a.start for a in scene.agents], dtype=float)
     if name == "ideal":
-        return IdealEngine(robots, starts, scene.control_dt)
+        return IdealEngine(robots, starts, scene.control_dt, obstacles=obstacles)
     if name == "mujoco":
         xmin, xmax, ymin, ymax = scene.arena
         half = max(abs(xmin), abs(xmax), abs(ymin), abs(ymax)) + 2.0
-        return MujocoEngine(robots, starts, scene.control_dt, scene.physics_dt, arena_half_extent=half)
+        return MujocoEngine(robots, starts, scene.control_dt, scene.physics_dt, arena_half_extent=half,
+                            obstacles=obstacles)
     raise ValueError(f"unknown engine {name!r}: use one of {ENGINE_NAMES}")
 
 

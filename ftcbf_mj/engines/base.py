@@ -3,13 +3,15 @@
 The controller's output is the velocity ``u`` of each agent's controlled point.  An
 engine maps it to its actuators (holonomic: world velocity; differential drive:
 near-identity map to (v, w), then wheel speeds), advances one control period and
-reports the true centre positions at every physics step, and the pairs of robots
-whose bodies touched.
+reports the true centre positions at every physics step, the pairs of robots whose
+bodies touched, and the robot-obstacle contacts of every physics step (MuJoCo: a real
+contact between a robot's chassis and an obstacle geom; ideal engine: the chassis disc
+overlapping the obstacle).  Without obstacles an engine behaves exactly as before.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -23,6 +25,8 @@ class AdvanceLog:
 
     centres: np.ndarray  # (n_substeps, N, 2) true centres after each physics step
     contact_pairs: np.ndarray  # (M, 2) agent pairs (i < j) whose bodies touched (engine's own notion)
+    # (C, 3) int rows [substep, agent, obstacle]: robot-obstacle contacts of each physics step
+    obstacle_contacts: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
 
 
 class Engine(Protocol):

@@ -4,13 +4,18 @@ Holonomic agents are single integrators, x+ = x + dt u.  Differential-drive agen
 are exact unicycles: (v, w) from the near-identity map, held for the control period
 and integrated in closed form along the arc, so the controlled point moves with u up
 to the O(dt) change of heading within the period.  Bodies never touch here;
-"collisions" on this engine are pairs closer than their radii allow (see metrics).
+"collisions" on this engine are pairs closer than their radii allow (see metrics), and
+robot-obstacle "contacts" are chassis discs overlapping an obstacle (clearance
+sd(centre) - radius < 0, obstacles.overlaps) at the end of the period.
 """
 
 from __future__ import annotations
 
+from typing import Sequence
+
 import numpy as np
 
+from ..obstacles import Obstacle, ObstacleSet, overlaps
 from ..robots import RobotParams
 from .base import Actuation, AdvanceLog
 
@@ -20,7 +25,8 @@ class IdealEngine:
 
     n_substeps = 1
 
-    def __init__(self, robots: list[RobotParams], starts: np.ndarray, control_dt: float):
+    def __init__(self, robots: list[RobotParams], starts: np.ndarray, control_dt: float,
+                 obstacles: Sequence[Obstacle] = ()):
         self.robots = list(robots)
         self.n_agents = len(robots)
         self.dt = float(control_dt)
@@ -30,6 +36,8 @@ class IdealEngine:
         self._cmd = np.zeros((self.n_agents, 2))
         self._gain = np.ones(self.n_agents)
         self._no_pairs = np.zeros((0, 2), dtype=np.int64)
+        self.obstacles = ObstacleSet.of(obstacles)
+        self.radii = np.array([r.radius for r in self.robots], dtype=float)
 
     def centres(self) -> np.ndarray:
         return self._xy.copy()
@@ -64,4 +72,8 @@ class IdealEngine:
         push = getattr(self, "_push", None)
         if push is not None:
             self._xy += dt * push
-        return AdvanceLog(centres=self._xy[None].copy(), contact_pairs=self._no_pairs)
+        log = AdvanceLog(centres=self._xy[None].copy(), contact_pairs=self._no_pairs)
+        if len(self.obstacles):
+            hit = overlaps(self._xy, self.radii, self.obstacles)
+            log.obstacle_contacts = np.concatenate([np.zeros((len(hit), 1), np.int64), hit], axis=1)
+        return log

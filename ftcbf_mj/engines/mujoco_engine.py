@@ -13,6 +13,15 @@ overridden from its :class:`~ftcbf_mj.robots.RobotParams`) under the name prefix
 
 Index arrays are gathered once at construction, so reading every pose and writing every
 actuator is a handful of numpy fancy-indexing operations, whatever N is.
+
+Static obstacles (:mod:`ftcbf_mj.obstacles`, optional) are geoms of the world body named
+``obstacle_<k>`` with the arena's ``obstacle`` material, ``OBSTACLE_HEIGHT`` tall from the
+floor: a circle is a cylinder, a box a box (rotated about z), a polygon a convex prism mesh
+(its corners at z = 0 and z = height).  They carry the chassis collision bits (2/2), so a
+robot's chassis touching one is a real contact; wheels and casters (floor bits) never touch
+them.  Each physics step's chassis-obstacle contacts are logged as (substep, agent,
+obstacle).  Without obstacles nothing is added: the model and every trajectory are those of
+a fleet without this feature.
 """
 
 from __future__ import annotations
@@ -24,6 +33,7 @@ import mujoco
 import numpy as np
 
 from ftcbf_mj.assets_path import arena_xml, robot_xml
+from ftcbf_mj.obstacles import Box, Circle, Obstacle, Polygon
 from ftcbf_mj.robots import DIFFDRIVE, RobotParams
 
 __all__ = ["MujocoFleet", "SubstepLog", "agent_prefix"]
@@ -35,6 +45,8 @@ CASTER_RADIUS = 0.02
 COM_BEHIND_AXLE = -0.005  # diffdrive centre of mass, x from the axle
 CASTER_GAP = 0.003  # casters clear the floor at rest: the wheels carry the load
 TYRE_HALF_WIDTH = 0.015
+OBSTACLE_HEIGHT = 0.4  # m: obstacles rise from the floor well above the chassis band (0.03-0.13 m)
+CHASSIS_BITS = 2  # contype = conaffinity of chassis geoms (robot-robot contacts); obstacles share it
 
 
 def agent_prefix(i: int) -> str:
@@ -46,6 +58,8 @@ class SubstepLog:
     centres: np.ndarray  # (n_substeps, N, 2) centre position after each substep
     headings: np.ndarray  # (n_substeps, N)
     contact_pairs: np.ndarray  # (M, 2) int, unique agent pairs (i < j) whose chassis touched
+    # (C, 3) int rows [substep, agent, obstacle]: chassis-obstacle contacts of each physics step
+    obstacle_contacts: np.ndarray | None = None
 
 
 def _cylinder_inertia(mass: float, radius: float, half_height: float) -> list[float]:
@@ -107,15 +121,44 @@ def _yaw_quat(yaw: float) -> list[float]:
     return [float(np.cos(0.5 * yaw)), 0.0, 0.0, float(np.sin(0.5 * yaw))]
 
 
+def add_obstacles(spec: mujoco.MjSpec, obstacles: Sequence[Obstacle]) -> list[str]:
+    """Add each obstacle as a static world geom ``obstacle_<k>`` (module doc); returns the names."""
+    names = []
+    half = 0.5 * OBSTACLE_HEIGHT
+    for k, o in enumerate(obstacles):
+        name = f"obstacle_{k}"
+        common = dict(name=name, contype=CHASSIS_BITS, conaffinity=CHASSIS_BITS, material="obstacle")
+        if isinstance(o, Circle):
+            spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[o.radius, half, 0.0],
+                                    pos=[o.center[0], o.center[1], half], **common)
+        elif isinstance(o, Box):
+            spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.5 * o.size[0], 0.5 * o.size[1], half],
+                                    pos=[o.center[0], o.center[1], half], quat=_yaw_quat(o.angle), **common)
+        elif isinstance(o, Polygon):
+            c = o.corners()
+            mid = c.mean(axis=0)
+            rel = c - mid  # vertices about the geom origin; the geom sits at the corners' mean
+            verts = np.concatenate([np.c_[rel, np.zeros(len(c))], np.c_[rel, np.full(len(c), OBSTACLE_HEIGHT)]])
+            spec.add_mesh(name=name, uservert=verts.reshape(-1).tolist())
+            spec.worldbody.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, pos=[mid[0], mid[1], 0.0],
+                                    **common)
+        else:
+            raise TypeError(f"obstacles[{k}] is {type(o).__name__}, expected Circle, Box or Polygon")
+        names.append(name)
+    return names
+
+
 class MujocoFleet:
     """A fleet of holonomic and differential-drive robots in one MuJoCo model.
 
     ``starts`` is (N, 3): x, y, yaw of each centre (the wheel-axle centre for diffdrive).
     ``arena_half_extent`` is the floor's half size (m); None sizes it from the starts.
+    ``obstacles`` become static geoms (module doc); none by default.
     """
 
     def __init__(self, robots: Sequence[RobotParams], starts: np.ndarray,
-                 physics_dt: float = 0.002, arena_half_extent: float | None = None):
+                 physics_dt: float = 0.002, arena_half_extent: float | None = None,
+                 obstacles: Sequence[Obstacle] = ()):
         robots = list(robots)
         n = len(robots)
         if n == 0:
@@ -151,6 +194,8 @@ class MujocoFleet:
         spec.option.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
         floor = spec.geom("floor")
         floor.size[0] = floor.size[1] = self.arena_half_extent
+        self.obstacles: tuple[Obstacle, ...] = tuple(obstacles)
+        obstacle_names = add_obstacles(spec, self.obstacles)
         # Robots are attached in groups of about sqrt(N): MjSpec attach costs grow with the
         # size of the parent, so one flat loop of N attaches is quadratic (19 s for N = 1000),
         # the two-level one is not (under 0.5 s with the compile). Inner prefix "<i>/" + outer "agent_" gives
@@ -176,6 +221,9 @@ class MujocoFleet:
         self.model: mujoco.MjModel = spec.compile()
         self.data: mujoco.MjData = mujoco.MjData(self.model)
         self._gather_indices(starts)
+        self.obstacle_geom = np.array([self.model.geom(nm).id for nm in obstacle_names], dtype=np.intp)
+        self.geom_obstacle = np.full(self.model.ngeom, -1, dtype=np.intp)
+        self.geom_obstacle[self.obstacle_geom] = np.arange(len(obstacle_names))
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -337,8 +385,23 @@ class MujocoFleet:
         lo, hi = np.minimum(a[:, 0], a[:, 1]), np.maximum(a[:, 0], a[:, 1])
         return lo * self.n_agents + hi
 
+    def _obstacle_contacts(self) -> np.ndarray:
+        """(C, 2) unique (agent, obstacle) pairs in contact now."""
+        d = self.data
+        if d.ncon == 0:
+            return np.empty((0, 2), dtype=np.intp)
+        g = d.contact.geom[: d.ncon]
+        ob = self.geom_obstacle[g]  # (ncon, 2)
+        ag = self.geom_agent[g]
+        first = (ob[:, 0] >= 0) & (ag[:, 1] >= 0)
+        second = (ob[:, 1] >= 0) & (ag[:, 0] >= 0)
+        pairs = np.concatenate([np.stack([ag[first, 1], ob[first, 0]], axis=1),
+                                np.stack([ag[second, 0], ob[second, 1]], axis=1)])
+        return np.unique(pairs, axis=0) if len(pairs) else pairs
+
     def step(self, n_substeps: int) -> SubstepLog:
-        """Run ``n_substeps`` physics steps; log poses after each and chassis contacts."""
+        """Run ``n_substeps`` physics steps; log poses after each, chassis contacts, and
+        chassis-obstacle contacts per physics step."""
         n_substeps = int(n_substeps)
         if n_substeps < 1:
             raise ValueError("n_substeps must be >= 1")
@@ -347,6 +410,8 @@ class MujocoFleet:
         centres = np.empty((n_substeps, n, 2))
         headings = np.empty((n_substeps, n))
         codes = []
+        hits = []
+        with_obstacles = len(self.obstacles) > 0
         for k in range(n_substeps):
             mujoco.mj_step(m, d)
             centres[k] = self.centres()
@@ -354,9 +419,15 @@ class MujocoFleet:
             c = self._contact_codes()
             if c.size:
                 codes.append(c)
+            if with_obstacles:
+                oc = self._obstacle_contacts()
+                if len(oc):
+                    hits.append(np.concatenate([np.full((len(oc), 1), k, dtype=np.intp), oc], axis=1))
         if codes:
             u = np.unique(np.concatenate(codes))
             pairs = np.stack((u // n, u % n), axis=1).astype(np.intp)
         else:
             pairs = np.empty((0, 2), dtype=np.intp)
-        return SubstepLog(centres=centres, headings=headings, contact_pairs=pairs)
+        obstacle_contacts = np.concatenate(hits).astype(np.int64) if hits else np.zeros((0, 3), dtype=np.int64)
+        return SubstepLog(centres=centres, headings=headings, contact_pairs=pairs,
+                          obstacle_contacts=obstacle_contacts)
