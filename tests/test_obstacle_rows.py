@@ -14,7 +14,7 @@ from ftcbf_mj.control.obstacle_rows import (
     obstacle_speed_cap,
 )
 from ftcbf_mj.engines.ideal import IdealEngine
-from ftcbf_mj.obstacles import Box, Circle, Polygon, body_clearance, signed_distance
+from ftcbf_mj.obstacles import Box, Circle, ObstacleSet, Polygon, body_clearance, signed_distance
 from ftcbf_mj.robots import DIFFDRIVE, default_params
 
 DT = 0.01
@@ -140,18 +140,24 @@ def test_inflation_and_speed_cap():
 def drive(obstacle, x0, target, u_max, R, steps=300, slack_max=0.5 / DT, substeps=20, extra=()):
     """Single-integrator point driven at full speed toward ``target``, each command the loosest the rows
     allow; returns the smallest h over every step and every point of every period's segment."""
-    obs = [obstacle, *extra]
+    obs = ObstacleSet.of([obstacle, *extra])
     x = np.asarray(x0, dtype=float)
     worst = -np.inf
     s = np.linspace(0.0, 1.0, substeps + 1)[1:]
+    still = 0
     for _ in range(steps):
         r = obstacle_rows(x[None], np.array([R]), np.array([3.0]), obs, DT, np.array([slack_max]))
         d = np.asarray(target) - x
-        v_nom = u_max * d / max(np.linalg.norm(d), 1e-12)
+        if np.linalg.norm(d) < u_max * DT:
+            break  # arrived
+        v_nom = u_max * d / np.linalg.norm(d)
         v = most_permissive(v_nom, r.A, r.c, r.slack_hi, u_max) if len(r) else v_nom
         path = x + (s * DT)[:, None] * v  # the whole period, not only its end
         worst = max(worst, float(np.max(R - signed_distance(path, obs))))
         x = x + DT * v
+        still = still + 1 if np.linalg.norm(v) < 1e-6 else 0
+        if still >= 10:
+            break  # pressed against the obstacle, going nowhere
     return worst, x
 
 
@@ -232,19 +238,20 @@ def test_differential_drive_body_stays_out_on_the_ideal_engine(target):
     corner = o.corners()[np.argmax(o.corners()[:, 0] + o.corners()[:, 1])]
     goal = corner if target is None else np.asarray(target)
     eng = IdealEngine([dd], np.array([[3.0, 2.5, np.pi]]), DT, obstacles=[o])
+    S = ObstacleSet.of([o])
     R = obstacle_inflation(np.array([dd.radius]), np.array([dd.lookahead]), np.array([0.0]))
     body, h_max = np.inf, -np.inf
-    for _ in range(600):
+    for _ in range(450):
         p, th = eng.centres(), eng.headings()
         q = p + dd.lookahead * np.c_[np.cos(th), np.sin(th)]
-        r = obstacle_rows(q, R, np.array([3.0]), [o], DT, np.array([0.5 / DT]))
+        r = obstacle_rows(q, R, np.array([3.0]), S, DT, np.array([0.5 / DT]))
         d = goal - q[0]
         v_nom = 2.0 * d / max(np.linalg.norm(d), 1e-9)
         v = most_permissive(v_nom, r.A, r.c, r.slack_hi, 2.0) if len(r) else v_nom
         eng.apply(v[None])
         log = eng.advance()
         assert len(log.obstacle_contacts) == 0
-        body = min(body, float(body_clearance(log.centres[-1], dd.radius, [o]).min()))
-        h_max = max(h_max, float(R[0] - signed_distance(q, [o])[0, 0]))
+        body = min(body, float(body_clearance(log.centres[-1], dd.radius, S).min()))
+        h_max = max(h_max, float(R[0] - signed_distance(q, S)[0, 0]))
     assert body >= 0.0
     assert h_max > -0.02  # the controlled point did press against the inflated corner

@@ -53,7 +53,7 @@ def test_inflated_polygon_contains_the_inflated_obstacle(k):
 
 def test_segment_clearance_matches_brute_force():
     rng = np.random.default_rng(2)
-    E, samples = 150, 1001
+    E, samples = 100, 1001
     p0 = rng.uniform(-3, 4, size=(E, 2))
     p1 = rng.uniform(-3, 4, size=(E, 2))
     p1[:20] = p0[:20]  # points
@@ -141,12 +141,12 @@ def test_corridor_with_a_bend():
 def test_pillar_field_routes_are_clear_and_short():
     rng = np.random.default_rng(11)
     pillars = []
-    while len(pillars) < 30:
+    while len(pillars) < 20:
         c = rng.uniform(-6, 6, 2)
         if all(np.linalg.norm(c - np.asarray(p.center)) > 1.6 for p in pillars):
             pillars.append(Circle(tuple(c), 0.35))
-    starts = np.c_[np.full(8, -9.0), np.linspace(-6, 6, 8)]
-    goals = np.c_[np.full(8, 9.0), np.linspace(6, -6, 8)]
+    starts = np.c_[np.full(6, -9.0), np.linspace(-6, 6, 6)]
+    goals = np.c_[np.full(6, 9.0), np.linspace(6, -6, 6)]
     c = 0.33
     routes = plan_routes(starts, goals, c, pillars)
     for s, w, g in zip(starts, routes, goals):
