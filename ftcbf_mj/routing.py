@@ -19,6 +19,9 @@ The free space for the controlled point is F_c = {x : sd_k(x) >= c for every obs
   from the goal of |s - a| + D(a, b) + |b - g|.  Segments from the start (to the goal) need
   only keep min(c, clearance of the start (goal)) so that an agent starting near a wall can
   leave it.  The result is the list of waypoints strictly between start and goal.
+* Shortcut (optional, ``min_clearance`` < c).  Greedily, from each kept point, jump to the
+  farthest later point of the path whose segment keeps >= min_clearance: the several nodes
+  that circumscribe one rounded corner collapse into one or two waypoints.
 
 Shortest among paths through these nodes; longer than the true shortest path in F_c by at most
 the circumscription (a factor 1/cos(MAX_TURN/2) on the arcs).
@@ -211,6 +214,21 @@ class RouteGraph:
         return self.nodes[path[::-1]].copy()
 
 
+def shortcut(points: np.ndarray, obstacles: Sequence[Obstacle] | ObstacleSet, need: float) -> np.ndarray:
+    """The path ``points`` (P, 2) with every point dropped that a straight segment keeping >= ``need``
+    from every obstacle can skip (greedy, farthest first); the first and last points are kept."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 2)
+    S = ObstacleSet.of(obstacles)
+    keep = [0]
+    while keep[-1] < len(pts) - 1:
+        i = keep[-1]
+        later = np.arange(i + 1, len(pts))
+        ok = segments_clear(np.broadcast_to(pts[i], (len(later), 2)), pts[later], S, need)
+        ok[0] = True  # the path's own next leg (kept even when it only keeps the start's own clearance)
+        keep.append(int(later[np.flatnonzero(ok)[-1]]))
+    return pts[keep]
+
+
 def path_length(start: Sequence[float], waypoints: np.ndarray, goal: Sequence[float]) -> float:
     """Length of the polyline start -> waypoints -> goal, m."""
     pts = np.vstack([np.asarray(start, float).reshape(1, 2), np.asarray(waypoints, float).reshape(-1, 2),
@@ -221,11 +239,13 @@ def path_length(start: Sequence[float], waypoints: np.ndarray, goal: Sequence[fl
 def plan_routes(starts: np.ndarray, goals: np.ndarray, clearances: np.ndarray | float,
                 obstacles: Sequence[Obstacle] | ObstacleSet,
                 bounds: tuple[Sequence[float], Sequence[float]] | None = None,
-                source: str = "", keys: Sequence[str] | None = None) -> list[np.ndarray]:
+                source: str = "", keys: Sequence[str] | None = None,
+                min_clearances: np.ndarray | float | None = None) -> list[np.ndarray]:
     """Waypoints for every agent (one graph per distinct clearance); SceneError naming ``keys[i]``
     (default ``agents[i].route``) when agent i has no route.
 
-    ``starts`` and ``goals`` are (N, 2) controlled-point positions; ``clearances`` (N,) or scalar.
+    ``starts`` and ``goals`` are (N, 2) controlled-point positions; ``clearances`` (N,) or scalar;
+    ``min_clearances`` (N,) or scalar, when given, shortcuts each route down to that clearance.
     """
     s = np.asarray(starts, dtype=float).reshape(-1, 2)
     g = np.asarray(goals, dtype=float).reshape(-1, 2)
@@ -250,5 +270,8 @@ def plan_routes(starts: np.ndarray, goals: np.ndarray, clearances: np.ndarray | 
                                           f"keeps {ci:.3g} m (body radius + lookahead + margin) from every obstacle"
                                           f"{' inside the workspace' if bounds is not None else ''}: widen the gap, "
                                           "move the start or goal, or give waypoints")
+        if min_clearances is not None and len(w):
+            need = float(np.broadcast_to(np.asarray(min_clearances, dtype=float), (n,))[i])
+            w = shortcut(np.vstack([s[i], w, g[i]]), S, need)[1:-1]
         out.append(w)
     return out

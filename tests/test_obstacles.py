@@ -2,6 +2,8 @@
 differences), clearance helpers, and every bad [[obstacles]] spec as a one-line SceneError."""
 
 import math
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -360,3 +362,26 @@ def test_make_engine_passes_obstacles():
     scene = SimpleNamespace(agents=[agent], control_dt=0.01, physics_dt=0.002, arena=(-5.0, 5.0, -5.0, 5.0))
     assert len(make_engine("ideal", scene, obstacles=WALLS).obstacles) == 3
     assert len(make_engine("ideal", scene).obstacles) == 0
+
+
+# --------------------------------------------------------------------------- draft scenes
+
+DRAFTS = sorted((Path(__file__).resolve().parents[1] / "scenes" / "drafts").glob("*.toml"))
+
+
+@pytest.mark.parametrize("path", DRAFTS, ids=[p.stem for p in DRAFTS])
+def test_draft_scene_obstacles_parse_and_every_route_is_clear(path):
+    from ftcbf_mj.robots import default_params
+    from ftcbf_mj.routing import segment_clearance
+
+    data = tomllib.loads(path.read_text())
+    obs = obstacles_from_toml(data["obstacles"], path.name)
+    assert len(obs) >= 2
+    margin = data["controller"]["tracking_margin"]
+    for i, a in enumerate(data["agents"]):
+        p = default_params(a["robot"])
+        R = p.radius + p.lookahead + margin  # the obstacle rows' inflation
+        pts = np.array([a["start"][:2], *a["waypoints"], a["goal"]], dtype=float)
+        assert point_clear(pts, R, obs).all(), f"agent {i}"
+        assert segment_clearance(pts[:-1], pts[1:], obs).min() >= R, f"agent {i}"
+    assert {p.stem for p in DRAFTS} == {"doorway", "corridor", "warehouse", "pillars"}

@@ -14,6 +14,7 @@ from ftcbf_mj.routing import (
     plan_routes,
     segment_clearance,
     segments_clear,
+    shortcut,
 )
 
 SHAPES = [Circle((0.5, 0.2), 0.6), Box((0, 0), (3, 0.4), 0.3), Polygon([[0, 0], [3, 0.25], [3, -0.25]]),
@@ -187,3 +188,16 @@ def test_enclosed_goal_has_no_route():
     assert graph.route([5, 5], [-5, 5]).shape == (0, 2)
     assert RouteGraph.build([], 0.3).route([0, 0], [1, 1]).shape == (0, 2)
     assert len(outline(ring[0])) == 5
+
+
+def test_shortcut_collapses_corner_nodes_and_keeps_its_clearance():
+    shelves = [Box((x, y), (5.0, 1.0)) for x in (-3.5, 3.5) for y in (-3.0, 0.0, 3.0)]
+    s, g = np.array([-7.0, -4.25]), np.array([7.0, 4.25])
+    bounds = ((-8, -5), (8, 5))
+    full = plan_routes([s], [g], 0.43, shelves, bounds=bounds)[0]
+    short = plan_routes([s], [g], 0.43, shelves, bounds=bounds, min_clearances=0.38)[0]
+    assert 0 < len(short) < len(full)
+    assert polyline_clearance(route_points(s, short, g), shelves) >= 0.38 - 1e-9
+    assert path_length(s, short, g) <= path_length(s, full, g) + 1e-9  # skipping corners never lengthens
+    pts = route_points(s, full, g)
+    np.testing.assert_array_equal(shortcut(pts, shelves, 0.43)[[0, -1]], pts[[0, -1]])
