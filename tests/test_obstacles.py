@@ -5,10 +5,15 @@ import math
 import tomllib
 from pathlib import Path
 
+from types import SimpleNamespace
+
+import mujoco
 import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
+from ftcbf_mj.engines import IdealEngine, MujocoEngine, make_engine
+from ftcbf_mj.engines.mujoco_engine import OBSTACLE_HEIGHT, MujocoFleet
 from ftcbf_mj.errors import SceneError
 from ftcbf_mj.obstacles import (
     Box,
@@ -28,6 +33,8 @@ from ftcbf_mj.obstacles import (
     proximity_pairs,
     signed_distance,
 )
+from ftcbf_mj.robots import DIFFDRIVE, HOLONOMIC, default_params
+from ftcbf_mj.routing import segment_clearance
 
 SHAPES = [
     Circle((0.3, -0.2), 0.7),
@@ -265,10 +272,6 @@ WALLS = [Box((2.0, 0.0), (0.4, 6.0), 0.0, name="wall"), Circle((0.0, 3.0), 0.5, 
 
 
 def test_mujoco_obstacles_are_static_geoms_matching_the_analytic_clearance():
-    mujoco = pytest.importorskip("mujoco")
-    from ftcbf_mj.engines.mujoco_engine import OBSTACLE_HEIGHT, MujocoFleet
-    from ftcbf_mj.robots import DIFFDRIVE, HOLONOMIC, default_params
-
     hol, dd = default_params(HOLONOMIC), default_params(DIFFDRIVE)
     starts = np.array([[1.2, 0.3, 0.0], [0.4, 2.0, 0.3], [-1.5, -0.2, 1.0], [-3.0, -1.9, 0.0]])
     f = MujocoFleet([hol, dd, hol, dd], starts, obstacles=WALLS)
@@ -291,10 +294,6 @@ def test_mujoco_obstacles_are_static_geoms_matching_the_analytic_clearance():
 
 
 def test_mujoco_without_obstacles_adds_nothing():
-    pytest.importorskip("mujoco")
-    from ftcbf_mj.engines.mujoco_engine import MujocoFleet
-    from ftcbf_mj.robots import HOLONOMIC, default_params
-
     hol = default_params(HOLONOMIC)
     plain = MujocoFleet([hol], np.zeros((1, 3)))
     walled = MujocoFleet([hol], np.zeros((1, 3)), obstacles=WALLS)
@@ -304,11 +303,6 @@ def test_mujoco_without_obstacles_adds_nothing():
 
 @pytest.mark.parametrize("kind,obstacle", [("holonomic", 0), ("diffdrive", 0), ("holonomic", 1), ("diffdrive", 2)])
 def test_robot_driven_into_an_obstacle_makes_a_reported_contact_on_mujoco(kind, obstacle):
-    pytest.importorskip("mujoco")
-    from ftcbf_mj.engines import MujocoEngine
-
-    from ftcbf_mj.robots import default_params
-
     robot = default_params(kind)
     target = {0: np.array([1.8, 0.0]), 1: np.array([0.0, 2.5]), 2: np.array([-2.6, -0.3])}[obstacle]
     start = target + {0: np.array([-1.0, 0.0]), 1: np.array([0.0, -1.2]), 2: np.array([1.2, 0.3])}[obstacle]
@@ -333,9 +327,6 @@ def test_robot_driven_into_an_obstacle_makes_a_reported_contact_on_mujoco(kind, 
 
 
 def test_ideal_engine_reports_an_overlap():
-    from ftcbf_mj.engines import IdealEngine
-    from ftcbf_mj.robots import HOLONOMIC, default_params
-
     hol = default_params(HOLONOMIC)
     eng = IdealEngine([hol, hol], np.array([[0.5, 0.0, 0.0], [-5.0, 5.0, 0.0]]), 0.01, obstacles=WALLS)
     seen = []
@@ -353,11 +344,6 @@ def test_ideal_engine_reports_an_overlap():
 
 
 def test_make_engine_passes_obstacles():
-    from types import SimpleNamespace
-
-    from ftcbf_mj.engines import make_engine
-    from ftcbf_mj.robots import HOLONOMIC, default_params
-
     agent = SimpleNamespace(robot=default_params(HOLONOMIC), start=(0.0, 0.0, 0.0))
     scene = SimpleNamespace(agents=[agent], control_dt=0.01, physics_dt=0.002, arena=(-5.0, 5.0, -5.0, 5.0))
     assert len(make_engine("ideal", scene, obstacles=WALLS).obstacles) == 3
@@ -371,9 +357,6 @@ DRAFTS = sorted((Path(__file__).resolve().parents[1] / "scenes" / "drafts").glob
 
 @pytest.mark.parametrize("path", DRAFTS, ids=[p.stem for p in DRAFTS])
 def test_draft_scene_obstacles_parse_and_every_route_is_clear(path):
-    from ftcbf_mj.robots import default_params
-    from ftcbf_mj.routing import segment_clearance
-
     data = tomllib.loads(path.read_text())
     obs = obstacles_from_toml(data["obstacles"], path.name)
     assert len(obs) >= 2
