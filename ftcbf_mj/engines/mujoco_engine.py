@@ -26,7 +26,7 @@ a fleet without this feature.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Sequence
 
 import mujoco
@@ -59,7 +59,7 @@ class SubstepLog:
     headings: np.ndarray  # (n_substeps, N)
     contact_pairs: np.ndarray  # (M, 2) int, unique agent pairs (i < j) whose chassis touched
     # (C, 3) int rows [substep, agent, obstacle]: chassis-obstacle contacts of each physics step
-    obstacle_contacts: np.ndarray | None = None
+    obstacle_contacts: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
 
 
 def _cylinder_inertia(mass: float, radius: float, half_height: float) -> list[float]:
