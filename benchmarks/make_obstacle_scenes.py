@@ -144,12 +144,14 @@ def corridor() -> None:
               Box((0.0, -width / 2 - 2.3), (length, 4.6), name="block_south")]
     lane = 0.45  # inflation 0.33 m to the wall leaves 0.12 m; lanes 0.9 m apart > reach 0.83 m
     ys = [-3.0, -1.5, 1.5, 3.0]
-    ex = length / 2 + 1.0
+    ex, mouth = length / 2 + 1.5, length / 2 - 1.0  # line up in the lane before the mouth, keep it inside
     agents = []
     for y in ys:
-        agents.append(("diffdrive", np.array([-9.0, y]), np.array([9.0, y]), [[-ex, -lane], [ex, -lane]]))
+        agents.append(("diffdrive", np.array([-9.0, y]), np.array([9.0, y]),
+                       [[-ex, -lane], [-mouth, -lane], [mouth, -lane], [ex, -lane]]))
     for y in ys:
-        agents.append(("diffdrive", np.array([9.0, y]), np.array([-9.0, y]), [[ex, lane], [-ex, lane]]))
+        agents.append(("diffdrive", np.array([9.0, y]), np.array([-9.0, y]),
+                       [[ex, lane], [mouth, lane], [-mouth, lane], [-ex, lane]]))
     L = check("corridor", blocks, agents, 1.2)
     T = 40.0
     header = f"""# Eight differential-drive robots pass each other in a corridor, four each way (issue 15).
@@ -167,30 +169,30 @@ def corridor() -> None:
 
 
 def warehouse() -> None:
-    ws = ((-8.0, -5.0), (8.0, 5.0))
+    ws = ((-9.0, -5.0), (9.0, 5.0))
     shelves = []
-    for r, y in enumerate((-3.0, 0.0, 3.0)):
-        for side, x in (("west", -3.5), ("east", 3.5)):
-            shelves.append(Box((x, y), (5.0, 1.0), name=f"shelf_{r}_{side}"))
-    kinds = ["diffdrive", "holonomic"]
+    for r, y in enumerate((-3.0, 0.0, 3.0)):  # each row: three shelves, two 2.0 m cross aisles
+        for side, x, w in (("west", -5.25, 3.5), ("mid", 0.0, 3.0), ("east", 5.25, 3.5)):
+            shelves.append(Box((x, y), (w, 1.0), name=f"shelf_{r}_{side}"))
     pts = []
-    for k, y in enumerate((-4.25, -1.5, 1.5, 4.25)):  # the side aisles, across to the other side
-        pts.append((kinds[k % 2], (-7.0, y), (7.0, -y)))
-    for k, (x, y) in enumerate(((-4.0, 1.5), (4.0, -1.5), (4.0, 1.5), (-4.0, -1.5))):  # aisle to aisle
-        pts.append((kinds[(k + 1) % 2], (x, y), (-x, -y)))
-    for k, (x, y) in enumerate(((-2.5, -4.25), (2.5, -4.25), (-4.5, 4.25), (4.5, 4.25))):  # across every row
-        pts.append((kinds[k % 2], (x, y), (-x, -y)))
+    for k, (y, d) in enumerate(((-4.25, 1), (-1.5, -1), (1.5, 1), (4.25, -1))):  # one runner per aisle
+        pts.append((("diffdrive", "holonomic")[k % 2], (-8.0 * d, y), (8.0 * d, y)))
+    for k, (x, y0, y1) in enumerate(((-2.5, -4.25, 1.5), (-2.5, -1.5, 4.25), (2.5, 4.25, -1.5), (2.5, 1.5, -4.25))):
+        pts.append((("holonomic", "diffdrive")[k % 2], (x, y0), (x, y1)))  # along the cross aisles
+    for k, (x, y) in enumerate(((-5.25, -1.5), (5.25, -1.5), (-5.25, 1.5), (5.25, 1.5))):  # across a row
+        pts.append((("diffdrive", "holonomic")[k % 2], (x, y), (-x, -y)))
     agents = auto_waypoints([(k, np.array(s), np.array(g), None) for k, s, g in pts], shelves, ws)
     L = check("warehouse", shelves, agents, 1.2)
     T = 35.0
     header = f"""# A mixed fleet crosses the aisles of a warehouse (issue 15): three rows of shelves (each
-# two 5.0 m x 1.0 m shelves either side of a 2.0 m cross aisle), 2.0 m aisles between the rows,
-# 1.5 m aisles along the long walls and 2.0 m along the short ones.  Twelve robots (six
-# differential drive, six holonomic): four cross from one side aisle to the other, four go from
-# an inner aisle to the opposite one, four cross every row of shelves.  Waypoints: route = "auto" (visibility graph, clearance = the
-# robot's obstacle inflation + {ROUTE_MARGIN:g} m, shortcut to + {ROUTE_MARGIN / 2:g} m), written out.
-# T: the longest route is {L:.1f} m, about 12 s at 1.5 m/s; robots meet in the cross aisle and at
-# its ends: T = {T:g} s.
+# three shelves 1.0 m deep between two 2.0 m cross aisles), 2.0 m aisles between the rows, 1.5 m
+# aisles along the long walls and 2.0 m along the short ones.  Twelve robots (six differential
+# drive, six holonomic): one runner along each aisle (alternating directions), two robots along
+# each cross aisle (one direction per cross aisle), and four that cross the middle row to the
+# opposite aisle on the other side.  Waypoints: route = "auto" (visibility graph, clearance =
+# the robot's obstacle inflation + {ROUTE_MARGIN:g} m, shortcut to + {ROUTE_MARGIN / 2:g} m), written out.
+# T: the longest route is {L:.1f} m, about {L / 1.5:.0f} s at 1.5 m/s; robots meet at every crossing of an
+# aisle and a cross aisle: T = {T:g} s.
 """
     write("warehouse", header, "12 mixed robots cross the aisles between three rows of shelves", T, T + 5, 23,
           ws, shelves, agents)
