@@ -19,6 +19,10 @@ The free space for the controlled point is F_c = {x : sd_k(x) >= c for every obs
   from the goal of |s - a| + D(a, b) + |b - g|.  Segments from the start (to the goal) need
   only keep min(c, clearance of the start (goal)) so that an agent starting near a wall can
   leave it.  The result is the list of waypoints strictly between start and goal.
+* Following (``advance_waypoints``): an agent moves on from waypoint w to the next target t
+  (the next waypoint, or its goal) once it is within the switch radius of w AND the segment from
+  its position to t keeps its clearance from every obstacle, so switching early never aims it
+  at an obstacle it cannot see past.
 * Shortcut (optional, ``min_clearance`` < c).  Greedily, from each kept point, jump to the
   farthest later point of the path whose segment keeps >= min_clearance: the several nodes
   that circumscribe one rounded corner collapse into one or two waypoints.
@@ -227,6 +231,44 @@ def shortcut(points: np.ndarray, obstacles: Sequence[Obstacle] | ObstacleSet, ne
         ok[0] = True  # the path's own next leg (kept even when it only keeps the start's own clearance)
         keep.append(int(later[np.flatnonzero(ok)[-1]]))
     return pts[keep]
+
+
+def current_targets(waypoints: Sequence[np.ndarray], index: np.ndarray, goals: np.ndarray) -> np.ndarray:
+    """(N, 2) what each agent steers to: waypoints[i][index[i]], or goals[i] once they are all passed."""
+    g = np.asarray(goals, dtype=float).reshape(-1, 2)
+    out = g.copy()
+    for i, (w, k) in enumerate(zip(waypoints, np.asarray(index))):
+        if k < len(w):
+            out[i] = np.asarray(w, dtype=float).reshape(-1, 2)[k]
+    return out
+
+
+def advance_waypoints(points: np.ndarray, waypoints: Sequence[np.ndarray], index: np.ndarray, goals: np.ndarray,
+                      switch_radius: np.ndarray | float, clearance: np.ndarray | float,
+                      obstacles: Sequence[Obstacle] | ObstacleSet) -> np.ndarray:
+    """(N,) the waypoint index of every agent after this step (module doc, "Following").
+
+    ``points`` (N, 2) controlled points; ``waypoints[i]`` (W_i, 2); ``index`` (N,) the current one
+    (W_i = all passed); ``clearance`` (N,) the obstacle rows' inflation R.
+    """
+    x = np.asarray(points, dtype=float).reshape(-1, 2)
+    n = len(x)
+    idx = np.array(index, dtype=np.int64, copy=True)
+    rs = np.broadcast_to(np.asarray(switch_radius, dtype=float), (n,))
+    c = np.broadcast_to(np.asarray(clearance, dtype=float), (n,))
+    S = ObstacleSet.of(obstacles)
+    wps = [np.asarray(w, dtype=float).reshape(-1, 2) for w in waypoints]
+    live = np.ones(n, dtype=bool)
+    while True:
+        here = current_targets(wps, idx, goals)
+        cand = live & (idx < np.array([len(w) for w in wps])) & (np.linalg.norm(x - here, axis=1) <= rs)
+        if not np.any(cand):
+            return idx
+        nxt = current_targets(wps, idx + 1, goals)
+        ii = np.flatnonzero(cand)
+        ok = segments_clear(x[ii], nxt[ii], S, c[ii]) if len(S) else np.ones(len(ii), dtype=bool)
+        idx[ii[ok]] += 1
+        live[ii[~ok]] = False
 
 
 def path_length(start: Sequence[float], waypoints: np.ndarray, goal: Sequence[float]) -> float:

@@ -9,6 +9,8 @@ from ftcbf_mj.obstacles import Box, Circle, Polygon, outline, point_clear, signe
 from ftcbf_mj.routing import (
     MAX_TURN,
     RouteGraph,
+    advance_waypoints,
+    current_targets,
     inflated_corners,
     path_length,
     plan_routes,
@@ -201,3 +203,22 @@ def test_shortcut_collapses_corner_nodes_and_keeps_its_clearance():
     assert path_length(s, short, g) <= path_length(s, full, g) + 1e-9  # skipping corners never lengthens
     pts = route_points(s, full, g)
     np.testing.assert_array_equal(shortcut(pts, shelves, 0.43)[[0, -1]], pts[[0, -1]])
+
+
+def test_waypoints_switch_only_when_the_next_target_is_in_sight():
+    shelf = Box((0.0, 0.0), (4.0, 1.0), name="shelf")
+    goal = np.array([[-1.0, -1.5]])  # behind the shelf's west end, seen from its north side only past the corner
+    wps = [np.array([[-2.45, 0.95], [-2.45, -1.5]])]
+    near_corner = np.array([[-2.1, 0.9]])  # 0.35 m from waypoint 0, but waypoint 1 is behind the corner
+    idx = advance_waypoints(near_corner, wps, np.array([0]), goal, 0.4, 0.33, [shelf])
+    assert idx.tolist() == [0]
+    past = np.array([[-2.45, 0.6]])  # round the corner: waypoint 1 is in sight
+    assert advance_waypoints(past, wps, np.array([0]), goal, 0.4, 0.33, [shelf]).tolist() == [1]
+    np.testing.assert_array_equal(current_targets(wps, np.array([1]), goal), [[-2.45, -1.5]])
+    # several at once, and the goal once every waypoint is passed
+    at_last = np.array([[-2.45, -1.4]])
+    assert advance_waypoints(at_last, wps, np.array([1]), goal, 0.4, 0.33, [shelf]).tolist() == [2]
+    np.testing.assert_array_equal(current_targets(wps, np.array([2]), goal), goal)
+    chain = [np.array([[0.0, 3.0], [0.1, 3.0], [0.2, 3.0]])]
+    assert advance_waypoints(np.array([[0.0, 3.0]]), chain, np.array([0]), np.array([[5.0, 3.0]]), 0.4, 0.3,
+                             [shelf]).tolist() == [3]
