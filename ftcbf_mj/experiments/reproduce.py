@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from pathlib import Path
 from typing import Callable, Sequence
 
@@ -32,7 +33,7 @@ import numpy as np
 
 from ..errors import SceneError, UsageError
 from ..options import CONTROLLER_PRESETS
-from ..scene import Scene, load_scene
+from ..scene import Scene, SceneWarning, load_scene
 from . import plots
 from .reproduce_report import build_report, report_markdown
 from .sweep import LocalPool, Sweep, SweepOutcome, load_sweep, run_sweep
@@ -174,9 +175,13 @@ def reproduce(
     chosen_presets = _names(presets, CONTROLLER_PRESETS, "--presets") or list(CONTROLLER_PRESETS)
     p = plan(quick)
     series = [(pr, e) for pr in chosen_presets for e in chosen]
-    # validate every sweep before the first run starts
-    sweeps = {series_id(pr, e): {name: load_sweep(spec, base_dir=sdir) for name, spec in _sweeps(pr, e, p, quick).items()}
-              for pr, e in series}
+    # validate every sweep before the first run starts; a scene warning (the paper preset's) once
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        sweeps = {series_id(pr, e): {name: load_sweep(spec, base_dir=sdir)
+                                     for name, spec in _sweeps(pr, e, p, quick).items()} for pr, e in series}
+    for message in dict.fromkeys(str(w.message) for w in caught):
+        warnings.warn(message, SceneWarning, stacklevel=2)
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.monotonic()
     timing: dict[str, dict[str, float]] = {}
