@@ -173,12 +173,12 @@ def fig3_min_distance(path: Path, data: Runs, info: Info) -> Path:
                     label=f"{i.preset}: min {sm['min_pair_distance_m']:.3f} m, {sm['collisions']} collisions")
             tmax = max(tmax, _tmax(run))
             ds = sm["safety_distance_m"]
+            where = i.label.split(",")[0]
         ax.axhline(ds, color="k", ls=":", lw=1.0, label="d_s")
         ax.set_xlim(0, tmax)
         ax.set_ylim(0, 6)
         ax.set_xlabel("t (s)")
-        ax.set_title(f"Fig. 3: min distance (eps = {run['summary']['measurement_error_m']:g}), "
-                     f"{info[s].label.split(',')[0]}", fontsize=8)
+        ax.set_title(f"Fig. 3: min distance (eps = {run['summary']['measurement_error_m']:g}), {where}", fontsize=8)
         ax.legend(fontsize=6)
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("min_{i != j} ||x_i - x_j|| (m)")
@@ -296,7 +296,7 @@ def fig5_eps(path: Path, data: Runs, info: Info) -> Path:
         ax.set_xlim(0, max(_tmax(r) for r in runs))
         ax.set_ylim(0, 6)
         ax.set_xlabel("t (s)", fontsize=8)
-        ax.set_title(f"Fig. 5: eps {lo:g} (blue) .. {hi:g} (red), {info[s].label}\nlowest {low:.3f} m", fontsize=8)
+        ax.set_title(f"Fig. 5: {info[s].label}\neps {lo:g} (blue) .. {hi:g} (red), lowest {low:.3f} m", fontsize=8)
         ax.legend(fontsize=6)
         ax.grid(alpha=0.3)
     return _save(fig, path)
@@ -374,6 +374,68 @@ def fig7_arrival_vs_T(path: Path, data: Runs, info: Info) -> Path:
     return _save(fig, path)
 
 
+def _variants(data: Runs, info: Info) -> list[tuple[str, list[dict]]]:
+    """(label, runs) of the additions evidence: the default preset with the filter and the smoothing
+    on and off, then the paper preset alone and with one addition back on (ideal engine, N_nc = 0)."""
+    out: list[tuple[str, list[dict]]] = []
+    for s, i in info.items():
+        if i.configuration != "ideal":
+            continue
+        d = data[s]
+        if "additions" in d:
+            groups: dict = {}
+            for r in d["additions"]:
+                v = r["values"]
+                groups.setdefault((v["controller.velocity_filter"], v["controller.weight_smoothing"]), []).append(r)
+            out += [(f"default\nfilter {f:g}\nsmooth {w:g}", groups[k]) for k in sorted(groups, reverse=True)
+                    for f, w in [k]]
+        withs = [name for name in d if name.startswith("paper_with_")]
+        if withs:
+            out.append(("paper", [r for r in d["noncooperative"] if r["values"]["fleet.noncooperative"] == 0]))
+            out += [(f"paper +\n{name.removeprefix('paper_with_').replace('_', chr(10))}", d[name]) for name in withs]
+    return out
+
+
+def fig8_additions(path: Path, data: Runs, info: Info) -> Path:
+    """Which addition does what (ideal engine, N_nc = 0): every run's min distance, and path length
+    raw and resampled, for the default preset with the filter / smoothing off and the paper preset
+    with one addition back on."""
+    plt = _pyplot()
+    variants = _variants(data, info)
+    fig, axes = plt.subplots(1, 2, figsize=(15.0, 3.9))
+    if not variants:
+        for ax in axes:
+            ax.text(0.5, 0.5, "no additions sweeps in this reproduction", ha="center", transform=ax.transAxes)
+        return _save(fig, path)
+    x = np.arange(len(variants))
+    names = [n for n, _ in variants]
+    ds = min(r["summary"]["safety_distance_m"] for _, runs in variants for r in runs)
+    for k, (_, runs) in enumerate(variants):
+        d = [r["summary"]["min_pair_distance_m"] for r in runs]
+        coll = [r["summary"]["collisions"] > 0 for r in runs]
+        axes[0].scatter(np.full(len(d), k), d, c=["tab:red" if c else "tab:blue" for c in coll], s=14, zorder=3)
+    axes[0].axhline(ds, color="k", ls=":", lw=1.0, label="d_s")
+    axes[0].scatter([], [], c="tab:blue", s=14, label="run without collision")
+    axes[0].scatter([], [], c="tab:red", s=14, label="run with a collision")
+    axes[0].set_ylabel("min pair distance of the run (m)")
+    axes[0].set_title("safety: every run's minimum distance", fontsize=9)
+    raw = [np.mean([r["summary"]["total_path_length_m"] for r in runs]) for _, runs in variants]
+    coarse = [np.mean([r["summary"]["total_path_length_coarse_m"] for r in runs]) for _, runs in variants]
+    axes[1].bar(x - 0.2, raw, 0.4, color="tab:blue", label="raw (every 10 ms)")
+    axes[1].bar(x + 0.2, coarse, 0.4, color="tab:cyan", label="resampled every 100 ms")
+    axes[1].axhspan(*PAPER_FIG4, color="0.85", alpha=0.5, lw=0, label="paper's Fig. 4 range")
+    axes[1].set_ylim(150, 500)
+    axes[1].set_ylabel("total path length, mean of seeds (m)")
+    axes[1].set_title("chatter: path length raw and resampled", fontsize=9)
+    for ax, loc in zip(axes, ("lower right", "upper left")):
+        ax.set_xticks(x)
+        ax.set_xticklabels(names, fontsize=7)
+        ax.grid(alpha=0.3, axis="y")
+        ax.legend(fontsize=7, loc=loc)
+    fig.suptitle("the additions on and off, ideal engine, N_nc = 0", fontsize=9)
+    return _save(fig, path)
+
+
 def draw_all(fig_dir: Path, data: Runs, scenes: dict[str, Scene], info: Info, shown: Sequence[int]) -> list[Path]:
     """Every figure into ``fig_dir``; returns their paths."""
     return [
@@ -384,4 +446,5 @@ def draw_all(fig_dir: Path, data: Runs, scenes: dict[str, Scene], info: Info, sh
         fig5_eps(fig_dir / "fig5_eps.png", data, info),
         fig6_qp_size(fig_dir / "fig6_qp_size.png", data, info),
         fig7_arrival_vs_T(fig_dir / "fig7_arrival_vs_T.png", data, info),
+        fig8_additions(fig_dir / "fig8_additions.png", data, info),
     ]

@@ -16,7 +16,8 @@ folders): ``base`` (Figs. 1-3), ``noncooperative`` (Fig. 4 and Remark 1: ``fleet
 configuration of the default preset three more sweeps are the evidence for Fig. 4:
 ``uncontrolled`` (agents that ignore the others), ``plain_policy`` (the paper's plain dropping
 test with every other addition on) and ``additions`` (the velocity filter and the smoothing cost
-each on and off, N_nc = 0).  Figures go to ``OUT/figures/``, the numbers to ``OUT/report.json``
+each on and off, N_nc = 0); on the ideal configuration of the paper preset, one sweep per
+addition of :data:`PAPER_WITH` turns that one back on (``paper_with_<key>``, N_nc = 0).  Figures go to ``OUT/figures/``, the numbers to ``OUT/report.json``
 and ``OUT/report.md`` (:mod:`.reproduce_report`).
 """
 
@@ -48,6 +49,10 @@ SCENE_OF = {"ideal": "paper_antipodal.toml", "mujoco": "paper_antipodal.toml",
             "diffdrive": "paper_antipodal_diffdrive.toml"}
 ENGINE_OF = {"ideal": "ideal", "mujoco": "mujoco", "diffdrive": "mujoco"}  # the physics engine of each
 SHOWN_SAFE_SETS = (0, 3, 7, 9)  # the paper's Fig. 1 shows agents 1, 4, 8 and 10
+# The paper preset with one of this project's additions back on (its default value), one sweep each
+# ("paper_with_<key>", ideal engine, N_nc = 0): which addition buys the safety, which the smoothness.
+PAPER_WITH = {"slack_bounds": "discrete", "neighbor_policy": "noncooperative", "inside_reach": "robust",
+              "velocity_filter": 0.03, "weight_smoothing": 0.3}
 
 
 def series_id(preset: str, configuration: str) -> str:
@@ -107,6 +112,10 @@ def _sweeps(preset: str, configuration: str, p: dict, quick: bool) -> dict[str, 
         "fixed_time": {"scene": scene, "seeds": [1], "set": {**fixed, "duration": max(p["T"]) + 2.0},
                        "grid": {"controller.fixed_time": p["T"]}},
     }
+    if configuration == "ideal" and preset == "paper":
+        for key, value in PAPER_WITH.items():
+            out[f"paper_with_{key}"] = {"scene": scene, "seeds": p["evidence_seeds"] if quick else p["seeds"],
+                                        "set": {**fixed, f"controller.{key}": value}}
     if configuration == "ideal" and preset == "default":
         out["uncontrolled"] = {"scene": scene, "seeds": p["evidence_seeds"], "set": fixed,
                                "grid": {"fleet.uncontrolled": p["n_nc"]}}

@@ -140,6 +140,10 @@ def _series(parts: dict) -> dict:
     for extra, key in (("uncontrolled", "fleet.uncontrolled"), ("plain_policy", "fleet.noncooperative")):
         if extra in parts:
             eng[extra] = {str(k): _motion(v) for k, v in sorted(_by(parts[extra], key).items())}
+    with_ = {name.removeprefix("paper_with_"): _motion(v) for name, v in parts.items() if name.startswith("paper_with_")}
+    if with_:
+        base0 = [r for r in parts["noncooperative"] if r["values"]["fleet.noncooperative"] == 0]
+        eng["paper_with"] = {"(none: the paper preset)": _motion(base0), **with_}
     if "additions" in parts:
         g = _by(parts["additions"], ("controller.velocity_filter", "controller.weight_smoothing"))
         eng["additions"] = {f"velocity_filter={f:g},weight_smoothing={w:g}": _motion(v) for (f, w), v in sorted(g.items())}
@@ -236,6 +240,19 @@ def report_markdown(rep: dict) -> str:
         lambda g: f"{_fmt(100 * (g['fig4']['0']['pair_rows_saved_fraction']['mean'] or 0.0), '.1f')} % -> "
         f"{_fmt(100 * (g['fig4'][str(top)]['pair_rows_saved_fraction']['mean'] or 0.0), '.1f')} %")
     row("QP fallbacks, all runs", "-", lambda g: f"{g['all_runs']['qp_failures']}")
+    for s in ss:
+        for name, title in (("additions", "default preset, the velocity filter and the smoothing cost on and off"),
+                            ("paper_with", "paper preset with one addition back on")):
+            if name in rep["series"][s]:
+                lines += ["", f"{title} ({meta[s]['configuration']} engine, N_nc = 0, "
+                              f"{next(iter(rep['series'][s][name].values()))['runs']} seeds):", "",
+                          "| variant | lowest min distance | runs below d_s / with collisions | path raw / 100 ms "
+                          "| reversals |", "|---|---|---|---|---|"]
+                for k, m in rep["series"][s][name].items():
+                    lines.append(f"| {k} | {_fmt(m['min_pair_distance_m']['min'], '.3f', ' m')} | {m['below_ds']} / "
+                                 f"{m['runs_with_collisions']} of {m['runs']} | {_range(m['path_length_m'])} / "
+                                 f"{_range(m['path_length_coarse_m'])} m | "
+                                 f"{_fmt(100 * (m['command_reversal_fraction']['mean'] or 0.0), '.1f')} % |")
     lines.append("")
     lines.append(f"Wall time of the runs: ideal {rep['wall_time_ideal_s']:.0f} s, MuJoCo {rep['wall_time_mujoco_s']:.0f} s "
                  f"({'quick' if rep['quick'] else 'full'} plan; a resumed sweep counts the time it ran).")

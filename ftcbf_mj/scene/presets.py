@@ -58,8 +58,9 @@ assert tuple(PRESETS) == CONTROLLER_PRESETS, "options.CONTROLLER_PRESETS must na
 PAPER_KEEPS = ("weights", "fallback on an infeasible QP", "independent row check", "max_neighbors")
 
 PRESET_WARNINGS: dict[str, str] = {
-    "paper": ("preset 'paper' runs QP (11) as printed, which is known to be unsafe in discrete time: "
-              "see docs/reproduction.md"),
+    "paper": ("preset 'paper' runs QP (11) as printed, which is known to be unsafe in discrete time: on the "
+              "paper scene (N_nc = 0..10, seeds 1..5) 14 of 55 ideal-engine runs came under d_s = 0.5 m and 8 had "
+              "collisions (lowest 0.023 m), 32 and 27 of 55 on MuJoCo (docs/reproduction.md)"),
 }
 
 
