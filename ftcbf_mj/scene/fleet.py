@@ -33,6 +33,11 @@ from ..robots import DIFFDRIVE, HOLONOMIC
 from .model import MAX_AGENTS
 from .table import TableReader
 
+# Every key a [fleet] table may hold (checked before any read; radius is the antipodal
+# layout's, lo, hi and min_spacing the random layout's).
+FLEET_KEYS = ("layout", "count", "robot", "jitter", "radius", "lo", "hi", "min_spacing", "noncooperative",
+              "uncontrolled", "safe_ellipse", "robot_params")
+FLEET_ELLIPSE_KEYS = ("semi_minor", "major_margin", "center")
 PACKING_LIMIT = 0.55  # largest disc coverage of the padded box a random layout attempts
 _SEED_SALT = 7919  # second word of every fleet's SeedSequence
 
@@ -53,6 +58,7 @@ def generate_fleet(ft: TableReader, seed: int) -> list[dict[str, Any]]:
     order with the layout drawn in between, so a table with several problems always reports
     the same one first.
     """
+    ft.expect(FLEET_KEYS)
     layout = ft.string("layout", choices=LAYOUTS)
     count = ft.integer("count", ge=1, le=MAX_AGENTS)
     robot = ft.string("robot", HOLONOMIC, choices=FLEET_ROBOT_KINDS)
@@ -74,6 +80,7 @@ def generate_fleet(ft: TableReader, seed: int) -> list[dict[str, Any]]:
     et = ft.table("safe_ellipse")
     ellipse = None
     if et is not None:
+        et.expect(FLEET_ELLIPSE_KEYS)
         minor = et.number("semi_minor", gt=0.0)
         margin = et.number("major_margin", 1.0, ge=0.0)
         center = et.vector("center", (2,), default=(math.nan, math.nan))  # NaN: each agent's midpoint

@@ -164,11 +164,25 @@ _ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
 _FAULT_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
                "dead": ("gain",), "push": ("force",)}  # each kind's own keys, beside kind, agent, start, end
 assert tuple(_FAULT_KEYS) == FAULT_KINDS
+_FAULT_COMMON_KEYS = ("kind", "agent", "start", "end")
+
+# Every key each table may hold, checked before any read (TableReader.expect): a misspelled
+# key is reported as unknown, with a "did you mean", before a required key is found missing.
+# A new scene key must be added here (and to the README's tables).
+TOP_KEYS = ("name", "description", "duration", "seed", "control_dt", "physics_dt", "engine", "controller",
+            "robots", "workspace", "agents", "fleet", "arena", "faults")
+AGENT_KEYS = ("robot", "start", "goal", "name", "robot_params", "safe_set", "cooperative", "avoids_agents",
+              *_CONTROLLER_FIELDS)  # and any [controller] key, per agent
+SAFE_SET_KEYS = ("ellipse", "box")
+ELLIPSE_KEYS = ("center", "semi_axes", "angle")
+BOX_KEYS = ("lo", "hi")
+FAULT_KEYS = tuple(dict.fromkeys(_FAULT_COMMON_KEYS + sum(_FAULT_KEYS.values(), ())))
 
 
 def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     """Validate a parsed scene table into a :class:`Scene`."""
     top = TableReader(data, "", src)
+    top.expect(TOP_KEYS)
     name = top.string("name", Path(src).stem if src.endswith(".toml") else "scene")
     duration = top.number("duration", gt=0.0, le=1e6)
     seed = top.integer("seed", 0, ge=0)
@@ -185,6 +199,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     top.string("description", "")
 
     ct = top.table("controller") or TableReader({}, "controller", src)
+    ct.expect(tuple(_CONTROLLER_FIELDS))
     base = _controller_params(ct, ControllerParams())
     ct.finish()
     check_controller(base, src, "controller")
@@ -192,6 +207,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     robots_t = top.table("robots")
     robot_defaults: dict[str, dict] = {}
     if robots_t is not None:
+        robots_t.expect(ROBOT_KINDS)
         for kind in ROBOT_KINDS:
             sub = robots_t.raw(kind)
             if sub is not None:
@@ -245,6 +261,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
 def _read_agent(at: TableReader, idx: int, base: ControllerParams, robot_defaults: dict[str, dict]) -> AgentSpec:
     """One ``[[agents]]`` table (or a generated one) over the scene's controller defaults."""
     src, path = at.src, at.path
+    at.expect(AGENT_KEYS)
     kind = at.string("robot", HOLONOMIC, choices=ROBOT_KINDS)
     start = at.vector("start", (2, 3))
     goal = at.vector("goal", (2,))
@@ -297,12 +314,14 @@ def _controller_params(t: TableReader, base: ControllerParams) -> ControllerPara
 def _safe_set(t: TableReader | None) -> EllipseSet | BoxSet | None:
     if t is None:
         return None
-    kinds = [k for k in ("ellipse", "box") if t.has(k)]
+    t.expect(SAFE_SET_KEYS)
+    kinds = [k for k in SAFE_SET_KEYS if t.has(k)]
     if len(kinds) != 1:
         raise SceneError(t.src, t.path, "must hold exactly one of ellipse = {...} or box = {...}") if not t.data else \
             t.err(next(iter(t.data)), "must be exactly one of ellipse = {center, semi_axes, angle} or box = {lo, hi}")
     sub = t.table(kinds[0])
     assert sub is not None
+    sub.expect(ELLIPSE_KEYS if kinds[0] == "ellipse" else BOX_KEYS)
     if kinds[0] == "ellipse":
         center = sub.vector("center", (2,), default=(0.0, 0.0))
         axes = sub.vector("semi_axes", (2,))
@@ -323,6 +342,7 @@ def _safe_set(t: TableReader | None) -> EllipseSet | BoxSet | None:
 
 def _robot(kind: str, overrides: dict, src: str, path: str) -> RobotParams:
     t = TableReader(overrides, path, src)
+    t.expect(_ROBOT_FIELDS)
     values = {}
     for name in _ROBOT_FIELDS:
         if t.has(name):
@@ -337,6 +357,7 @@ def _robot(kind: str, overrides: dict, src: str, path: str) -> RobotParams:
 def _arena(t: TableReader | None, agents: list[AgentSpec],
            workspace: BoxSet | None) -> tuple[float, float, float, float]:
     if t is not None:
+        t.expect(BOX_KEYS)
         lo = t.vector("lo", (2,))
         hi = t.vector("hi", (2,))
         if not (hi[0] > lo[0] and hi[1] > lo[1]):
@@ -360,8 +381,9 @@ def read_faults(raw: Any, src: str, n_agents: int, duration: float) -> tuple[Fau
 
 
 def _read_fault(t: TableReader, n_agents: int, duration: float) -> FaultSpec:
+    t.expect(FAULT_KEYS)
     kind = t.choice("kind", FAULT_KINDS)
-    t.finish(allowed_extra=("kind", "agent", "start", "end", *_FAULT_KEYS[kind]), where=f"for a {kind} fault")
+    t.finish(allowed_extra=(*_FAULT_COMMON_KEYS, *_FAULT_KEYS[kind]), where=f"for a {kind} fault")
     agent = t.integer_in("agent", 0, n_agents - 1, what="an agent index")
     assert agent is not None
     start = t.number("start", 0.0, ge=0.0, le=duration, what="a finite number")

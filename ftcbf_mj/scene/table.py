@@ -4,8 +4,14 @@ A :class:`TableReader` wraps one parsed TOML table.  Each read (:meth:`~TableRea
 :meth:`~TableReader.integer`, :meth:`~TableReader.string`, :meth:`~TableReader.vector`, ...)
 checks the value's type and range, rejects NaN and infinities, and raises
 :class:`~ftcbf_mj.errors.SceneError` naming the file and the full dotted key:
-``<source>: <table>.<key>: <problem>``.  :meth:`~TableReader.finish` then names the first key
-of the table that no read asked for, so a typo never passes silently.
+``<source>: <table>.<key>: <problem>``.
+
+Unknown keys come first: each reader calls :meth:`~TableReader.expect` with every key its
+table may hold *before* any read, so a misspelled key (``duraton = 5``) is reported as unknown,
+with a "did you mean" from the table's keys (``duraton: unknown key (did you mean
+'duration'?)``), and not as the required key it was meant to be (``duration: missing``).
+:meth:`~TableReader.finish` then names the first key of the table that no read asked for (a
+key that is known but not allowed in this case, e.g. one of another fault kind's keys).
 
 Nothing here knows what a scene is; :mod:`.reader`, :mod:`.fleet` and the fault reading use it.
 """
@@ -15,7 +21,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from ..errors import SceneError
+from ..errors import SceneError, unknown_key
 from .model import MAX_COORDINATE
 
 
@@ -34,6 +40,18 @@ class TableReader:
             raise SceneError(src, path, f"must be a table, got {show_value(data)}")
         self.data, self.path, self.src = data, path, src
         self.used: set[str] = set()
+        self.known: tuple[str, ...] = ()  # every key the table may hold (set by expect)
+
+    def expect(self, known: tuple[str, ...] | list[str], *, where: str = "") -> None:
+        """Raise on the first key (in file order) that is not in ``known``; call it before any read.
+
+        The error says ``unknown key`` with a "did you mean" from ``known`` (or lists ``known``),
+        so a misspelled required key is never reported as missing. ``where`` qualifies the
+        message ("for a dead fault")."""
+        self.known = tuple(known)
+        for k in self.data:
+            if k not in self.known:
+                raise self.err(k, unknown_key(str(k), self.known, where))
 
     def key(self, name: str) -> str:
         """The full dotted key of ``name`` in this table."""
@@ -181,9 +199,8 @@ class TableReader:
         ("for a dead fault")."""
         for k in self.data:
             if k not in self.used and k not in allowed_extra:
-                known = sorted(self.used | set(allowed_extra))
-                qualifier = f" {where}" if where else ""
-                raise self.err(k, f"unknown key{qualifier} (known here: {', '.join(known)})")
+                # after expect(), only a key of the table that this case does not allow gets here
+                raise self.err(k, unknown_key(str(k), self.used | set(allowed_extra), where))
 
 
 def _sizes(sizes: tuple[int, ...]) -> str:
