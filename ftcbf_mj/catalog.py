@@ -9,24 +9,26 @@ Contract:
   (a folder does not count: ``run paper_antipodal --out paper_antipodal`` must keep working);
   otherwise a bare name, with or without ``.toml``, is looked up among the shipped scenes. Anything
   else raises :class:`~ftcbf_mj.errors.SceneError` with the shipped names and a "did you mean".
+  ``base_dir`` makes a relative path relative to that folder (a sweep file's ``scene`` key).
+* :func:`resolve_sweep` does the same for sweep files and the shipped ``sweeps/`` folder.
 * :func:`is_scene_reference` tells a scene reference (a path or a name) from TOML text in a string.
 * :func:`shipped_scenes` lists them with a one-line description, agent count and duration, read
   with :mod:`tomllib` only (the scene package is not imported, so listing is cheap and cannot fail
-  on a scene the current code would reject).
+  on a scene the current code would reject); :func:`shipped_sweeps` lists the sweep files.
 """
 
 from __future__ import annotations
 
-import difflib
 import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .errors import SceneError
+from .errors import SceneError, did_you_mean
 
 SUFFIX = ".toml"
+SWEEPS = "sweeps"  # the shipped sweep files' folder, inside the scenes folder
 
 
 @dataclass(frozen=True)
@@ -60,6 +62,11 @@ def shipped_names() -> list[str]:
     return sorted(p.stem for p in scenes_dir().glob(f"*{SUFFIX}") if p.is_file())
 
 
+def shipped_sweep_names() -> list[str]:
+    """The names of the shipped sweep files (``sweeps/*.toml`` beside the scenes), sorted."""
+    return sorted(p.stem for p in (scenes_dir() / SWEEPS).glob(f"*{SUFFIX}") if p.is_file())
+
+
 def _is_bare_name(text: str) -> bool:
     """True for ``paper_antipodal`` or ``paper_antipodal.toml``; False for anything with a folder part."""
     return "\n" not in text and os.sep not in text and "/" not in text \
@@ -75,43 +82,51 @@ def is_scene_reference(text: str) -> bool:
     return bool(text.strip()) and "\n" not in text and "=" not in text
 
 
-def _did_you_mean(word: str, names: list[str]) -> str:
-    close = difflib.get_close_matches(word.lower(), [n.lower() for n in names], n=1, cutoff=0.6)
-    if not close:
-        return ""
-    match = next(n for n in names if n.lower() == close[0])
-    return f" (did you mean '{match}'?)"
-
-
-def resolve_scene(name_or_path: str | os.PathLike[str]) -> Path:
+def resolve_scene(name_or_path: str | os.PathLike[str], *, base_dir: str | os.PathLike[str] | None = None) -> Path:
     """The scene file a user means by ``name_or_path``.
 
-    1. An existing file at that path is returned as given (a path always wins over a name).
+    1. An existing file at that path is returned as given (a path always wins over a name);
+       with ``base_dir``, a relative path is taken from that folder.
     2. A bare name (no folder part), with or without ``.toml``, is a shipped scene:
        ``scenes_dir() / (name + ".toml")``.
     3. Anything else raises SceneError naming the shipped scenes (with a "did you mean" for a
        near miss); a missing path whose file name is a shipped scene points at that name.
     """
+    return _resolve(name_or_path, base_dir, "scene", shipped_names, scenes_dir, "ftcbf-mj scenes")
+
+
+def resolve_sweep(name_or_path: str | os.PathLike[str]) -> Path:
+    """The sweep file a user means: an existing file, else a shipped sweep by name (as :func:`resolve_scene`)."""
+    return _resolve(name_or_path, None, "sweep", shipped_sweep_names, lambda: scenes_dir() / SWEEPS,
+                    "ftcbf-mj scenes")
+
+
+def _resolve(name_or_path: str | os.PathLike[str], base_dir: str | os.PathLike[str] | None, what: str,
+             names_of, folder_of, listing: str) -> Path:
     text = os.fspath(name_or_path)
     if not text.strip():
-        raise SceneError("<scene>", "", f"empty scene name; shipped scenes: {', '.join(shipped_names())}")
+        raise SceneError("", what, f"empty {what} name; shipped {what}s: {', '.join(names_of())} (see `{listing}`)")
     given = Path(text)
+    if base_dir is not None and not given.is_absolute():
+        given = Path(base_dir) / given
     if given.is_file():
         return given
     stem = text[:-len(SUFFIX)] if text.endswith(SUFFIX) else text
+    where = f" (looked in {base_dir})" if base_dir is not None and not Path(text).is_absolute() else ""
     if not _is_bare_name(text):
-        problem = "is a folder, not a scene file" if given.is_dir() else "no such scene file"
+        problem = f"is a folder, not a {what} file" if given.is_dir() else f"no such {what} file{where}"
         try:
-            names = shipped_names()
+            names = names_of()
         except SceneError:
             names = []
         if given.stem in names and given.suffix in ("", SUFFIX):
-            problem += f"; the shipped scene of that name is reached by its name alone: '{given.stem}'"
+            problem += f"; the shipped {what} of that name is reached by its name alone: '{given.stem}'"
         raise SceneError(text, "", problem)
-    names = shipped_names()
+    names = names_of()
     if stem in names:
-        return scenes_dir() / f"{stem}{SUFFIX}"
-    raise SceneError(text, "", f"no such scene file or shipped scene{_did_you_mean(stem, names)}; shipped scenes: {', '.join(names)}")
+        return folder_of() / f"{stem}{SUFFIX}"
+    raise SceneError(text, "", f"no such {what} file{where} or shipped {what}{did_you_mean(stem, names)}; "
+                               f"shipped {what}s: {', '.join(names)} (see `{listing}`)")
 
 
 def _first_comment(text: str) -> str:
@@ -163,3 +178,31 @@ def shipped_scenes() -> list[SceneInfo]:
     """Every shipped scene (not the sweep files in ``scenes/sweeps/``), sorted by name."""
     folder = scenes_dir()
     return [scene_info(folder / f"{name}{SUFFIX}") for name in shipped_names()]
+
+
+@dataclass(frozen=True)
+class SweepInfo:
+    """One shipped sweep file: its name, file, first comment line and base scene."""
+
+    name: str
+    path: Path
+    description: str
+    scene: str  #: the ``scene`` key as written
+
+
+def shipped_sweeps() -> list[SweepInfo]:
+    """Every shipped sweep file, sorted by name (TOML only, no validation)."""
+    out = []
+    for name in shipped_sweep_names():
+        path = scenes_dir() / SWEEPS / f"{name}{SUFFIX}"
+        try:
+            text = path.read_text(encoding="utf-8")
+            data = tomllib.loads(text)
+        except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
+            raise SceneError(str(path), "", f"cannot read: {exc}") from None
+        description = data.get("description")
+        if not isinstance(description, str) or not description.strip():
+            description = _first_comment(text)
+        scene = data.get("scene")
+        out.append(SweepInfo(name, path, " ".join(description.split()), scene if isinstance(scene, str) else ""))
+    return out

@@ -27,6 +27,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..catalog import is_scene_reference, resolve_scene
 from ..errors import SceneError
 from ..options import (ENGINES, ESTIMATE_MODELS, FAULT_KINDS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES,
                        NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, SOLVERS)
@@ -44,19 +45,21 @@ def load_scene(
     *,
     text: str | None = None,
 ) -> Scene:
-    """Load a scene from a path, a TOML string or a dict; apply overrides; validate.
+    """Load a scene from a path, a shipped scene's name, a TOML string or a dict; apply overrides; validate.
 
-    ``overrides`` is either a mapping of dotted keys (``"controller.measurement_error"``)
-    to values, or a list of ``KEY=VALUE`` strings as given to ``--set``.
+    A path or a name (a ``Path``, or a one-line string without ``=``:
+    :func:`~ftcbf_mj.catalog.is_scene_reference`) goes through
+    :func:`~ftcbf_mj.catalog.resolve_scene`: an existing file wins, else ``"paper_antipodal"``
+    is the shipped scene of that name.  ``overrides`` is either a mapping of dotted keys
+    (``"controller.measurement_error"``) to values, or a list of ``KEY=VALUE`` strings as given
+    to ``--set``.
     """
     if isinstance(source, Mapping):
         data = copy.deepcopy(dict(source))
         src, text = "<dict>", text or _render_toml(data)
-    elif isinstance(source, Path) or (isinstance(source, str) and "\n" not in source and source.endswith(".toml")):
-        path = Path(source)
-        src = str(source)
-        if not path.is_file():
-            raise SceneError(src, "", "no such scene file" if not path.exists() else "not a file")
+    elif isinstance(source, Path) or (isinstance(source, str) and is_scene_reference(source)):
+        path = resolve_scene(source)
+        src = str(path)
         try:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
@@ -66,7 +69,8 @@ def load_scene(
         src, text = "<string>", source
         data = _parse_toml(text, src)
     else:
-        raise SceneError("<api>", "source", f"must be a path, a TOML string or a dict, got {type(source).__name__}")
+        raise SceneError("load_scene", "source", f"must be a path, a shipped scene name, a TOML string or a dict, "
+                                                 f"got {type(source).__name__}")
     if overrides:
         data = apply_overrides(data, overrides, src)
     return build_scene(data, src, text or "")
