@@ -12,6 +12,7 @@ import numpy as np
 
 from . import recording as _recording  # its names load on first use: rerun only when recording
 from .control.barriers import Barrier, GoalSet
+from .baselines import check_available
 from .errors import SceneError
 from .options import CONTROLLERS, ENGINES, SOLVERS
 from .recording.types import CircleObstacle, NullRecorder, RecordingStatic, RunRecorder
@@ -156,23 +157,19 @@ def run(
             ov.update(dict(parse_override(o) for o in overrides))
         if seed is not None:
             if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-                raise SceneError("<api>", "seed", f"must be an integer >= 0, got {seed!r}")
+                raise SceneError("run()", "seed", f"must be an integer >= 0, got {seed!r}")
             ov["seed"] = seed
         if isinstance(scene, Scene):
             scene = build_scene(apply_overrides(scene.data, ov), scene.source, scene.text)
         else:
             scene = load_scene(scene, ov or None)
     if engine is not None and engine not in ENGINES:
-        raise SceneError("<api>", "engine", f"must be {_choices(ENGINES)}, got {engine!r}")
+        raise SceneError("run()", "engine", f"must be {_choices(ENGINES)}, got {engine!r}")
     if solver is not None and solver not in SOLVERS:
-        raise SceneError("<api>", "solver", f"must be {_choices(SOLVERS)}, got {solver!r}")
+        raise SceneError("run()", "solver", f"must be {_choices(SOLVERS)}, got {solver!r}")
     if controller not in CONTROLLERS:
-        raise SceneError("<api>", "controller", f"must be {_choices(CONTROLLERS)}, got {controller!r}")
-    if controller == "orca":
-        try:
-            import pyrvo  # noqa: F401  (optional dependency)
-        except ImportError:
-            raise SceneError("<api>", "controller", "'orca' needs pyrvo: pip install -e '.[bench]'") from None
+        raise SceneError("run()", "controller", f"must be {_choices(CONTROLLERS)}, got {controller!r}")
+    check_available(controller)  # an optional dependency (ORCA: pyrvo), before anything is written
     _check_extensions(scene, barriers, goal_sets)
     out = Path(out_dir) if out_dir is not None else None
     if out is not None:
@@ -201,8 +198,8 @@ def run(
 def with_overrides(scene: Scene, overrides: Mapping[str, Any] | list[str]) -> Scene:
     """A copy of ``scene`` with dotted-key overrides applied and validated again."""
     if not isinstance(scene, Scene):
-        raise SceneError("<api>", "scene", f"must be a Scene (use load_scene first), got {type(scene).__name__}")
-    return build_scene(apply_overrides(scene.data, overrides, "<api>"), scene.source, scene.text)
+        raise SceneError("with_overrides()", "scene", f"must be a Scene (use load_scene first), got {type(scene).__name__}")
+    return build_scene(apply_overrides(scene.data, overrides, "with_overrides()"), scene.source, scene.text)
 
 
 def load_result(out_dir: str | Path) -> Result:
@@ -231,11 +228,11 @@ def _check_extensions(scene: Scene, barriers: Sequence[Barrier], goal_sets: Sequ
     n = scene.n_agents
     for b in barriers:
         if not isinstance(b, Barrier):
-            raise SceneError("<api>", "barriers", f"must be Barrier objects, got {type(b).__name__}")
+            raise SceneError("run()", "barriers", f"must be Barrier objects, got {type(b).__name__}")
         idx = list(range(n)) if b.agents is None else list(b.agents)
         for i in idx:
             if isinstance(i, bool) or not isinstance(i, (int, np.integer)) or not 0 <= i < n:
-                raise SceneError("<api>", f"barriers[{b.name}].agents", f"must be agent indices 0..{n - 1}, got {i!r}")
+                raise SceneError("run()", f"barriers[{b.name}].agents", f"must be agent indices 0..{n - 1}, got {i!r}")
         if not idx:
             continue
         x = np.array([scene.agents[i].start[:2] for i in idx], dtype=float)
@@ -247,20 +244,20 @@ def _check_extensions(scene: Scene, barriers: Sequence[Barrier], goal_sets: Sequ
             h = np.asarray(b.value(q), dtype=float).reshape(-1)
             g = np.asarray(b.gradient(q), dtype=float).reshape(-1, 2)
         except Exception as exc:  # user code: report, do not crash
-            raise SceneError("<api>", f"barriers[{b.name}]", f"value/gradient raised {type(exc).__name__}: {exc}") from None
+            raise SceneError("run()", f"barriers[{b.name}]", f"value/gradient raised {type(exc).__name__}: {exc}") from None
         if h.shape != (len(idx),) or g.shape != (len(idx), 2):
-            raise SceneError("<api>", f"barriers[{b.name}]",
+            raise SceneError("run()", f"barriers[{b.name}]",
                              f"value must return (M,) and gradient (M, 2) for M points, got {h.shape} and {g.shape}")
         if not (np.all(np.isfinite(h)) and np.all(np.isfinite(g))):
-            raise SceneError("<api>", f"barriers[{b.name}]", "value or gradient is not finite at the starts")
+            raise SceneError("run()", f"barriers[{b.name}]", "value or gradient is not finite at the starts")
         bad = np.flatnonzero(h >= 0)
         if bad.size:
             a = scene.agents[idx[int(bad[0])]]
-            raise SceneError("<api>", f"barriers[{b.name}]",
+            raise SceneError("run()", f"barriers[{b.name}]",
                              f"{a.name} starts outside this safe set (h = {h[bad[0]]:.3g} >= 0): move the start")
     for gset in goal_sets:
         if not isinstance(gset, GoalSet):
-            raise SceneError("<api>", "goal_sets", f"must be GoalSet objects, got {type(gset).__name__}")
+            raise SceneError("run()", "goal_sets", f"must be GoalSet objects, got {type(gset).__name__}")
 
 
 def prepare_out_dir(out: Path) -> None:

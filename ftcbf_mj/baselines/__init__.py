@@ -17,7 +17,9 @@ from ..errors import UsageError
 from ..options import CONTROLLERS
 from ..sensing import Observations
 from .centralized import CentralizedController
-from .orca import OrcaController
+from .orca import OrcaController, pyrvo_missing
+
+_MISSING: dict[str, Callable[[], str | None]] = {"orca": pyrvo_missing}  # optional dependencies, by controller
 
 
 class Controller(Protocol):
@@ -34,12 +36,23 @@ _FACTORIES: dict[str, Callable[[FleetParams, str], Controller]] = {
 assert set(_FACTORIES) == set(CONTROLLERS), "options.CONTROLLERS and the registry must name the same controllers"
 
 
+def check_available(name: str, flag: str = "controller") -> None:
+    """UsageError (on ``flag``) if controller ``name`` is unknown or its optional dependency is missing.
+
+    Cheap (an import attempt): callers run it before they write anything."""
+    if name not in _FACTORIES:
+        raise UsageError(flag, f"unknown controller {name!r}: use one of {', '.join(CONTROLLERS)}")
+    missing = _MISSING.get(name, lambda: None)()
+    if missing:
+        raise UsageError(flag, missing)
+
+
 def make_controller(name: str, params: FleetParams, solver: str) -> Controller:
     """The fleet controller ``name`` (one of ``options.CONTROLLERS``); ``solver`` is used by "distributed" only."""
     factory = _FACTORIES.get(name)
     if factory is None:
-        raise UsageError("", f"unknown controller {name!r}: use one of {CONTROLLERS}")
+        raise UsageError("controller", f"unknown controller {name!r}: use one of {', '.join(CONTROLLERS)}")
     return factory(params, solver)
 
 
-__all__ = ["Controller", "make_controller", "CentralizedController", "OrcaController"]
+__all__ = ["Controller", "check_available", "make_controller", "CentralizedController", "OrcaController"]

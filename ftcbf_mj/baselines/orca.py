@@ -1,7 +1,7 @@
 """ORCA (``controller = "orca"``): RVO2's reciprocal velocity obstacles through ``pyrvo``.
 
-``pyrvo`` is optional (``pip install pyrvo``, or ``pip install ftcbf-mj[bench]``) and imported
-when the controller is built.  Every step each agent's RVO position and velocity are set
+``pyrvo`` is optional (``pip install 'ftcbf-mj[bench]'``) and imported when the controller is
+built; :func:`pyrvo_missing` tells the CLI and :func:`ftcbf_mj.run` before anything is written.  Every step each agent's RVO position and velocity are set
 from the simulated robots, its preferred velocity is the saturated go-to-goal velocity of
 :mod:`.base`, and ``do_step`` gives the new velocity, which is the command.  Agent radius
 d_s / 2 + l_i (l_i the lookahead, 0 for a holonomic robot, whose collision-free set is then
@@ -22,6 +22,18 @@ from ..errors import UsageError
 from .base import BaselineController, input_rows, into_input_set
 
 
+INSTALL_HINT = "pip install 'ftcbf-mj[bench]'"  # what a user types, in a checkout or not
+
+
+def pyrvo_missing() -> str | None:
+    """None if pyrvo imports; else the one-line problem and its fix (for a UsageError)."""
+    try:
+        import pyrvo  # noqa: F401  (optional dependency)
+    except ImportError:
+        return f"orca needs pyrvo, which is not installed: {INSTALL_HINT}"
+    return None
+
+
 class OrcaController(BaselineController):
     """ORCA (RVO2) through pyrvo, on the simulated robots' controlled points. ``step(obs) -> ControlOutput``."""
 
@@ -29,8 +41,7 @@ class OrcaController(BaselineController):
         try:
             import pyrvo
         except ImportError as exc:  # optional bench dependency
-            raise UsageError("", "controller 'orca' needs pyrvo: pip install pyrvo (or pip install ftcbf-mj[bench])"
-                             ) from exc
+            raise UsageError("controller", f"orca needs pyrvo, which is not installed: {INSTALL_HINT}") from exc
         super().__init__(params, k_p)
         p = params
         speed = np.minimum(np.where(np.isfinite(p.max_speed), p.max_speed, p.input_limit), p.input_limit)
