@@ -16,12 +16,13 @@ from typing import Callable, Sequence, TextIO
 
 import numpy as np
 
-from .control.barriers import Barrier, GoalSet
 from .baselines import make_controller
-from .control.controller import FleetParams
+from .control import FleetParams
+from .control.barriers import Barrier, GoalSet
 from .engines import Actuation, make_engine
 from .errors import UsageError
 from .faults import FaultInjector
+from .inputs import fleet_params
 from .metrics import SafetyMonitor
 from .options import CONTROLLERS
 from .recording.types import NullRecorder, RunRecorder
@@ -40,15 +41,6 @@ def _check_radius(scene: Scene, params: FleetParams) -> float:
     """Pairs closer than this at a control step are checked at every physics substep."""
     closure = 2.0 * float(np.max(np.where(np.isfinite(params.max_speed), params.max_speed, 50.0))) * scene.control_dt
     return float(np.max(params.safety_distance)) + 3.0 * closure + 1.0
-
-
-def _fleet_params(scene: Scene, barriers: Sequence[Barrier], goal_sets: Sequence[GoalSet],
-                  nominal_velocity: np.ndarray | None) -> FleetParams:
-    """The controller's and the sensor's arrays for this scene."""
-    params = FleetParams.from_scene(scene, barriers=barriers, goal_sets=goal_sets)
-    if nominal_velocity is not None:
-        params.nominal_velocity = np.asarray(nominal_velocity, dtype=float).reshape(params.n, 2)
-    return params
 
 
 def _controller(name: str, params: FleetParams, solver: str):
@@ -80,7 +72,7 @@ def simulate(
         raise UsageError("controller", f"unknown controller {controller!r}: use one of {CONTROLLERS}")
     recorder = NullRecorder() if recorder is None else recorder
     engine_name = engine or scene.engine
-    params = _fleet_params(scene, barriers, goal_sets, nominal_velocity)
+    params = fleet_params(scene, barriers=barriers, goal_sets=goal_sets, nominal_velocity=nominal_velocity)
     solver_name = solver or scene.agents[0].controller.solver
     eng = make_engine(engine_name, scene)
     rng = np.random.default_rng(np.random.SeedSequence([scene.seed, 1]))
