@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -260,10 +261,23 @@ def _check_extensions(scene: Scene, barriers: Sequence[Barrier], goal_sets: Sequ
             raise SceneError("run()", "goal_sets", f"must be GoalSet objects, got {type(gset).__name__}")
 
 
-def prepare_out_dir(out: Path) -> None:
-    """Create the output folder, or say in one line why it cannot be used. Removes a stale summary."""
+def check_out_dir(out: Path) -> None:
+    """Say in one line why ``out`` cannot be an output folder, writing nothing (so a command can
+    check it with the rest of its input and create it only once everything is known good)."""
     if out.exists() and not out.is_dir():
         raise SceneError("--out", str(out), "exists and is not a folder: choose another path")
+    base = out
+    while not base.exists() and base != base.parent:
+        base = base.parent
+    if not base.is_dir():
+        raise SceneError("--out", str(out), f"{base} is a file, not a folder: choose another path")
+    if not os.access(base, os.W_OK | os.X_OK):
+        raise SceneError("--out", str(out), f"cannot write in {base} (permission denied): choose another path")
+
+
+def prepare_out_dir(out: Path) -> None:
+    """Create the output folder, or say in one line why it cannot be used. Removes a stale summary."""
+    check_out_dir(out)
     try:
         out.mkdir(parents=True, exist_ok=True)
         probe = out / ".write-test"

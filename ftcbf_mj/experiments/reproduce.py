@@ -28,6 +28,8 @@ from typing import Any, Callable, Sequence
 
 import numpy as np
 
+from ..api import check_out_dir
+from ..catalog import scenes_dir as shipped_scenes_dir
 from ..errors import SceneError, UsageError
 from ..scene import Scene, load_scene
 from . import plots
@@ -45,15 +47,13 @@ SHOWN_SAFE_SETS = (0, 3, 7, 9)  # the paper's Fig. 1 shows agents 1, 4, 8 and 10
 
 
 def scenes_dir() -> Path:
-    """Where the paper scenes are: ``$FTCBF_MJ_SCENES``, the checkout's ``scenes/``, or ``ftcbf_mj/scenes``."""
+    """Where the paper scenes are: ``$FTCBF_MJ_SCENES``, else the shipped scenes (:func:`ftcbf_mj.catalog.scenes_dir`)."""
     env = os.environ.get("FTCBF_MJ_SCENES")
-    here = Path(__file__).resolve().parents[1]  # the package (ftcbf_mj/experiments/reproduce.py)
-    candidates = [Path(env).expanduser()] if env else [here.parent / "scenes", here / "scenes"]
-    for path in candidates:
-        if (path / "paper_antipodal.toml").is_file():
-            return path
-    raise SceneError("reproduce", "scenes", f"paper_antipodal.toml not found in {', '.join(map(str, candidates))} "
-                                            "(set FTCBF_MJ_SCENES to the scenes folder)")
+    path = Path(env).expanduser() if env else shipped_scenes_dir()
+    if not (path / "paper_antipodal.toml").is_file():
+        raise SceneError("reproduce", "scenes", f"paper_antipodal.toml not found in {path} "
+                                                "(set FTCBF_MJ_SCENES to the scenes folder)")
+    return path
 
 
 def plan(quick: bool) -> dict:
@@ -122,12 +122,14 @@ def reproduce(
     progress: bool = True,
     should_stop: Callable[[], bool] | None = None,
     log: Callable[[str], None] = print,
+    before_runs: Callable[[], None] | None = None,
 ) -> dict:
     """Run (or resume) every sweep, then draw the figures and write the report.
 
     ``engines``: the configurations to run (names of :data:`CONFIGURATIONS`, as a sequence or a
     comma list; default: every one whose scene is there).  Returns the report (``{"interrupted":
-    True}`` if ``should_stop`` ended it; the finished runs are kept for a resume).
+    True}`` if ``should_stop`` ended it; the finished runs are kept for a resume).  Every input and
+    ``out_dir`` are checked before anything is written; ``before_runs`` is then called once.
     """
     out = Path(out_dir)
     sdir = scenes_dir()
@@ -146,6 +148,11 @@ def reproduce(
     p = plan(quick)
     # validate every sweep before the first run starts
     sweeps = {e: {name: load_sweep(spec, base_dir=sdir) for name, spec in _sweeps(e, p).items()} for e in chosen}
+    check_out_dir(out)
+    if workers is not None and (isinstance(workers, bool) or not isinstance(workers, int) or workers < 1):
+        raise UsageError("--workers", f"must be an integer >= 1, got {workers!r}")
+    if before_runs is not None:
+        before_runs()
     out.mkdir(parents=True, exist_ok=True)
     t_start = time.monotonic()
     timing: dict[str, dict[str, float]] = {}

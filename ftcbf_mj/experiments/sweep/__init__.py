@@ -3,7 +3,8 @@
 A sweep file is TOML::
 
     # scenes/sweeps/example.toml
-    scene = "../paper_antipodal.toml"   # base scene, relative to this file
+    scene = "../paper_antipodal.toml"   # base scene: a path relative to this file, or a shipped
+                                        # scene's name ("paper_antipodal"; a path wins)
     seeds = [1, 2]                      # every grid point runs once per seed (default: the scene's seed)
     recording = false                   # write recording.rrd per run (default false: faster)
     description = "free text"
@@ -17,7 +18,9 @@ A sweep file is TOML::
     "controller.measurement_error" = [0.1, 0.3]
 
 Every combination is built into a scene (and so validated) before the first run
-starts: an unknown key or a bad value is one line and exit 2.
+starts: an unknown key (with a "did you mean") or a bad value is one line and exit 2.  A
+sweep file is named by its path or, for the shipped ones (``ftcbf-mj scenes`` lists them), by
+name: ``ftcbf-mj sweep smoke --out DIR``.
 
 Outputs in ``--out DIR``:
 

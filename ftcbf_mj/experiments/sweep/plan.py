@@ -21,7 +21,8 @@ from pathlib import Path
 from typing import Any, Mapping
 
 from ...assets_path import assets_dir
-from ...errors import SceneError
+from ...catalog import resolve_scene, resolve_sweep
+from ...errors import SceneError, unknown_key
 from ...scene import apply_overrides, build_scene
 
 SWEEP_KEYS = ("scene", "seeds", "recording", "description", "name", "set", "grid")
@@ -43,7 +44,7 @@ class Sweep:
     """A validated sweep: the base scene, the fixed overrides, the grid, and every planned run."""
 
     source: str  # the sweep file (or "<dict>")
-    scene_path: str  # the base scene as the sweep names it (used as the run's scene_file)
+    scene_path: str  # the base scene file, resolved (each run's scene_file)
     scene_text: str
     fixed: dict
     grid: dict
@@ -72,19 +73,18 @@ def show_value(v: Any) -> str:
 
 
 def load_sweep(source: str | Path | Mapping[str, Any], *, base_dir: str | Path | None = None) -> Sweep:
-    """Read and fully validate a sweep (file path or dict): every run's scene is built here.
+    """Read and fully validate a sweep (file path, shipped sweep name, or dict): every run's scene is built here.
 
     ``base_dir`` resolves a relative ``scene`` (default: the sweep file's folder, or the
-    current folder for a dict).  Raises :class:`SceneError` (one line) on any problem.
+    current folder for a dict); a ``scene`` that is no file there is looked up among the
+    shipped scenes by name.  Raises :class:`SceneError` (one line) on any problem.
     """
     if isinstance(source, Mapping):
         data, src = copy.deepcopy(dict(source)), "<dict>"
         base = Path(base_dir) if base_dir is not None else Path.cwd()
     else:
-        src = str(source)
-        path = Path(source)
-        if not path.is_file():
-            raise _bad(src, "", "no such sweep file" if not path.exists() else "not a file")
+        path = resolve_sweep(source)
+        src = str(path)
         try:
             data = tomllib.loads(path.read_text(encoding="utf-8"))
         except tomllib.TOMLDecodeError as exc:
@@ -92,16 +92,21 @@ def load_sweep(source: str | Path | Mapping[str, Any], *, base_dir: str | Path |
         except (OSError, UnicodeDecodeError) as exc:
             raise _bad(src, "", f"cannot read: {one_line(exc)}") from None
         base = Path(base_dir) if base_dir is not None else path.parent
-    unknown = sorted(set(data) - set(SWEEP_KEYS))
-    if unknown:
-        raise _bad(src, unknown[0], f"unknown key (known: {', '.join(SWEEP_KEYS)})")
+    for key in data:  # unknown keys first: a misspelled 'scene' is named as such, not as missing
+        if key not in SWEEP_KEYS:
+            raise _bad(src, key, unknown_key(key, SWEEP_KEYS))
     scene_rel = data.get("scene")
-    if not isinstance(scene_rel, str) or not scene_rel:
-        raise _bad(src, "scene", f"must be the path of the base scene file, got {show_value(scene_rel)}")
-    scene_file = Path(scene_rel) if Path(scene_rel).is_absolute() else base / scene_rel
-    if not scene_file.is_file():
-        raise _bad(src, "scene", f"no such scene file: {scene_file}")
-    scene_text = scene_file.read_text(encoding="utf-8")
+    if not isinstance(scene_rel, str) or not scene_rel.strip():
+        raise _bad(src, "scene", f"must be the base scene: a path relative to this file or a shipped scene's name, "
+                                 f"got {show_value(scene_rel)}")
+    try:
+        scene_file = resolve_scene(scene_rel, base_dir=base)
+    except SceneError as exc:
+        raise _bad(src, "scene", exc.problem) from None
+    try:
+        scene_text = scene_file.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _bad(str(scene_file), "", f"cannot read: {one_line(exc)}") from None
     try:
         scene_data = tomllib.loads(scene_text)
     except tomllib.TOMLDecodeError as exc:
@@ -151,7 +156,7 @@ def load_sweep(source: str | Path | Mapping[str, Any], *, base_dir: str | Path |
             try:
                 with warnings.catch_warnings(record=True) as caught:
                     warnings.simplefilter("always")
-                    build_scene(apply_overrides(scene_data, ov, src), scene_rel, scene_text)
+                    build_scene(apply_overrides(scene_data, ov, src), str(scene_file), scene_text)
                 for w in caught:  # one copy of each warning, not one per run
                     key = (w.category, re.sub(r"[0-9.]+", "#", str(w.message)))  # not per seed either
                     if key not in warned:
@@ -164,7 +169,7 @@ def load_sweep(source: str | Path | Mapping[str, Any], *, base_dir: str | Path |
                 raise _bad(src, "grid", f"runs {seen[run_id]} and {len(runs)} are the same run ({where})")
             seen[run_id] = len(runs)
             runs.append(RunSpec(index=len(runs), run_id=run_id, values=point, seed=seed, overrides=ov))
-    return Sweep(source=src, scene_path=scene_rel, scene_text=scene_text, fixed=fixed, grid=grid,
+    return Sweep(source=src, scene_path=str(scene_file), scene_text=scene_text, fixed=fixed, grid=grid,
                  seeds=tuple(seeds), recording=recording, runs=tuple(runs), description=str(description))
 
 

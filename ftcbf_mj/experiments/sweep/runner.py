@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable, Mapping
 
-from ...api import prepare_out_dir, run
+from ...api import check_out_dir, prepare_out_dir, run
 from ...errors import UsageError
 from ...options import SWEEP_BACKENDS as BACKENDS
 from ...scene import apply_overrides, build_scene
@@ -155,12 +155,17 @@ def run_sweep(
     should_stop: Callable[[], bool] | None = None,
     on_result: Callable[[RunSpec, dict], None] | None = None,
     pool: LocalPool | None = None,
+    before_runs: Callable[[], None] | None = None,
 ) -> SweepOutcome:
     """Run every unfinished run of ``sweep`` and write ``results.csv``.
 
     ``should_stop`` is polled a few times a second: when it returns True the runs in
     flight end at their next control step (they are not stored) and no new run starts.
     ``pool`` (a :class:`LocalPool`) reuses running workers across sweeps (process backend).
+    Every argument, the output folder and the backend (Ray installed, its cluster reachable) are
+    checked before anything is written: a UsageError leaves ``out_dir`` as it was.
+    ``before_runs`` is called once those checks passed, if any run is left to do (the CLI warms
+    the compiled kernel there, so the workers load it instead of compiling it each).
     """
     if not isinstance(sweep, Sweep):
         sweep = load_sweep(sweep)
@@ -171,14 +176,31 @@ def run_sweep(
     if address is not None and backend != "ray":
         raise UsageError("--address", "only applies to --backend ray")
     out = Path(out_dir)
-    prepare_out_dir(out)  # one-line error if unusable (it only removes a stale DIR/summary.json)
+    check_out_dir(out)  # one-line error if unusable; nothing is written yet
+    todo = [s for s in sweep.runs if not run_complete(out / "runs" / s.run_id)]
+    skipped = len(sweep.runs) - len(todo)
+    n = workers or os.cpu_count() or 1
+    ray = _import_ray() if backend == "ray" else None
+    ray_started = _start_ray(ray, n, address) if ray is not None and todo else False
+    try:
+        if todo and before_runs is not None:
+            before_runs()
+        return _run(sweep, out, todo, skipped, n, backend, ray, progress, should_stop, on_result, pool)
+    finally:
+        if ray_started:
+            ray.shutdown()
+
+
+def _run(sweep: Sweep, out: Path, todo: list[RunSpec], skipped: int, n: int, backend: str, ray: Any,
+         progress: bool, should_stop: Callable[[], bool] | None,
+         on_result: Callable[[RunSpec, dict], None] | None, pool: LocalPool | None) -> SweepOutcome:
+    """run_sweep once every input is known good: write sweep.json, run ``todo``, write results.csv."""
+    prepare_out_dir(out)  # it only removes a stale DIR/summary.json
     (out / "runs").mkdir(exist_ok=True)
     write_atomic(out / "sweep.json", (json.dumps({
         "source": sweep.source, "scene": sweep.scene_path, "set": sweep.fixed, "grid": sweep.grid,
         "seeds": list(sweep.seeds), "recording": sweep.recording, "runs": len(sweep.runs)},
         indent=2) + "\n").encode("utf-8"))
-    todo = [s for s in sweep.runs if not run_complete(out / "runs" / s.run_id)]
-    skipped = len(sweep.runs) - len(todo)
     bar = _Progress(len(sweep.runs), skipped, progress)
     failures: dict[str, str] = {}
     stop = should_stop or (lambda: False)
@@ -204,11 +226,10 @@ def run_sweep(
     bar.update(force=True)
     try:
         if todo:
-            n = workers or os.cpu_count() or 1
             if backend == "process":
                 interrupted = _run_process_pool(sweep, todo, n, handle, stop, bar, pool)
             else:
-                interrupted = _run_ray(sweep, todo, n, address, handle, stop, bar)
+                interrupted = _run_ray(ray, sweep, todo, handle, stop, bar)
     finally:
         bar.close()
         rows = collect_rows(out, sweep, failures)
@@ -277,24 +298,33 @@ def _run_process_pool(sweep, todo, workers, handle, stop, bar, shared: LocalPool
     return interrupted
 
 
-def _run_ray(sweep, todo, workers, address, handle, stop, bar) -> bool:
+def _import_ray() -> Any:
+    """The ray module, or a UsageError that says how to install it."""
     try:
         import ray
     except ImportError:
         raise UsageError("--backend", "ray: Ray is not installed: pip install 'ftcbf-mj[ray]'") from None
+    return ray
+
+
+def _start_ray(ray: Any, workers: int, address: str | None) -> bool:
+    """Start a local Ray instance or join ``address``; True if this call started it (and must shut it down)."""
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
-    started = False
-    if not ray.is_initialized():
-        kwargs: dict = {"include_dashboard": False, "log_to_driver": False}
-        if address:
-            kwargs["address"] = address
-        else:
-            kwargs["num_cpus"] = workers
-        try:
-            ray.init(**kwargs)
-        except Exception as exc:  # a wrong --address, no cluster there
-            raise UsageError("--address", f"{address or 'local'}: " + one_line(f"cannot start/join Ray: {exc}")) from None
-        started = True
+    if ray.is_initialized():
+        return False
+    kwargs: dict = {"include_dashboard": False, "log_to_driver": False}
+    if address:
+        kwargs["address"] = address
+    else:
+        kwargs["num_cpus"] = workers
+    try:
+        ray.init(**kwargs)
+    except Exception as exc:  # a wrong --address, no cluster there
+        raise UsageError("--address", f"{address or 'local'}: " + one_line(f"cannot start/join Ray: {exc}")) from None
+    return True
+
+
+def _run_ray(ray, sweep, todo, handle, stop, bar) -> bool:
     remote = ray.remote(num_cpus=1, max_retries=0)(execute)
     pending = {}
     interrupted = False
@@ -321,8 +351,5 @@ def _run_ray(sweep, todo, workers, address, handle, stop, bar) -> bool:
         for ref in pending:
             ray.cancel(ref, force=True)
         raise
-    finally:
-        if started:
-            ray.shutdown()
     return interrupted
 
