@@ -183,8 +183,9 @@ def _choose_port(port: int, what: str) -> int:
     if port == 0:
         return _free_port()
     if not _port_free(port):
-        raise UsageError("view --web", f"{what} {port} on {HOST} is in use (another viewer?): pass another port, "
-                                       "or 0 for any free one")
+        fix = "pass another --port, or --port 0 for any free one" if what.startswith("web") else \
+            "pass another port, or 0 for any free one"
+        raise UsageError("view --web", f"{what} {port} on {HOST} is in use (another viewer?): {fix}")
     return port
 
 
@@ -195,16 +196,19 @@ def _last_line(log: IO[bytes]) -> str:
     return lines[-1] if lines else "(no output)"
 
 
-def serve_web(path: str | os.PathLike[str], port: int = DEFAULT_WEB_PORT, *, grpc_port: int = DEFAULT_GRPC_PORT,
+def serve_web(path: str | os.PathLike[str], port: int = DEFAULT_WEB_PORT, *, grpc_port: int | None = None,
               timeout: float = 30.0) -> WebViewer:
     """Serve a recording (``.rrd`` file or run folder) through Rerun's web viewer on 127.0.0.1.
 
     ``port`` is the web viewer's HTTP port and ``grpc_port`` the recording's gRPC proxy (0: any free
-    port). Returns once both answer; raises UsageError for a port in use, FtcbfError if the server
-    exits or does not answer within ``timeout`` seconds.
+    port; None: :data:`DEFAULT_GRPC_PORT` if it is free and not ``port``, else any free port).
+    Returns once both answer; raises UsageError for a port in use, FtcbfError if the server exits
+    or does not answer within ``timeout`` seconds.
     """
     files = recording_files(path)
     web = _choose_port(port, "web viewer port")
+    if grpc_port is None:
+        grpc_port = DEFAULT_GRPC_PORT if web != DEFAULT_GRPC_PORT and _port_free(DEFAULT_GRPC_PORT) else 0
     grpc = _choose_port(grpc_port, "gRPC port")
     if grpc == web:
         raise UsageError("view --web", f"the gRPC port must differ from the web viewer's port {web}")

@@ -4,7 +4,8 @@
   :class:`RunRecorder` protocol the loop calls and :class:`NullRecorder` (no ``rerun``);
 * blueprint.py: the viewer's default layout;
 * recorder.py: :class:`Recorder`, the writer of ``.rrd`` files (entity layout there);
-* readback.py: reading files back, ``rerun rrd verify`` and the viewer.
+* readback.py: reading files back, ``rerun rrd verify`` and the ``rerun`` executable (the viewer
+  itself is opened by :mod:`ftcbf_mj.viewer`).
 
 Names load on first use, so a run that records nothing never imports ``rerun``.
 """
@@ -37,7 +38,6 @@ _EXPORTS = {
     "read_scalar_series": "readback",
     "list_entities": "readback",
     "verify": "readback",
-    "open_viewer": "readback",
     "rerun_executable": "readback",
     "_chunks": "readback",  # raw chunk access, for tests and the stress checks
     "_series_names": "readback",
@@ -61,7 +61,7 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:  # for type checkers and IDEs
     from .blueprint import make_blueprint
-    from .readback import _chunks, _series_names, list_entities, open_viewer, read_scalar_series, rerun_executable, verify
+    from .readback import _chunks, _series_names, list_entities, read_scalar_series, rerun_executable, verify
     from .recorder import EVENT_LEVELS, Recorder, agent_colors
     from .types import (APPLICATION_ID, SERIES_QUANTITIES, STEP_TIMELINE, TIMELINE, BoxSet, CircleObstacle, EllipseSet,
                         Event, NullRecorder, RecordingStatic, RunRecorder, StepChunk)

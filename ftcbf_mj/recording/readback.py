@@ -1,9 +1,10 @@
-"""Reading recordings back, and the ``rerun`` executable: checks, tests and the CLI's ``view``.
+"""Reading recordings back, and the ``rerun`` executable: checks and tests.
 
 * :func:`read_scalar_series`, :func:`list_entities`: values and entities of an ``.rrd`` file,
   read with rerun's own reader (no extra dependency); chunks of one entity may be split and
   are concatenated and sorted by ``sim_time``.
-* :func:`verify` runs ``rerun rrd verify``; :func:`open_viewer` starts the viewer.
+* :func:`verify` runs ``rerun rrd verify``; :func:`rerun_executable` finds the ``rerun``
+  program, which :mod:`ftcbf_mj.viewer` (the one place that opens a recording) starts.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from rerun.chunk import RrdReader
 
 from .types import TIMELINE
 
-__all__ = ["read_scalar_series", "list_entities", "verify", "open_viewer", "rerun_executable"]
+__all__ = ["read_scalar_series", "list_entities", "verify", "rerun_executable"]
 
 
 # --------------------------------------------------------------------------- read-back
@@ -143,18 +144,3 @@ def verify(path: str | os.PathLike, *, check_footers: bool = True, timeout: floa
     except (OSError, subprocess.TimeoutExpired) as exc:
         return False, f"{type(exc).__name__}: {exc}"
     return p.returncode == 0, (p.stdout + p.stderr).strip()
-
-
-def open_viewer(path: str | os.PathLike, *, wait: bool = True) -> int:
-    """Open the Rerun viewer on a recording (or a directory of .rrd files).
-
-    wait=True blocks and returns the viewer's exit code (for a CLI ``main``); wait=False
-    returns the spawned process id at once.
-    """
-    p = Path(path)
-    files = sorted(str(f) for f in p.glob("*.rrd")) if p.is_dir() else [str(p)]
-    if not files:
-        raise FileNotFoundError(f"no .rrd files in {p}")
-    proc = subprocess.Popen([rerun_executable(), *files], env=_cli_env())
-    return proc.wait() if wait else proc.pid
-
