@@ -1,0 +1,75 @@
+"""The compiled QP kernel's one-time compile, said on the terminal: before it starts, and how long it took.
+
+The ``batched`` solver's kernels (:func:`ftcbf_mj.control.solvers.active_set.solve_kernel` and
+:func:`ftcbf_mj.control.solvers.fallback.fallback_kernel`) are numba functions with
+``cache=True``: compiled on first use in a fresh environment (about a minute; the figure is
+:data:`COLD_COMPILE_S`, measured as docs/design-notes/newcomer.md says), loaded from numba's
+on-disk cache in about a second afterwards.  Without a word the first run looks hung.
+
+* :func:`kernel_cache_cold` tells, before compiling, whether the kernels must be compiled: a
+  kernel is warm when this process already compiled it or when numba's cache index for it
+  holds an entry under numba's own key for this machine and this source (signature, CPU and
+  bytecode hash; the index itself is discarded by numba when the source file's stamp
+  changes).  None when it cannot tell (a numba whose cache internals differ).
+* :func:`uses_compiled_kernel`: whether a run with this controller and solver calls the kernel.
+* :func:`warm_up_kernel` warms the kernels (:func:`ftcbf_mj.control.solvers.warm_up`) and, when
+  the cache was cold, writes one line before (``compiling the QP kernel once (numba; about
+  60 s) ...``) and one after (``compiled in 57.3 s; ...``).  If coldness could not be told, it
+  says only afterwards, and only if the warm-up took long enough to have been a compile.
+
+The CLI (run, sweep, reproduce, bench) calls it after the input is validated and before the
+first simulation, so worker processes find the cache filled instead of compiling in parallel.
+"""
+
+from __future__ import annotations
+
+from typing import Any, Callable, Sequence
+
+from .control.solvers import active_set, fallback, warm_up
+
+COLD_COMPILE_S = 60  # s: a cold compile of both kernels on the 2-core Xeon this is developed on
+SLOW_WARM_UP_S = 5.0  # s: a warm-up this long was a compile (loading from the cache takes ~1 s)
+KERNELS = (active_set.solve_kernel, fallback.fallback_kernel)
+
+
+def uses_compiled_kernel(controller: str, solver: str) -> bool:
+    """True if a run of ``controller`` with ``solver`` solves its QPs with the compiled kernel."""
+    return controller == "distributed" and solver == "batched"
+
+
+def _dispatcher_warm(dispatcher: Any) -> bool:
+    """True if ``dispatcher`` is compiled in this process or has a usable entry in numba's cache."""
+    if dispatcher.signatures:
+        return True
+    cache = dispatcher._cache
+    index = cache._cache_file._load_index()  # {} when missing, from another numba, or stale
+    codegen = dispatcher.targetctx.codegen()
+    return any(cache._index_key(key[0], codegen) == key for key in index)
+
+
+def kernel_cache_cold(kernels: Sequence[Any] = KERNELS) -> bool | None:
+    """True if some kernel must be compiled; False if every one loads from cache; None if unknown."""
+    try:
+        return not all(_dispatcher_warm(k) for k in kernels)
+    except Exception:  # numba's cache internals are not public API: never fail a run over them
+        return None
+
+
+def warm_up_kernel(write: Callable[[str], None], *, warm: Callable[[], float] | None = None,
+                   cold: Callable[[], bool | None] | None = None) -> float:
+    """Warm the compiled kernel; say so through ``write`` (one line each) when it compiles.
+
+    ``warm`` and ``cold`` default to :func:`~ftcbf_mj.control.solvers.warm_up` and
+    :func:`kernel_cache_cold`.  Returns the seconds the warm-up took (0 if this process had
+    already done it)."""
+    warm = warm or warm_up
+    state = (cold or kernel_cache_cold)()
+    if state:
+        write(f"compiling the QP kernel once (numba; about {COLD_COMPILE_S} s, cached for later runs) ...")
+    seconds = warm()
+    if state or (state is None and seconds >= SLOW_WARM_UP_S):
+        write(f"compiled the QP kernel in {seconds:.1f} s; later runs load it from numba's cache")
+    return seconds
+
+
+__all__ = ["COLD_COMPILE_S", "KERNELS", "kernel_cache_cold", "uses_compiled_kernel", "warm_up_kernel"]
