@@ -142,6 +142,13 @@ def summarize(run: RunData) -> dict:
     return summary
 
 
+def name_list(names: list[str], shown: int = 8) -> str:
+    """``a, b, c`` for up to ``shown`` names; beyond that the first ``shown`` and ``and N more``."""
+    if len(names) <= shown:
+        return ", ".join(names)
+    return f"{', '.join(names[:shown])} and {len(names) - shown} more"
+
+
 def safety_verdict(summary: dict, run: RunData) -> list[str]:
     """Reasons why ``--check`` fails (empty when safe and every agent arrived)."""
     problems = []
@@ -161,7 +168,7 @@ def safety_verdict(summary: dict, run: RunData) -> list[str]:
         problems.append(f"{summary['safe_set_violating_agents']} agent(s) left their safe set")
     missing = [run.scene.agents[i].name for i, t in enumerate(summary["arrival_time_s"]) if t is None]
     if missing:
-        problems.append(f"{len(missing)} agent(s) never reached their goal: {', '.join(missing[:8])}")
+        problems.append(f"{len(missing)} agent(s) never reached their goal: {name_list(missing)}")
     if summary["input_limit_violations"]:
         problems.append(f"{summary['input_limit_violations']} agent-step(s) over the input limits")
     if summary["interrupted"]:

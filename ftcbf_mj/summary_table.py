@@ -1,0 +1,81 @@
+"""The table ``ftcbf-mj run`` prints after a run: the summary's figures, one row each.
+
+:func:`format_table` turns a run's ``summary.json`` figures (and its agents' names) into the
+lines the terminal shows:
+
+* ``min pair distance``: over the covered pairs (at least one agent avoids others), against d_s;
+  the pairs of two agents that both ignore others follow as "uncovered". When no pair is covered
+  (every agent has ``avoids_agents = false``) the uncovered minimum is shown and said to be one.
+* ``goals reached``: ``n/N``; when every agent arrived, the last arrival and T; otherwise how
+  many never arrived and who (:func:`~ftcbf_mj.results.name_list`: the first 8 and
+  ``and N more``), with no "last at" that would read as if everyone had.
+* ``check:`` only when the run was asked to check (``--check``): passed, or FAILED and why.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Sequence
+
+from .results import name_list
+
+
+def _distance_row(summary: dict) -> str:
+    mp, mu = summary["min_pair_distance_m"], summary["min_pair_distance_uncovered_m"]
+    ds = f"d_s = {summary['safety_distance_m']:g} m"
+    if mp is not None:
+        uncovered = f"; uncovered pairs {mu:.3f} m" if mu is not None else ""
+        return f"{mp:.3f} m  ({ds}{uncovered})"
+    if mu is not None:
+        return (f"{mu:.3f} m, uncovered: no pair has an agent that avoids others (avoids_agents = false "
+                f"everywhere), so the controller does not keep them apart  ({ds})")
+    return "n/a (fewer than two agents)"
+
+
+def _arrival_row(summary: dict, names: Sequence[str]) -> str:
+    arrivals = summary["arrival_time_s"]
+    n = summary["n_agents"]
+    ft = summary["fixed_time_s"]
+    t_text = f"T = {ft:g} s" if isinstance(ft, float) else f"T = {min(ft):g}-{max(ft):g} s"
+    head = f"{summary['goals_reached']}/{n}"
+    missing = [names[i] if i < len(names) else f"agent {i}" for i, t in enumerate(arrivals) if t is None]
+    if not missing:
+        return f"{head}, last at {max(arrivals):.2f} s ({t_text})" if arrivals else head
+    if len(missing) == n:
+        return f"{head}: none arrived ({t_text}): {name_list(missing)}"
+    return f"{head}: {len(missing)} never arrived ({t_text}): {name_list(missing)}"
+
+
+def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, agent_names: Sequence[str] = (),
+                 check: bool = False) -> list[str]:
+    """The table's lines (no newlines); ``check`` adds the ``check:`` verdict of ``problems``."""
+    rows = [
+        ("scene", f"{summary['scene']}  ({summary['n_agents']} agents, engine {summary['engine']}, "
+                  f"solver {summary['solver']}, seed {summary['seed']})"),
+        ("simulated", f"{summary['simulated_s']:.2f} s in {summary['steps']} steps"
+                      + ("  (INTERRUPTED)" if summary["interrupted"] else "")),
+        ("min pair distance", _distance_row(summary)),
+        ("collisions", str(summary["collisions"])),
+        ("safe-set exits", str(summary["safe_set_violations"])),
+        ("goals reached", _arrival_row(summary, agent_names)),
+        ("input limit violations", str(summary["input_limit_violations"])),
+        ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}"),
+        ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"),
+        ("tracking error", f"max {summary['tracking_error_max']:.3f} m/s, p99 {summary['tracking_error_p99']:.3f} m/s"),
+        ("speed", f"{summary['real_time_factor']:.1f}x real time, controller "
+                  f"{summary['controller_us_per_agent_step']:.1f} us per agent-step"
+         if summary["real_time_factor"] else "n/a"),
+        ("outputs", str(out)),
+    ]
+    width = max(len(k) for k, _ in rows)
+    lines = [f"  {k:<{width}}  {v}" for k, v in rows]
+    if check:
+        if problems:
+            lines.append("  check: FAILED")
+            lines += [f"    - {p}" for p in problems]
+        else:
+            lines.append("  check: passed (safe, every agent arrived, inputs within limits)")
+    return lines
+
+
+__all__ = ["format_table"]
