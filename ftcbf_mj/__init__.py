@@ -3,7 +3,7 @@
 The public API (everything else is private)::
 
     import ftcbf_mj as fm
-    scene = fm.load_scene("scenes/paper_antipodal.toml", {"controller.measurement_error": 0.3})
+    scene = fm.load_scene("paper_antipodal", {"controller.measurement_error": 0.3})  # a shipped scene, or a path
     result = fm.run(scene, engine="mujoco", out_dir="runs/paper")
     fm.assert_safe(result, margin=0.05)
 
@@ -20,6 +20,8 @@ __version__ = "0.1.0"
 _EXPORTS = {
     # scenes
     "load_scene": "scene",
+    "resolve_scene": "catalog",
+    "shipped_scenes": "catalog",
     "Scene": "scene",
     "AgentSpec": "scene",
     "ControllerParams": "scene",
@@ -70,6 +72,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs
     from .api import Result, load_result, run, with_overrides
     from .assertions import (assert_arrives, assert_in_safe_sets, assert_inputs_within_limits, assert_no_contacts,
                              assert_no_fallbacks, assert_safe, closest_pairs)
+    from .catalog import resolve_scene, shipped_scenes
     from .control.barriers import Barrier, GoalSet, circle_obstacle, halfplane
     from .errors import FtcbfError, SceneError
     from .robots import RobotParams, default_params

@@ -14,7 +14,9 @@ Contract:
 * :func:`is_scene_reference` tells a scene reference (a path or a name) from TOML text in a string.
 * :func:`shipped_scenes` lists them with a one-line description, agent count and duration, read
   with :mod:`tomllib` only (the scene package is not imported, so listing is cheap and cannot fail
-  on a scene the current code would reject); :func:`shipped_sweeps` lists the sweep files.
+  on a scene the current code would reject); :func:`shipped_sweeps` lists the sweep files;
+  :func:`listing` is what ``ftcbf-mj scenes`` prints and :func:`shipped_file` the file
+  ``ftcbf-mj scenes NAME`` prints.
 """
 
 from __future__ import annotations
@@ -112,7 +114,7 @@ def _resolve(name_or_path: str | os.PathLike[str], base_dir: str | os.PathLike[s
     if given.is_file():
         return given
     stem = text[:-len(SUFFIX)] if text.endswith(SUFFIX) else text
-    where = f" (looked in {base_dir})" if base_dir is not None and not Path(text).is_absolute() else ""
+    where = f" '{text}' in {base_dir}" if base_dir is not None and not Path(text).is_absolute() else ""
     if not _is_bare_name(text):
         problem = f"is a folder, not a {what} file" if given.is_dir() else f"no such {what} file{where}"
         try:
@@ -206,3 +208,32 @@ def shipped_sweeps() -> list[SweepInfo]:
         scene = data.get("scene")
         out.append(SweepInfo(name, path, " ".join(description.split()), scene if isinstance(scene, str) else ""))
     return out
+
+
+def shipped_file(name: str) -> Path:
+    """The shipped scene, else the shipped sweep, called ``name``; SceneError naming both lists if neither."""
+    stem = name[:-len(SUFFIX)] if name.endswith(SUFFIX) else name
+    if stem in shipped_names():
+        return scenes_dir() / f"{stem}{SUFFIX}"
+    if stem in shipped_sweep_names():
+        return scenes_dir() / SWEEPS / f"{stem}{SUFFIX}"
+    every = shipped_names() + shipped_sweep_names()
+    raise SceneError("", name, f"no shipped scene or sweep of that name{did_you_mean(stem, every)}; scenes: "
+                               f"{', '.join(shipped_names())}; sweeps: {', '.join(shipped_sweep_names())}")
+
+
+def listing() -> list[str]:
+    """The lines of ``ftcbf-mj scenes``: every shipped scene (size, description), then every sweep."""
+    scenes = shipped_scenes()
+    lines = [f"Shipped scenes (in {scenes_dir()}); run one with `ftcbf-mj run NAME --out DIR`:"]
+    width = max((len(s.name) for s in scenes), default=0)
+    for s in scenes:
+        size = f"{s.n_agents:>4} agents" + (f", {s.duration:g} s" if s.duration is not None else "")
+        lines.append(f"  {s.name:<{width}}  {size:<18}  {s.description}")
+    sweeps = shipped_sweeps()
+    if sweeps:
+        lines.append(f"Shipped sweeps (in {scenes_dir() / SWEEPS}); run one with `ftcbf-mj sweep NAME --out DIR`:")
+        width = max(len(w.name) for w in sweeps)
+        lines += [f"  {w.name:<{width}}  {w.description}" for w in sweeps]
+    lines.append("`ftcbf-mj scenes NAME > mine.toml` copies one to edit; a path always wins over a name.")
+    return lines

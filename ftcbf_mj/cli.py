@@ -1,7 +1,14 @@
-"""``ftcbf-mj``: run | validate | view | sweep | reproduce | bench, and ``python -m ftcbf_mj.experiments.stress``.
+"""``ftcbf-mj``: run | validate | scenes | view | sweep | reproduce | bench, and ``python -m ftcbf_mj.experiments.stress``.
 
 Every command-line argument of the package is defined here; each subcommand parses its
-flags, checks them, and calls a plain function (:mod:`ftcbf_mj.api`, :mod:`ftcbf_mj.experiments`).
+flags, checks them, and calls a plain function (:mod:`ftcbf_mj.api`, :mod:`ftcbf_mj.experiments`,
+:mod:`ftcbf_mj.viewer`).  A scene (or sweep) argument is a file or a shipped name
+(:mod:`ftcbf_mj.catalog`; ``ftcbf-mj scenes`` lists them).
+
+Order inside every subcommand: every flag, input file and optional dependency is checked
+first, and only then is anything written (the output folder included), so bad input leaves
+the file system as it was.  Before the first simulation the compiled QP kernel is warmed
+(:mod:`ftcbf_mj.warmup`), saying so when numba has to compile it.
 
 Exit codes (the only copy): 0 done; 1 a check failed (``run --check`` found a safety or
 arrival problem, a sweep run failed, a stress seed failed); 2 bad input (one line on stderr,
@@ -16,21 +23,28 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import signal
 import sys
 import time
 import warnings
 from pathlib import Path
-from typing import Sequence, TextIO
+from typing import Sequence
 
-from .api import prepare_out_dir, run
+from . import __version__
+from .api import check_out_dir, run
+from .baselines import check_available
+from .catalog import listing, resolve_scene, resolve_sweep, shipped_file
 from .errors import FtcbfError, SceneError, UsageError
 from .experiments import bench, reproduce, stress, sweep
 from .experiments.sweep.plan import show_value
 from .options import CONTROLLERS, ENGINES, ROBOT_KINDS, SOLVERS, SWEEP_BACKENDS
-from .recording import open_viewer
 from .scene import SceneWarning, apply_overrides, load_scene
+from .scene.model import MAX_AGENTS
 from .simulation import terminal_progress
 from .stopping import StopFlag
+from .summary_table import format_table
+from .viewer import DEFAULT_WEB_PORT, open_native, serve_web
+from .warmup import uses_compiled_kernel, warm_up_kernel
 
 EXIT_OK = 0
 EXIT_FAILED = 1  # a check, a sweep run or a stress seed failed
@@ -63,6 +77,21 @@ def _check_workers(workers: int | None) -> None:
         raise UsageError("--workers", f"must be >= 1, got {workers}")
 
 
+def _say(line: str) -> None:
+    sys.stderr.write(line + "\n")
+    sys.stderr.flush()
+
+
+def _warm_kernel(quiet: bool) -> None:
+    """Warm the compiled QP kernel before the first run; unless ``quiet``, say so when numba compiles it."""
+    warm_up_kernel(_say if not quiet else (lambda line: None))
+
+
+def _shown_warnings(caught: list[warnings.WarningMessage]) -> None:
+    for w in caught:
+        warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+
+
 # --------------------------------------------------------------------------------------
 # run | validate | view
 # --------------------------------------------------------------------------------------
@@ -70,7 +99,7 @@ def _check_workers(workers: int | None) -> None:
 
 def _add_run(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("run", help="simulate a scene, write summary.json, trajectory.npz, recording.rrd")
-    p.add_argument("scene", help="scene TOML file (see scenes/)")
+    p.add_argument("scene", help="a scene file or a shipped scene name (see `ftcbf-mj scenes`)")
     p.add_argument("--out", required=True, help="output folder (created)")
     p.add_argument("--engine", choices=ENGINES, default=None,
                    help="physics engine (default: the scene's 'engine', else mujoco)")
@@ -80,45 +109,12 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--solver", choices=SOLVERS, default=None, help="QP solver (default: the scene's)")
     p.add_argument("--controller", choices=CONTROLLERS, default="distributed",
                    help="the paper's distributed QPs (default), or a baseline: one centralised barrier-certificate "
-                        "QP over all agents, or ORCA (needs pyrvo)")
+                        "QP over all agents, or ORCA (needs pyrvo: pip install 'ftcbf-mj[bench]')")
     p.add_argument("--check", action="store_true",
                    help="exit 1 if safety broke (pair under d_s, collision, safe-set exit) or an agent did not arrive")
     p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.set_defaults(handler=cmd_run)
-
-
-def _print_table(summary: dict, problems: list[str], out: Path, stream: TextIO = sys.stdout) -> None:
-    mp = summary["min_pair_distance_m"]
-    arr = [t for t in summary["arrival_time_s"] if t is not None]
-    ft = summary["fixed_time_s"]
-    ft_s = f"{ft:g}" if isinstance(ft, float) else f"{min(ft):g}-{max(ft):g}"
-    rows = [
-        ("scene", f"{summary['scene']}  ({summary['n_agents']} agents, engine {summary['engine']}, "
-                  f"solver {summary['solver']}, seed {summary['seed']})"),
-        ("simulated", f"{summary['simulated_s']:.2f} s in {summary['steps']} steps"
-                      + ("  (INTERRUPTED)" if summary["interrupted"] else "")),
-        ("min pair distance", f"{mp:.3f} m  (d_s = {summary['safety_distance_m']:g} m)" if mp is not None else "n/a"),
-        ("collisions", str(summary["collisions"])),
-        ("safe-set exits", str(summary["safe_set_violations"])),
-        ("goals reached", f"{summary['goals_reached']}/{summary['n_agents']}"
-                          + (f", last at {max(arr):.2f} s (T = {ft_s} s)" if arr else "")),
-        ("input limit violations", str(summary["input_limit_violations"])),
-        ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}"),
-        ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"),
-        ("tracking error", f"max {summary['tracking_error_max']:.3f} m/s, p99 {summary['tracking_error_p99']:.3f} m/s"),
-        ("speed", f"{summary['real_time_factor']:.1f}x real time, controller "
-                  f"{summary['controller_us_per_agent_step']:.1f} us per agent-step"
-         if summary["real_time_factor"] else "n/a"),
-        ("outputs", str(out)),
-    ]
-    width = max(len(k) for k, _ in rows)
-    for k, v in rows:
-        stream.write(f"  {k:<{width}}  {v}\n")
-    if problems:
-        stream.write("  check: FAILED\n" + "".join(f"    - {p}\n" for p in problems))
-    else:
-        stream.write("  check: safe, every agent arrived, inputs within limits\n")
 
 
 def cmd_run(args: argparse.Namespace) -> int:
@@ -129,13 +125,15 @@ def cmd_run(args: argparse.Namespace) -> int:
         overrides.append(f"seed={args.seed}")
     if not str(args.out).strip():
         raise UsageError("--out", "must be a folder path, got an empty string")
+    check_available(args.controller, "--controller")  # e.g. orca without pyrvo: before anything is written
     with warnings.catch_warnings(record=True) as caught:  # shown once the input is known good
         warnings.simplefilter("always")
-        scene = load_scene(Path(args.scene), overrides or None)
-        out = Path(args.out)
-        prepare_out_dir(out)
-    for w in caught:
-        warnings.showwarning(w.message, w.category, w.filename, w.lineno)
+        scene = load_scene(resolve_scene(args.scene), overrides or None)
+    out = Path(args.out)
+    check_out_dir(out)  # created by run() once it starts
+    _shown_warnings(caught)
+    if uses_compiled_kernel(args.controller, args.solver or scene.agents[0].controller.solver):
+        _warm_kernel(args.quiet)
     stop = StopFlag()
     stop.install()
     try:
@@ -145,7 +143,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     finally:
         stop.uninstall()
     if not args.quiet:
-        _print_table(result.summary, result.problems, out)
+        names = [a.name for a in result.scene.agents]
+        for line in format_table(result.summary, result.problems, out, agent_names=names, check=args.check):
+            print(line)
     if result.summary["interrupted"]:
         sys.stderr.write(f"interrupted by {stop.signal_name or 'request'}: outputs flushed to {out}\n")
         return EXIT_INTERRUPTED
@@ -155,30 +155,70 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def _add_validate(sub: argparse._SubParsersAction) -> None:
-    v = sub.add_parser("validate", help="check a scene file without running it")
-    v.add_argument("scene")
-    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE")
+    v = sub.add_parser("validate", help="check a scene file without running it (writes nothing)")
+    v.add_argument("scene", help="a scene file or a shipped scene name (see `ftcbf-mj scenes`)")
+    v.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scene key by dotted path, as for run (repeatable)")
     v.set_defaults(handler=cmd_validate)
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    scene = load_scene(Path(args.scene), args.overrides or None)
-    print(f"{args.scene}: ok ({scene.n_agents} agents, {scene.duration:g} s, engine {scene.engine})")
+    path = resolve_scene(args.scene)
+    scene = load_scene(path, args.overrides or None)
+    shown = args.scene if Path(args.scene).is_file() else f"{args.scene} ({path})"
+    print(f"{shown}: ok ({scene.n_agents} agents, {scene.duration:g} s, engine {scene.engine})")
+    return EXIT_OK
+
+
+def _add_scenes(sub: argparse._SubParsersAction) -> None:
+    c = sub.add_parser("scenes", help="list the shipped scenes and sweeps; with a NAME, print that scene file")
+    c.add_argument("name", nargs="?", default=None,
+                   help="print this shipped scene (or sweep) file, e.g. `ftcbf-mj scenes paper_antipodal > mine.toml`")
+    c.set_defaults(handler=cmd_scenes)
+
+
+def cmd_scenes(args: argparse.Namespace) -> int:
+    if args.name is not None:
+        sys.stdout.write(shipped_file(args.name).read_text(encoding="utf-8"))
+    else:
+        print("\n".join(listing()))
     return EXIT_OK
 
 
 def _add_view(sub: argparse._SubParsersAction) -> None:
-    w = sub.add_parser("view", help="open a run's recording in the Rerun viewer")
+    w = sub.add_parser("view", help="open a run's recording in the Rerun viewer (or serve it to a browser: --web)")
     w.add_argument("path", help="a run folder or a .rrd file")
+    w.add_argument("--web", action="store_true",
+                   help="serve it through Rerun's web viewer on 127.0.0.1 and print the address (no display needed); "
+                        "Ctrl-C stops it")
+    w.add_argument("--port", type=int, default=None,
+                   help=f"with --web: the web viewer's HTTP port (default {DEFAULT_WEB_PORT}; 0 picks a free one)")
     w.set_defaults(handler=cmd_view)
 
 
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def cmd_view(args: argparse.Namespace) -> int:
-    path = Path(args.path)
-    rrd = path / "recording.rrd" if path.is_dir() else path
-    if not rrd.is_file():
-        raise UsageError(str(rrd), "no recording there (run with a recording, or pass the .rrd file)")
-    return open_viewer(rrd)
+    if not args.web:
+        if args.port is not None:
+            raise UsageError("--port", "only applies with --web")
+        return open_native(args.path)
+    server = serve_web(args.path, DEFAULT_WEB_PORT if args.port is None else args.port)
+    print(server.instructions(), flush=True)
+    previous = {sig: signal.signal(sig, _raise_interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    try:
+        code = server.wait()
+    except KeyboardInterrupt:  # wait() has stopped the server
+        sys.stderr.write("stopped the web viewer\n")
+        return EXIT_OK
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        server.stop()
+    sys.stderr.write(f"error: view --web: the web viewer exited by itself (code {code})\n")
+    return EXIT_FAILED
 
 
 # --------------------------------------------------------------------------------------
@@ -188,7 +228,7 @@ def cmd_view(args: argparse.Namespace) -> int:
 
 def _add_sweep(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="run a grid of scene variations x seeds in parallel; results.csv")
-    p.add_argument("sweep", help="sweep TOML file (see scenes/sweeps/)")
+    p.add_argument("sweep", help="a sweep file or a shipped sweep name (see `ftcbf-mj scenes`)")
     p.add_argument("--out", required=True, help="output folder (created; re-run to resume)")
     p.add_argument("--workers", type=int, default=None, help="parallel runs (default: the number of CPUs)")
     p.add_argument("--backend", choices=SWEEP_BACKENDS, default="process",
@@ -200,10 +240,15 @@ def _add_sweep(sub: argparse._SubParsersAction) -> None:
 
 
 def cmd_sweep(args: argparse.Namespace) -> int:
-    plan = sweep.load_sweep(args.sweep)  # everything validated before any run starts
     _check_workers(args.workers)
     if args.address is not None and args.backend != "ray":
         raise UsageError("--address", "only applies to --backend ray")
+    with warnings.catch_warnings(record=True) as caught:  # shown once the input is known good
+        warnings.simplefilter("always")
+        plan = sweep.load_sweep(args.sweep)  # every run's scene validated before any run starts
+    if not args.dry_run:
+        check_out_dir(Path(args.out))
+    _shown_warnings(caught)
     if args.dry_run:
         for s in plan.runs:
             vals = ", ".join(f"{k}={show_value(v)}" for k, v in s.values.items())
@@ -214,7 +259,8 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     flag.install()
     try:
         res = sweep.run_sweep(plan, args.out, workers=args.workers, backend=args.backend, address=args.address,
-                              progress=not args.quiet, should_stop=flag)
+                              progress=not args.quiet, should_stop=flag,
+                              before_runs=lambda: _warm_kernel(args.quiet))
     finally:
         flag.uninstall()
     done = res.skipped + res.ran
@@ -244,7 +290,8 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
     flag.install()
     try:
         report = reproduce.reproduce(args.out, quick=args.quick, workers=args.workers,
-                                     engines=_comma_list(args.engines), progress=not args.quiet, should_stop=flag)
+                                     engines=_comma_list(args.engines), progress=not args.quiet, should_stop=flag,
+                                     before_runs=lambda: _warm_kernel(args.quiet))
     finally:
         flag.uninstall()
     if report.get("interrupted"):
@@ -262,16 +309,16 @@ def _add_bench(sub: argparse._SubParsersAction) -> None:
     b = sub.add_parser("bench", help="speed and safety of the controller vs ORCA and a centralised QP")
     b.add_argument("--sizes", default="10,100,1000", help="fleet sizes (default 10,100,1000)")
     b.add_argument("--kinds", default=",".join(ROBOT_KINDS), help=f"robot kinds (default {','.join(ROBOT_KINDS)})")
-    b.add_argument("--controllers", default=",".join(CONTROLLERS),
-                   help=f"comma list of controllers (default {','.join(CONTROLLERS)}; see run --help; orca needs "
-                        "pyrvo)")
+    b.add_argument("--controllers", default=None,
+                   help=f"comma list of controllers (default {','.join(CONTROLLERS)}, orca left out when pyrvo is "
+                        "not installed; see run --help; orca needs pip install 'ftcbf-mj[bench]')")
     b.add_argument("--solver", default="batched", choices=SOLVERS, help="QP solver of ours")
     b.add_argument("--engine", default="mujoco", choices=ENGINES)
     b.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scene's)")
     b.add_argument("--diffdrive-1000-duration", type=float, default=4.0,
                    help="simulated seconds of the 1000 diffdrive cases (default 4: a speed figure, not a swap)")
     b.add_argument("--max-centralized", type=int, default=1000, help="skip the centralised QP above this N")
-    b.add_argument("--json", default=None, help="also write the rows as JSON here")
+    b.add_argument("--json", default=None, help="also write the rows as JSON to this file")
     b.add_argument("--quiet", action="store_true")
     b.set_defaults(handler=cmd_bench)
 
@@ -281,8 +328,27 @@ def cmd_bench(args: argparse.Namespace) -> int:
         sizes = [int(x) for x in _comma_list(args.sizes)]
     except ValueError:
         raise UsageError("--sizes", f"must be a comma list of integers, got {args.sizes!r}") from None
+    if not sizes or any(not 2 <= n <= MAX_AGENTS for n in sizes):
+        raise UsageError("--sizes", f"must be fleet sizes 2..{MAX_AGENTS}, got {args.sizes!r}")
     kinds = _known("--kinds", _comma_list(args.kinds), ROBOT_KINDS, "robot kind")
-    controllers = _known("--controllers", _comma_list(args.controllers), CONTROLLERS, "controller")
+    if not kinds:
+        raise UsageError("--kinds", f"must name at least one of {', '.join(ROBOT_KINDS)}")
+    if args.controllers is None:  # the default: every controller whose dependencies are installed
+        controllers = [c for c in CONTROLLERS if not _missing(c)]
+        for c in CONTROLLERS:
+            if _missing(c):
+                _say(f"bench: {c} is left out ({_missing(c)})")
+    else:
+        controllers = _known("--controllers", _comma_list(args.controllers), CONTROLLERS, "controller")
+        if not controllers:
+            raise UsageError("--controllers", f"must name at least one of {', '.join(CONTROLLERS)}")
+        for c in controllers:
+            check_available(c, "--controllers")
+    for flag, value in (("--duration", args.duration), ("--diffdrive-1000-duration", args.diffdrive_1000_duration)):
+        if value is not None and not value > 0:
+            raise UsageError(flag, f"must be > 0 simulated seconds, got {value:g}")
+    if args.json:
+        _check_writable_file(Path(args.json), "--json")
 
     def log(line: str) -> None:
         sys.stderr.write(line + "\n")
@@ -291,6 +357,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
         if not args.quiet:
             sys.stderr.write(bench.format_table([row]).splitlines()[-1] + "\n")
 
+    if "distributed" in controllers and uses_compiled_kernel("distributed", args.solver):
+        _warm_kernel(args.quiet)  # once here: every case's child process then loads it from the cache
     rows = bench.run_bench(sizes, kinds, controllers, solver=args.solver, engine=args.engine,
                            duration=args.duration, diffdrive_1000_duration=args.diffdrive_1000_duration,
                            max_centralized=args.max_centralized, log=log, on_row=on_row)
@@ -302,6 +370,26 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _missing(controller: str) -> str | None:
+    """Why ``controller`` cannot run here (a missing optional dependency), or None."""
+    try:
+        check_available(controller)
+    except UsageError as exc:
+        return exc.problem
+    return None
+
+
+def _check_writable_file(path: Path, flag: str) -> None:
+    """A file a command will write at its end: its folder must exist and be writable, now."""
+    if path.is_dir():
+        raise UsageError(flag, f"{path} is a folder: give a file name")
+    folder = path.parent
+    if not folder.is_dir():
+        raise UsageError(flag, f"{path}: no folder {folder} (create it first)")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise UsageError(flag, f"{path}: cannot write in {folder} (permission denied)")
+
+
 # --------------------------------------------------------------------------------------
 # ftcbf-mj
 # --------------------------------------------------------------------------------------
@@ -310,8 +398,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def build_parser() -> argparse.ArgumentParser:
     """The ``ftcbf-mj`` parser with every subcommand; each sets ``handler``."""
     parser = _Parser(prog="ftcbf-mj", description="Distributed robust fixed-time CBF control of robot fleets on MuJoCo.")
+    parser.add_argument("-V", "--version", action="version", version=f"ftcbf-mj {__version__}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    for add in (_add_run, _add_validate, _add_view, _add_bench, _add_sweep, _add_reproduce):
+    for add in (_add_run, _add_validate, _add_scenes, _add_view, _add_bench, _add_sweep, _add_reproduce):
         add(sub)
     return parser
 

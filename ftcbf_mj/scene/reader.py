@@ -69,8 +69,8 @@ def load_scene(
         src, text = "<string>", source
         data = _parse_toml(text, src)
     else:
-        raise SceneError("load_scene", "source", f"must be a path, a shipped scene name, a TOML string or a dict, "
-                                                 f"got {type(source).__name__}")
+        raise SceneError("load_scene", "source", f"must be a path, a TOML string or a dict, or a shipped scene's "
+                                                 f"name, got {type(source).__name__}")
     if overrides:
         data = apply_overrides(data, overrides, src)
     return build_scene(data, src, text or "")
