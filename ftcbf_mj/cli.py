@@ -333,11 +333,10 @@ def cmd_bench(args: argparse.Namespace) -> int:
     kinds = _known("--kinds", _comma_list(args.kinds), ROBOT_KINDS, "robot kind")
     if not kinds:
         raise UsageError("--kinds", f"must name at least one of {', '.join(ROBOT_KINDS)}")
+    left_out = []
     if args.controllers is None:  # the default: every controller whose dependencies are installed
+        left_out = [f"bench: {c} is left out ({_missing(c)})" for c in CONTROLLERS if _missing(c)]
         controllers = [c for c in CONTROLLERS if not _missing(c)]
-        for c in CONTROLLERS:
-            if _missing(c):
-                _say(f"bench: {c} is left out ({_missing(c)})")
     else:
         controllers = _known("--controllers", _comma_list(args.controllers), CONTROLLERS, "controller")
         if not controllers:
@@ -349,6 +348,8 @@ def cmd_bench(args: argparse.Namespace) -> int:
             raise UsageError(flag, f"must be > 0 simulated seconds, got {value:g}")
     if args.json:
         _check_writable_file(Path(args.json), "--json")
+    for line in left_out:
+        _say(line)
 
     def log(line: str) -> None:
         sys.stderr.write(line + "\n")
