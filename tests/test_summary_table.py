@@ -1,0 +1,84 @@
+"""The table ``ftcbf-mj run`` prints (ftcbf_mj.summary_table) and results.name_list."""
+
+from __future__ import annotations
+
+import pytest
+
+from ftcbf_mj.results import name_list
+from ftcbf_mj.summary_table import format_table
+
+
+def summary(arrivals: list[float | None], *, covered: float | None = 0.9, uncovered: float | None = None,
+            fixed_time: float | list[float] = 5.0) -> dict:
+    n = len(arrivals)
+    return {
+        "scene": "s", "n_agents": n, "engine": "ideal", "solver": "batched", "seed": 0, "simulated_s": 6.0,
+        "steps": 600, "interrupted": False, "min_pair_distance_m": covered,
+        "min_pair_distance_uncovered_m": uncovered, "safety_distance_m": 0.5, "collisions": 0,
+        "safe_set_violations": 0, "goals_reached": sum(t is not None for t in arrivals), "arrival_time_s": arrivals,
+        "fixed_time_s": fixed_time, "input_limit_violations": 0, "qp_failures": 0, "qp_solves": 6000,
+        "deadlocks": 0, "deadlocked_at_end": 0, "tracking_error_max": 0.0, "tracking_error_p99": 0.0,
+        "real_time_factor": 10.0, "controller_us_per_agent_step": 5.0,
+    }
+
+
+def row(lines: list[str], key: str) -> str:
+    found = [line for line in lines if line.strip().startswith(key)]
+    assert len(found) == 1, lines
+    return found[0].strip()[len(key):].strip()
+
+
+def names(n: int) -> list[str]:
+    return [f"agent_{i}" for i in range(n)]
+
+
+def test_every_agent_arrived_gives_the_last_arrival_and_T() -> None:
+    lines = format_table(summary([1.0, 3.456]), [], "out", agent_names=names(2))
+    assert row(lines, "goals reached") == "2/2, last at 3.46 s (T = 5 s)"
+
+
+def test_one_agent_never_arrived_is_named_without_a_last_at() -> None:
+    lines = format_table(summary([1.21, None]), [], "out", agent_names=["a", "b"])
+    assert row(lines, "goals reached") == "1/2: 1 never arrived (T = 5 s): b"
+
+
+def test_many_missing_agents_show_the_first_eight_and_how_many_more() -> None:
+    arrivals = [None if i % 2 else 2.0 for i in range(40)]
+    missing = [f"agent_{i}" for i in range(1, 40, 2)]
+    lines = format_table(summary(arrivals, fixed_time=[4.0, 6.0] * 20), [], "out", agent_names=names(40))
+    assert row(lines, "goals reached") == (f"20/40: 20 never arrived (T = 4-6 s): {', '.join(missing[:8])} and 12 more")
+
+
+def test_nobody_arrived() -> None:
+    lines = format_table(summary([None, None, None]), [], "out", agent_names=names(3))
+    assert row(lines, "goals reached") == "0/3: none arrived (T = 5 s): agent_0, agent_1, agent_2"
+
+
+def test_min_pair_distance_covered_uncovered_and_only_uncovered() -> None:
+    assert row(format_table(summary([1.0, 1.0]), [], "o"), "min pair distance") == "0.900 m  (d_s = 0.5 m)"
+    assert row(format_table(summary([1.0, 1.0], uncovered=0.4), [], "o"), "min pair distance") == \
+        "0.900 m  (d_s = 0.5 m; uncovered pairs 0.400 m)"
+    only = row(format_table(summary([1.0, 1.0], covered=None, uncovered=0.374), [], "o"), "min pair distance")
+    assert only.startswith("0.374 m, uncovered: no pair has an agent that avoids others") and "n/a" not in only
+    assert row(format_table(summary([1.0], covered=None), [], "o"), "min pair distance") == "n/a (fewer than two agents)"
+
+
+@pytest.mark.parametrize("problems", [[], ["2 collision event(s)", "1 agent(s) left their safe set"]])
+def test_check_line_only_when_asked(problems: list[str]) -> None:
+    s = summary([1.0, 2.0])
+    assert not any("check:" in line for line in format_table(s, problems, "o"))
+    checked = format_table(s, problems, "o", check=True)
+    tail = checked[12:]
+    if problems:
+        assert tail == ["  check: FAILED"] + [f"    - {p}" for p in problems]
+    else:
+        assert tail == ["  check: passed (safe, every agent arrived, inputs within limits)"]
+
+
+def test_name_list() -> None:
+    assert name_list([]) == ""
+    assert name_list(["a", "b"]) == "a, b"
+    eight = [str(i) for i in range(8)]
+    assert name_list(eight) == ", ".join(eight)
+    assert name_list(eight + ["8", "9"]) == ", ".join(eight) + " and 2 more"
+    assert name_list(list("abcdef"), shown=2) == "a, b and 4 more"
