@@ -270,9 +270,9 @@ def check_out_dir(out: Path) -> None:
     while not base.exists() and base != base.parent:
         base = base.parent
     if not base.is_dir():
-        raise SceneError("--out", str(out), f"{base} is a file, not a folder: choose another path")
+        raise SceneError("--out", str(out), f"cannot write there ({base} is a file, not a folder): choose another path")
     if not os.access(base, os.W_OK | os.X_OK):
-        raise SceneError("--out", str(out), f"cannot write in {base} (permission denied): choose another path")
+        raise SceneError("--out", str(out), f"cannot write there (permission denied in {base}): choose another path")
 
 
 def prepare_out_dir(out: Path) -> None:

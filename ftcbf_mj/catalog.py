@@ -116,7 +116,7 @@ def _resolve(name_or_path: str | os.PathLike[str], base_dir: str | os.PathLike[s
     stem = text[:-len(SUFFIX)] if text.endswith(SUFFIX) else text
     where = f" '{text}' in {base_dir}" if base_dir is not None and not Path(text).is_absolute() else ""
     if not _is_bare_name(text):
-        problem = f"is a folder, not a {what} file" if given.is_dir() else f"no such {what} file{where}"
+        problem = f"not a file (it is a folder, not a {what} file)" if given.is_dir() else f"no such {what} file{where}"
         try:
             names = names_of()
         except SceneError:

@@ -48,7 +48,7 @@ def recording_files(path: str | os.PathLike[str]) -> list[Path]:
             raise UsageError("view", f"{p}: no recording there (run without --no-recording, or pass the .rrd file)")
         return files
     if not p.is_file():
-        raise UsageError("view", f"{p}: no such run folder or .rrd file")
+        raise UsageError("view", f"{p}: no such run folder or .rrd file (no recording there to open)")
     return [p]
 
 

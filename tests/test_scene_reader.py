@@ -49,7 +49,7 @@ def message(text: str) -> str:
     ("duration = 5\n" + AGENTS + "[[faults]]\nknid = 'dead'\nagent = 0\n",
      "<string>: faults[0].knid: unknown key (did you mean 'kind'?)"),
     ("duration = 5\n" + AGENTS + "[[faults]]\nkind = 'delay'\nagent = 0\nstep = 3\n",
-     "<string>: faults[0].step: unknown key (did you mean 'steps'?)"),
+     "<string>: faults[0].step: unknown key for a delay fault (did you mean 'steps'?)"),
     # safe sets: the shape's name and its required keys
     ("duration = 5\n[[agents]]\nstart = [0, 0]\ngoal = [1, 0]\nsafe_set = { elipse = { semi_axes = [2, 1] } }\n",
      "<string>: agents[0].safe_set.elipse: unknown key (did you mean 'ellipse'?)"),

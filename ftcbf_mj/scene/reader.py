@@ -385,7 +385,11 @@ def read_faults(raw: Any, src: str, n_agents: int, duration: float) -> tuple[Fau
 
 
 def _read_fault(t: TableReader, n_agents: int, duration: float) -> FaultSpec:
-    t.expect(FAULT_KEYS)
+    given = t.data.get("kind")
+    if isinstance(given, str) and given in FAULT_KINDS:  # the keys of that kind, named as such
+        t.expect((*_FAULT_COMMON_KEYS, *_FAULT_KEYS[given]), where=f"for a {given} fault")
+    else:  # kind missing or wrong: any fault's keys (a misspelled 'kind' is named before it is missing)
+        t.expect(FAULT_KEYS)
     kind = t.choice("kind", FAULT_KINDS)
     t.finish(allowed_extra=(*_FAULT_COMMON_KEYS, *_FAULT_KEYS[kind]), where=f"for a {kind} fault")
     agent = t.integer_in("agent", 0, n_agents - 1, what="an agent index")
