@@ -2,9 +2,9 @@
 
 The ``batched`` solver's kernels (:func:`ftcbf_mj.control.solvers.active_set.solve_kernel` and
 :func:`ftcbf_mj.control.solvers.fallback.fallback_kernel`) are numba functions with
-``cache=True``: compiled on first use in a fresh environment (about a minute; the figure is
-:data:`COLD_COMPILE_S`, measured as docs/design-notes/newcomer.md says), loaded from numba's
-on-disk cache in about a second afterwards.  Without a word the first run looks hung.
+``cache=True``: compiled on first use in a fresh environment (:data:`COLD_COMPILE_S` seconds of
+CPU; the wall time grows with the machine's load, see docs/design-notes/newcomer.md), loaded from
+numba's on-disk cache in about a second afterwards.  Without a word the first run looks hung.
 
 * :func:`kernel_cache_cold` tells, before compiling, whether the kernels must be compiled: a
   kernel is warm when this process already compiled it or when numba's cache index for it
@@ -14,7 +14,7 @@ on-disk cache in about a second afterwards.  Without a word the first run looks 
 * :func:`uses_compiled_kernel`: whether a run with this controller and solver calls the kernel.
 * :func:`warm_up_kernel` warms the kernels (:func:`ftcbf_mj.control.solvers.warm_up`) and, when
   the cache was cold, writes one line before (``compiling the QP kernel once (numba; about
-  60 s) ...``) and one after (``compiled in 57.3 s; ...``).  If coldness could not be told, it
+  30 s ...) ...``) and one after (``compiled the QP kernel in 27.3 s; ...``).  If coldness could not be told, it
   says only afterwards, and only if the warm-up took long enough to have been a compile.
 
 The CLI (run, sweep, reproduce, bench) calls it after the input is validated and before the
@@ -27,7 +27,7 @@ from typing import Any, Callable, Sequence
 
 from .control.solvers import active_set, fallback, warm_up
 
-COLD_COMPILE_S = 60  # s: a cold compile of both kernels on the 2-core Xeon this is developed on
+COLD_COMPILE_S = 30  # s of CPU for a cold compile of both kernels (26 s measured on an Intel Xeon)
 SLOW_WARM_UP_S = 5.0  # s: a warm-up this long was a compile (loading from the cache takes ~1 s)
 KERNELS = (active_set.solve_kernel, fallback.fallback_kernel)
 
@@ -65,7 +65,8 @@ def warm_up_kernel(write: Callable[[str], None], *, warm: Callable[[], float] | 
     warm = warm or warm_up
     state = (cold or kernel_cache_cold)()
     if state:
-        write(f"compiling the QP kernel once (numba; about {COLD_COMPILE_S} s, cached for later runs) ...")
+        write(f"compiling the QP kernel once (numba; about {COLD_COMPILE_S} s on an idle machine, longer on a busy "
+              "one; cached for later runs) ...")
     seconds = warm()
     if state or (state is None and seconds >= SLOW_WARM_UP_S):
         write(f"compiled the QP kernel in {seconds:.1f} s; later runs load it from numba's cache")

@@ -250,7 +250,8 @@ def test_run_says_when_the_kernel_compiles(extra: list[str], said: bool, cwd: Pa
     assert code == 0
     lines = [ln for ln in err.splitlines() if "QP kernel" in ln]
     if said:
-        assert lines == [f"compiling the QP kernel once (numba; about {warmup.COLD_COMPILE_S} s, cached for later runs) ...",
+        assert lines == [f"compiling the QP kernel once (numba; about {warmup.COLD_COMPILE_S} s on an idle machine, "
+                         "longer on a busy one; cached for later runs) ...",
                          "compiled the QP kernel in 12.3 s; later runs load it from numba's cache"]
     else:
         assert lines == []

@@ -54,7 +54,8 @@ def test_a_kernel_compiled_nowhere_is_cold() -> None:
 
 
 @pytest.mark.parametrize(("state", "seconds", "said"), [
-    (True, 31.25, ["compiling the QP kernel once (numba; about {s} s, cached for later runs) ...",
+    (True, 31.25, ["compiling the QP kernel once (numba; about {s} s on an idle machine, longer on a busy one; "
+                   "cached for later runs) ...",
                    "compiled the QP kernel in 31.2 s; later runs load it from numba's cache"]),
     (False, 40.0, []),  # told warm: nothing, whatever it took
     (None, 0.8, []),  # cannot tell, and it was quick: loaded from the cache
