@@ -205,18 +205,21 @@ def cmd_view(args: argparse.Namespace) -> int:
         if args.port is not None:
             raise UsageError("--port", "only applies with --web")
         return open_native(args.path)
-    server = serve_web(args.path, DEFAULT_WEB_PORT if args.port is None else args.port)
-    print(server.instructions(), flush=True)
-    previous = {sig: signal.signal(sig, _raise_interrupt) for sig in (signal.SIGTERM, signal.SIGHUP)}
+    stops = [getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name)]  # no SIGHUP on Windows
+    previous = {sig: signal.signal(sig, _raise_interrupt) for sig in stops}
+    server = None
     try:
+        server = serve_web(args.path, DEFAULT_WEB_PORT if args.port is None else args.port)  # stops itself on error
+        print(server.instructions(), flush=True)
         code = server.wait()
-    except KeyboardInterrupt:  # wait() has stopped the server
+    except KeyboardInterrupt:  # Ctrl-C, SIGTERM or SIGHUP: the server is stopped below
         sys.stderr.write("stopped the web viewer\n")
         return EXIT_OK
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-        server.stop()
+        if server is not None:
+            server.stop()
     sys.stderr.write(f"error: view --web: the web viewer exited by itself (code {code})\n")
     return EXIT_FAILED
 

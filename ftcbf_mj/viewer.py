@@ -222,14 +222,16 @@ def serve_web(path: str | os.PathLike[str], port: int = DEFAULT_WEB_PORT, *, grp
     viewer = WebViewer(url=f"http://{HOST}:{web}/?url=" + quote(f"rerun+http://{HOST}:{grpc}/proxy", safe=""),
                        port=web, grpc_port=grpc, files=files, process=proc, _log=log)
     deadline = time.monotonic() + timeout
-    while not (_answers(web) and _answers(grpc)):
-        if proc.poll() is not None:
-            detail = _last_line(log)
-            viewer.stop()
-            raise FtcbfError(f"view --web: `rerun --serve-web` exited with code {proc.returncode}: {detail}")
-        if time.monotonic() > deadline:
-            viewer.stop()
-            raise FtcbfError(f"view --web: `rerun --serve-web` did not answer on ports {web} and {grpc} "
-                             f"within {timeout:g} s")
-        time.sleep(0.1)
+    try:
+        while not (_answers(web) and _answers(grpc)):
+            if proc.poll() is not None:
+                detail = _last_line(log)
+                raise FtcbfError(f"view --web: `rerun --serve-web` exited with code {proc.returncode}: {detail}")
+            if time.monotonic() > deadline:
+                raise FtcbfError(f"view --web: `rerun --serve-web` did not answer on ports {web} and {grpc} "
+                                 f"within {timeout:g} s")
+            time.sleep(0.1)
+    except BaseException:  # an error, or Ctrl-C while it starts: no server left behind
+        viewer.stop()
+        raise
     return viewer
