@@ -480,6 +480,8 @@ def _stress_seeds(args: argparse.Namespace) -> list[int]:
                 load_scene(apply_overrides(stress.scene_for_seed(seeds[0] if seeds else 0), args.set))
         except SceneError as exc:
             raise UsageError("--set", f"{exc.key}: {exc.problem}") from None
+    if args.json:  # written at the end: its folder must be there before the first seed runs
+        _check_writable_file(Path(args.json), "--json")
     return seeds
 
 

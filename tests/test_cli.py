@@ -23,7 +23,7 @@ import rerun as rr
 
 import ftcbf_mj
 from ftcbf_mj import viewer, warmup
-from ftcbf_mj.cli import main
+from ftcbf_mj.cli import main, stress_main
 from ftcbf_mj.scene import load_scene
 
 REPO = Path(__file__).resolve().parents[1]
@@ -320,3 +320,11 @@ def test_view_web_prints_the_address_serves_it_and_ctrl_c_exits_0(run_dir: Path)
             proc.wait()
     for port in ports:  # the server (a process group of its own) is gone too
         assert viewer._port_free(port), port
+
+
+def test_stress_json_in_a_missing_folder_is_refused_before_any_seed_runs(cwd: Path,
+                                                                         capsys: pytest.CaptureFixture[str]) -> None:
+    assert stress_main(["--seeds", "0:1", "--json", "no/such/figures.json"]) == 2
+    _, err = capsys.readouterr()
+    assert one_error_line(err) == "error: --json: no/such/figures.json: no folder no/such (create it first)"
+    assert not any(cwd.iterdir())
