@@ -1,4 +1,5 @@
-"""The bench: scenes, baselines and the CLI table (tiny cases; speed is never asserted)."""
+"""experiments/bench.py: the bench scenes and the CLI table (tiny cases; speed is never asserted).
+The baselines it compares are tests/test_baselines.py."""
 
 from __future__ import annotations
 
@@ -8,8 +9,7 @@ import numpy as np
 import pytest
 
 from ftcbf_mj.experiments import bench
-from ftcbf_mj.scene import build_scene, load_scene
-from ftcbf_mj.simulation import simulate
+from ftcbf_mj.scene import load_scene
 
 
 def test_circle_tiles_fixed_density_and_antipodal_goals():
@@ -36,29 +36,6 @@ def test_shipped_scenes_load_and_match_the_generator(name):
     assert scene.n_agents == kw["n"]
     assert all(a.robot.kind == kw["robot"] for a in scene.agents)
     assert path.read_text() == bench.scene_toml(name, **kw)
-
-
-@pytest.mark.parametrize("controller", ["centralized", "orca"])
-def test_baselines_run_in_the_same_loop(controller):
-    if controller == "orca":
-        pytest.importorskip("pyrvo")
-    scene = build_scene(bench.scene_dict("t", n=10, duration=0.3))
-    data = simulate(scene, engine="ideal", controller=controller)
-    assert data.steps_done == 30
-    assert np.all(np.isfinite(data.command))
-    assert np.all(np.abs(data.command) <= 10.0 + 1e-6)  # inside the input box
-
-
-def test_centralized_keeps_its_pair_rows():
-    scene = build_scene(bench.scene_dict("t", n=10, duration=1.5))
-    data = simulate(scene, engine="ideal", controller="centralized")
-    assert np.nanmin(data.min_distance) >= 0.5
-
-
-def test_unknown_controller_is_an_error():
-    scene = build_scene(bench.scene_dict("t", n=10, duration=0.1))
-    with pytest.raises(ValueError, match="unknown controller"):
-        simulate(scene, engine="ideal", controller="nope")
 
 
 def test_bench_cli_prints_a_table(tmp_path, capsys):

@@ -1,17 +1,22 @@
-"""The controller's math alone: gradients, gains, rows, the cooperative test, and one agent's closed loop."""
+"""control/: the sets and gains, the cooperative test and dropping policies, the row builders
+(CLF, safe set, pair rows and the cone rows inside the reach), the reach and braking formulas,
+the deadlock mechanism (Remark 4), and user barriers and goal sets.
+
+Most tests check the maths on hand-made observations; the few closed-loop ones check a control
+behaviour that only a run shows (a rammer dodged, a symmetric swap unjammed). How a Scene becomes
+the controller's arrays is tests/test_inputs.py; the QP solvers are tests/test_solvers.py.
+"""
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
 import pytest
 
-from ftcbf_mj.control import reach, sets
-from ftcbf_mj.control.barriers import halfplane
-from ftcbf_mj.control import FleetController
-from ftcbf_mj.control.params import N_INPUT_ROWS, FleetParams
+import ftcbf_mj as fm
+from ftcbf_mj.api import run
+from ftcbf_mj.control import FleetController, reach, sets
 from ftcbf_mj.control.cooperation import (
     POLICY_ALL,
     POLICY_NONCOOPERATIVE,
@@ -20,12 +25,14 @@ from ftcbf_mj.control.cooperation import (
     guard_distance,
     robustly_cooperative,
 )
+from ftcbf_mj.control.params import N_INPUT_ROWS
 from ftcbf_mj.control.solvers import CompiledSolver, OsqpSolver
 from ftcbf_mj.control.solvers.problem import ROW_CLF, ROW_PAIR, ROW_SAFE_SET, check_rows
-from ftcbf_mj.errors import SceneError
-from ftcbf_mj.inputs import fleet_params, surprise_margin
+from ftcbf_mj.experiments import stress
+from ftcbf_mj.inputs import fleet_params
 from ftcbf_mj.scene import load_scene
 from ftcbf_mj.sensing import Observations
+from scene_texts import ram_scene, two_agent_scene
 
 RNG = np.random.default_rng(0)
 
@@ -38,6 +45,11 @@ def fd_gradient(f, x, h=1e-6):
         e[d] = h
         g[:, d] = (f(x + e) - f(x - e)) / (2 * h)
     return g
+
+
+# --------------------------------------------------------------------------------------
+# sets, gains, the cooperative test, dropping policies
+# --------------------------------------------------------------------------------------
 
 
 def test_gains_from_fixed_time_and_mu():
@@ -124,17 +136,9 @@ def test_dropping_policies():
     assert g[0] == pytest.approx(0.7 + 0.4 + 0.28)
 
 
-def _two_agent_scene(**controller):
-    ctrl = {"safety_distance": 0.5, "sensing_radius": 1.5, "measurement_error": 0.1, **controller}
-    return load_scene({
-        "duration": 1.0,
-        "controller": ctrl,
-        "agents": [
-            {"start": [0.0, 0.0], "goal": [5.0, 0.0],
-             "safe_set": {"ellipse": {"center": [2.5, 0.0], "semi_axes": [4.0, 2.0]}}},
-            {"start": [1.0, 0.0], "goal": [-5.0, 0.0]},
-        ],
-    })
+# --------------------------------------------------------------------------------------
+# the rows of QP (11) on hand-made observations
+# --------------------------------------------------------------------------------------
 
 
 def _obs(points, vel, pairs, est=None, est_vel=None):
@@ -148,7 +152,7 @@ def _obs(points, vel, pairs, est=None, est_vel=None):
 
 
 def test_assembled_rows_are_the_papers_rows():
-    sc = _two_agent_scene()
+    sc = two_agent_scene()
     p = fleet_params(sc)
     ctrl = FleetController(p)
     x = np.array([[0.0, 0.0], [1.0, 0.0]])
@@ -178,7 +182,7 @@ def test_assembled_rows_are_the_papers_rows():
 
 
 def test_every_solution_satisfies_its_rows():
-    sc = _two_agent_scene()
+    sc = two_agent_scene()
     ctrl = FleetController(fleet_params(sc))
     for _ in range(50):
         x = np.array([[0.0, 0.0], [0.0, 0.0]]) + RNG.normal(size=(2, 2)) * 0.5
@@ -224,7 +228,7 @@ def test_delta1_nonpositive_is_infeasible_beyond_r_star():
 
 
 def test_pair_row_is_robust_to_the_velocity_error_bound():
-    sc = _two_agent_scene(velocity_error=0.3)
+    sc = two_agent_scene(velocity_error=0.3)
     p = fleet_params(sc)
     x = np.array([[0.0, 0.0], [1.0, 0.0]])
     vj = np.array([[-1.0, 0.5], [0.3, 0.0]])
@@ -237,7 +241,7 @@ def test_pair_row_is_robust_to_the_velocity_error_bound():
 
 def _inside_setup(**controller):
     """Agent 0 at the origin, its neighbour's estimate 0.45 m away: inside D = 0.5 + 0.1."""
-    sc = _two_agent_scene(**controller)
+    sc = two_agent_scene(**controller)
     p = fleet_params(sc)
     x = np.array([[0.0, 0.0], [0.45, 0.0]])
     return sc, p, x
@@ -299,7 +303,7 @@ def test_paper_mode_keeps_one_row_inside_the_reach():
 
 
 def test_pair_rows_hold_for_the_latest_velocity_when_it_closes_faster():
-    sc = _two_agent_scene()
+    sc = two_agent_scene()
     x = np.array([[0.0, 0.0], [1.0, 0.0]])
     filtered = np.array([[0.0, 0.0], [0.0, 0.0]])
     latest = np.array([[-3.0, 0.0], [0.0, 0.0]])  # the neighbour just sped toward agent 0
@@ -309,7 +313,7 @@ def test_pair_rows_hold_for_the_latest_velocity_when_it_closes_faster():
     col = fleet_params(sc).pair_base
     qp, _ = FleetController(fleet_params(sc)).assemble(obs)
     assert qp.b[0, col] == pytest.approx(-2 * r @ latest[0])  # the more closing of the two
-    sc2 = _two_agent_scene(neighbor_velocity="filtered")
+    sc2 = two_agent_scene(neighbor_velocity="filtered")
     qp2, _ = FleetController(fleet_params(sc2)).assemble(obs)
     assert qp2.b[0, col] == pytest.approx(-2 * r @ filtered[0])
     obs.est_velocity_recent = -latest  # moving away: the filtered estimate is the worse one
@@ -334,26 +338,9 @@ def test_inside_rows_solve_alike_in_every_solver(solver):
         np.testing.assert_allclose(alt.v[ok], ref.v[ok], atol=1e-5)
 
 
-def test_surprise_margin_widens_the_reach_to_agents_that_do_not_avoid():
-    sc = load_scene({"duration": 1.0, "controller": {"input_limit": 5.0}, "agents": [
-        {"start": [0.0, 0.0], "goal": [5.0, 0.0]},
-        {"start": [3.0, 0.0], "goal": [-5.0, 0.0], "avoids_agents": False},
-        {"start": [0.0, 3.0], "goal": [0.0, -5.0], "avoids_agents": False, "holonomic_accel_limit": 20.0}]})
-    p = fleet_params(sc)
-    dt = sc.control_dt
-    # holonomic without a rate limit: a reversal at top speed (2 v_max) within one period
-    assert p.surprise[0] == 0.0
-    assert p.surprise[1] == pytest.approx(2 * 5.0 * math.sqrt(2) * dt)
-    assert p.surprise[2] == pytest.approx(20.0 * math.sqrt(2) * dt * dt)
-    reach = p.pair_reach(np.array([0, 0]), np.array([1, 2]))
-    base = 0.5 + 0.2
-    np.testing.assert_allclose(reach, base + p.surprise[1:])
-    assert surprise_margin(sc, np.zeros(3), np.full(3, np.inf))[1] == 0.0  # unbounded speed: no finite margin
-
-
 def test_between_two_avoiders_cone_rows_start_at_d_minus_eps():
     """Both avoid: the printed row while the estimate is in [D - eps, D), cone rows below D - eps."""
-    sc = _two_agent_scene()
+    sc = two_agent_scene()
     p = fleet_params(sc)
     col = p.pair_base
     for dist, cone in ((0.55, False), (0.45, True)):  # D = 0.6, eps = 0.1
@@ -368,6 +355,11 @@ def test_between_two_avoiders_cone_rows_start_at_d_minus_eps():
     assert qp.c[0, col] == -1.0 and qp.active[0, col + 1]
 
 
+# --------------------------------------------------------------------------------------
+# reach and braking
+# --------------------------------------------------------------------------------------
+
+
 def test_braking_speed_stops_within_the_gap():
     """s_brake = a (sqrt(dt^2 + 2 g / a) - dt): one period at s, then braking at a, covers g exactly."""
     dt = 0.01
@@ -377,17 +369,132 @@ def test_braking_speed_stops_within_the_gap():
     assert reach.stop_speed(0.0, 2.0, dt) == 0.0 and reach.stop_speed(-1.0, 2.0, dt) == 0.0
 
 
-def test_fleet_params_fields_are_all_required_and_get_neutral_values():
-    assert all(f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING
-               for f in dataclasses.fields(FleetParams))
-    sc = _two_agent_scene()
-    p = fleet_params(sc)
-    assert not p.has_workspace and p.n_workspace_slots == 0
-    assert np.all(p.workspace_lo == -np.inf) and np.all(p.workspace_hi == np.inf)
-    np.testing.assert_array_equal(p.nominal_velocity, np.zeros((2, 2)))
-    assert p.barriers == () and p.goal_sets == {}
-    assert p.has_ellipse.tolist() == [True, False] and np.all(np.isinf(p.box_lo))
-    with pytest.raises(SceneError, match=r"nominal_velocity: must be 2 x 2 numbers"):
-        fleet_params(sc, nominal_velocity=np.zeros(3))
-    with pytest.raises(SceneError, match=r"barrier 'wall': agent index out of range 0..1"):
-        fleet_params(sc, barriers=[halfplane("wall", (1.0, 0.0), 5.0, agents=[2])])
+def chase_scene(gap: float, limit: float, **controller) -> dict:
+    """An uncontrolled holonomic robot starts ``gap`` from a standing one and drives through it."""
+    return {"name": "chase", "duration": 1.5, "seed": 1, "engine": "mujoco",
+            "controller": {"measurement_error": 0.05, "input_limit": limit, **controller},
+            "agents": [{"name": "stander", "start": [0.0, 0.0], "goal": [0.0, 0.0]},
+                       {"name": "rammer", "start": [-gap, 0.0], "goal": [6.0, 0.0], "avoids_agents": False}]}
+
+
+@pytest.mark.parametrize("gap,limit", [(0.62, 10.0), (0.7, 10.0), (0.62, 5.0)])
+def test_rammer_accelerating_from_rest_is_dodged(gap, limit):
+    """Theorem 2's start spacing (0.62 > d_s + 2 eps = 0.6) against a rammer that reaches 10-14 m/s
+    within one period: the latest-velocity rows and the surprise margin keep the pair >= d_s."""
+    res = run(chase_scene(gap, limit), recording=False)
+    assert res.summary["min_pair_distance_m"] >= 0.5, res.summary["min_pair_distance_m"]
+    assert res.summary["collisions"] == 0 and not stress.check_result(res).problems
+
+
+def test_rammer_beats_the_filtered_velocity_rows():
+    """The control experiment: with the old rows (filtered velocity) the same rammer gets within 0.36 m."""
+    res = run(chase_scene(0.7, 10.0, neighbor_velocity="filtered"), recording=False)
+    assert res.summary["min_pair_distance_m"] < 0.45
+
+
+# --------------------------------------------------------------------------------------
+# deadlock (Remark 4)
+# --------------------------------------------------------------------------------------
+
+
+def test_deadlock_bias_is_cost_only():
+    """The bias changes the linear cost on v and nothing else: every row is the same."""
+    sc = load_scene(stress.symmetric_swap(4, radius=3.0, duration=1.0))
+    params = fleet_params(sc)
+    ctrl = FleetController(params)
+    from ftcbf_mj.sensing import Sensor, neighbour_pairs
+
+    pts = np.array([[0.4, 0.0], [0.0, 0.4], [-0.4, 0.0], [0.0, -0.4]])
+    sensor = Sensor(params.sensing_radius, params.measurement_error, params.velocity_error, params.estimate_model,
+                    params.velocity_filter, sc.control_dt, np.random.default_rng(0))
+    obs = sensor.observe(pts, np.zeros((4, 2)), np.zeros(4), neighbour_pairs(pts, params.sensing_radius))
+    qp0, diag = ctrl.assemble(obs)
+    qp1, _ = ctrl.assemble(obs)
+    ctrl.deadlock.last_delta1[:] = 1.0
+    ctrl.deadlock.stall[:] = 10.0  # stalled for long: deadlocked
+    ctrl.deadlock.apply(qp1, params, obs.own_velocity, diag.V)
+    assert ctrl.deadlock.deadlocked.all()
+    for name in qp0.__dataclass_fields__:
+        if name != "v_f":
+            assert np.array_equal(getattr(qp0, name), getattr(qp1, name)), name
+    assert not np.allclose(qp0.v_f, qp1.v_f)
+    # to the right of the goal direction: agent 0 at +x heads to -x, its right is +y
+    dv = qp0.v_f - qp1.v_f
+    assert dv[0, 1] > 0 and abs(dv[0, 0]) < 1e-9 * abs(dv[0, 1])
+
+
+@pytest.mark.parametrize("engine", ["ideal", "mujoco"])
+def test_perfectly_symmetric_ten_robot_swap_finishes(engine):
+    res = run(stress.symmetric_swap(10, radius=10.0, eps=0.0, duration=8.0), engine=engine, recording=False)
+    s = res.summary
+    assert s["goals_reached"] == 10, s["arrival_time_s"]
+    # Every detected deadlock was resolved.  On MuJoCo the jam always forms and the bias ends
+    # it; on the ideal engine floating-point round-off in the latest-velocity estimates can
+    # break the symmetry first (docs/reliability.md, swap table), so detection is not asserted.
+    assert s["deadlocked_at_end"] == 0
+    if engine == "mujoco":
+        assert s["deadlocks"] > 0
+    assert s["events"]["deadlock"] == s["deadlocks"]
+    assert s["min_pair_distance_m"] >= s["safety_distance_m"]
+    assert s["collisions"] == 0
+    assert not stress.check_result(res).problems
+
+
+def test_symmetric_swap_without_the_bias_deadlocks():
+    """The control experiment: the same swap with the mechanism off never finishes."""
+    res = run(stress.symmetric_swap(4, radius=5.0, bias=0.0, duration=6.0), engine="ideal", recording=False)
+    assert res.summary["goals_reached"] == 0 and res.summary["deadlocks"] == 0
+    res = run(stress.symmetric_swap(4, radius=5.0, duration=6.0), engine="ideal", recording=False)
+    assert res.summary["goals_reached"] == 4
+
+
+def test_fleeing_agent_is_not_called_deadlocked():
+    """Running away from an uncontrolled agent is fast motion away from the goal, not a stall."""
+    res = run(ram_scene(), engine="ideal", recording=False)
+    assert res.summary["deadlocks"] == 0
+
+
+# --------------------------------------------------------------------------------------
+# user barriers and goal sets (control/barriers.py) through the API
+# --------------------------------------------------------------------------------------
+
+
+def test_user_goal_set_and_nominal_velocity_enter_the_qp():
+    scene = fm.load_scene({"duration": 3.0, "engine": "ideal",
+                           "agents": [{"start": [0.0, 0.0], "goal": [5.0, 0.0]}]})
+    # goal set: a vertical band 4 <= x <= 6 reached anywhere along it (V = (x-5)^2 - 1)
+    band = fm.GoalSet(agent=0, value=lambda x: (x[:, 0] - 5.0) ** 2 - 1.0,
+                      gradient=lambda x: np.stack([2 * (x[:, 0] - 5.0), 0 * x[:, 1]], axis=1))
+    res = fm.run(scene, goal_sets=[band], nominal_velocity=np.array([[0.0, 2.0]]), recording=False)
+    end = res.trajectory["point"][-1, 0]
+    assert 3.99 <= end[0] <= 6.01
+    assert end[1] > 0.5  # the nominal velocity pulled it along +y
+
+
+@pytest.mark.parametrize("engine", ["ideal", "mujoco"])
+def test_circular_obstacle_keeps_every_robot_out(engine, tmp_path):
+    scene = fm.load_scene("""
+name = "obstacle"
+duration = 10.0
+[controller]
+fixed_time = 10.0
+input_limit = 2.0
+sensing_radius = 3.0
+[[agents]]
+start = [-3.0, 0.05]
+goal = [3.0, 0.05]
+[[agents]]
+robot = "diffdrive"
+start = [-3.0, -1.5, 0.0]
+goal = [3.0, -1.2]
+""")
+    rock = fm.circle_obstacle("rock", [0.0, 0.0], 1.0)
+    res = fm.run(scene, engine=engine, barriers=[rock], out_dir=tmp_path / engine, recording=engine == "mujoco")
+    pts = res.trajectory["point"]
+    dist = np.linalg.norm(pts - np.array([0.0, 0.0]), axis=2)
+    assert dist.min() >= 1.0 - 1e-3, f"a controlled point entered the obstacle: {dist.min():.4f} m from its centre"
+    fm.assert_arrives(res, before=10.0)
+    if engine == "mujoco":
+        from ftcbf_mj.recording import list_entities
+
+        assert any("obstacle" in e for e in list_entities(tmp_path / engine / "recording.rrd"))

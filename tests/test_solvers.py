@@ -1,16 +1,27 @@
-"""OSQP reference solver, the exact (compiled) solver and the fallback on QP (11) instances."""
+"""control/solvers/: the registry, OSQP (the independent reference), the compiled active set
+checked against it on QP (11) instances (random, adversarial, hand-made, warm-started), the
+least-violation fallback, the instances a solver once got wrong, and the fallback in a run.
+
+The compiled solver against OSQP: same answers, same statuses where OSQP gives a definite one,
+and the same fallback commands.
+"""
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
+import osqp
 import pytest
 
-from ftcbf_mj.control.solvers import CompiledSolver, active_set
+from ftcbf_mj.api import run
+from ftcbf_mj.control.solvers import CompiledSolver, OsqpSolver, active_set, make_solver, warm_up
 from ftcbf_mj.control.solvers.fallback import fallback_velocity
-from ftcbf_mj.control.solvers.osqp import OsqpSolver
 from ftcbf_mj.control.solvers.problem import (
+    ROW_CLF,
     ROW_INPUT,
     ROW_PAIR,
+    ROW_SAFE_SET,
     STATUS_FALLBACK_INFEASIBLE,
     STATUS_FALLBACK_SOLVER,
     STATUS_SOLVED,
@@ -20,7 +31,11 @@ from ftcbf_mj.control.solvers.problem import (
     objective,
     row_violation,
 )
+from ftcbf_mj.errors import SolverError
+from ftcbf_mj.experiments import stress
 from ftcbf_mj.testing.qp import fallback_problem, random_qp_batch
+from scene_texts import ram_scene
+
 
 TOL = 1e-6
 
@@ -463,3 +478,331 @@ def test_fallback_leaves_out_rows_with_non_finite_data():
     qp.active[0, 5], qp.A[0, 5], qp.b[0, 5] = True, [np.nan, 1.0], 1.0
     np.testing.assert_allclose(fallback_velocity(qp, np.array([0])), clean, atol=1e-12)
     np.testing.assert_allclose(clean[0], [-5.0, 0.0], atol=1e-4)
+
+
+# --------------------------------------------------------------------------------------
+# the compiled solver against OSQP, fallback commands included
+# --------------------------------------------------------------------------------------
+
+
+EXACT = 1e-9  # the same algorithm from another start (warm / cold): rounding apart
+
+
+INFEASIBLE_INACCURATE = int(osqp.SolverStatus.OSQP_PRIMAL_INFEASIBLE_INACCURATE)
+
+
+def _same_fallbacks(qp, so, sc):
+    """Agents that both solvers send to the fallback get the same command (one fallback), and
+    every answer is finite."""
+    assert np.all(np.isfinite(sc.v)) and np.all(np.isfinite(sc.s))
+    fb = (so.status != STATUS_SOLVED) & (sc.status != STATUS_SOLVED)
+    np.testing.assert_allclose(sc.v[fb], so.v[fb], atol=1e-12, rtol=0)
+
+
+def _three(qp):
+    """OSQP and the compiled solver on ``qp``: 1e-6 in v and objective where both solve, the same
+    infeasibility verdict where OSQP is definite, the same fallback commands."""
+    so = OsqpSolver(qp.n_agents, qp.n_slots).solve(qp)
+    sc = CompiledSolver().solve(qp)
+    both, inf = _compare(qp, so, sc)
+    _same_fallbacks(qp, so, sc)
+    return so, sc, both, inf
+
+
+def test_warm_up_once_and_make_solver_picks_compiled():
+    warm_up()
+    assert warm_up() == 0.0  # paid once per process
+    assert isinstance(make_solver("batched", 5, 8), CompiledSolver)
+    assert isinstance(make_solver("osqp", 5, 8), OsqpSolver)
+    with pytest.raises(SolverError, match="unknown solver 'numpy': use one of osqp, batched"):
+        make_solver("numpy", 5, 8)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_generic_random_instances_agree_with_the_same_fallbacks(seed):
+    # (150 agents as in test_solvers: on some larger draws OSQP calls an extreme instance
+    # infeasible whose exact solution, |v| ~ 3e4 in a thin wedge of hard rows, passes check_rows)
+    qp = generic_batch(np.random.default_rng(100 + seed), 150)
+    _, sc, both, inf = _three(qp)
+    assert both.mean() > 0.2 and inf.mean() > 0.05
+    assert np.all(sc.status[~inf] == STATUS_SOLVED)
+
+
+@pytest.mark.parametrize("d_min", [0.3, 0.4, 0.6])
+def test_realistic_instances_agree_with_the_same_fallbacks(d_min):
+    qp = random_qp_batch(np.random.default_rng(7), 400, 14, d_min=d_min)
+    _, sc, both, inf = _three(qp)
+    assert np.all(sc.status[~inf] == STATUS_SOLVED)
+    assert inf.any() and both.mean() > 0.5
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_warm_started_sequences_agree(seed):
+    """Drifting sequences: warm starts (last v, walls it sits on) against cold solves and OSQP
+    (warm-started too), varying slot counts."""
+    rng = np.random.default_rng(40 + seed)
+    q = random_qp_batch(rng, 200, 16, d_min=0.4)
+    sc, so = CompiledSolver(), OsqpSolver(200, 16)
+    for step in range(5):
+        q = _drift(rng, q)
+        a, b = CompiledSolver(warm_start=False).solve(q), sc.solve(q)
+        assert np.array_equal(a.status, b.status)
+        np.testing.assert_allclose(b.v, a.v, atol=EXACT, rtol=0)
+        o = so.solve(q)
+        _compare(q, o, b)
+        _same_fallbacks(q, o, b)
+        if step:
+            ok = b.status == STATUS_SOLVED
+            assert np.mean(sc.last_iterations[ok] <= 2) > 0.5  # warm starts really happen
+    # a different shape drops the warm start
+    q2 = random_qp_batch(rng, 30, 9)
+    b2 = sc.solve(q2)
+    _compare(q2, so.solve(q2), b2)
+    np.testing.assert_allclose(b2.v, CompiledSolver(warm_start=False).solve(q2).v, atol=EXACT, rtol=0)
+
+
+def test_many_instances_including_infeasible():
+    """3000 agents of mixed kinds, three drifting steps each, against OSQP (warm-started)."""
+    n_inf = 0
+    for seed in range(6):
+        rng = np.random.default_rng(1000 + seed)
+        if seed % 2:
+            qp = generic_batch(rng, 500, k=int(rng.integers(4, 16)))
+        else:
+            qp = random_qp_batch(rng, 500, int(rng.integers(6, 24)), d_min=float(rng.uniform(0.2, 0.8)))
+        so, sc = OsqpSolver(qp.n_agents, qp.n_slots), CompiledSolver()
+        for _ in range(3):
+            a, b = so.solve(qp), sc.solve(qp)
+            _same_fallbacks(qp, a, b)
+            # OSQP's "primal infeasible (inaccurate)" is no verdict: on a few extreme generic
+            # instances it is given where the exact solver's answer passes every row check
+            a.status = np.where(so.last_osqp_status == INFEASIBLE_INACCURATE, STATUS_FALLBACK_SOLVER, a.status)
+            _compare(qp, a, b)
+            n_inf += int(np.sum(b.status == STATUS_FALLBACK_INFEASIBLE))
+            qp = _drift(rng, qp)
+    assert n_inf > 300
+
+
+def test_hand_made_cases_agree():
+    cases = []
+    qp = _one()
+    qp.v_w[0], qp.v_f[0] = [2.0, 4.0], [-2.0, 8.0]
+    cases.append(qp)  # padding only
+    for kw in (dict(w=4.0), dict(lo=0.0, hi=0.2), dict(hi=1.0, f=-3.0)):
+        qp = _one()
+        _box(qp)
+        _soft(qp, 4, [1.0, 0.0], -1.0 if "f" not in kw else 0.0, -1.0 if "f" not in kw else 1.0, **kw)
+        qp.v_f[0] = [-0.5, 0.0]
+        cases.append(qp)
+    qp = _one()
+    _box(qp)
+    _soft(qp, 4, [1.0, 0.0], -20.0, 0.1, lo=0.0, hi=50.0)  # infeasible pair row
+    cases.append(qp)
+    qp = _one()
+    qp.A[0, 0], qp.b[0, 0] = [1.0, 0.0], -1.0
+    qp.A[0, 1], qp.b[0, 1] = [-1.0, 0.0], -1.0  # inconsistent hard rows
+    qp.active[0, :2] = True
+    cases.append(qp)
+    for qp in cases:
+        _three(qp)
+
+
+def test_every_fallback_path_agrees():
+    """Infeasible rows, an empty slack interval, b = -inf, non-finite data, unsupported weights
+    and the iteration limit: same statuses and the same (finite) fallback commands."""
+    rng = np.random.default_rng(9)
+    qp = random_qp_batch(rng, 12, 10, n_pairs=2)
+    qp.b[0, 6], qp.c[0, 6], qp.slack_lo[0, 6] = -1e3, 0.1, 0.0  # infeasible pair row (h~ > 0)
+    qp.A[1, 6, 0] = np.inf  # non-finite coefficient
+    qp.slack_w[2, 6] = 0.0  # unsupported slack weight
+    qp.slack_lo[3, 6], qp.slack_hi[3, 6] = 1.0, 0.0  # empty slack interval
+    qp.b[4, 7] = np.nan  # NaN right-hand side: dropped, then the row check fails
+    qp.v_w[5, 0] = np.nan  # NaN cost
+    qp.b[6, 5] = -np.inf  # a row that can never hold
+    qp.slack_w[7, 4] = np.inf  # infinite slack weight
+    qp.A[8, 4, 1] = np.nan
+    with np.errstate(invalid="ignore"):  # inf / NaN costs of the broken agents
+        _, sc, _, _ = _three(qp)
+    assert list(sc.status[:9]) == [STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_FALLBACK_SOLVER,
+                                   STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_FALLBACK_SOLVER,
+                                   STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_FALLBACK_SOLVER]
+    assert np.all(sc.status[9:] == STATUS_SOLVED)
+    fb = np.arange(9)
+    assert np.all(_hard_ok(qp.take(fb), sc.v[fb]))
+    # the iteration limit: not converged -> fallback (never an unchecked answer)
+    q2 = random_qp_batch(np.random.default_rng(10), 80, 12, d_min=0.5)
+    full = CompiledSolver(warm_start=False).solve(q2)
+    for it in (1, 2, 3):
+        b = CompiledSolver(max_iter=it, warm_start=False).solve(q2)
+        ok = b.status == STATUS_SOLVED
+        assert np.all(full.status[ok] == STATUS_SOLVED)
+        np.testing.assert_allclose(b.v[ok], full.v[ok], atol=EXACT, rtol=0)
+        fb = np.flatnonzero(~ok)
+        np.testing.assert_allclose(b.v[fb], fallback_velocity(q2, fb), atol=1e-12, rtol=0)
+    assert np.any(b.status == STATUS_FALLBACK_SOLVER)
+
+
+@pytest.mark.parametrize("d_min", [0.2, 0.5])
+def test_fallback_kernel_agrees_on_every_agent(d_min):
+    """The fallback command itself (least violation, hard rows kept), for every agent of
+    realistic and adversarial batches, inconsistent hard rows included: where the hard rows are
+    consistent, its cost is OSQP's optimum of the same problem written as a QP."""
+    rng = np.random.default_rng(11)
+    for qp in (random_qp_batch(rng, 300, 12, d_min=d_min), generic_batch(rng, 300)):
+        agents = np.arange(qp.n_agents)
+        vc = fallback_velocity(qp, agents)
+        assert np.all(np.isfinite(vc))
+        P, _ = fallback_problem(qp)
+        so = OsqpSolver(P.n_agents, P.n_slots).solve(P)
+        ok = so.status == STATUS_SOLVED  # OSQP found the optimum: the hard rows are consistent
+        assert ok.mean() > 0.5
+        assert np.all(_hard_ok(qp.take(ok), vc[ok]))
+        jc, jo = objective(P, vc, best_slacks(P, vc)), objective(P, so.v, so.s)
+        assert np.all(np.abs(jc - jo)[ok] <= 1e-6 * (1 + np.abs(jo[ok]))), np.abs(jc - jo)[ok].max()
+    sub = np.array([3, 1, 4])
+    np.testing.assert_allclose(fallback_velocity(qp, sub), fallback_velocity(qp, agents)[sub], atol=0, rtol=0)
+    assert fallback_velocity(qp, np.array([], dtype=int)).shape == (0, 2)
+
+
+def test_kernel_exception_hands_the_call_to_osqp(monkeypatch):
+    def boom(*args):
+        raise RuntimeError("boom")
+
+    qp = random_qp_batch(np.random.default_rng(2), 20, 10)
+    ref = OsqpSolver(qp.n_agents, qp.n_slots).solve(qp)
+    monkeypatch.setattr(active_set, "solve_kernel", boom)
+    cs = CompiledSolver()
+    sol = cs.solve(qp)
+    assert cs.kernel_failures == 1
+    assert np.array_equal(sol.status, ref.status)
+    np.testing.assert_allclose(sol.v, ref.v, atol=1e-12, rtol=0)
+    _compare(qp, OsqpSolver(qp.n_agents, qp.n_slots).solve(qp), sol)
+    cs.solve(qp)
+    assert cs.kernel_failures == 2  # every such call is counted
+
+
+def test_non_contiguous_and_odd_dtypes():
+    """Views, int weights and a zero-agent batch go through without a new compilation failing."""
+    rng = np.random.default_rng(4)
+    qp = random_qp_batch(rng, 40, 12)
+    view = QPBatch(**{k: getattr(qp, k)[::2] for k in qp.__dataclass_fields__})
+    view.v_w = np.ones((20, 2), dtype=np.int64)
+    _three(view)
+    empty = QPBatch.empty(0, 5)
+    sol = CompiledSolver().solve(empty)
+    assert sol.v.shape == (0, 2) and sol.status.shape == (0,)
+    assert set(np.unique(CompiledSolver().solve(qp).status)) <= {STATUS_SOLVED, STATUS_FALLBACK_INFEASIBLE,
+                                                                 STATUS_FALLBACK_SOLVER}
+
+
+def test_line_search_stall_regression():
+    """Agent 203 of this batch: a wall row with beta ~ 1e6 left the Newton step just above the
+    stationarity tolerance (3.4e-12 against 3.1e-12) with an exact line search ending at t = 0;
+    the compiled port repeated that step until max_iter (fallback) before the 'stalled' rule.
+    Now: solved, in a few iterations, as OSQP."""
+    qp = random_qp_batch(np.random.default_rng(7), 500, 14, d_min=0.3).take([203])
+    cs = CompiledSolver()
+    so, sc, both, _ = _three(qp)
+    assert sc.status[0] == STATUS_SOLVED and both[0]
+    assert cs.solve(qp).status[0] == STATUS_SOLVED and cs.last_iterations[0] <= 10
+
+
+# --------------------------------------------------------------------------------------
+# QP instances met in real runs that a solver once got wrong; each must be solved exactly
+# --------------------------------------------------------------------------------------
+
+
+def agent_on_goal_boundary(c_clf: float) -> QPBatch:
+    """Paper scene (seed 1, ideal engine): an agent resting on its goal boundary, so the CLF row's
+    slack coefficient c = -V nearly vanishes (2.2e-9 in the run), inside its ellipse with the
+    discrete-time safe-set tightening b = -dt lambda_max s_max^2. The batched solver once reported
+    a solver failure here (curvature w / c^2 = 2e17) and fell back on 28 % of the run's steps."""
+    qp = QPBatch.empty(1, 8)
+    qp.A[0, :6] = [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0],
+                   [-0.15515173444739183, -0.1262059051521245], [0.10520602636547087, 0.08557833083021352]]
+    qp.b[0, :6] = [10.0, 10.0, 10.0, 10.0, -0.0, -0.05555555555555557]
+    qp.c[0, 4], qp.c[0, 5] = c_clf, -0.32856885244691014
+    qp.has_slack[0, 4:6] = True
+    qp.active[0, :6] = True
+    qp.kind[0, :6] = [ROW_INPUT] * 4 + [ROW_CLF, ROW_SAFE_SET]
+    qp.slack_lo[0, 4], qp.slack_hi[0, 4] = -np.inf, np.inf
+    qp.slack_lo[0, 5], qp.slack_hi[0, 5] = 0.0, 50.0
+    qp.slack_f[0, 4] = 10.0
+    qp.v_w[0] = 0.4
+    return qp
+
+
+def _solve(name: str, qp: QPBatch):
+    return CompiledSolver().solve(qp) if name == "batched" else OsqpSolver(1, qp.n_slots).solve(qp)
+
+
+@pytest.mark.parametrize("c_clf", [0.0, 2.2006747431302376e-09, 1e-14, -1e-12, 1e-7, 1e-5, 1e-3])
+def test_vanishing_slack_coefficient_is_solved_by_both(c_clf):
+    qp = agent_on_goal_boundary(c_clf)
+    sols = {name: _solve(name, qp) for name in ("batched", "osqp")}
+    for name, sol in sols.items():
+        assert sol.status[0] == STATUS_SOLVED, f"{name} gave status {sol.status[0]} on a feasible QP"
+        assert check_rows(qp, sol.v, sol.s, 1e-6)[0]
+    np.testing.assert_allclose(sols["batched"].v, sols["osqp"].v, atol=1e-5)
+    ob, oo = (objective(qp, s.v, s.s)[0] for s in sols.values())
+    assert ob <= oo + 1e-6, "the exact solver must not be worse than OSQP"
+
+
+# --------------------------------------------------------------------------------------
+# graceful degradation in a run: one agent's QP fails, only that agent falls back
+# --------------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("engine", ["ideal", "mujoco"])
+def test_infeasible_agent_alone_falls_back_and_is_counted(engine, tmp_path):
+    res = run(ram_scene(), engine=engine, out_dir=tmp_path / "o", recording=False)
+    st = res.trajectory["qp_status"]
+    s = res.summary
+    per_agent = np.count_nonzero(st != STATUS_SOLVED, axis=0)
+    assert per_agent[0] > 0 and per_agent[1:].sum() == 0, per_agent
+    assert np.all(st[st != STATUS_SOLVED] == STATUS_FALLBACK_INFEASIBLE)
+    assert s["qp_failures"] == s["qp_fallbacks_infeasible"] == per_agent[0]
+    fb = [e for e in res.events if e.kind == "fallback"]
+    assert len(fb) == s["qp_failures"] == s["events"]["fallback"]
+    assert all(e.agent == 0 and "fallback_infeasible" in e.message for e in fb)
+    logged = [json.loads(x) for x in (tmp_path / "o" / "events.jsonl").read_text().splitlines()]
+    assert sum(e["kind"] == "fallback" for e in logged) == len(fb)
+    # the others go on: they arrive; nothing is NaN
+    assert s["arrival_time_s"][2] is not None and s["arrival_time_s"][3] is not None
+    for k, v in res.trajectory.items():
+        if np.asarray(v).dtype.kind == "f":
+            assert not np.any(np.isnan(v)), k
+    assert np.all(np.abs(res.trajectory["command"][:, 0]) <= 1.0 + 1e-6), "the fallback stays input-feasible"
+    assert not stress.check_result(res).problems
+
+
+def test_solver_answer_is_judged_by_the_row_check(monkeypatch):
+    """OSQP says 'solved' but returns a wrong point (or NaN) for one agent: that agent
+    alone gets the fallback (cause: solver), the others keep their solutions."""
+    import osqp
+
+    from ftcbf_mj.control.solvers import osqp as osqp_solver
+
+    orig = osqp_solver.OsqpSolver._solve_one
+    solved = int(osqp.SolverStatus.OSQP_SOLVED)
+
+    def lying(self, qp, i):
+        x, st, it = orig(self, qp, i)
+        if i == 2 and x is not None:
+            x = np.array(x, dtype=float)
+            x[:2] = (1e3, -1e3) if self._calls % 2 else (np.nan, np.nan)
+            self._calls += 1
+            return x, solved, it
+        return x, st, it
+
+    monkeypatch.setattr(osqp_solver.OsqpSolver, "_calls", 0, raising=False)
+    monkeypatch.setattr(osqp_solver.OsqpSolver, "_solve_one", lying)
+    res = run(ram_scene(1.0), engine="ideal", recording=False, solver="osqp")
+    st = res.trajectory["qp_status"]
+    assert np.all(st[:, 2] == STATUS_FALLBACK_SOLVER)
+    assert np.all(st[:, 3] == STATUS_SOLVED)
+    assert res.summary["qp_fallbacks_solver"] == st.shape[0]
+    assert np.all(np.isfinite(res.trajectory["command"]))
+    assert np.all(np.abs(res.trajectory["command"][:, 2]) <= 10.0 + 1e-6)
+    msgs = [e.message for e in res.events if e.kind == "fallback" and e.agent == 2]
+    assert len(msgs) == st.shape[0] and all("fallback_solver" in m for m in msgs)

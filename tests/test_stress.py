@@ -1,6 +1,7 @@
-"""The randomised stress suite: ``pytest -m stress`` (not in the default run).
+"""experiments/stress/: the seeded scene generator and the checks (in the default run), and the
+randomised stress suite itself: ``pytest -m stress`` (not in the default run).
 
-Runs ``FTCBF_STRESS_SEEDS`` (default 1000) seeded scenes from
+The suite runs ``FTCBF_STRESS_SEEDS`` (default 1000) seeded scenes from
 :func:`ftcbf_mj.experiments.stress.scene_for_seed` on MuJoCo in a process pool (one worker per
 core), every 20th one recorded and its recording verified, and applies
 :func:`ftcbf_mj.experiments.stress.check_result` to each: no NaN, no covered pair under d_s and no
@@ -16,13 +17,14 @@ from __future__ import annotations
 import json
 import os
 import time
+import warnings
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from ftcbf_mj.experiments import stress
-
-pytestmark = pytest.mark.stress
+from ftcbf_mj.scene import SceneWarning, load_scene
 
 
 def _seeds() -> list[int]:
@@ -30,6 +32,7 @@ def _seeds() -> list[int]:
     return stress.parse_seeds(spec if ":" in spec or "," in spec else f"0:{int(spec)}")
 
 
+@pytest.mark.stress
 def test_randomised_scenes_on_mujoco(tmp_path):
     seeds = _seeds()
     t0 = time.perf_counter()
@@ -43,3 +46,58 @@ def test_randomised_scenes_on_mujoco(tmp_path):
     failed = {c.seed: c.problems for c in checks if c.problems}
     assert not failed, f"{len(failed)} failing seeds (add them to tests/regressions/): {dict(list(failed.items())[:10])}"
     assert figs["recordings_checked"] >= len(seeds) // 20 and figs["recordings_verified"] == figs["recordings_checked"]
+
+
+# --------------------------------------------------------------------------------------
+# the generator and the checks (default run)
+# --------------------------------------------------------------------------------------
+
+
+def test_stress_scene_for_seed_is_reproducible_and_valid():
+    for seed in (0, 1, 17, 999, 123456):
+        a, b = stress.scene_for_seed(seed), stress.scene_for_seed(seed)
+        assert a == b
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", SceneWarning)
+            sc = load_scene(a)
+        assert 2 <= sc.n_agents <= 20
+        # eps never above what the starts allow (Theorem 2's precondition holds)
+        ds, eps = a["controller"]["safety_distance"], a["controller"]["measurement_error"]
+        assert stress.scenes._start_spacing(a) > ds + 2 * eps
+
+
+def test_stress_run_seed_checks_a_run():
+    chk = stress.run_seed(4, engine="ideal")
+    assert chk.seed == 4 and chk.n_agents >= 2
+    assert isinstance(chk.problems, list)
+
+
+def test_stress_seed_runs_on_a_variant_of_the_controller():
+    base = stress.run_seed(4, engine="ideal")
+    paper = stress.run_seed(4, engine="ideal", overrides=["controller.neighbor_velocity=filtered"])
+    assert base.seed == paper.seed == 4 and base.n_agents == paper.n_agents
+    assert not any(p.startswith("run raised") for p in paper.problems), paper.problems
+
+
+def test_inherited_violations_are_held_not_excused_forever():
+    """A violation that began excused is no failure while the pair comes no closer; it is once
+    the points close in by more than HOLD_TOL_M, and a violation that began strict always is."""
+    tol = stress.HOLD_TOL_M
+    # one pair, 6 steps: under d_s throughout; excused (not strict) at steps 0-1
+    under = np.ones((6, 3), dtype=bool)
+    strict = np.ones((6, 3), dtype=bool)
+    strict[:2, :2] = False  # pairs 0 and 1 start excused; pair 2 is strict from the start
+    dq = np.array([[0.50, 0.50, 0.50],
+                   [0.48, 0.48, 0.48],
+                   [0.48, 0.48 - 0.5 * tol, 0.47],
+                   [0.49, 0.48 - 2 * tol, 0.47],
+                   [0.50, 0.46, 0.47],
+                   [0.52, 0.46, 0.47]])
+    inh, deep = stress.checks._inherited(under, strict, dq)
+    assert inh[2:, 0].all() and not deep[:, 0].any()  # held, then recovering
+    assert inh[2:, 1].all() and deep[3:, 1].all() and not deep[2, 1]  # closes in past the tolerance
+    assert not inh[:, 2].any()  # began strict: never inherited
+    # a step above d_s ends the episode: a later violation is new (strict) again
+    under[3, 0] = False
+    inh, _ = stress.checks._inherited(under, strict, dq)
+    assert inh[2, 0] and not inh[4:, 0].any()

@@ -1,24 +1,27 @@
-"""Sweeps: identical rows on every backend, resume without re-running, one-line errors before any run."""
+"""experiments/sweep/: identical rows on every backend, resume without re-running, one-line errors
+before any run. (reproduce, which builds on sweeps, is tests/test_reproduce.py.)"""
 
 from __future__ import annotations
 
 import json
-import os
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 import pytest
 
 from ftcbf_mj.cli import main
 from ftcbf_mj.errors import SceneError
 from ftcbf_mj.experiments.sweep import (WALL_TIME_FIELDS, comparable, is_wall_time_field, load_sweep, read_csv, run_sweep)
 
+
 ROOT = Path(__file__).resolve().parents[1]
+
+
 SCENE = ROOT / "scenes" / "paper_antipodal.toml"
+
 
 SMALL = f"""
 scene = "{SCENE.as_posix()}"
@@ -184,19 +187,3 @@ def test_missing_base_scene_is_one_line(tmp_path):
 def test_shipped_sweep_files_validate():
     for p in sorted((ROOT / "scenes" / "sweeps").glob("*.toml")):
         assert load_sweep(p).runs
-
-
-@pytest.mark.slow
-def test_reproduce_quick_makes_every_figure(tmp_path):
-    from ftcbf_mj.experiments.reproduce import reproduce
-
-    rep = reproduce(tmp_path, quick=True, engines="ideal", progress=False, log=lambda s: None)
-    import matplotlib.image as mpimg
-
-    for f in rep["figures"]:
-        img = mpimg.imread(tmp_path / f)  # a real PNG with drawn content, not a blank canvas
-        assert img.shape[0] > 200 and img.shape[1] > 200, f
-        colours = np.unique((img[..., :3] * 255).astype(np.uint8).reshape(-1, 3), axis=0)
-        assert len(colours) > 20, (f, len(colours))
-    g = rep["engines"]["ideal"]["all_runs"]
-    assert g["below_ds"] == 0 and g["collisions"] == 0 and g["input_limit_violations"] == 0

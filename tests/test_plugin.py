@@ -1,4 +1,5 @@
-"""What ``pytest --ftcbf-scenes DIR`` collects: the scene files of DIR only, unless test paths are named too."""
+"""pytest_plugin.py: the ``ftcbf_run`` fixture, the ``ftcbf_scene`` marker, and what
+``pytest --ftcbf-scenes DIR`` collects (the scene files of DIR only, unless test paths are named too)."""
 
 from __future__ import annotations
 
@@ -6,24 +7,66 @@ import textwrap
 
 import pytest
 
+from scene_texts import SAFE_SCENE, UNSAFE_SCENE
+
 pytest_plugins = ["pytester"]
 
-# Two holonomic agents passing each other on the ideal engine: safe, both arrive (a fraction of a second to run).
-SAFE_SCENE = """
-name = "crossing_pair"
-duration = 4.0
-engine = "ideal"
-[controller]
-fixed_time = 4.0
-[[agents]]
-start = [0.0, 0.0]
-goal = [6.0, 0.0]
-[[agents]]
-start = [6.0, 0.1]
-goal = [0.0, 0.1]
-"""
 
-# A test module that must never run when only scenes were asked for.
+def test_plugin_fixture_caches_and_passes_on_a_safe_scene(pytester):
+    pytester.makefile(".toml", safe=SAFE_SCENE)
+    pytester.makepyfile(textwrap.dedent("""
+        import ftcbf_mj as fm
+        SEEN = []
+
+        def test_safe(ftcbf_run):
+            r = ftcbf_run("safe.toml")
+            SEEN.append(r)
+            fm.assert_safe(r, margin=0.05)
+
+        def test_arrives(ftcbf_run):
+            r = ftcbf_run("safe.toml")
+            assert r is SEEN[0], "the second test must reuse the cached run"
+            fm.assert_arrives(r)
+            fm.assert_inputs_within_limits(r)
+            fm.assert_no_contacts(r)
+
+        import pytest
+
+        @pytest.mark.ftcbf_scene("safe.toml", engine="ideal")
+        def test_marker(ftcbf_result):
+            assert ftcbf_result.ok
+    """))
+    result = pytester.runpytest("-p", "no:cacheprovider")
+    result.assert_outcomes(passed=3)
+
+
+def test_plugin_failure_names_pair_time_and_margin(pytester):
+    pytester.makefile(".toml", unsafe=UNSAFE_SCENE)
+    pytester.makepyfile(textwrap.dedent("""
+        import ftcbf_mj as fm
+
+        def test_unsafe(ftcbf_run):
+            fm.assert_safe(ftcbf_run("unsafe.toml"), margin=0.05)
+    """))
+    result = pytester.runpytest("-p", "no:cacheprovider")
+    result.assert_outcomes(failed=1)
+    result.stdout.fnmatch_lines(["*unsafe: agent_0 and agent_1 came * m apart at t = * s; required >= 0.550 m*"])
+
+
+def test_plugin_checks_a_folder_of_scenes(pytester):
+    folder = pytester.mkdir("my_scenes")
+    (folder / "good.toml").write_text(SAFE_SCENE)
+    (folder / "bad.toml").write_text(UNSAFE_SCENE)
+    result = pytester.runpytest("-p", "no:cacheprovider", "--ftcbf-scenes", str(folder), "-v")
+    result.assert_outcomes(passed=1, failed=1)
+    result.stdout.fnmatch_lines(["*bad.toml*", "*agent_0 and agent_1 came*"])
+
+
+# --------------------------------------------------------------------------------------
+# collection with --ftcbf-scenes
+# --------------------------------------------------------------------------------------
+
+
 FAILING_TEST = textwrap.dedent("""
     def test_must_not_be_collected():
         assert False, "collected a test file although only --ftcbf-scenes was given"
