@@ -456,8 +456,8 @@ def test_many_random_instances_agree_incl_infeasible(seed):
 
 def test_stalled_line_search_counts_as_stationary():
     """A Newton step just above the tolerance whose exact line search cannot move is treated as
-    stationary (multiplier test next), not repeated until max_iter (tests/test_compiled_solver.py
-    has the instance where the scalar port hit this)."""
+    stationary (multiplier test next), not repeated until max_iter (test_line_search_stall_regression
+    below has the instance where the scalar port hit this)."""
     qp = random_qp_batch(np.random.default_rng(7), 500, 14, d_min=0.3)
     bs = CompiledSolver(warm_start=False)
     sb = bs.solve(qp)
