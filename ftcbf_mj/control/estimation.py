@@ -1,0 +1,278 @@
+"""Agent-side estimation of neighbours: the raw estimate, or set-membership estimation.
+
+Every measurement of pair (i, j) at time t_k is z_k = x_j(t_k) + e_k with |e_k| <= eps_i (the
+observer's sensor bound), and between t_{k-1} and t_k neighbour j moves at most
+s_j (t_k - t_{k-1}) (s_j its top speed; t_k - t_{k-1} may span several periods after a
+dropout).  So x_j(t_k) lies in
+
+    X_k = D(z_k, eps) ∩ (X_{k-1} ⊕ D(0, s_j (t_k - t_{k-1}))),      X_0 = D(z_0, eps),
+
+and, by induction, in every over-approximation of it built from sound set operations.
+``SetMembershipEstimator`` keeps such an over-approximation per ordered pair: a template
+polygon with ``sides`` normals (default 8), or a disc (``sides = 0``), see
+:mod:`ftcbf_mj.control.membership`.  Output per pair: the centre c and radius r of a disc
+that contains X_k (r <= eps always), to replace x^_j and eps in the pair rows.
+
+If X_k is empty, the measurement contradicts the bounds (the sensor's or the speed bound was
+violated): the pair restarts from D(z_k, eps) and the reset is counted.
+
+Velocity estimates (bound eps_v, neighbour acceleration bound a_j) use the same recursion
+with a disc, for the filtered and the latest velocity estimate separately (each increment of
+the sensor's low-pass filter is a convex combination of velocity increments, so a_j bounds
+both); without an acceleration bound or with eps_v = 0 they are the raw discs.
+
+Robust gap.  ``gap`` is a lower bound on the true distance |x_i - x_j|:
+
+    gap_k = max(|x_i - c_k| - r_k,  max_k (u_k . x_i - h_k),  gap_{k-1} - |x_i(t_k) - x_i(t_{k-1})| - s_j (t_k - t_{k-1}))
+
+(the second term: the polygon's half-planes; the third: the triangle inequality).  Between
+measurements it decreases by at most the two agents' possible displacements.
+``effective_radius`` = clip(|x_i - c| - gap, 0, r) is the radius to use in place of eps in
+row (11e): (d_s' + r_eff)^2 - |x_i - c|^2 <= 0 implies gap >= d_s', hence |x_i - x_j| >= d_s'.
+
+Pair states are forgotten once s_j times the time since the pair's last measurement exceeds
+``forget`` eps (the next measurement then starts afresh, which is always sound).
+
+Registry: ``make_estimator(name, bounds)`` with ``name`` in ``options.ESTIMATORS``
+("set_membership", "raw").  Pure numpy, vectorised over the pairs of a step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import SceneError
+from ..options import ESTIMATORS
+from ..pairstate import PairTable, pair_keys
+from ..sensing import Observations
+from .membership import (
+    Template,
+    adjacent_vertices,
+    disc_support,
+    empty_polygon,
+    halfplane_gap,
+    lens_disc,
+    make_template,
+    tighten,
+    vertex_disc,
+)
+
+__all__ = ["EstimateBounds", "PairEstimates", "RawEstimator", "SetMembershipEstimator", "make_estimator",
+           "ESTIMATOR_CLASSES", "TOLERANCE"]
+
+TOLERANCE = 1e-12  # m per metre of coordinate magnitude: sets are inflated by this against rounding
+DEFAULT_SIDES = 8
+DEFAULT_FORGET = 4.0
+
+
+@dataclass(frozen=True)
+class EstimateBounds:
+    """(N,) per-agent bounds the estimators rely on (the observer's sensor, the observed agent's motion)."""
+
+    measurement_error: np.ndarray  # eps of each observer's position estimates, m
+    velocity_error: np.ndarray  # eps_v of each observer's velocity estimates, m/s
+    max_speed: np.ndarray  # top speed of each agent's controlled point, m/s (inf: unknown)
+    max_accel: np.ndarray  # bound on each agent's |dv/dt|, m/s^2 (inf: none)
+
+
+@dataclass
+class PairEstimates:
+    """What the pair rows of one step read, per observed pair (i sees j)."""
+
+    pair_i: np.ndarray  # (P,)
+    pair_j: np.ndarray  # (P,)
+    position: np.ndarray  # (P, 2) c: centre of a disc containing x_j
+    radius: np.ndarray  # (P,) r <= eps
+    gap: np.ndarray  # (P,) lower bound on |x_i - x_j|
+    effective_radius: np.ndarray  # (P,) clip(|x_i - c| - gap, 0, r): the radius for row (11e)
+    velocity: np.ndarray  # (P, 2) filtered velocity estimate (centre)
+    velocity_radius: np.ndarray  # (P,) <= eps_v
+    velocity_recent: np.ndarray | None  # (P, 2) latest velocity estimate (centre)
+    velocity_recent_radius: np.ndarray | None  # (P,)
+    reset: np.ndarray  # (P,) bool: the position set was empty this step and restarted
+    fresh: np.ndarray  # (P,) bool: no usable history (raw disc)
+
+
+class RawEstimator:
+    """Today's behaviour (the paper's): the raw estimate and its bound, no memory."""
+
+    name = "raw"
+
+    def __init__(self, bounds: EstimateBounds):
+        self.bounds = bounds
+        self.position_resets = 0
+        self.velocity_resets = 0
+        self.pair_steps = 0
+
+    def update(self, obs: Observations, dt: float) -> PairEstimates:
+        """The step's raw estimates as :class:`PairEstimates` (``dt`` unused)."""
+        b = self.bounds
+        pi, pj = obs.pair_i, obs.pair_j
+        eps = b.measurement_error[pi]
+        eps_v = b.velocity_error[pi]
+        d = np.linalg.norm(obs.own_position[pi] - obs.est_position, axis=1)
+        self.pair_steps += int(pi.size)
+        rec = obs.est_velocity_recent
+        return PairEstimates(
+            pair_i=pi, pair_j=pj, position=obs.est_position, radius=eps, gap=d - eps, effective_radius=eps,
+            velocity=obs.est_velocity, velocity_radius=eps_v, velocity_recent=rec,
+            velocity_recent_radius=None if rec is None else eps_v,
+            reset=np.zeros(pi.size, dtype=bool), fresh=np.ones(pi.size, dtype=bool))
+
+
+def _tolerance(z: np.ndarray) -> np.ndarray:
+    return TOLERANCE * (1.0 + np.max(np.abs(z), axis=1)) if z.size else np.zeros(0)
+
+
+def disc_step(centre: np.ndarray, radius: np.ndarray, growth: np.ndarray, hist: np.ndarray, z: np.ndarray,
+              eps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One recursion with a disc: the disc enclosing D(z, eps) ∩ D(c, r + growth) where ``hist``,
+    D(z, eps) elsewhere and on an empty intersection.  Returns (centre, radius, reset)."""
+    tol = _tolerance(z)
+    c, r, empty = lens_disc(centre, radius + growth + tol, z, eps)
+    reset = hist & empty
+    raw = ~hist | reset
+    return np.where(raw[:, None], z, c), np.where(raw, eps, r), reset
+
+
+def polygon_step(t: Template, h_prior: np.ndarray, growth: np.ndarray, hist: np.ndarray, z: np.ndarray,
+                 eps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One recursion with a template polygon (state: its K template values).
+
+    h = tighten(min(h_prior + growth, template(D(z, eps)))); the output disc encloses
+    D(z, eps) ∩ (disc around the polygon's vertices); the new state is h ∩ template(output disc).  Returns (centre, radius, reset, new state)."""
+    tol = _tolerance(z)
+    hm = disc_support(z, eps + tol, t)
+    with np.errstate(invalid="ignore"):
+        h = np.where(hist[:, None], np.minimum(h_prior + growth[:, None], hm), hm)
+    h = tighten(h, t)
+    empty = empty_polygon(h, tol)
+    c0, r0 = vertex_disc(adjacent_vertices(h, t), h, t)
+    c, r, lens_empty = lens_disc(c0, r0 + tol, z, eps)
+    reset = hist & (empty | lens_empty)
+    raw = ~hist | reset
+    c = np.where(raw[:, None], z, c)
+    r = np.where(raw, eps, r)
+    h_new = np.where(raw[:, None], hm, np.minimum(h, disc_support(c, r + tol, t)))
+    return c, r, reset, h_new
+
+
+class SetMembershipEstimator:
+    """Set-membership position (and velocity) estimation per ordered pair (module doc)."""
+
+    name = "set_membership"
+
+    def __init__(self, bounds: EstimateBounds, sides: int = DEFAULT_SIDES, forget: float = DEFAULT_FORGET):
+        """``sides``: template normals of the position set (even, >= 4), or 0 for a disc.
+        ``forget``: a pair's state is dropped once its neighbour may have moved ``forget`` eps."""
+        if sides != 0 and (sides < 4 or sides % 2):
+            raise SceneError("<api>", "estimator sides", f"must be 0 (a disc) or an even number >= 4, got {sides}")
+        if not forget > 0:
+            raise SceneError("<api>", "estimator forget", f"must be > 0, got {forget}")
+        self.bounds = bounds
+        self.sides = int(sides)
+        self.forget = float(forget)
+        self.template = make_template(sides) if sides else None
+        fields = {"t": ((), float), "c": ((2,), float), "r": ((), float), "gap": ((), float),
+                  "xi": ((2,), float), "speed": ((), float), "eps": ((), float),
+                  "cv": ((2,), float), "rv": ((), float), "cr": ((2,), float), "rr": ((), float)}
+        if sides:
+            fields["h"] = ((sides,), float)
+        self.table = PairTable(fields)
+        self.time = 0.0
+        self._calls = 0
+        self.position_resets = 0
+        self.velocity_resets = 0
+        self.pair_steps = 0
+
+    def update(self, obs: Observations, dt: float) -> PairEstimates:
+        """Fold this step's measurements (taken ``dt`` after the previous call's) into the pair sets."""
+        if self._calls:
+            self.time += float(dt)
+        self._calls += 1
+        b, T = self.bounds, self.table
+        pi, pj = obs.pair_i, obs.pair_j
+        keys = pair_keys(pi, pj)
+        hit, row = T.match(keys)
+        age = self.time - T.take("t", row)
+        z = np.asarray(obs.est_position, dtype=float)
+        eps = b.measurement_error[pi]
+        speed = b.max_speed[pj]
+        with np.errstate(invalid="ignore", over="ignore"):
+            growth = np.where(hit, speed * age, np.inf)
+        hist = hit & np.isfinite(growth)
+        growth = np.where(hist, growth, 0.0)
+
+        # position set
+        if self.template is not None:
+            c, r, reset, h = polygon_step(self.template, T.take("h", row), growth, hist, z, eps)
+        else:
+            c, r, reset = disc_step(T.take("c", row), T.take("r", row), growth, hist, z, eps)
+            h = None
+
+        # robust gap, from the observer's exact own position
+        xi = obs.own_position[pi]
+        dist = np.linalg.norm(xi - c, axis=1)
+        gap = dist - r
+        if h is not None:
+            gap = np.maximum(gap, halfplane_gap(xi, h, self.template))
+        keep_hist = hist & ~reset
+        prop = T.take("gap", row) - np.linalg.norm(xi - T.take("xi", row), axis=1) - growth
+        gap = np.where(keep_hist, np.maximum(gap, prop), gap)
+        r_eff = np.clip(dist - gap, 0.0, r)
+
+        # velocity sets (discs)
+        eps_v = b.velocity_error[pi]
+        with np.errstate(invalid="ignore", over="ignore"):
+            vgrowth = np.where(hist, b.max_accel[pj] * age, np.inf)
+        vhist = hist & np.isfinite(vgrowth) & (eps_v > 0)
+        vgrowth = np.where(vhist, vgrowth, 0.0)
+        rec = obs.est_velocity_recent
+        if np.any(vhist):
+            cv, rv, vreset = disc_step(T.take("cv", row), T.take("rv", row), vgrowth, vhist, obs.est_velocity, eps_v)
+        else:  # no velocity history anywhere: the raw discs
+            cv, rv, vreset = obs.est_velocity, eps_v, np.zeros(pi.size, dtype=bool)
+        if rec is not None and np.any(vhist):
+            cr, rr, rreset = disc_step(T.take("cr", row), T.take("rr", row), vgrowth, vhist, rec, eps_v)
+        elif rec is not None:
+            cr, rr, rreset = rec, eps_v, vreset
+        else:
+            cr, rr, rreset = cv, rv, vreset
+
+        self.position_resets += int(np.count_nonzero(reset))
+        self.velocity_resets += int(np.count_nonzero(vreset | rreset))
+        self.pair_steps += int(pi.size)
+        values = {"t": np.full(pi.size, self.time), "c": c, "r": r, "gap": gap, "xi": xi, "speed": speed,
+                  "eps": eps, "cv": cv, "rv": rv, "cr": cr, "rr": rr}
+        if h is not None:
+            values["h"] = h
+        with np.errstate(invalid="ignore", over="ignore"):
+            keep = T["speed"] * (self.time - T["t"]) <= self.forget * T["eps"]
+        T.store(keys, values, keep)
+        return PairEstimates(
+            pair_i=pi, pair_j=pj, position=c, radius=r, gap=gap, effective_radius=r_eff,
+            velocity=cv, velocity_radius=rv, velocity_recent=cr if rec is not None else None,
+            velocity_recent_radius=rr if rec is not None else None, reset=reset, fresh=~hist | reset)
+
+    def coasting(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Remembered pairs not measured at the latest update: (pair_i, pair_j, centre, radius) of a
+        disc that contains the neighbour now (the last disc grown by s_j times the time since)."""
+        T = self.table
+        old = T["t"] < self.time
+        keys = T.keys[old]
+        radius = T["r"][old] + T["speed"][old] * (self.time - T["t"][old])
+        return (keys >> 32).astype(np.int64), (keys & 0xFFFFFFFF).astype(np.int64), T["c"][old].copy(), radius
+
+
+ESTIMATOR_CLASSES = {"set_membership": SetMembershipEstimator, "raw": RawEstimator}
+assert tuple(ESTIMATOR_CLASSES) == ESTIMATORS
+
+
+def make_estimator(name: str, bounds: EstimateBounds, **options: float) -> RawEstimator | SetMembershipEstimator:
+    """The estimator ``name`` (one of ``options.ESTIMATORS``) over the given bounds."""
+    if name not in ESTIMATOR_CLASSES:
+        raise SceneError("<api>", "estimator", f"unknown estimator {name!r}; expected one of {ESTIMATORS}")
+    cls = ESTIMATOR_CLASSES[name]
+    return cls(bounds, **options) if options else cls(bounds)
