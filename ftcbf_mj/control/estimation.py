@@ -17,7 +17,7 @@ If X_k is empty, the measurement contradicts the bounds (the sensor's or the spe
 violated): the pair restarts from D(z_k, eps) and the reset is counted.
 
 Velocity estimates (bound eps_v, neighbour acceleration bound a_j) use the same recursion
-with a disc, for the filtered and the latest velocity estimate separately (each increment of
+and shape, for the filtered and the latest velocity estimate separately (each increment of
 the sensor's low-pass filter is a convex combination of velocity increments, so a_j bounds
 both); without an acceleration bound or with eps_v = 0 they are the raw discs.
 
@@ -163,9 +163,10 @@ class SetMembershipEstimator:
     """Set-membership position (and velocity) estimation per ordered pair (module doc)."""
 
     name = "set_membership"
+    QUANTITIES = ("p", "v", "w")  # position, filtered velocity, latest velocity
 
     def __init__(self, bounds: EstimateBounds, sides: int = DEFAULT_SIDES, forget: float = DEFAULT_FORGET):
-        """``sides``: template normals of the position set (even, >= 4), or 0 for a disc.
+        """``sides``: template normals of every set (even, >= 4), or 0 for discs.
         ``forget``: a pair's state is dropped once its neighbour may have moved ``forget`` eps."""
         if sides != 0 and (sides < 4 or sides % 2):
             raise SceneError("<api>", "estimator sides", f"must be 0 (a disc) or an even number >= 4, got {sides}")
@@ -175,17 +176,40 @@ class SetMembershipEstimator:
         self.sides = int(sides)
         self.forget = float(forget)
         self.template = make_template(sides) if sides else None
-        fields = {"t": ((), float), "c": ((2,), float), "r": ((), float), "gap": ((), float),
-                  "xi": ((2,), float), "speed": ((), float), "eps": ((), float),
-                  "cv": ((2,), float), "rv": ((), float), "cr": ((2,), float), "rr": ((), float)}
-        if sides:
-            fields["h"] = ((sides,), float)
+        fields = {"t": ((), float), "gap": ((), float), "xi": ((2,), float), "speed": ((), float),
+                  "eps": ((), float)}
+        for q in self.QUANTITIES:
+            fields[q + "c"] = ((2,), float)
+            fields[q + "r"] = ((), float)
+            if sides:
+                fields[q + "h"] = ((sides,), float)
         self.table = PairTable(fields)
         self.time = 0.0
         self._calls = 0
         self.position_resets = 0
         self.velocity_resets = 0
         self.pair_steps = 0
+
+    def _track(self, q: str, row: np.ndarray, growth: np.ndarray, hist: np.ndarray, z: np.ndarray,
+               bound: np.ndarray, values: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """One recursion of quantity ``q``; puts its new state into ``values``.
+        Returns (centre, radius, reset, template values or None)."""
+        T = self.table
+        if self.template is not None:
+            c, r, reset, h = polygon_step(self.template, T.take(q + "h", row), growth, hist, z, bound)
+            values[q + "h"] = h
+        else:
+            c, r, reset = disc_step(T.take(q + "c", row), T.take(q + "r", row), growth, hist, z, bound)
+            h = None
+        values[q + "c"], values[q + "r"] = c, r
+        return c, r, reset, h
+
+    def _raw(self, q: str, z: np.ndarray, bound: np.ndarray, values: dict):
+        """The raw disc of quantity ``q`` as its output and state (no history to use)."""
+        values[q + "c"], values[q + "r"] = z, bound
+        if self.template is not None:
+            values[q + "h"] = disc_support(z, bound + _tolerance(z), self.template)
+        return z, bound, np.zeros(bound.size, dtype=bool)
 
     def update(self, obs: Observations, dt: float) -> PairEstimates:
         """Fold this step's measurements (taken ``dt`` after the previous call's) into the pair sets."""
@@ -204,26 +228,21 @@ class SetMembershipEstimator:
             growth = np.where(hit, speed * age, np.inf)
         hist = hit & np.isfinite(growth)
         growth = np.where(hist, growth, 0.0)
-
-        # position set
-        if self.template is not None:
-            c, r, reset, h = polygon_step(self.template, T.take("h", row), growth, hist, z, eps)
-        else:
-            c, r, reset = disc_step(T.take("c", row), T.take("r", row), growth, hist, z, eps)
-            h = None
-
-        # robust gap, from the observer's exact own position
         xi = obs.own_position[pi]
+        values = {"t": np.full(pi.size, self.time), "xi": xi, "speed": speed, "eps": eps}
+
+        # position set, and the robust gap from the observer's exact own position
+        c, r, reset, h = self._track("p", row, growth, hist, z, eps, values)
         dist = np.linalg.norm(xi - c, axis=1)
         gap = dist - r
         if h is not None:
             gap = np.maximum(gap, halfplane_gap(xi, h, self.template))
-        keep_hist = hist & ~reset
         prop = T.take("gap", row) - np.linalg.norm(xi - T.take("xi", row), axis=1) - growth
-        gap = np.where(keep_hist, np.maximum(gap, prop), gap)
+        gap = np.where(hist & ~reset, np.maximum(gap, prop), gap)
+        values["gap"] = gap
         r_eff = np.clip(dist - gap, 0.0, r)
 
-        # velocity sets (discs)
+        # velocity sets: only with an acceleration bound and eps_v > 0
         eps_v = b.velocity_error[pi]
         with np.errstate(invalid="ignore", over="ignore"):
             vgrowth = np.where(hist, b.max_accel[pj] * age, np.inf)
@@ -231,23 +250,18 @@ class SetMembershipEstimator:
         vgrowth = np.where(vhist, vgrowth, 0.0)
         rec = obs.est_velocity_recent
         if np.any(vhist):
-            cv, rv, vreset = disc_step(T.take("cv", row), T.take("rv", row), vgrowth, vhist, obs.est_velocity, eps_v)
-        else:  # no velocity history anywhere: the raw discs
-            cv, rv, vreset = obs.est_velocity, eps_v, np.zeros(pi.size, dtype=bool)
-        if rec is not None and np.any(vhist):
-            cr, rr, rreset = disc_step(T.take("cr", row), T.take("rr", row), vgrowth, vhist, rec, eps_v)
-        elif rec is not None:
-            cr, rr, rreset = rec, eps_v, vreset
+            cv, rv, vreset, _ = self._track("v", row, vgrowth, vhist, obs.est_velocity, eps_v, values)
         else:
-            cr, rr, rreset = cv, rv, vreset
+            cv, rv, vreset = self._raw("v", obs.est_velocity, eps_v, values)
+        rec_in = rec if rec is not None else obs.est_velocity
+        if np.any(vhist) and rec is not None:
+            cr, rr, rreset, _ = self._track("w", row, vgrowth, vhist, rec_in, eps_v, values)
+        else:
+            cr, rr, rreset = self._raw("w", rec_in, eps_v, values)
 
         self.position_resets += int(np.count_nonzero(reset))
         self.velocity_resets += int(np.count_nonzero(vreset | rreset))
         self.pair_steps += int(pi.size)
-        values = {"t": np.full(pi.size, self.time), "c": c, "r": r, "gap": gap, "xi": xi, "speed": speed,
-                  "eps": eps, "cv": cv, "rv": rv, "cr": cr, "rr": rr}
-        if h is not None:
-            values["h"] = h
         with np.errstate(invalid="ignore", over="ignore"):
             keep = T["speed"] * (self.time - T["t"]) <= self.forget * T["eps"]
         T.store(keys, values, keep)
@@ -262,8 +276,8 @@ class SetMembershipEstimator:
         T = self.table
         old = T["t"] < self.time
         keys = T.keys[old]
-        radius = T["r"][old] + T["speed"][old] * (self.time - T["t"][old])
-        return (keys >> 32).astype(np.int64), (keys & 0xFFFFFFFF).astype(np.int64), T["c"][old].copy(), radius
+        radius = T["pr"][old] + T["speed"][old] * (self.time - T["t"][old])
+        return (keys >> 32).astype(np.int64), (keys & 0xFFFFFFFF).astype(np.int64), T["pc"][old].copy(), radius
 
 
 ESTIMATOR_CLASSES = {"set_membership": SetMembershipEstimator, "raw": RawEstimator}
