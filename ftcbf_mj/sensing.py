@@ -157,8 +157,8 @@ class Sensor:
         self._calls = 0
         self._v_filtered: np.ndarray | None = None
         self._aux: np.random.Generator | None = None  # the new models' generator (spawned on first use)
-        self._drift = PairTable({"w": ((2,), float), "t": ((), float)})  # correlated: unit-disc error per pair
-        self._dropped = PairTable({"until": ((), float)})  # dropout: hidden while time < until
+        self._drift = PairTable({"w": (2,), "t": ()})  # correlated: unit-disc error per pair
+        self._dropped = PairTable({"until": ()})  # dropout: hidden while time < until
         self.dropped_pair_steps = 0  # pair-steps the dropout model hid
 
     def _aux_rng(self) -> np.random.Generator:
@@ -179,7 +179,9 @@ class Sensor:
         ``fresh`` (M, 2) are their uniform draws, the start of a pair without a (recent) state."""
         keys = pair_keys(i, j)
         hit, row = self._drift.match(keys)
-        age = self.time - self._drift.take("t", row)
+        matched = hit.copy()
+        old = self._drift.gather(row)
+        age = self.time - old["t"]
         tau = self.correlation_time[i]
         hit &= age <= CORRELATION_MEMORY * tau
         safe_eps = np.where(eps > 0, eps, 1.0)
@@ -187,16 +189,16 @@ class Sensor:
         if np.any(hit):
             step = np.sqrt(2.0 * age[hit] / (J1_PRIME_ZERO ** 2 * tau[hit]))
             xi = self._aux_rng().standard_normal((int(hit.sum()), 2))
-            w[hit] = reflect_in_unit_disc(self._drift.take("w", row)[hit] + step[:, None] * xi)
+            w[hit] = reflect_in_unit_disc(old["w"][:, hit].T + step[:, None] * xi)
         keep = self.time - self._drift["t"] <= CORRELATION_MEMORY * self.correlation_time[self._drift.keys >> 32]
-        self._drift.store(keys, {"w": w, "t": np.full(keys.size, self.time)}, keep)
+        self._drift.store(keys, {"w": w.T, "t": np.full(keys.size, self.time)}, keep, replaced=row[matched])
         return eps[:, None] * w
 
     def _dropout_hidden(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """(M,) bool: which of the sensed pairs (i, j) of dropout-model observers are hidden now."""
         keys = pair_keys(i, j)
         hit, row = self._dropped.match(keys)
-        until = np.where(hit, self._dropped.take("until", row), -np.inf)
+        until = np.where(hit, self._dropped.gather(row)["until"], -np.inf)
         hidden = until > self.time
         aux = self._aux_rng()
         start = ~hidden & (aux.random(keys.size) < self.dropout_probability[i])

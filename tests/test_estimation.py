@@ -309,10 +309,11 @@ def test_lens_disc_encloses_sampled_intersections():
     rng = np.random.default_rng(0)
     P = 4000
     a = rng.normal(size=(P, 2))
-    b = a + rng.normal(size=(P, 2)) * rng.choice([0.01, 0.3, 1.0, 3.0], size=(P, 1))
+    b = a + rng.normal(size=(P, 2)) * rng.choice([0.0, 0.01, 0.3, 1.0, 3.0], size=(P, 1))
     ra = rng.uniform(0.05, 2.0, P)
     rb = rng.uniform(0.05, 2.0, P)
-    c, r, empty = lens_disc(a, ra, b, rb)
+    c, r, empty = lens_disc(a.T, ra, b.T, rb)
+    c = c.T
     d = np.linalg.norm(b - a, axis=1)
     assert np.array_equal(empty, d > ra + rb)
     assert np.all(r[~empty] <= np.minimum(ra, rb)[~empty] + 1e-15)
@@ -323,36 +324,45 @@ def test_lens_disc_encloses_sampled_intersections():
         inside = np.linalg.norm(q - a, axis=1) <= ra
         out = np.linalg.norm(q - c, axis=1) - r
         assert np.all(out[inside & ~empty] <= 1e-12)
-    # and the disc is the smallest: its boundary touches the lens (two points on it, or a whole disc)
+    # the centre lies in the lens
     ok = ~empty
-    assert np.all(r[ok] > 0)
+    assert np.all(np.linalg.norm(c - a, axis=1)[ok] <= ra[ok] + 1e-12)
+    assert np.all(np.linalg.norm(c - b, axis=1)[ok] <= rb[ok] + 1e-12)
+    # infinite radii are the whole plane
+    c2, r2, e2 = lens_disc(a[:3].T, np.full(3, np.inf), b[:3].T, rb[:3])
+    assert np.array_equal(c2, b[:3].T) and np.array_equal(r2, rb[:3]) and not e2.any()
+    c3, r3, _ = lens_disc(a[:3].T, ra[:3], b[:3].T, np.full(3, np.inf))
+    assert np.array_equal(c3, a[:3].T) and np.array_equal(r3, ra[:3])
 
 
 def test_tighten_gives_exact_support():
     rng = np.random.default_rng(1)
     t = make_template(8)
     P = 2000
-    h = rng.uniform(0.2, 1.5, (P, 8))
+    h = rng.uniform(0.2, 1.5, (8, P))
     ht = tighten(h, t)
-    # the support of the polygon, measured on a dense sample of its boundary via brute-force LP
+    # the support of the polygon, measured on a dense sample of it
     pts = rng.uniform(-3, 3, (200000, 2))
+    proj = pts @ t.normals.T
     for p in range(0, P, 400):
-        inside = np.all(pts @ t.normals.T <= h[p], axis=1)
-        sup = np.max(pts[inside] @ t.normals.T, axis=0)
-        assert np.all(ht[p] >= sup - 1e-12) and np.all(ht[p] <= sup + 0.05)
-        assert np.all(ht[p] <= h[p])
+        inside = np.all(proj <= h[:, p], axis=1)
+        sup = np.max(proj[inside], axis=0)
+        assert np.all(ht[:, p] >= sup - 1e-12) and np.all(ht[:, p] <= sup + 0.05)
+        assert np.all(ht[:, p] <= h[:, p])
 
 
 def test_pair_table_match_store():
-    T = PairTable({"v": ((), float)})
+    T = PairTable({"v": (), "c": (2,)})
     k1 = pair_keys(np.array([0, 0, 3]), np.array([1, 2, 0]))
-    T.store(k1, {"v": np.array([1.0, 2.0, 3.0])})
+    T.store(k1, {"v": np.array([1.0, 2.0, 3.0]), "c": np.arange(6.0).reshape(2, 3)})
     k2 = pair_keys(np.array([3, 5]), np.array([0, 1]))
     hit, row = T.match(k2)
-    assert list(hit) == [True, False] and T["v"][row[0]] == 3.0
-    T.store(k2, {"v": np.array([30.0, 50.0])}, keep=T["v"] != 2.0)
+    g = T.gather(row)
+    assert list(hit) == [True, False] and g["v"][0] == 3.0 and list(g["c"][:, 0]) == [2.0, 5.0]
+    T.store(k2, {"v": np.array([30.0, 50.0]), "c": np.zeros((2, 2))}, keep=T["v"] != 2.0)
     hit, row = T.match(k1)
-    assert list(hit) == [True, False, True] and list(T["v"][row[hit]]) == [1.0, 30.0]
+    assert list(hit) == [True, False, True] and list(T.gather(row)["v"][hit]) == [1.0, 30.0]
+    assert len(T) == 3 and np.all(np.diff(T.keys) > 0)
 
 
 # ----------------------------------------------------------------------------- estimate models

@@ -34,7 +34,9 @@ Pair states are forgotten once s_j times the time since the pair's last measurem
 ``forget`` eps (the next measurement then starts afresh, which is always sound).
 
 Registry: ``make_estimator(name, bounds)`` with ``name`` in ``options.ESTIMATORS``
-("set_membership", "raw").  Pure numpy, vectorised over the pairs of a step.
+("set_membership", "raw").  Pure numpy, vectorised over the pairs of a step; inside, arrays
+are component-major ((2, P) points, (K, P) template values), the outputs are (P, 2) like
+:class:`~ftcbf_mj.sensing.Observations`.
 """
 
 from __future__ import annotations
@@ -123,39 +125,39 @@ class RawEstimator:
 
 
 def _tolerance(z: np.ndarray) -> np.ndarray:
-    return TOLERANCE * (1.0 + np.max(np.abs(z), axis=1)) if z.size else np.zeros(0)
+    """(P,) absolute slack, z (2, P): TOLERANCE per metre of coordinate magnitude."""
+    return TOLERANCE * (1.0 + np.maximum(np.abs(z[0]), np.abs(z[1])))
 
 
-def disc_step(centre: np.ndarray, radius: np.ndarray, growth: np.ndarray, hist: np.ndarray, z: np.ndarray,
+def disc_step(centre: np.ndarray, radius: np.ndarray, growth: np.ndarray, z: np.ndarray,
               eps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """One recursion with a disc: the disc enclosing D(z, eps) ∩ D(c, r + growth) where ``hist``,
-    D(z, eps) elsewhere and on an empty intersection.  Returns (centre, radius, reset)."""
-    tol = _tolerance(z)
-    c, r, empty = lens_disc(centre, radius + growth + tol, z, eps)
-    reset = hist & empty
-    raw = ~hist | reset
-    return np.where(raw[:, None], z, c), np.where(raw, eps, r), reset
+    """One recursion with a disc (component-major: centres (2, P)): the disc enclosing
+    D(z, eps) ∩ D(c, r + growth); ``growth`` = inf for a pair without history gives D(z, eps).
+    On an empty intersection the result is D(z, eps) and ``reset`` is True.
+    Returns (centre, radius, reset)."""
+    c, r, reset = lens_disc(centre, radius + growth + _tolerance(z), z, eps)
+    return c, r, reset
 
 
-def polygon_step(t: Template, h_prior: np.ndarray, growth: np.ndarray, hist: np.ndarray, z: np.ndarray,
+def polygon_step(t: Template, h_prior: np.ndarray, growth: np.ndarray, z: np.ndarray,
                  eps: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """One recursion with a template polygon (state: its K template values).
+    """One recursion with a template polygon (state: its template values, (K, P)).
 
-    h = tighten(min(h_prior + growth, template(D(z, eps)))); the output disc encloses
-    D(z, eps) ∩ (disc around the polygon's vertices); the new state is h ∩ template(output disc).  Returns (centre, radius, reset, new state)."""
+    h = tighten(min(h_prior + growth, template(D(z, eps)))) (``growth`` = inf: no history);
+    the output disc encloses D(z, eps) ∩ (disc around the polygon's vertices); the new state is
+    h ∩ template(output disc).  An empty polygon or lens restarts from D(z, eps) (``reset``).
+    Returns (centre (2, P), radius, reset, new state (K, P))."""
     tol = _tolerance(z)
     hm = disc_support(z, eps + tol, t)
-    with np.errstate(invalid="ignore"):
-        h = np.where(hist[:, None], np.minimum(h_prior + growth[:, None], hm), hm)
-    h = tighten(h, t)
+    h = tighten(np.minimum(h_prior + growth, hm), t)
     empty = empty_polygon(h, tol)
-    c0, r0 = vertex_disc(adjacent_vertices(h, t), h, t)
+    vx, vy = adjacent_vertices(h, t)
+    c0, r0 = vertex_disc(vx, vy, h, t)
     c, r, lens_empty = lens_disc(c0, r0 + tol, z, eps)
-    reset = hist & (empty | lens_empty)
-    raw = ~hist | reset
-    c = np.where(raw[:, None], z, c)
-    r = np.where(raw, eps, r)
-    h_new = np.where(raw[:, None], hm, np.minimum(h, disc_support(c, r + tol, t)))
+    h_new = np.minimum(h, disc_support(c, r + tol, t))
+    reset = empty | lens_empty
+    if np.any(reset):
+        c[:, reset], r[reset], h_new[:, reset] = z[:, reset], eps[reset], hm[:, reset]
     return c, r, reset, h_new
 
 
@@ -163,11 +165,12 @@ class SetMembershipEstimator:
     """Set-membership position (and velocity) estimation per ordered pair (module doc)."""
 
     name = "set_membership"
-    QUANTITIES = ("p", "v", "w")  # position, filtered velocity, latest velocity
 
     def __init__(self, bounds: EstimateBounds, sides: int = DEFAULT_SIDES, forget: float = DEFAULT_FORGET):
         """``sides``: template normals of every set (even, >= 4), or 0 for discs.
-        ``forget``: a pair's state is dropped once its neighbour may have moved ``forget`` eps."""
+        ``forget``: a pair's state is dropped once its neighbour may have moved ``forget`` eps.
+        Velocity sets are kept only if some observer has eps_v > 0 and some agent an
+        acceleration bound (otherwise every velocity estimate is its raw disc)."""
         if sides != 0 and (sides < 4 or sides % 2):
             raise SceneError("<api>", "estimator sides", f"must be 0 (a disc) or an even number >= 4, got {sides}")
         if not forget > 0:
@@ -176,13 +179,13 @@ class SetMembershipEstimator:
         self.sides = int(sides)
         self.forget = float(forget)
         self.template = make_template(sides) if sides else None
-        fields = {"t": ((), float), "gap": ((), float), "xi": ((2,), float), "speed": ((), float),
-                  "eps": ((), float)}
-        for q in self.QUANTITIES:
-            fields[q + "c"] = ((2,), float)
-            fields[q + "r"] = ((), float)
+        self.track_velocity = bool(np.any(bounds.velocity_error > 0) and np.any(np.isfinite(bounds.max_accel)))
+        self.quantities = ("p", "v", "w") if self.track_velocity else ("p",)  # position, filtered, latest velocity
+        fields: dict[str, tuple[int, ...]] = {"t": (), "gap": (), "xi": (2,), "speed": (), "eps": ()}
+        for q in self.quantities:
+            fields.update({q + "c": (2,), q + "r": ()})
             if sides:
-                fields[q + "h"] = ((sides,), float)
+                fields[q + "h"] = (sides,)
         self.table = PairTable(fields)
         self.time = 0.0
         self._calls = 0
@@ -190,26 +193,19 @@ class SetMembershipEstimator:
         self.velocity_resets = 0
         self.pair_steps = 0
 
-    def _track(self, q: str, row: np.ndarray, growth: np.ndarray, hist: np.ndarray, z: np.ndarray,
-               bound: np.ndarray, values: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
-        """One recursion of quantity ``q``; puts its new state into ``values``.
-        Returns (centre, radius, reset, template values or None)."""
-        T = self.table
+    def _track(self, q: str, old: dict, growth: np.ndarray, z: np.ndarray, bound: np.ndarray,
+               values: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+        """One recursion of quantity ``q`` (component-major; ``growth`` inf where there is no
+        history); puts its new state into ``values``.  Returns (centre (2, P), radius, reset,
+        template values or None)."""
         if self.template is not None:
-            c, r, reset, h = polygon_step(self.template, T.take(q + "h", row), growth, hist, z, bound)
+            c, r, reset, h = polygon_step(self.template, old[q + "h"], growth, z, bound)
             values[q + "h"] = h
         else:
-            c, r, reset = disc_step(T.take(q + "c", row), T.take(q + "r", row), growth, hist, z, bound)
+            c, r, reset = disc_step(old[q + "c"], old[q + "r"], growth, z, bound)
             h = None
         values[q + "c"], values[q + "r"] = c, r
         return c, r, reset, h
-
-    def _raw(self, q: str, z: np.ndarray, bound: np.ndarray, values: dict):
-        """The raw disc of quantity ``q`` as its output and state (no history to use)."""
-        values[q + "c"], values[q + "r"] = z, bound
-        if self.template is not None:
-            values[q + "h"] = disc_support(z, bound + _tolerance(z), self.template)
-        return z, bound, np.zeros(bound.size, dtype=bool)
 
     def update(self, obs: Observations, dt: float) -> PairEstimates:
         """Fold this step's measurements (taken ``dt`` after the previous call's) into the pair sets."""
@@ -220,64 +216,69 @@ class SetMembershipEstimator:
         pi, pj = obs.pair_i, obs.pair_j
         keys = pair_keys(pi, pj)
         hit, row = T.match(keys)
-        age = self.time - T.take("t", row)
-        z = np.asarray(obs.est_position, dtype=float)
+        old = T.gather(row)
+        age = self.time - old["t"]
+        z = np.ascontiguousarray(np.asarray(obs.est_position, dtype=float).T)
         eps = b.measurement_error[pi]
         speed = b.max_speed[pj]
         with np.errstate(invalid="ignore", over="ignore"):
-            growth = np.where(hit, speed * age, np.inf)
-        hist = hit & np.isfinite(growth)
-        growth = np.where(hist, growth, 0.0)
-        xi = obs.own_position[pi]
+            growth = np.where(hit, speed * age, np.inf)  # inf: no history, the raw disc
+        growth[np.isnan(growth)] = np.inf
+        hist = np.isfinite(growth)
+        xi = np.ascontiguousarray(obs.own_position[pi].T)
         values = {"t": np.full(pi.size, self.time), "xi": xi, "speed": speed, "eps": eps}
 
         # position set, and the robust gap from the observer's exact own position
-        c, r, reset, h = self._track("p", row, growth, hist, z, eps, values)
-        dist = np.linalg.norm(xi - c, axis=1)
+        c, r, reset, h = self._track("p", old, growth, z, eps, values)
+        ex, ey = xi[0] - c[0], xi[1] - c[1]
+        dist = np.sqrt(ex * ex + ey * ey)
         gap = dist - r
         if h is not None:
             gap = np.maximum(gap, halfplane_gap(xi, h, self.template))
-        prop = T.take("gap", row) - np.linalg.norm(xi - T.take("xi", row), axis=1) - growth
-        gap = np.where(hist & ~reset, np.maximum(gap, prop), gap)
+        mx, my = xi[0] - old["xi"][0], xi[1] - old["xi"][1]
+        prop = old["gap"] - np.sqrt(mx * mx + my * my) - growth  # -inf without history
+        if np.any(reset):
+            prop[reset] = -np.inf
+        gap = np.maximum(gap, prop)
         values["gap"] = gap
         r_eff = np.clip(dist - gap, 0.0, r)
 
         # velocity sets: only with an acceleration bound and eps_v > 0
         eps_v = b.velocity_error[pi]
-        with np.errstate(invalid="ignore", over="ignore"):
-            vgrowth = np.where(hist, b.max_accel[pj] * age, np.inf)
-        vhist = hist & np.isfinite(vgrowth) & (eps_v > 0)
-        vgrowth = np.where(vhist, vgrowth, 0.0)
         rec = obs.est_velocity_recent
-        if np.any(vhist):
-            cv, rv, vreset, _ = self._track("v", row, vgrowth, vhist, obs.est_velocity, eps_v, values)
-        else:
-            cv, rv, vreset = self._raw("v", obs.est_velocity, eps_v, values)
-        rec_in = rec if rec is not None else obs.est_velocity
-        if np.any(vhist) and rec is not None:
-            cr, rr, rreset, _ = self._track("w", row, vgrowth, vhist, rec_in, eps_v, values)
-        else:
-            cr, rr, rreset = self._raw("w", rec_in, eps_v, values)
+        cv, rv = obs.est_velocity, eps_v
+        cr, rr = rec, (None if rec is None else eps_v)
+        if self.track_velocity:
+            with np.errstate(invalid="ignore", over="ignore"):
+                vgrowth = np.where(hist & (eps_v > 0), b.max_accel[pj] * age, np.inf)
+            vgrowth[np.isnan(vgrowth)] = np.inf
+            w = np.ascontiguousarray(np.asarray(obs.est_velocity, dtype=float).T)
+            cv, rv, vreset, _ = self._track("v", old, vgrowth, w, eps_v, values)
+            w = np.ascontiguousarray(np.asarray(rec if rec is not None else obs.est_velocity, dtype=float).T)
+            cw, rw, wreset, _ = self._track("w", old, vgrowth, w, eps_v, values)
+            self.velocity_resets += int(np.count_nonzero(vreset | wreset))
+            cv = np.ascontiguousarray(cv.T)
+            if rec is not None:
+                cr, rr = np.ascontiguousarray(cw.T), rw
 
         self.position_resets += int(np.count_nonzero(reset))
-        self.velocity_resets += int(np.count_nonzero(vreset | rreset))
         self.pair_steps += int(pi.size)
         with np.errstate(invalid="ignore", over="ignore"):
             keep = T["speed"] * (self.time - T["t"]) <= self.forget * T["eps"]
-        T.store(keys, values, keep)
+        T.store(keys, values, keep, replaced=row[hit])
         return PairEstimates(
-            pair_i=pi, pair_j=pj, position=c, radius=r, gap=gap, effective_radius=r_eff,
-            velocity=cv, velocity_radius=rv, velocity_recent=cr if rec is not None else None,
-            velocity_recent_radius=rr if rec is not None else None, reset=reset, fresh=~hist | reset)
+            pair_i=pi, pair_j=pj, position=np.ascontiguousarray(c.T), radius=r, gap=gap, effective_radius=r_eff,
+            velocity=cv, velocity_radius=rv, velocity_recent=cr, velocity_recent_radius=rr,
+            reset=reset, fresh=~hist | reset)
 
     def coasting(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Remembered pairs not measured at the latest update: (pair_i, pair_j, centre, radius) of a
-        disc that contains the neighbour now (the last disc grown by s_j times the time since)."""
+        """Remembered pairs not measured at the latest update: (pair_i, pair_j, centre (Q, 2), radius) of
+        a disc that contains the neighbour now (the last disc grown by s_j times the time since)."""
         T = self.table
         old = T["t"] < self.time
         keys = T.keys[old]
         radius = T["pr"][old] + T["speed"][old] * (self.time - T["t"][old])
-        return (keys >> 32).astype(np.int64), (keys & 0xFFFFFFFF).astype(np.int64), T["pc"][old].copy(), radius
+        return (keys >> 32).astype(np.int64), (keys & 0xFFFFFFFF).astype(np.int64), T["pc"][:, old].T.copy(), radius
 
 
 ESTIMATOR_CLASSES = {"set_membership": SetMembershipEstimator, "raw": RawEstimator}

@@ -1,6 +1,8 @@
 """Planar set geometry for set-membership estimation: discs, lenses and template polygons.
 
-Everything is vectorised over a leading axis of P sets; pure numpy.
+Everything is vectorised over P sets and laid out component-major, so that every
+elementwise operation runs on contiguous rows: points are (2, P), template values (K, P),
+radii (P,).  Pure numpy.
 
 Lens.  The smallest disc enclosing D(a, r_a) ∩ D(b, r_b) (``lens_disc``), with d = |b - a|,
 u = (b - a)/d and x = (d^2 + r_a^2 - r_b^2) / (2 d) the signed distance from a to the chord
@@ -51,34 +53,31 @@ __all__ = ["lens_disc", "Template", "make_template", "disc_support", "tighten", 
 
 def lens_disc(a: np.ndarray, ra: np.ndarray, b: np.ndarray, rb: np.ndarray
               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Smallest disc enclosing D(a, ra) ∩ D(b, rb), per row: (centre (P,2), radius (P,), empty (P,)).
+    """Smallest disc enclosing D(a, ra) ∩ D(b, rb): (centre (2, P), radius (P,), empty (P,)).
 
-    Where the intersection is empty the result is D(b, rb) with ``empty`` True.  An infinite
-    radius stands for the whole plane.  See the module doc for the cases.
+    ``a``, ``b`` are (2, P).  Where the intersection is empty the result is D(b, rb) with
+    ``empty`` True.  An infinite radius stands for the whole plane.  Cases: module doc.
     """
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    ra = np.asarray(ra, dtype=float)
-    rb = np.asarray(rb, dtype=float)
-    diff = b - a
-    d = np.sqrt(np.sum(diff * diff, axis=-1))
+    ax, ay = a[0], a[1]
+    dx, dy = b[0] - ax, b[1] - ay
+    d = np.sqrt(dx * dx + dy * dy)
     fin = np.isfinite(ra) & np.isfinite(rb)
     with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
         ds = np.where(d > 0, d, 1.0)
-        x = np.where(fin, (d * d + ra * ra - rb * rb) / (2.0 * ds), 0.0)
-        h = np.sqrt(np.maximum(ra * ra - x * x, 0.0))
-        centre = a + (x / ds)[:, None] * diff
-    radius = np.where(fin, np.minimum(h, np.minimum(ra, rb)), 0.0)
-    inf_a, inf_b = ~np.isfinite(ra), ~np.isfinite(rb)
-    # d = 0 falls in these two cases too: x = (ra^2 - rb^2)/2 picks the smaller disc
-    take_a = (fin & (x <= 0.0)) | (inf_b & ~inf_a)
-    take_b = ~take_a & ((fin & (x >= d)) | inf_a)
-    centre = np.where(take_a[:, None], a, np.where(take_b[:, None], b, centre))
-    radius = np.where(take_a, ra, np.where(take_b, rb, radius))
+        x = (d * d + ra * ra - rb * rb) / (2.0 * ds)
+        x = np.where(fin, x, 0.0)
+        radius = np.sqrt(np.maximum(ra * ra - x * x, 0.0))
+        f = x / ds
+    # d = 0 falls in the two cases below as well: x = (ra^2 - rb^2)/2 picks the smaller disc
+    take_a = (fin & (x <= 0.0)) | (~np.isfinite(rb) & np.isfinite(ra))
+    take_b = ~take_a & ((fin & (x >= d)) | ~np.isfinite(ra))
     empty = fin & (d > ra + rb)
-    centre = np.where(empty[:, None], b, centre)
-    radius = np.where(empty, rb, radius)
-    return centre, radius, empty
+    take_b |= empty
+    take_a &= ~empty
+    cx = np.where(take_a, ax, np.where(take_b, b[0], ax + f * dx))
+    cy = np.where(take_a, ay, np.where(take_b, b[1], ay + f * dy))
+    radius = np.where(take_a, ra, np.where(take_b, rb, np.minimum(radius, np.minimum(ra, rb))))
+    return np.stack([cx, cy]), radius, empty
 
 
 @dataclass(frozen=True)
@@ -86,11 +85,12 @@ class Template:
     """K fixed outward normals, the tightening combinations and the adjacent-line intersections."""
 
     normals: np.ndarray  # (K, 2)
-    combo_a: np.ndarray  # (K, C) index k - p of each combination for direction k
-    combo_b: np.ndarray  # (K, C) index k + q
+    combo_a: np.ndarray  # (C, K) index k - p of each combination c for direction k
+    combo_b: np.ndarray  # (C, K) index k + q
     alpha: np.ndarray  # (C,)
     beta: np.ndarray  # (C,)
-    inverse: np.ndarray  # (K, 2, 2): v_k = inverse[k] @ [h_k, h_{k+1}]
+    inverse: np.ndarray  # (2, 2, K): v_k = inverse[:, :, k] @ [h_k, h_{k+1}]
+    next: np.ndarray  # (K,) index k + 1
 
     @property
     def sides(self) -> int:
@@ -105,51 +105,56 @@ def make_template(sides: int) -> Template:
     ang = step * np.arange(sides)
     U = np.stack([np.cos(ang), np.sin(ang)], axis=1)
     pq = [(p, q) for p in range(1, sides // 2) for q in range(1, sides // 2) if p + q < sides // 2]
-    k = np.arange(sides)[:, None]
-    pa = np.array([p for p, _ in pq], dtype=np.int64).reshape(1, -1)
-    qb = np.array([q for _, q in pq], dtype=np.int64).reshape(1, -1)
+    k = np.arange(sides)[None, :]
+    pa = np.array([p for p, _ in pq], dtype=np.int64).reshape(-1, 1)
+    qb = np.array([q for _, q in pq], dtype=np.int64).reshape(-1, 1)
     alpha = np.array([np.sin(q * step) / np.sin((p + q) * step) for p, q in pq])
     beta = np.array([np.sin(p * step) / np.sin((p + q) * step) for p, q in pq])
-    M = np.stack([U, np.roll(U, -1, axis=0)], axis=1)  # rows u_k, u_{k+1}
-    return Template(U, (k - pa) % sides, (k + qb) % sides, alpha, beta, np.linalg.inv(M))
+    nxt = (np.arange(sides) + 1) % sides
+    M = np.stack([U, U[nxt]], axis=1)  # (K, 2, 2): rows u_k, u_{k+1}
+    inv = np.transpose(np.linalg.inv(M), (1, 2, 0)).copy()
+    return Template(U, (k - pa) % sides, (k + qb) % sides, alpha, beta, inv, nxt)
 
 
 def disc_support(z: np.ndarray, r: np.ndarray, t: Template) -> np.ndarray:
-    """(P, K) template values of D(z, r): u_k . z + r."""
-    return np.asarray(z, dtype=float) @ t.normals.T + np.asarray(r, dtype=float)[:, None]
+    """(K, P) template values of D(z, r), z (2, P): u_k . z + r."""
+    U = t.normals
+    return U[:, 0:1] * z[0] + U[:, 1:2] * z[1] + r
 
 
 def tighten(h: np.ndarray, t: Template) -> np.ndarray:
-    """(P, K) exact support values of {x : U x <= h} (where it is non-empty; module doc)."""
-    if t.alpha.size == 0:
-        return h
-    combos = t.alpha * h[:, t.combo_a] + t.beta * h[:, t.combo_b]  # (P, K, C)
-    return np.minimum(h, np.min(combos, axis=2))
+    """(K, P) exact support values of {x : U x <= h} (where it is non-empty; module doc)."""
+    out = h.copy()
+    for c in range(t.alpha.size):
+        np.minimum(out, t.alpha[c] * h[t.combo_a[c]] + t.beta[c] * h[t.combo_b[c]], out=out)
+    return out
 
 
 def empty_polygon(h_tight: np.ndarray, tol: np.ndarray) -> np.ndarray:
     """(P,) bool: some width h*_k + h*_{k+K/2} is below -tol (the polygon is empty)."""
-    half = h_tight.shape[1] // 2
-    width = h_tight[:, :half] + h_tight[:, half:]
-    return np.any(width < -tol[:, None], axis=1)
+    half = h_tight.shape[0] // 2
+    width = h_tight[:half] + h_tight[half:]
+    return np.min(width, axis=0) < -tol
 
 
-def adjacent_vertices(h_tight: np.ndarray, t: Template) -> np.ndarray:
-    """(P, K, 2) vertices v_k = line_k ∩ line_{k+1} of a tightened polygon."""
-    rhs = np.stack([h_tight, np.roll(h_tight, -1, axis=1)], axis=2)  # (P, K, 2)
+def adjacent_vertices(h_tight: np.ndarray, t: Template) -> tuple[np.ndarray, np.ndarray]:
+    """Vertices v_k = line_k ∩ line_{k+1} of a tightened polygon: (x (K, P), y (K, P))."""
+    h1 = h_tight[t.next]
     inv = t.inverse
-    return np.stack([inv[:, 0, 0] * rhs[..., 0] + inv[:, 0, 1] * rhs[..., 1],
-                     inv[:, 1, 0] * rhs[..., 0] + inv[:, 1, 1] * rhs[..., 1]], axis=2)
+    return (inv[0, 0][:, None] * h_tight + inv[0, 1][:, None] * h1,
+            inv[1, 0][:, None] * h_tight + inv[1, 1][:, None] * h1)
 
 
-def vertex_disc(V: np.ndarray, h: np.ndarray, t: Template) -> tuple[np.ndarray, np.ndarray]:
-    """A disc enclosing the vertices V (P, K, 2): centre (2/K) sum_k h_k u_k, radius the farthest vertex."""
-    c0 = (2.0 / t.sides) * (h @ t.normals)
-    dist2 = np.sum((V - c0[:, None, :]) ** 2, axis=2)
-    return c0, np.sqrt(np.max(dist2, axis=1))
+def vertex_disc(vx: np.ndarray, vy: np.ndarray, h: np.ndarray, t: Template) -> tuple[np.ndarray, np.ndarray]:
+    """A disc enclosing the vertices (``adjacent_vertices``): centre (2/K) sum_k h_k u_k (2, P),
+    radius the farthest vertex (P,)."""
+    c0 = (2.0 / t.sides) * (t.normals.T @ h)
+    ex, ey = vx - c0[0], vy - c0[1]
+    return c0, np.sqrt(np.max(ex * ex + ey * ey, axis=0))
 
 
 def halfplane_gap(x: np.ndarray, h: np.ndarray, t: Template) -> np.ndarray:
-    """(P,) max_k (u_k . x - h_k): a lower bound on the distance from x to the polygon
+    """(P,) max_k (u_k . x - h_k), x (2, P): a lower bound on the distance from x to the polygon
     (each half-plane contains it), 0 or less when x is inside."""
-    return np.max(np.asarray(x, dtype=float) @ t.normals.T - h, axis=1)
+    U = t.normals
+    return np.max(U[:, 0:1] * x[0] + U[:, 1:2] * x[1] - h, axis=0)
