@@ -62,7 +62,7 @@ from .membership import (
 )
 
 __all__ = ["EstimateBounds", "PairEstimates", "RawEstimator", "SetMembershipEstimator", "make_estimator",
-           "ESTIMATOR_CLASSES", "TOLERANCE"]
+           "ESTIMATOR_CLASSES", "TOLERANCE", "disc_step", "polygon_step"]
 
 TOLERANCE = 1e-12  # m per metre of coordinate magnitude: sets are inflated by this against rounding
 DEFAULT_SIDES = 8
