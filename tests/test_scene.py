@@ -8,7 +8,6 @@ checks'. The CLI's own flags and paths are in tests/test_cli.py.
 
 from __future__ import annotations
 
-import time
 import warnings
 from pathlib import Path
 
@@ -232,7 +231,6 @@ def test_hostile_scene_gives_exit_2_and_one_line(tmp_path, capsys, label, text, 
     p = tmp_path / "s.toml"
     p.write_bytes(text) if isinstance(text, bytes) else p.write_text(text)
     out = tmp_path / "out"
-    t0 = time.perf_counter()
     code = main(["run", str(p), "--out", str(out), "--engine", "ideal", "--quiet", "--no-recording"])
     err = capsys.readouterr().err
     assert code == 2, err
@@ -241,7 +239,7 @@ def test_hostile_scene_gives_exit_2_and_one_line(tmp_path, capsys, label, text, 
     assert str(p) in err or "--set" in err, err  # names the file
     assert "Traceback" not in err
     assert not out.exists(), "bad input must not create the output folder"
-    assert time.perf_counter() - t0 < 30, "validation must not hang on hostile input"
+    # how fast validation rejects hostile input is measured by benchmarks/bench_validation.py
 
 
 # --------------------------------------------------------------------------------------
@@ -287,8 +285,6 @@ def test_goals_too_close_and_small_safety_distance_warn():
 
 def test_random_fleet_of_twenty_thousand_validates_quickly():
     text = FLEET('layout = "random"\ncount = 20000\nlo = [-300, -300]\nhi = [300, 300]\nmin_spacing = 1.0')
-    t0 = time.perf_counter()
     with pytest.warns(SceneWarning, match="unreachable before T"):  # 1 s is short for a 600 m box
         sc = load_scene(text)
-    assert sc.n_agents == 20000
-    assert time.perf_counter() - t0 < 20
+    assert sc.n_agents == 20000  # its validation time: benchmarks/bench_validation.py
