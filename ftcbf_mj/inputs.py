@@ -5,7 +5,8 @@ user's barriers, goal sets and nominal velocity) into a :class:`~ftcbf_mj.contro
 of per-agent arrays; the sensor (:class:`~ftcbf_mj.sensing.Sensor`) is built from its
 ``sensing_radius``, ``measurement_error``, ``velocity_error``, ``estimate_model`` and
 ``velocity_filter``.  Every field gets a value: a feature that is off gets its neutral one
-(no workspace: ``has_workspace = False`` and infinite bounds; no nominal velocity: zeros).
+(no workspace: ``has_workspace = False`` and infinite bounds; no nominal velocity: zeros; no
+obstacles: an empty set and no obstacle slots; no waypoints: empty arrays).
 
 The derived quantities (braking capability, speed cap, surprise margin) use the formulas of
 :mod:`ftcbf_mj.control.reach`.
@@ -20,8 +21,10 @@ import numpy as np
 from .control import sets
 from .control.barriers import Barrier, GoalSet
 from .control.cooperation import POLICY_CODES
-from .control.params import FleetParams
+from .control.obstacle_rows import obstacle_inflation, obstacle_speed_cap
+from .control.params import OBSTACLE_SLOTS, WAYPOINT_SWITCH_RADIUS, FleetParams
 from .control.reach import brake_capability, like_pair_reach, speed_cap
+from .obstacles import ObstacleSet
 from .control.reach import surprise_margin as agent_surprise_margin
 from .errors import SceneError
 from .robots import DIFFDRIVE, max_point_speed
@@ -34,7 +37,10 @@ def acceleration_params(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
     The acceleration limit is ``diffdrive_accel_limit`` or ``holonomic_accel_limit`` (0: none);
     the cap is :func:`~ftcbf_mj.control.reach.speed_cap` with the reach to a like neighbour; the
-    largest point speed is the robot's (at its input limit), at most the cap.
+    largest point speed is the robot's (at its input limit), at most the cap.  In a scene with
+    obstacles the automatic cap (``speed_limit = 0``) is also at most
+    :func:`~ftcbf_mj.control.obstacle_rows.obstacle_speed_cap`: an obstacle first sensed at R_s
+    can still be braked for.
     """
     accel, cap, brake, vmax = [], [], [], []
     dt = scene.control_dt
@@ -45,6 +51,9 @@ def acceleration_params(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarra
         v_model = max_point_speed(rb, c.input_limit)
         reach = like_pair_reach(c.safety_distance, c.measurement_error, rb.lookahead, c.tracking_margin)
         v_cap = speed_cap(c.speed_limit, ab, v_model, c.sensing_radius, c.measurement_error, reach, dt)
+        if scene.obstacles and c.speed_limit <= 0:
+            R = obstacle_inflation(rb.radius, rb.lookahead, c.tracking_margin)
+            v_cap = min(v_cap, float(obstacle_speed_cap(c.sensing_radius, R, ab, dt)))
         accel.append(lim)
         cap.append(v_cap)
         brake.append(ab)
@@ -161,4 +170,10 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         deadlock_time=np.array([x.deadlock_time for x in c]),
         deadlock_speed=np.array([x.deadlock_speed for x in c]),
         deadlock_bias=np.array([x.deadlock_bias for x in c]),
+        obstacles=ObstacleSet.of(scene.obstacles),
+        obstacle_inflation=obstacle_inflation(arr(lambda a: a.robot.radius), arr(lambda a: a.robot.lookahead),
+                                              np.array([x.tracking_margin for x in c])),
+        n_obstacle_slots=min(OBSTACLE_SLOTS, len(scene.obstacles)),
+        waypoints=tuple(np.array(a.waypoints, dtype=float).reshape(-1, 2) for a in ags),
+        waypoint_switch=WAYPOINT_SWITCH_RADIUS,
     )

@@ -7,7 +7,12 @@
 * contacts: robot-robot contact events, debounced per pair (a pair that touches again
   within ``debounce_steps`` control steps is the same event).
 
-:class:`SafetyMonitor` does both for the loop, one control step at a time.
+* obstacles (:class:`ObstacleMonitor`): every body's clearance sd(centre) - radius to the
+  nearest obstacle surface at every physics step (its minimum over the control step per agent),
+  and robot-obstacle contact events, debounced per (agent, obstacle) pair like robot contacts:
+  the engine's chassis-obstacle contacts on MuJoCo, body overlaps on the ideal engine.
+
+:class:`SafetyMonitor` and :class:`ObstacleMonitor` do this for the loop, one control step at a time.
 """
 
 from __future__ import annotations
@@ -17,6 +22,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+from .obstacles import Obstacle, ObstacleSet, nearest_clearance
 
 
 def nearest_distances(x: np.ndarray, tree: cKDTree | None = None) -> np.ndarray:
@@ -180,3 +187,46 @@ class SafetyMonitor:
     def contact_events(self) -> int:
         """Every robot-robot contact event so far (contacts and overlaps, debounced per pair)."""
         return self.contacts.events + self.overlaps.events
+
+
+class ObstacleMonitor:
+    """Body clearances to the obstacles and robot-obstacle contact events (module doc).
+
+    ``worst``: where the clearance was smallest so far (agent, obstacle index, step, substep
+    time offset, margin in m); None before the first step or without obstacles.
+    """
+
+    def __init__(self, obstacles: "tuple[Obstacle, ...] | ObstacleSet", radii: np.ndarray, dt: float,
+                 debounce_steps: int = 5) -> None:
+        self.obstacles = ObstacleSet.of(obstacles)
+        self.radii = np.asarray(radii, dtype=float)
+        self.dt = dt
+        self.debounce_steps = debounce_steps
+        self.last_seen: dict[tuple[int, int], int] = {}
+        self.events = 0
+        self.pairs_seen: set[tuple[int, int]] = set()
+        self.min_clearance = math.inf
+        self.worst: dict | None = None
+
+    def observe(self, step: int, substep_centres: np.ndarray,
+                contacts: np.ndarray) -> tuple[np.ndarray, list[tuple[int, int]]]:
+        """One control step: ``substep_centres`` (substeps, N, 2), ``contacts`` (C, 3) rows
+        [substep, agent, obstacle]; returns (the step's clearance per agent (N,), the (agent,
+        obstacle) pairs whose contact event starts now)."""
+        cl, which = nearest_clearance(substep_centres, self.radii, self.obstacles)  # (sub, N)
+        per_agent = cl.min(axis=0)
+        if cl.size and float(per_agent.min()) < self.min_clearance:
+            sub, i = np.unravel_index(int(np.argmin(cl)), cl.shape)
+            self.min_clearance = float(cl[sub, i])
+            n_sub = cl.shape[0]
+            self.worst = {"agent": int(i), "obstacle": int(which[sub, i]), "step": int(step),
+                          "t_s": (step + (sub + 1) / n_sub) * self.dt, "margin_m": self.min_clearance}
+        new = []
+        for i, o in sorted({(int(r[1]), int(r[2])) for r in np.asarray(contacts).reshape(-1, 3)}):
+            last = self.last_seen.get((i, o))
+            if last is None or step - last > self.debounce_steps:
+                new.append((i, o))
+                self.events += 1
+                self.pairs_seen.add((i, o))
+            self.last_seen[(i, o)] = step
+        return per_agent, new

@@ -18,3 +18,4 @@ ROBOT_KINDS = ("holonomic", "diffdrive")
 FLEET_ROBOT_KINDS = ROBOT_KINDS + ("mixed",)  # [fleet] robot: one kind for all, or alternating
 SWEEP_BACKENDS = ("process", "ray")
 FAULT_KINDS = ("dropout", "worst_case", "delay", "saturate", "dead", "push")  # [[faults]] kind (faults.py)
+ROUTES = ("straight", "auto")  # [[agents]] route: the given waypoints only, or a planned route round the obstacles

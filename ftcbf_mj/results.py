@@ -15,6 +15,7 @@ import numpy as np
 
 from .control.solvers.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_FALLBACK_SOLVER, STATUS_SOLVED
 from .metrics import fixed_time_certificate
+from .obstacles import Obstacle
 from .options import ROBOT_KINDS
 from .robots import DIFFDRIVE
 from .steps import EVENT_KINDS, step_array_names
@@ -29,9 +30,20 @@ def _f(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def obstacle_label(obstacles: tuple[Obstacle, ...], k: int) -> str:
+    """Obstacle k's name in summary.json: its ``name``, else ``obstacles[k]``."""
+    return obstacles[k].name or f"obstacles[{k}]"
+
+
+def final_leg(run: RunData) -> np.ndarray:
+    """(S, N) bool: the agent steers to its goal (every waypoint passed; always True without waypoints)."""
+    n_wp = np.array([len(a.waypoints) for a in run.scene.agents])
+    return run.waypoint >= n_wp[None, :]
+
+
 def arrival_times(run: RunData) -> np.ndarray:
-    """(N,) first time each controlled point was inside its goal set (inf if never)."""
-    inside = run.V <= 0
+    """(N,) first time each controlled point was inside its goal set, every waypoint passed (inf if never)."""
+    inside = (run.V <= 0) & final_leg(run)
     if inside.shape[0] == 0:  # interrupted before the first step
         return np.full(inside.shape[1], np.inf)
     first = np.argmax(inside, axis=0)
@@ -65,7 +77,15 @@ def summarize(run: RunData) -> dict:
     ds = float(min(a.controller.safety_distance for a in sc.agents))
     arrival = arrival_times(run)
     T = np.array([a.controller.fixed_time for a in sc.agents])
-    cert = fixed_time_certificate(run.t, run.delta1, arrival, T)
+    on_goal = final_leg(run)
+    # the certificate applies to the last leg (README "Waypoints"): delta_1 counts as violated before it
+    cert = fixed_time_certificate(run.t, np.where(on_goal, run.delta1, np.inf), arrival, T)
+    with_wp = any(a.waypoints for a in sc.agents)
+    leg_start = np.where(on_goal.any(axis=0), run.t[np.argmax(on_goal, axis=0)] if S else np.inf, np.inf) \
+        if S else np.full(n, np.inf)
+    oc = run.obstacle_clearance
+    min_obst = float(oc.min()) if S and oc.size else math.inf
+    worst = run.obstacle_worst
     path = np.linalg.norm(np.diff(run.position, axis=0), axis=2).sum(axis=0) if S > 1 else np.zeros(n)
     n_viol, worst_excess = input_violations(run)
     status = run.qp_status
@@ -104,6 +124,19 @@ def summarize(run: RunData) -> dict:
         "collisions": int(collisions),
         "collisions_covered": int(run.contact_events_covered),
         "collision_pairs": [list(p) for p in run.contact_pairs_seen],
+        "n_obstacles": len(sc.obstacles),
+        "obstacle_collisions": int(run.obstacle_contact_events),
+        "obstacle_collision_pairs": [[sc.agents[i].name, obstacle_label(sc.obstacles, o)]
+                                     for i, o in run.obstacle_contacts_seen],
+        "min_obstacle_clearance_m": _f(min_obst),
+        "min_obstacle_clearance_at": {"agent": sc.agents[worst["agent"]].name,
+                                      "obstacle": obstacle_label(sc.obstacles, worst["obstacle"]),
+                                      "t_s": float(worst["t_s"]), "margin_m": float(worst["margin_m"])} if worst else None,
+        "min_agent_obstacle_clearance_m": [_f(x) for x in (oc.min(axis=0) if S else np.full(n, np.inf))],
+        "obstacle_row_overflow": int(run.obstacle_overflow),
+        "waypoints": [len(a.waypoints) for a in sc.agents] if with_wp else None,
+        "routes": [a.route for a in sc.agents] if with_wp or any(a.route != "straight" for a in sc.agents) else None,
+        "final_leg_start_s": [_f(x) for x in leg_start] if with_wp else None,
         "safe_set_violations": safe_viol_steps,
         "safe_set_violating_agents": safe_viol_agents,
         "goals_reached": int(np.count_nonzero(np.isfinite(arrival))),
@@ -157,6 +190,13 @@ def safety_verdict(summary: dict, run: RunData) -> list[str]:
         covered = summary["collisions_covered"]
         problems.append(f"{summary['collisions']} collision event(s), {covered} on covered pairs: "
                         f"pairs {summary['collision_pairs'][:5]}")
+    mo = summary.get("min_obstacle_clearance_m")
+    if mo is not None and mo < 0:
+        w = summary["min_obstacle_clearance_at"]
+        problems.append(f"{w['agent']}'s body overlapped obstacle {w['obstacle']} by {-mo:.3f} m at {w['t_s']:.2f} s")
+    if summary.get("obstacle_collisions"):
+        problems.append(f"{summary['obstacle_collisions']} robot-obstacle contact event(s): "
+                        f"{summary['obstacle_collision_pairs'][:5]}")
     if summary["safe_set_violations"]:
         problems.append(f"{summary['safe_set_violating_agents']} agent(s) left their safe set")
     missing = [run.scene.agents[i].name for i, t in enumerate(summary["arrival_time_s"]) if t is None]
@@ -186,6 +226,7 @@ def trajectory_arrays(run: RunData) -> dict[str, np.ndarray]:
         "radius": np.array([a.robot.radius for a in sc.agents]),
         "lookahead": np.array([a.robot.lookahead for a in sc.agents]),
         "safety_distance": np.array([a.controller.safety_distance for a in sc.agents]),
+        "n_waypoints": np.array([len(a.waypoints) for a in sc.agents], dtype=np.int64),
     })
     return out
 

@@ -3,7 +3,9 @@
 One control step k: read every true pose (vectorised) -> controlled points and their
 realised velocities -> neighbours inside R_s and noisy estimates (sensing.py; faults.py may
 drop or delay them) -> QP (11) for every agent (the controller) -> actuator targets ->
-physics substeps (engines/) -> distances and contacts on the true bodies (metrics.py).
+physics substeps (engines/) -> distances and contacts on the true bodies (metrics.py), robot
+pairs and, in a scene with obstacles, robot-obstacle clearances and contacts at every physics
+step.  The scene's obstacles are in the engine (MuJoCo geoms; overlaps on the ideal engine).
 Every step's data goes to a :class:`~ftcbf_mj.trace.Trace`, which owns the arrays; every
 ``chunk_steps`` steps the trace's new steps and events go to the recorder.
 """
@@ -23,7 +25,8 @@ from .engines import Actuation, make_engine
 from .errors import UsageError
 from .faults import FaultInjector
 from .inputs import fleet_params
-from .metrics import SafetyMonitor
+from .metrics import ObstacleMonitor, SafetyMonitor
+from .obstacles import label
 from .options import CONTROLLERS
 from .recording.types import NullRecorder, RunRecorder
 from .robots import controlled_points
@@ -74,7 +77,7 @@ def simulate(
     engine_name = engine or scene.engine
     params = fleet_params(scene, barriers=barriers, goal_sets=goal_sets, nominal_velocity=nominal_velocity)
     solver_name = solver or scene.agents[0].controller.solver
-    eng = make_engine(engine_name, scene)
+    eng = make_engine(engine_name, scene, obstacles=scene.obstacles)
     rng = np.random.default_rng(np.random.SeedSequence([scene.seed, 1]))
     sensor = Sensor(params.sensing_radius, params.measurement_error, params.velocity_error, params.estimate_model,
                     params.velocity_filter, scene.control_dt, rng)
@@ -88,8 +91,11 @@ def simulate(
     actuation = Actuation.from_robots([a.robot for a in scene.agents])
     monitor = SafetyMonitor(params.safety_distance, np.array([a.robot.radius for a in scene.agents]), params.avoids,
                             _check_radius(scene, params), overlaps=eng.n_substeps == 1)
-    trace = Trace(S, dt, [a.name for a in scene.agents])
+    trace = Trace(S, dt, [a.name for a in scene.agents], np.array([len(a.waypoints) for a in scene.agents]),
+                  [label(scene.obstacles, k) for k in range(len(scene.obstacles))])
+    obst = ObstacleMonitor(scene.obstacles, monitor.radii, dt) if scene.obstacles else None
     overflow = 0
+    obstacle_overflow = 0
     timing = {"neighbors_s": 0.0, "assembly_s": 0.0, "solve_s": 0.0, "physics_s": 0.0, "metrics_s": 0.0,
               "recording_s": 0.0}
 
@@ -131,6 +137,7 @@ def simulate(
         timing["assembly_s"] += out.assembly_s
         timing["solve_s"] += out.solve_s
         overflow += out.overflow
+        obstacle_overflow += out.obstacle_overflow
         cmd = faults.actuate(out.command)
         trace.record_control(k, centres, yaw, pts, out)
         if np.any(is_dd):
@@ -143,7 +150,12 @@ def simulate(
 
         tm = time.perf_counter()
         seen = monitor.observe(k, centres, log.centres, log.contact_pairs)
-        trace.end_step(k, seen.margin, seen.min_distance, seen.new_contacts, seen.new_overlaps)
+        if obst is None:
+            trace.end_step(k, seen.margin, seen.min_distance, seen.new_contacts, seen.new_overlaps)
+        else:
+            clearance, new_obst = obst.observe(k, log.centres, log.obstacle_contacts)
+            trace.end_step(k, seen.margin, seen.min_distance, seen.new_contacts, seen.new_overlaps, clearance,
+                           new_obst, overlap_engine=engine_name == "ideal")
         timing["metrics_s"] += time.perf_counter() - tm
 
         if trace.steps_pending >= chunk_steps:
@@ -163,6 +175,9 @@ def simulate(
         contact_events_covered=monitor.contact_events_covered, contact_pairs_seen=sorted(monitor.pairs_seen),
         overlap_events=monitor.overlaps.events, interrupted=interrupted, wall_time_s=wall, timing=timing,
         neighbor_overflow=overflow, fault_summary=faults.summary(),
+        obstacle_contact_events=obst.events if obst else 0,
+        obstacle_contacts_seen=sorted(obst.pairs_seen) if obst else [],
+        obstacle_worst=(obst.worst or {}) if obst else {}, obstacle_overflow=obstacle_overflow,
     )
 
 

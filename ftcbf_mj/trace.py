@@ -6,8 +6,10 @@ becomes known:
 1. :meth:`Trace.record_tracking` for the previous step (it needs this step's pose);
 2. :meth:`Trace.record_control`: poses, the controller's output, the neighbour links;
 3. :meth:`Trace.record_wheel_speed` (differential-drive agents);
-4. :meth:`Trace.end_step`: distances and new contacts measured on the true bodies; it adds
-   the step's events (contacts, overlaps, then fallbacks, goals reached, deadlocks).
+4. :meth:`Trace.end_step`: distances and new contacts measured on the true bodies (robots and
+   obstacles); it adds the step's events (contacts, overlaps, obstacle contacts, then
+   fallbacks, goals reached, deadlocks).  An agent reaches its goal when V <= 0 with every
+   waypoint passed (V is then the goal's).
 
 Events a component finds on its own (faults) are appended to :attr:`Trace.events` directly.
 :meth:`Trace.take_chunk` and :meth:`Trace.take_events` hand out what a recorder has not seen
@@ -52,14 +54,21 @@ class RunData(StepArrays):
     timing: dict  # s per part: neighbors, assembly, solve, physics, metrics, recording
     neighbor_overflow: int
     fault_summary: dict = field(default_factory=dict)
+    obstacle_contact_events: int = 0  # robot-obstacle contact events (debounced per agent-obstacle pair)
+    obstacle_contacts_seen: list = field(default_factory=list)  # sorted (agent, obstacle)
+    obstacle_worst: dict = field(default_factory=dict)  # where the clearance was smallest: agent, obstacle, t, margin
+    obstacle_overflow: int = 0  # obstacle rows dropped for lack of slots
 
 
 class Trace:
     """Owns the per-step buffers of one run of ``n_steps`` control steps of ``dt`` seconds."""
 
-    def __init__(self, n_steps: int, dt: float, agent_names: Sequence[str]) -> None:
+    def __init__(self, n_steps: int, dt: float, agent_names: Sequence[str],
+                 n_waypoints: np.ndarray | None = None, obstacle_labels: Sequence[str] = ()) -> None:
         n = len(agent_names)
         self.names = list(agent_names)
+        self.n_waypoints = np.zeros(n, dtype=np.int64) if n_waypoints is None else np.asarray(n_waypoints)
+        self.obstacle_labels = list(obstacle_labels)
         self.arrays = StepArrays.empty(n_steps, n)
         self.arrays.t[:] = np.arange(n_steps) * dt
         self.events: list[Event] = []
@@ -91,6 +100,8 @@ class Trace:
                                                                            out.n_neighbors)
         a.solve_time_us[k] = out.solve_time_s * 1e6
         a.deadlocked[k] = out.deadlocked
+        if out.waypoint is not None:
+            a.waypoint[k] = out.waypoint
         self._links.append((out.pair_i, out.pair_j, out.pair_constrained))
 
     def record_wheel_speed(self, k: int, agents: np.ndarray, targets: np.ndarray) -> None:
@@ -98,22 +109,33 @@ class Trace:
         self.arrays.wheel_speed[k, agents] = targets[agents]
 
     def end_step(self, k: int, margin: np.ndarray, min_distance: float, new_contacts: Sequence[tuple[int, int]],
-                 new_overlaps: Sequence[tuple[int, int]]) -> None:
-        """Step k's distances and new contact events; then its fallback, goal and deadlock events."""
+                 new_overlaps: Sequence[tuple[int, int]], obstacle_clearance: np.ndarray | None = None,
+                 new_obstacle_contacts: Sequence[tuple[int, int]] = (), overlap_engine: bool = False) -> None:
+        """Step k's distances and new contact events; then its fallback, goal and deadlock events.
+
+        ``obstacle_clearance`` (N,): the step's smallest body clearance to the obstacles;
+        ``new_obstacle_contacts``: (agent, obstacle) pairs whose debounced contact event starts now
+        (``overlap_engine``: they are body overlaps of an engine without contacts)."""
         a = self.arrays
         a.margin[k] = margin
         a.min_distance[k] = min_distance
+        if obstacle_clearance is not None:
+            a.obstacle_clearance[k] = obstacle_clearance
         tk = float(a.t[k])
         names = self.names
         for i, j in new_contacts:
             self.events.append(Event(tk, k, i, "contact", f"{names[i]} touched {names[j]}"))
         for i, j in new_overlaps:
             self.events.append(Event(tk, k, i, "contact", f"{names[i]} and {names[j]} bodies overlap"))
+        for i, o in new_obstacle_contacts:
+            what = "overlaps" if overlap_engine else "touched"
+            self.events.append(Event(tk, k, i, "obstacle_contact",
+                                     f"{names[i]} {what} obstacle {self.obstacle_labels[o]}"))
         status = a.qp_status[k]
         for i in np.flatnonzero(status != STATUS_SOLVED)[:MAX_FALLBACK_EVENTS_PER_STEP].tolist():
             self.events.append(Event(tk, k, i, "fallback",
                                      f"{names[i]}: QP {STATUS_NAMES[int(status[i])]}, fallback command used"))
-        inside = a.V[k] <= 0
+        inside = (a.V[k] <= 0) & (a.waypoint[k] >= self.n_waypoints)
         for i in np.flatnonzero(inside & ~self._arrived).tolist():
             self.events.append(Event(tk, k, i, "goal_reached", f"{names[i]} reached its goal at {tk:.2f} s"))
         self._arrived |= inside

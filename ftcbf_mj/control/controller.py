@@ -11,7 +11,10 @@ One step (:meth:`FleetController.step`):
 1. assemble (:meth:`FleetController.assemble`, testable without solving): the cost on v
    (smoothing, nominal velocity, damped goal approach), input rows (11b) with the rate rows and
    the speed cap, the fixed-time CLF row (11c), the safe set (11d), the workspace, the user
-   barriers, and the robust pair rows (11e) or cone rows of the constrained neighbours;
+   barriers, the obstacle rows (:mod:`.obstacle_rows`), and the robust pair rows (11e) or cone
+   rows of the constrained neighbours.  With waypoints, the CLF row and the goal approach
+   track each agent's current target (``routing.advance_waypoints``: move on within
+   ``waypoint_switch`` of it with the next target in sight; then the goal);
 2. the deadlock bias of stalled agents (:mod:`.deadlock`: cost only);
 3. solve; every agent whose QP is infeasible or whose answer fails the row check gets the
    least-violation fallback command, with its status;
@@ -25,9 +28,11 @@ import time
 
 import numpy as np
 
+from ..routing import advance_waypoints, current_targets
 from ..sensing import Observations
 from .deadlock import DeadlockMonitor
 from .diagnostics import AssemblyDiagnostics, ControlOutput
+from .obstacle_rows import set_obstacle_rows
 from .pair_rows import pair_rows, select_pairs
 from .params import CLF_ROW, FleetParams
 from .rows import (
@@ -59,6 +64,17 @@ class FleetController:
         self.deadlock = DeadlockMonitor(params.n)
         self._u_prev = np.zeros((params.n, 2))  # each agent's own last command
         self._prev_heading: np.ndarray | None = None  # headings the last command was mapped at
+        self.waypoint = np.zeros(params.n, dtype=np.int64)  # each agent's current target (len(waypoints): goal)
+        self.target = params.goal  # the current targets (N, 2)
+
+    def advance_targets(self, x: np.ndarray) -> None:
+        """Move every agent on along its waypoints (class doc); no-op without waypoints."""
+        p = self.p
+        if not p.has_waypoints:
+            return
+        self.waypoint = advance_waypoints(x, p.waypoints, self.waypoint, p.goal, p.waypoint_switch,
+                                          p.obstacle_inflation, p.obstacles)
+        self.target = current_targets(p.waypoints, self.waypoint, p.goal)
 
     def assemble(self, obs: Observations) -> tuple[QPBatch, AssemblyDiagnostics]:
         """QP (11) for every agent from its observations (no solving)."""
@@ -66,12 +82,13 @@ class FleetController:
         x = obs.own_position
         qp = QPBatch.empty(p.n, p.n_slots)
         cost_terms(qp, p, self._u_prev)
-        goal_approach_cost(qp, p, x)
+        goal_approach_cost(qp, p, x, self.target)
         set_input_rows(qp, *input_rows(p, obs.own_heading, self._u_prev, self._prev_heading))
-        V = clf_row(qp, p, x)
+        V = clf_row(qp, p, x, self.target)
         hS, safe_cols = safe_set_rows(qp, p, x)
         hS, ws_cols = workspace_rows(qp, p, x, hS)
         barrier_rows(qp, p, x)
+        n_obst, obst_overflow = set_obstacle_rows(qp, p, x)
         constrained = np.zeros(len(obs.pair_i), dtype=bool)
         n_pair, overflow = np.zeros(p.n, dtype=np.int64), 0
         if len(obs.pair_i):
@@ -79,11 +96,14 @@ class FleetController:
             n_pair, overflow = pair_rows(qp, p, obs, geo)
             constrained = geo.constrained
         return qp, AssemblyDiagnostics(V=V, hS=hS, constrained=constrained, overflow=overflow, n_pair=n_pair,
-                                       safe_cols=safe_cols + ws_cols)
+                                       safe_cols=safe_cols + ws_cols,
+                                       n_obstacle=n_obst if p.n_obstacle_slots else None,
+                                       obstacle_overflow=obst_overflow)
 
     def step(self, obs: Observations) -> ControlOutput:
         """One control step of the fleet (module doc)."""
         t0 = time.perf_counter()
+        self.advance_targets(obs.own_position)
         qp, diag = self.assemble(obs)
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V)
         t1 = time.perf_counter()
@@ -115,6 +135,9 @@ class FleetController:
             solve_s=t2 - t1,
             qp=qp,
             solution=sol,
+            waypoint=self.waypoint.copy() if self.p.has_waypoints else None,
+            n_obstacle_rows=diag.n_obstacle,
+            obstacle_overflow=diag.obstacle_overflow,
         )
 
 

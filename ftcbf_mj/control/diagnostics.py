@@ -24,6 +24,8 @@ class AssemblyDiagnostics:
     overflow: int  # constrained pairs that did not fit the pair slots (farthest dropped)
     n_pair: np.ndarray  # (N,) constrained neighbours per agent
     safe_cols: list[int]  # slots of the safe-set and workspace rows
+    n_obstacle: np.ndarray | None = None  # (N,) obstacle rows per agent (None without obstacles)
+    obstacle_overflow: int = 0  # obstacle rows dropped for lack of slots
 
 
 @dataclass
@@ -49,3 +51,6 @@ class ControlOutput:
     solve_s: float
     qp: QPBatch | None = None  # the distributed controller's QPs (None for the baselines)
     solution: QPSolution | None = None
+    waypoint: np.ndarray | None = None  # (N,) int, index of the current target (W_i: the goal); None: no waypoints
+    n_obstacle_rows: np.ndarray | None = None  # (N,) obstacle rows in each QP (None: no obstacles)
+    obstacle_overflow: int = 0  # obstacle rows that did not fit the slots (farthest dropped)

@@ -43,6 +43,10 @@ Inside the inflated obstacle (h > 0, after a push or a fault) the row keeps -n.v
 
 Obstacles are known (a map), so x_i is exact; an obstacle enters agent i's QP when
 sd_k(x_i) <= R_s,i.  Rows come sorted by agent, nearest obstacle first (``rank``).
+
+:func:`set_obstacle_rows` writes them into the QP's obstacle slots (layout: :mod:`.params`)
+as rows of kind ``ROW_OBSTACLE`` (the least-violation fallback weights this kind
+``OBSTACLE_FALLBACK_WEIGHT`` times the others: :mod:`.solvers.fallback`).
 """
 
 from __future__ import annotations
@@ -53,6 +57,8 @@ from typing import Sequence
 import numpy as np
 
 from ..obstacles import Obstacle, ObstacleSet, candidate_pairs, proximity_pairs
+from .params import FleetParams
+from .solvers.problem import ROW_OBSTACLE, QPBatch
 
 
 @dataclass(frozen=True)
@@ -149,3 +155,18 @@ def obstacle_rows(points: np.ndarray, inflation: np.ndarray, sensing_radius: np.
     return ObstacleRows(agent=i.astype(np.int64), obstacle=k.astype(np.int64), rank=rank.astype(np.int64),
                         A=-nrm, c=h, b=np.zeros(len(i)), slack_hi=hi, h=h, distance=sd, closest=p_star,
                         normal=nrm, overflow=overflow)
+
+
+def set_obstacle_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> tuple[np.ndarray, int]:
+    """Every agent's obstacle rows (nearest ``p.n_obstacle_slots`` within R_s) into slots from
+    ``p.obstacle_base``; returns (rows per agent (N,), rows dropped for lack of slots)."""
+    n_rows = np.zeros(p.n, dtype=np.int64)
+    if p.n_obstacle_slots == 0:
+        return n_rows, 0
+    rows = obstacle_rows(x, p.obstacle_inflation, p.sensing_radius, p.obstacles, p.control_dt, p.slack_max,
+                         p.brake_accel, p.n_obstacle_slots)
+    if len(rows):
+        qp.set_slack_rows((rows.agent, p.obstacle_base + rows.rank), A=rows.A, c=rows.c, b=rows.b, kind=ROW_OBSTACLE,
+                          lo=0.0, hi=rows.slack_hi, w=p.w_safe[rows.agent])
+        n_rows = np.bincount(rows.agent, minlength=p.n).astype(np.int64)
+    return n_rows, rows.overflow

@@ -13,6 +13,8 @@ Row layout of every agent's QP (slots; unused ones are padding):
     [...]    safe set (11d): 1 row for an ellipse or 4 for a box (4 if any agent has a box)
     [...]    workspace box (4 rows), if the scene has one
     [...]    user barriers (one row each)
+    [...]    obstacle rows (:mod:`.obstacle_rows`): ``n_obstacle_slots`` = min(OBSTACLE_SLOTS, K)
+             for a scene with K > 0 obstacles, none without; the nearest ones within R_s
     [...]    robust pair rows (11e) and cone rows: ``max_neighbors`` slots
 """
 
@@ -22,12 +24,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..obstacles import ObstacleSet
 from . import reach
 from .barriers import Barrier, GoalSet
 from .sets import FixedTimeGains
 
 N_INPUT_ROWS = 4  # slots [0:4]
 CLF_ROW = N_INPUT_ROWS  # slot of row (11c)
+OBSTACLE_SLOTS = 12  # obstacle-row slots per agent at most (the nearest obstacles within R_s; docs/obstacles.md)
+WAYPOINT_SWITCH_RADIUS = 0.4  # m: move on from a waypoint within this of it, with the next target in sight
 
 
 @dataclass
@@ -97,6 +102,12 @@ class FleetParams:
     deadlock_time: np.ndarray  # s
     deadlock_speed: np.ndarray  # m/s
     deadlock_bias: np.ndarray  # dimensionless, 0 disables
+    # static obstacles and waypoints (neutral: no obstacles, no waypoints)
+    obstacles: ObstacleSet  # packed shapes, len 0 without obstacles
+    obstacle_inflation: np.ndarray  # R = body radius + lookahead + tracking margin, m
+    n_obstacle_slots: int  # obstacle-row slots per agent (0 without obstacles)
+    waypoints: tuple[np.ndarray, ...]  # (W_i, 2) per agent, targets before ``goal`` (empty: none)
+    waypoint_switch: float  # m, WAYPOINT_SWITCH_RADIUS
 
     # -- row layout ------------------------------------------------------------------
     @property
@@ -118,9 +129,18 @@ class FleetParams:
         return self.safe_base + self.n_safe_slots + self.n_workspace_slots
 
     @property
+    def obstacle_base(self) -> int:
+        """First obstacle-row slot (after the user barriers)."""
+        return self.barrier_base + len(self.barriers)
+
+    @property
     def pair_base(self) -> int:
         """First pair slot."""
-        return N_INPUT_ROWS + 1 + self.n_safe_slots + self.n_workspace_slots + len(self.barriers)
+        return N_INPUT_ROWS + 1 + self.n_safe_slots + self.n_workspace_slots + len(self.barriers) + self.n_obstacle_slots
+
+    @property
+    def has_waypoints(self) -> bool:
+        return any(len(w) for w in self.waypoints)
 
     @property
     def n_slots(self) -> int:

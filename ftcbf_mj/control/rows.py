@@ -54,12 +54,13 @@ def cost_terms(qp: QPBatch, p: FleetParams, u_prev: np.ndarray) -> None:
     qp.v_f -= p.w_smooth[:, None] * u_prev
 
 
-def goal_approach_cost(qp: QPBatch, p: FleetParams, x: np.ndarray) -> None:
-    """Damped goal approach of rate-limited agents (module doc): a cost term only, no row changes."""
+def goal_approach_cost(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None = None) -> None:
+    """Damped goal approach of rate-limited agents (module doc): a cost term only, no row changes.
+    ``goal``: the current targets (waypoints), default ``p.goal``."""
     m = (p.accel_limit > 0) & (p.goal_damping > 0)
     if not np.any(m):
         return
-    d_vec = p.goal[m] - x[m]
+    d_vec = (p.goal if goal is None else goal)[m] - x[m]
     d = np.linalg.norm(d_vec, axis=1)
     s = braking_speed(d, p.brake_accel[m], p.control_dt)
     s = np.minimum(s, p.speed_cap[m])
@@ -124,10 +125,11 @@ def set_input_rows(qp: QPBatch, A_in: np.ndarray, b_in: np.ndarray) -> None:
     qp.kind[:, s] = ROW_INPUT
 
 
-def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray) -> np.ndarray:
-    """Row (11c) in slot ``CLF_ROW``; returns V (N,)."""
-    V = sets.goal_value(x, p.goal, p.goal_radius)
-    gradV = sets.goal_gradient(x, p.goal)
+def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
+    """Row (11c) in slot ``CLF_ROW`` toward ``goal`` (the current targets, default ``p.goal``); returns V (N,)."""
+    goal = p.goal if goal is None else goal
+    V = sets.goal_value(x, goal, p.goal_radius)
+    gradV = sets.goal_gradient(x, goal)
     for i, g in p.goal_sets.items():
         V[i] = float(np.asarray(g.value(x[i : i + 1])).reshape(-1)[0])
         gradV[i] = np.asarray(g.gradient(x[i : i + 1]), dtype=float).reshape(2)

@@ -13,6 +13,14 @@ Errors (:class:`~ftcbf_mj.errors.SceneError`, one line ``src: key: problem``):
     need = max(d_s,i + 2 eps_i, d_s,j + 2 eps_j) apart, and the controlled points
     q = p + l [cos psi, sin psi] more than need + l_i + l_j + max(tracking margins) apart.
 
+* :func:`check_obstacles` (scenes with ``[[obstacles]]`` or waypoints), with R = body radius
+  + lookahead + tracking margin, the obstacle rows' inflation (control/obstacle_rows.py):
+
+  - no obstacle overlapping a start's body (clearance sd(p) - r < 0);
+  - every start's controlled point in the obstacle rows' safe set, sd(q) >= R (the rows, like
+    Theorem 2's safe set, must hold at the start);
+  - every goal and waypoint with sd > R (the controlled point can rest there, its body clear);
+
 Warnings (:class:`SceneWarning`, same one-line form): a goal the input limits cannot reach
 before T (t_min = (||goal - q|| - goal_radius) / v_max, v_max the largest speed along the goal
 direction: u_max / max(|e_x|, |e_y|) for the holonomic box, the wheel diamond's far vertex for a
@@ -28,7 +36,9 @@ import warnings
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..control.obstacle_rows import obstacle_inflation
 from ..errors import SceneError
+from ..obstacles import ObstacleSet, label, nearest_clearance
 from ..robots import DIFFDRIVE, max_point_speed
 from .model import MAX_AGENT_STEPS, AgentSpec, ControllerParams, Scene, safe_set_value
 
@@ -203,6 +213,50 @@ def _warn_goal_pairs_and_bodies(scene: Scene) -> None:
         _warn(scene, "controller.safety_distance" if len({x for x in ds}) == 1 else f"{_agent_path(scene, a)}.safety_distance",
               f"{ds.min():g} m is under the bodies' size ({body:g} m, two robot radii): robots can touch while every "
               f"barrier holds")
+
+
+def obstacle_clearance_of(a: AgentSpec) -> float:
+    """R = body radius + lookahead + tracking margin (m): what agent ``a``'s controlled point keeps from obstacles."""
+    return float(obstacle_inflation(a.robot.radius, a.robot.lookahead, a.controller.tracking_margin))
+
+
+def check_obstacles(scene: Scene) -> None:
+    """Starts, goals and waypoints against the obstacles (module doc); SceneError on the first problem."""
+    src = scene.source
+    S = ObstacleSet.of(scene.obstacles)
+    if len(S) == 0:
+        return
+    obs = scene.obstacles
+    for a in scene.agents:
+        path = agent_path(scene, a)
+        R = obstacle_clearance_of(a)
+        p = np.array(a.start[:2])
+        q = p + a.robot.lookahead * np.array([math.cos(a.start[2]), math.sin(a.start[2])])
+        body, k = nearest_clearance(p[None], a.robot.radius, S)
+        if body[0] < 0:
+            raise SceneError(src, f"{path}.start", f"obstacle {label(obs, int(k[0]))} overlaps the robot's body at "
+                                                   f"{_xy(p)} (clearance {body[0]:.3f} m): move the start or the obstacle")
+        cq, k = nearest_clearance(q[None], R, S)
+        if cq[0] < 0:
+            raise SceneError(src, f"{path}.start", f"{_xy(p)} is inside obstacle {label(obs, int(k[0]))} inflated by "
+                                                   f"body radius + lookahead + tracking_margin = {R:.3g} m (the obstacle "
+                                                   f"rows must hold at the start): move the start {-cq[0]:.3f} m further out")
+        points = [("goal", np.array(a.goal))] + [(f"waypoints[{j}]", np.array(w)) for j, w in enumerate(a.waypoints)]
+        for key, x in points:
+            c, k = nearest_clearance(x[None], R, S)
+            if c[0] <= 0:
+                raise SceneError(src, f"{path}.{key}", f"{_xy(x)} is inside obstacle {label(obs, int(k[0]))} inflated "
+                                                       f"by body radius + lookahead + tracking_margin = {R:.3g} m: move "
+                                                       f"it at least {-c[0]:.3f} m further out")
+
+
+def _xy(p: np.ndarray) -> str:
+    return f"({float(p[0]):g}, {float(p[1]):g})"
+
+
+def agent_path(scene: Scene, a: AgentSpec) -> str:
+    """The key that names agent ``a`` in messages (see :func:`_agent_path`)."""
+    return _agent_path(scene, a)
 
 
 def _agent_path(scene: Scene, a: AgentSpec) -> str:

@@ -12,6 +12,9 @@ Safe sets, with h_S(x) <= 0 inside:
   i.e. in the ellipse's own axes u = R(theta)^T (x - c): h_S = (u_1/a)^2 + (u_2/b)^2 - 1;
 * :class:`BoxSet`: lo <= x <= hi, one linear barrier per face; h_S(x) = max(x - hi, lo - x).
 
+Obstacles (``Scene.obstacles``) are the shapes of :mod:`ftcbf_mj.obstacles`; an agent's
+``waypoints`` are intermediate targets of its controlled point, taken in order before its goal.
+
 Units: metres, seconds, radians, newtons.  Option names (engines, solvers, policies, ...) are not
 defined here: they live in :mod:`ftcbf_mj.options`.
 """
@@ -23,9 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..obstacles import MAX_COORDINATE, Obstacle  # the one copy of the coordinate bound (larger ones overflow V)
 from ..robots import RobotParams
-
-MAX_COORDINATE = 1e6  # m: larger coordinates overflow V = ||x - goal||^2 terms
 MAX_AGENT_STEPS = 25_000_000  # agents x control steps a run may keep in memory
 MAX_AGENTS = 100_000  # agents in one scene
 MAX_CONTROL_STEPS = 5e6  # duration / control_dt
@@ -110,6 +112,10 @@ class AgentSpec:
     cooperative: bool
     avoids_agents: bool
     controller: ControllerParams
+    # intermediate targets of the controlled point, taken in order before ``goal`` (route "auto":
+    # the planned ones); the CLF tracks the current one (README "Waypoints")
+    waypoints: tuple[tuple[float, float], ...] = ()
+    route: str = "straight"  # options.ROUTES
 
 
 @dataclass(frozen=True)
@@ -148,6 +154,7 @@ class Scene:
     workspace: BoxSet | None
     arena: tuple[float, float, float, float]  # xmin, xmax, ymin, ymax
     faults: tuple[FaultSpec, ...] = ()
+    obstacles: tuple[Obstacle, ...] = ()  # static [[obstacles]] (ftcbf_mj.obstacles shapes)
     data: dict = field(repr=False, compare=False, default_factory=dict)  # the raw (overridden) table
 
     @property

@@ -28,10 +28,12 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import SceneError
+from ..obstacles import obstacles_from_toml, outline
 from ..options import (ENGINES, ESTIMATE_MODELS, FAULT_KINDS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES,
-                       NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, SOLVERS)
+                       NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, ROUTES, SOLVERS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
-from .checks import check_controller, check_physical_sense
+from ..routing import plan_routes
+from .checks import agent_path, check_controller, check_obstacles, check_physical_sense, obstacle_clearance_of
 from .fleet import generate_fleet
 from .model import (MAX_AGENTS, MAX_CONTROL_STEPS, MAX_PUSH_N, AgentSpec, BoxSet, ControllerParams, EllipseSet, FaultSpec,
                     Scene)
@@ -224,6 +226,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
 
     arena_t = top.table("arena")
     faults_raw = top.raw("faults")  # read below, once the agents are known
+    obstacles = obstacles_from_toml(top.raw("obstacles"), src)
     top.finish()
 
     agents = [_read_agent(TableReader(a, path, src), idx, base, robot_defaults)
@@ -234,12 +237,48 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
         dup = next(n for n in names if names.count(n) > 1)
         raise SceneError(src, "agents", f"duplicate agent name {dup!r}")
 
-    arena = _arena(arena_t, agents, workspace)
+    arena = _arena(arena_t, agents, workspace, obstacles)
     scene = Scene(name=name, source=src, text=text, duration=duration, seed=seed, control_dt=control_dt,
                   physics_dt=physics_dt, engine=engine, agents=tuple(agents), workspace=workspace, arena=arena,
-                  faults=read_faults(faults_raw, src, len(agents), duration), data=data)
+                  faults=read_faults(faults_raw, src, len(agents), duration), obstacles=obstacles, data=data)
     check_physical_sense(scene)
+    if obstacles or any(a.waypoints or a.route != "straight" for a in agents):
+        check_obstacles(scene)
+        scene = _planned_routes(scene)
     return scene
+
+
+ROUTE_MARGIN = 0.05  # m: a planned route keeps the obstacle rows' inflation R plus this (shortcut to R + half)
+
+
+def _planned_routes(scene: Scene) -> Scene:
+    """Scene with the waypoints of every ``route = "auto"`` agent planned (routing.plan_routes).
+
+    Routes join the controlled point's start q = p + l [cos psi, sin psi] to the goal with
+    clearance R + ROUTE_MARGIN (R = body radius + lookahead + tracking margin), shortcut down
+    to R + ROUTE_MARGIN / 2, inside the workspace when there is one.  An agent's own waypoints
+    are kept as via points: the route is planned leg by leg through them.
+    """
+    auto = [a for a in scene.agents if a.route == "auto"]
+    if not auto:
+        return scene
+    ws = scene.workspace
+    bounds = (ws.lo, ws.hi) if ws is not None else None
+    planned = {}
+    for a in auto:
+        R = float(obstacle_clearance_of(a))
+        q0 = np.array(a.start[:2]) + a.robot.lookahead * np.array([math.cos(a.start[2]), math.sin(a.start[2])])
+        stops = [q0] + [np.array(w) for w in a.waypoints] + [np.array(a.goal)]
+        way: list[tuple[float, float]] = []
+        for leg in range(len(stops) - 1):
+            w = plan_routes(stops[leg][None], stops[leg + 1][None], R + ROUTE_MARGIN, scene.obstacles, bounds,
+                            scene.source, [f"{agent_path(scene, a)}.route"], R + ROUTE_MARGIN / 2)[0]
+            way += [(float(x), float(y)) for x, y in np.asarray(w).reshape(-1, 2)]
+            if leg < len(stops) - 2:
+                way.append((float(stops[leg + 1][0]), float(stops[leg + 1][1])))
+        planned[a.index] = tuple(way)
+    agents = tuple(replace(a, waypoints=planned[a.index]) if a.index in planned else a for a in scene.agents)
+    return replace(scene, agents=agents)
 
 
 def _read_agent(at: TableReader, idx: int, base: ControllerParams, robot_defaults: dict[str, dict]) -> AgentSpec:
@@ -260,6 +299,8 @@ def _read_agent(at: TableReader, idx: int, base: ControllerParams, robot_default
         raise SceneError(src, f"{path}.robot_params.lookahead",
                          f"must be > 0 m for a differential-drive robot, got {robot.lookahead:g}")
     safe_set = _safe_set(at.table("safe_set"))
+    waypoints = _waypoints(at)
+    route = at.string("route", "straight", choices=ROUTES)
     controller = _controller_params(at, base)
     check_controller(controller, src, path)
     agent = AgentSpec(
@@ -272,9 +313,24 @@ def _read_agent(at: TableReader, idx: int, base: ControllerParams, robot_default
         cooperative=at.boolean("cooperative", True),
         avoids_agents=at.boolean("avoids_agents", True),
         controller=controller,
+        waypoints=waypoints,
+        route=route,
     )
     at.finish()
     return agent
+
+
+def _waypoints(at: TableReader) -> tuple[tuple[float, float], ...]:
+    """``waypoints = [[x, y], ...]``: each point read like ``goal`` (key ``<agent>.waypoints[j]``)."""
+    raw = at.raw("waypoints", [])
+    if not isinstance(raw, list):
+        raise at.err("waypoints", f"must be a list of [x, y] points, e.g. [[1.0, 0.0], [2.0, 1.0]], got {show_value(raw)}")
+    wt = TableReader({f"waypoints[{j}]": w for j, w in enumerate(raw)}, at.path, at.src)
+    out = []
+    for j in range(len(raw)):
+        x, y = wt.vector(f"waypoints[{j}]", (2,), what="2 finite numbers [x, y] in m")
+        out.append((x, y))
+    return tuple(out)
 
 
 def _controller_params(t: TableReader, base: ControllerParams) -> ControllerParams:
@@ -334,8 +390,8 @@ def _robot(kind: str, overrides: dict, src: str, path: str) -> RobotParams:
         raise SceneError(src, path, str(exc)) from None
 
 
-def _arena(t: TableReader | None, agents: list[AgentSpec],
-           workspace: BoxSet | None) -> tuple[float, float, float, float]:
+def _arena(t: TableReader | None, agents: list[AgentSpec], workspace: BoxSet | None,
+           obstacles: tuple = ()) -> tuple[float, float, float, float]:
     if t is not None:
         lo = t.vector("lo", (2,))
         hi = t.vector("hi", (2,))
@@ -345,7 +401,10 @@ def _arena(t: TableReader | None, agents: list[AgentSpec],
         return (lo[0], hi[0], lo[1], hi[1])
     if workspace is not None:
         return (workspace.lo[0], workspace.hi[0], workspace.lo[1], workspace.hi[1])
-    pts = np.array([a.start[:2] for a in agents] + [a.goal for a in agents])
+    pts = np.array([a.start[:2] for a in agents] + [a.goal for a in agents]
+                   + [w for a in agents for w in a.waypoints])
+    if obstacles:  # the floor covers every obstacle too
+        pts = np.vstack([pts] + [outline(o, 16) for o in obstacles])
     lo, hi = pts.min(axis=0) - 2.0, pts.max(axis=0) + 2.0
     return (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
 

@@ -190,7 +190,7 @@ def _best_slacks_check(i, A, b, c, has_slack, active, slack_lo, slack_hi, slack_
 
 
 @njit(cache=True)
-def solve_kernel(A, b, c, has_slack, active, slack_lo, slack_hi, slack_w, slack_f, v_w, v_f, v_prev,
+def solve_kernel(A, b, c, has_slack, active, slack_lo, slack_hi, slack_w, slack_f, v_w, v_f, fb_w, v_prev,
                  use_prev, max_iter, check_tol, feas_tol, v_out, s_out, status_out, iters_out):
     """Solve every agent's QP (steps 1-5 of the module doc); fills v_out (N, 2), s_out (N, K),
     status_out and iters_out."""
@@ -235,7 +235,7 @@ def solve_kernel(A, b, c, has_slack, active, slack_lo, slack_hi, slack_w, slack_
         else:
             st = STATUS_FALLBACK_SOLVER
         if st != STATUS_SOLVED:
-            vx, vy = fallback_agent(i, A, b, c, has_slack, active, slack_lo, slack_hi,
+            vx, vy = fallback_agent(i, A, b, c, has_slack, active, slack_lo, slack_hi, fb_w,
                                     ax, ay, d, alpha, beta, emax, pax, pay, pd, palpha, pbeta, pemax,
                                     e, on, held, tau_c, s0)
             _best_slacks_check(i, A, b, c, has_slack, active, slack_lo, slack_hi, slack_w, slack_f,

@@ -9,7 +9,11 @@ input-feasible velocity that violates the barrier rows least:
 
 where ``viol_k(v)`` is the violation of slack row ``k`` when its slack takes the value inside
 its bounds that relaxes it most (``lo`` if ``c > 0``, ``hi`` if ``c < 0``), measured as a
-distance in velocity space (the row divided by ``|A_k|``).  Rows whose slack can relax them
+distance in velocity space (the row divided by ``|A_k|``), times the row's weight: 1, or
+``OBSTACLE_FALLBACK_WEIGHT`` = 1e4 for obstacle rows (``ROW_OBSTACLE``).  Obstacles are
+static and an agent's own position exact, so those rows are the ones to keep when a pair row
+and a wall conflict in a tight place (docs/obstacles.md: with equal weights a prototype lost
+the clearance in a doorway and overlapped a shelf).  Rows whose slack can relax them
 without limit (the CLF row) never count.  Hard rows are the rows without slack and slack
 rows with ``c = 0``.  Rows with non-finite data (``b`` or ``A`` not finite, or an infinite
 relaxation) are left out.
@@ -28,15 +32,16 @@ import numpy as np
 from numba import njit
 
 from .kernel import INF, finite, finite_or_zero, minimise, nmax, normalise, phase1, scratch
-from .problem import QPBatch
+from .problem import ROW_OBSTACLE, QPBatch
 
+OBSTACLE_FALLBACK_WEIGHT = 1e4  # fallback weight of obstacle rows against every other slack row (module doc)
 FALLBACK_REG = 1e-6  # pull toward v = 0, relative to a unit of squared violation
 FALLBACK_MAX_ITER = 200  # iterations of the active set
 FALLBACK_PHASE1_ITER = 100  # and of its phase 1
 
 
 @njit(cache=True)
-def fallback_agent(i, A, b, c, has_slack, active, slack_lo, slack_hi,
+def fallback_agent(i, A, b, c, has_slack, active, slack_lo, slack_hi, fb_w,
                    ax, ay, d, alpha, beta, emax, pax, pay, pd, palpha, pbeta, pemax, e, on, held, tau_c, s0):
     """The fallback command of agent i (module doc): (vx, vy), always finite.
 
@@ -60,7 +65,7 @@ def fallback_agent(i, A, b, c, has_slack, active, slack_lo, slack_hi,
             if not finite(dk):
                 continue  # unlimited relaxation: never violated
             nrm2 = max(a0 * a0 + a1 * a1, 1e-300)
-            be = 1.0 / nrm2
+            be = fb_w[i, k] / nrm2
             em = INF
         else:
             dk = bk
@@ -87,13 +92,13 @@ def fallback_agent(i, A, b, c, has_slack, active, slack_lo, slack_hi,
 
 
 @njit(cache=True)
-def fallback_kernel(A, b, c, has_slack, active, slack_lo, slack_hi, agents, v_out):
+def fallback_kernel(A, b, c, has_slack, active, slack_lo, slack_hi, fb_w, agents, v_out):
     """The fallback commands of the given agents: fills v_out (len(agents), 2)."""
     kk = max(b.shape[1], 1)
     (ax, ay, d, alpha, beta, emax, pax, pay, pd, palpha, pbeta, pemax, e, tau_c, on, s0,
      held) = scratch(kk)
     for r in range(agents.shape[0]):
-        vx, vy = fallback_agent(agents[r], A, b, c, has_slack, active, slack_lo, slack_hi,
+        vx, vy = fallback_agent(agents[r], A, b, c, has_slack, active, slack_lo, slack_hi, fb_w,
                                  ax, ay, d, alpha, beta, emax, pax, pay, pd, palpha, pbeta, pemax,
                                  e, on, held, tau_c, s0)
         v_out[r, 0] = vx
@@ -109,11 +114,16 @@ def _flag(x: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(x, dtype=np.bool_)
 
 
+def fallback_weights(qp: QPBatch) -> np.ndarray:
+    """(N, K) fallback weight of every row (module doc): OBSTACLE_FALLBACK_WEIGHT for obstacle rows, else 1."""
+    return np.where(qp.kind == ROW_OBSTACLE, OBSTACLE_FALLBACK_WEIGHT, 1.0)
+
+
 def kernel_arrays(qp: QPBatch) -> tuple[np.ndarray, ...]:
     """The batch as the kernels take it: contiguous float64 / bool arrays (A, b, c, has_slack,
-    active, slack_lo, slack_hi, slack_w, slack_f, v_w, v_f)."""
+    active, slack_lo, slack_hi, slack_w, slack_f, v_w, v_f, fallback weights)."""
     return (f64(qp.A), f64(qp.b), f64(qp.c), _flag(qp.has_slack), _flag(qp.active), f64(qp.slack_lo),
-            f64(qp.slack_hi), f64(qp.slack_w), f64(qp.slack_f), f64(qp.v_w), f64(qp.v_f))
+            f64(qp.slack_hi), f64(qp.slack_w), f64(qp.slack_f), f64(qp.v_w), f64(qp.v_f), f64(fallback_weights(qp)))
 
 
 def fallback_velocity(qp: QPBatch, agents: np.ndarray) -> np.ndarray:
@@ -127,8 +137,9 @@ def fallback_velocity(qp: QPBatch, agents: np.ndarray) -> np.ndarray:
     out = np.zeros((agents.size, 2))
     if agents.size:
         try:
-            A, b, c, hs, act, lo, hi = kernel_arrays(qp)[:7]
-            fallback_kernel(A, b, c, hs, act, lo, hi, agents, out)
+            arrays = kernel_arrays(qp)
+            A, b, c, hs, act, lo, hi = arrays[:7]
+            fallback_kernel(A, b, c, hs, act, lo, hi, arrays[11], agents, out)
         except Exception:  # never raise from the control loop: brake
             out[:] = 0.0
     return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)

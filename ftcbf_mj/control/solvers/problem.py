@@ -35,6 +35,7 @@ ROW_CLF = 2
 ROW_SAFE_SET = 3
 ROW_PAIR = 4
 ROW_USER = 5
+ROW_OBSTACLE = 6  # one per (agent, obstacle within R_s): control/obstacle_rows.py
 ROW_KIND_NAMES = {
     ROW_PAD: "pad",
     ROW_INPUT: "input",
@@ -42,6 +43,7 @@ ROW_KIND_NAMES = {
     ROW_SAFE_SET: "safe_set",
     ROW_PAIR: "pair",
     ROW_USER: "user_barrier",
+    ROW_OBSTACLE: "obstacle",
 }
 
 # Solve outcomes, stored in ``qp_status`` (0 = solved and every row checked).
