@@ -44,6 +44,7 @@ _EXPORTS = {
     "assert_inputs_within_limits": "assertions",
     "assert_in_safe_sets": "assertions",
     "assert_no_fallbacks": "assertions",
+    "assert_clear_of_obstacles": "assertions",
     "closest_pairs": "assertions",
     # errors
     "FtcbfError": "errors",
@@ -68,7 +69,7 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:  # for type checkers and IDEs
     from .api import Result, load_result, run, with_overrides
-    from .assertions import (assert_arrives, assert_in_safe_sets, assert_inputs_within_limits, assert_no_contacts,
+    from .assertions import (assert_arrives, assert_clear_of_obstacles, assert_in_safe_sets, assert_inputs_within_limits, assert_no_contacts,
                              assert_no_fallbacks, assert_safe, closest_pairs)
     from .control.barriers import Barrier, GoalSet, circle_obstacle, halfplane
     from .errors import FtcbfError, SceneError

@@ -14,7 +14,8 @@ from . import recording as _recording  # its names load on first use: rerun only
 from .control.barriers import Barrier, GoalSet
 from .errors import SceneError
 from .options import CONTROLLERS, ENGINES, SOLVERS
-from .recording.types import CircleObstacle, NullRecorder, RecordingStatic, RunRecorder
+from .obstacles import outline
+from .recording.types import CircleObstacle, NullRecorder, RecordingStatic, RunRecorder, SceneObstacle
 from .results import safety_verdict, summarize, trajectory_arrays, write_json_atomic, write_outputs
 from .robots import HOLONOMIC, controlled_points
 from .scene import BoxSet, EllipseSet, Scene, apply_overrides, build_scene, load_scene, parse_override
@@ -42,11 +43,12 @@ class Result:
 
     @property
     def safe(self) -> bool:
-        """No covered pair under d_s, no collision, no safe-set exit."""
+        """No covered pair under d_s, no collision, no safe-set exit, no obstacle contact or overlap."""
         s = self.summary
         ds = min(a.controller.safety_distance for a in self.scene.agents)
         close = s["min_pair_distance_m"] is not None and s["min_pair_distance_m"] < ds
-        return not close and s["collisions"] == 0 and s["safe_set_violations"] == 0
+        obstacle = s.get("obstacle_collisions", 0) > 0 or (s.get("min_obstacle_clearance_m") or 0.0) < 0
+        return not close and s["collisions"] == 0 and s["safe_set_violations"] == 0 and not obstacle
 
     @property
     def ok(self) -> bool:
@@ -98,6 +100,7 @@ def _static_for_recording(scene: Scene, barriers: Sequence[Barrier]) -> Recordin
         starts=np.array([a.start[:2] for a in ags], dtype=float),
         safe_sets=[s if isinstance(s, (EllipseSet, BoxSet)) else None for s in safe_sets],
         obstacles=obstacles,
+        scene_obstacles=[SceneObstacle(o.name or f"obstacles[{k}]", outline(o)) for k, o in enumerate(scene.obstacles)],
         arena=scene.arena,
         safety_distance=float(min(a.controller.safety_distance for a in ags)),
         sensing_radius=np.array([a.controller.sensing_radius for a in ags]),

@@ -12,6 +12,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from .api import Result
+from .obstacles import label, nearest_clearance
 from .robots import HOLONOMIC
 
 __all__ = [
@@ -22,6 +23,7 @@ __all__ = [
     "assert_inputs_within_limits",
     "assert_in_safe_sets",
     "assert_no_fallbacks",
+    "assert_clear_of_obstacles",
 ]
 
 
@@ -150,3 +152,38 @@ def assert_no_fallbacks(result: Result) -> None:
         k, i = bad[0]
         raise AssertionError(f"{len(bad)} QP fallback(s); first {_name(result, int(i))} at t = "
                              f"{result.trajectory['t'][k]:.2f} s")
+
+
+def assert_clear_of_obstacles(result: Result, margin: float = 0.0) -> None:
+    """Every robot body keeps at least ``margin`` (m) from every obstacle surface at every physics
+    step, and no robot touches an obstacle (MuJoCo contacts; body overlap on the ideal engine).
+
+    The message names the agent, the obstacle, the time and the clearance, e.g.
+    ``agent_3 came -0.012 m from obstacle 'wall' at t = 4.21 s; required >= 0.000 m, short by 0.012 m``.
+    """
+    sc = result.scene
+    if not sc.obstacles:
+        return
+    tr = result.trajectory
+    oc = tr["obstacle_clearance"]
+    failures = []
+    worst = result.summary.get("min_obstacle_clearance_at") or {}
+    for i in np.argsort(oc.min(axis=0) if oc.size else np.zeros(0)):
+        k = int(np.argmin(oc[:, i]))
+        c = float(oc[k, i])
+        if not c < margin:
+            break
+        name = _name(result, int(i))
+        if worst.get("agent") == name and abs(worst.get("margin_m", np.inf) - c) < 1e-12:
+            obstacle, t = worst["obstacle"], float(worst["t_s"])
+            obstacle = repr(obstacle) if not obstacle.startswith("obstacles[") else obstacle
+        else:  # the obstacle nearest the body at that control step
+            _, which = nearest_clearance(tr["position"][k, i][None], tr["radius"][i], sc.obstacles)
+            obstacle, t = label(sc.obstacles, int(which[0])), float(tr["t"][k])
+        failures.append(f"{name} came {c:.3f} m from obstacle {obstacle} at t = {t:.2f} s; "
+                        f"required >= {margin:.3f} m, short by {margin - c:.3f} m")
+    contacts = [e for e in result.events if e.kind == "obstacle_contact"]
+    failures += [f"{e.message} at t = {e.t:.2f} s" for e in contacts[:3]]
+    if failures:
+        more = f" (and {len(failures) - 3} more)" if len(failures) > 3 else ""
+        raise AssertionError("too close to obstacles: " + "; ".join(failures[:3]) + more)

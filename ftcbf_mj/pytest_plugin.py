@@ -109,6 +109,7 @@ class SceneItem(pytest.Item):
         errors = []
         for check in (lambda: fm.assert_safe(result, margin=margin),
                       lambda: fm.assert_no_contacts(result),
+                      lambda: fm.assert_clear_of_obstacles(result),
                       lambda: fm.assert_in_safe_sets(result),
                       lambda: fm.assert_arrives(result),
                       lambda: fm.assert_inputs_within_limits(result)):

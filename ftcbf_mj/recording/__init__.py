@@ -20,6 +20,7 @@ _EXPORTS = {
     "BoxSet": "types",
     "CircleObstacle": "types",
     "RecordingStatic": "types",
+    "SceneObstacle": "types",
     "StepChunk": "types",
     "Event": "types",
     "SERIES_QUANTITIES": "types",
@@ -64,4 +65,4 @@ if TYPE_CHECKING:  # for type checkers and IDEs
     from .readback import _chunks, _series_names, list_entities, open_viewer, read_scalar_series, rerun_executable, verify
     from .recorder import EVENT_LEVELS, Recorder, agent_colors
     from .types import (APPLICATION_ID, SERIES_QUANTITIES, STEP_TIMELINE, TIMELINE, BoxSet, CircleObstacle, EllipseSet,
-                        Event, NullRecorder, RecordingStatic, RunRecorder, StepChunk)
+                        Event, NullRecorder, RecordingStatic, RunRecorder, SceneObstacle, StepChunk)

@@ -54,6 +54,9 @@ def make_blueprint(static: RecordingStatic) -> rrb.Blueprint:
         plot_legend=rrb.PlotLegend(visible=True),
     )
     margins = ts("Agent margins: closest neighbour - d_s (m)", series("margin"), legend=True)
+    if static.scene_obstacles:  # the obstacle clearance beside the pair margin
+        margins = rrb.Horizontal(margins, ts("Obstacle clearance: body to nearest obstacle (m)",
+                                             series("obstacle_clearance")))
     internals = rrb.Grid(
         ts("V (goal, m²)", series("V")),
         ts("h_S (safe set)", series("h_S")),

@@ -17,6 +17,8 @@ Entity layout (``<q>`` is a per-agent quantity, see ``SERIES_QUANTITIES``)::
     world/goals/outline|fill  goal sets: thin circle + faint disk                (static)
     world/safe_sets           safe sets, ellipse/box outlines                 (static)
     world/obstacles           circular obstacles: red outline + translucent disk (static)
+    world/walls/fill|outline  the scene's [[obstacles]]: filled (scanlines) + outline (static)
+    world/walls/names         their names, at each obstacle's centre (static)
     world/starts              start markers: hollow squares of the body size  (static)
     world/fleet/bodies        body outline (circle of the body radius) per step
     world/fleet/headings      differential drive only: light line from the centre along the
@@ -108,6 +110,18 @@ def _ellipse_polyline(e: EllipseSet, n: int = 96) -> np.ndarray:
     c, s = np.cos(e.angle), np.sin(e.angle)
     rot = np.array([[c, -s], [s, c]])
     return pts @ rot.T + np.asarray(e.center, dtype=float)
+
+
+def _scanline(poly: np.ndarray, y: float) -> tuple[float, float] | None:
+    """[x0, x1] where the horizontal line at ``y`` crosses the closed convex polyline, or None."""
+    a, b = poly[:-1], poly[1:]
+    cross = (a[:, 1] - y) * (b[:, 1] - y) <= 0
+    dy = b[:, 1] - a[:, 1]
+    ok = cross & (np.abs(dy) > 1e-12)
+    if not np.any(ok):
+        return None
+    x = a[ok, 0] + (y - a[ok, 1]) * (b[ok, 0] - a[ok, 0]) / dy[ok]
+    return float(x.min()), float(x.max())
 
 
 def _box_polyline(b: BoxSet) -> np.ndarray:
@@ -245,6 +259,8 @@ class Recorder:
                     rr.Ellipses2D(centers=c, half_sizes=np.stack([r, r], 1), line_radii=2 * line,
                                   colors=[(235, 50, 50)], draw_order=2.0),
                     static=True)
+        if st.scene_obstacles:
+            self._log_scene_obstacles(line)
         rec.log("scene/toml", rr.TextDocument(f"# Scene `{st.scene_name}`\n\n```toml\n{st.scene_text}\n```\n",
                                               media_type=rr.MediaType.MARKDOWN), static=True)
         rec.log("scene/params", rr.TextDocument(f"# Resolved parameters\n\n```json\n{st.params_json}\n```\n",
@@ -262,10 +278,32 @@ class Recorder:
         rec.log("metrics/links_dropped", rr.SeriesLines(colors=[(150, 150, 150)], names=["dropped (cooperative)"]),
                 static=True)
         if n:
-            for q in list(SERIES_QUANTITIES) + ["input_bound"]:
+            for q in list(SERIES_QUANTITIES) + ["input_bound"] + (["obstacle_clearance"] if st.scene_obstacles else []):
                 labels = [a + (" bound" if q == "input_bound" else "") for a in st.agent_names]
                 widths = np.full(n, 1.0 if q == "input_bound" else 1.5, np.float32)
                 rec.log(f"agents/{q}", rr.SeriesLines(colors=s.colors, names=labels, widths=widths), static=True)
+
+    def _log_scene_obstacles(self, line: float) -> None:
+        """The scene's obstacles, filled: horizontal strokes clipped to each convex outline."""
+        st, rec = self.static, self.rec
+        outlines = [np.asarray(o.outline, float) for o in st.scene_obstacles]
+        fill = []
+        for poly in outlines:
+            lo, hi = poly.min(axis=0), poly.max(axis=0)
+            r = max(min(0.04, 0.25 * float(min(hi - lo))), 1e-3)  # stroke half-width
+            for y in np.arange(lo[1] + r, hi[1] - 0.5 * r, 1.8 * r):
+                xs = _scanline(poly, float(y))
+                if xs is not None and xs[1] - xs[0] > 2 * r:
+                    fill.append(([[xs[0] + r, y], [xs[1] - r, y]], r))
+        if fill:
+            rec.log("world/walls/fill", rr.LineStrips2D([f[0] for f in fill], radii=[f[1] for f in fill],
+                                                        colors=[(120, 110, 100, 200)], draw_order=1.5), static=True)
+        rec.log("world/walls/outline", rr.LineStrips2D(outlines, radii=1.2 * line, colors=[(205, 190, 170)],
+                                                       draw_order=2.5), static=True)
+        centres = np.array([0.5 * (p.min(axis=0) + p.max(axis=0)) for p in outlines])
+        rec.log("world/walls/names", rr.Points2D(centres, radii=0.5 * line, colors=[(240, 230, 210)],
+                                                 labels=[o.name for o in st.scene_obstacles], show_labels=True,
+                                                 draw_order=2.6), static=True)
 
     def _log_static_styles(self) -> None:
         """Per-agent constants of the per-step shapes, logged once as static components.
@@ -413,6 +451,8 @@ class Recorder:
         data = {q: np.asarray(getattr(chunk, attr), dtype=np.float64).reshape(-1, n)[sel]
                 for q, attr in SERIES_QUANTITIES.items()}
         data["input_bound"] = np.broadcast_to(np.asarray(st.input_bound, np.float64)[None, :], (S, n))
+        if st.scene_obstacles:
+            data["obstacle_clearance"] = np.asarray(chunk.obstacle_clearance, np.float64).reshape(-1, n)[sel]
         for q, v in data.items():
             v = np.where(np.isfinite(v), v, np.nan)  # inf (alone) -> NaN: a gap in the plot
             send(f"agents/{q}", indexes=idx, columns=rr.Scalars.columns(scalars=v.reshape(-1)).partition([n] * S))

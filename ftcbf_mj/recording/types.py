@@ -13,7 +13,7 @@ nothing; :class:`ftcbf_mj.recording.Recorder` writes an ``.rrd`` file.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol, Sequence
 
 import numpy as np
@@ -28,6 +28,7 @@ __all__ = [
     "SERIES_QUANTITIES",
     "CircleObstacle",
     "RecordingStatic",
+    "SceneObstacle",
     "StepChunk",
     "RunRecorder",
     "NullRecorder",
@@ -59,6 +60,14 @@ class CircleObstacle:
 
 
 @dataclass
+class SceneObstacle:
+    """A scene obstacle as drawn: its name (or ``obstacles[k]``) and its closed outline (V + 1, 2)."""
+
+    name: str
+    outline: np.ndarray
+
+
+@dataclass
 class RecordingStatic:
     """Everything a recording shows that does not change during the run (N agents)."""
 
@@ -80,6 +89,7 @@ class RecordingStatic:
     input_bound: np.ndarray  # (N,)
     cooperative: np.ndarray  # (N,) bool
     avoids_agents: np.ndarray  # (N,) bool
+    scene_obstacles: list[SceneObstacle] = field(default_factory=list)  # the scene's [[obstacles]], filled
 
 
 @dataclass
