@@ -201,6 +201,14 @@ class Polygon:
 Obstacle = Union[Circle, Box, Polygon]
 
 
+def obstacle_inflation(radius: np.ndarray, lookahead: np.ndarray, tracking_margin: np.ndarray,
+                       extra: np.ndarray | float = 0.0) -> np.ndarray:
+    """R = rho + l + tracking margin + extra, (N,) m: what a controlled point keeps from every obstacle
+    so that its body (radius rho about a centre l behind it) clears it by the margin (control/obstacle_rows.py)."""
+    return (np.asarray(radius, dtype=float) + np.asarray(lookahead, dtype=float)
+            + np.asarray(tracking_margin, dtype=float) + np.asarray(extra, dtype=float))
+
+
 def label(obstacles: Sequence[Obstacle], k: int) -> str:
     """How messages name obstacle ``k``: its name, else ``obstacles[k]``."""
     name = obstacles[k].name

@@ -56,9 +56,12 @@ from typing import Sequence
 
 import numpy as np
 
-from ..obstacles import Obstacle, ObstacleSet, candidate_pairs, proximity_pairs
+from ..obstacles import Obstacle, ObstacleSet, candidate_pairs, obstacle_inflation, proximity_pairs
 from .params import FleetParams
 from .solvers.problem import ROW_OBSTACLE, QPBatch
+
+__all__ = ["ObstacleRows", "braking_speed", "obstacle_inflation", "obstacle_rows", "obstacle_speed_cap",
+           "set_obstacle_rows"]
 
 
 @dataclass(frozen=True)
@@ -80,13 +83,6 @@ class ObstacleRows:
 
     def __len__(self) -> int:
         return int(self.agent.shape[0])
-
-
-def obstacle_inflation(radius: np.ndarray, lookahead: np.ndarray, tracking_margin: np.ndarray,
-                       extra: np.ndarray | float = 0.0) -> np.ndarray:
-    """R = rho + l + tracking margin + extra, (N,) m: the controlled point's distance to keep."""
-    return (np.asarray(radius, dtype=float) + np.asarray(lookahead, dtype=float)
-            + np.asarray(tracking_margin, dtype=float) + np.asarray(extra, dtype=float))
 
 
 def braking_speed(gap: np.ndarray, brake_accel: np.ndarray, dt: float) -> np.ndarray:

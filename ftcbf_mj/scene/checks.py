@@ -36,9 +36,8 @@ import warnings
 import numpy as np
 from scipy.spatial import cKDTree
 
-from ..control.obstacle_rows import obstacle_inflation
 from ..errors import SceneError
-from ..obstacles import ObstacleSet, label, nearest_clearance
+from ..obstacles import ObstacleSet, label, nearest_clearance, obstacle_inflation
 from ..robots import DIFFDRIVE, max_point_speed
 from .model import MAX_AGENT_STEPS, AgentSpec, ControllerParams, Scene, safe_set_value
 
