@@ -1,9 +1,7 @@
-"""Write the four obstacle scenes of issue 15 (doorway, corridor, warehouse, pillars) as drafts.
+"""Write the four shipped obstacle scenes of issue 15 (doorway, corridor, warehouse, pillars) to scenes/.
 
     python benchmarks/make_obstacle_scenes.py
 
-They go to scenes/drafts/ until the scene reader knows ``[[obstacles]]`` and per-agent
-``waypoints`` (the current reader, and every test that loads scenes/*.toml, would reject them).
 Doorway and corridor waypoints are written by hand (lanes: right-hand traffic); warehouse and
 pillars waypoints are what ``route = "auto"`` computes (ftcbf_mj.routing.plan_routes, clearance =
 body radius + lookahead + tracking margin + ROUTE_MARGIN, shortcut down to half that margin),
@@ -24,7 +22,7 @@ from ftcbf_mj.robots import DIFFDRIVE, default_params
 from ftcbf_mj.routing import path_length, plan_routes, segment_clearance
 
 ROOT = Path(__file__).resolve().parents[1]
-OUT = ROOT / "scenes" / "drafts"
+OUT = ROOT / "scenes"
 TRACKING_MARGIN = 0.03  # m: the scenes' tracking_margin (pair rows and obstacle rows)
 ROUTE_MARGIN = 0.1  # m: auto routes keep this much more than the obstacle rows' inflation
 

@@ -352,7 +352,7 @@ def test_make_engine_passes_obstacles():
 
 # --------------------------------------------------------------------------- draft scenes
 
-DRAFTS = sorted((Path(__file__).resolve().parents[1] / "scenes" / "drafts").glob("*.toml"))
+DRAFTS = [Path(__file__).resolve().parents[1] / "scenes" / f"{n}.toml" for n in ("corridor", "doorway", "pillars", "warehouse")]
 
 
 @pytest.mark.parametrize("path", DRAFTS, ids=[p.stem for p in DRAFTS])

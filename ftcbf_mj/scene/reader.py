@@ -248,7 +248,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     return scene
 
 
-ROUTE_MARGIN = 0.05  # m: a planned route keeps the obstacle rows' inflation R plus this (shortcut to R + half)
+ROUTE_MARGIN = 0.1  # m: a planned route keeps the obstacle rows' inflation R plus this (shortcut to R + half)
 
 
 def _planned_routes(scene: Scene) -> Scene:
