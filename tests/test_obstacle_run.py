@@ -203,3 +203,20 @@ def test_waypoints_lead_round_the_wall_and_arrival_waits_for_them():
     # the certificate is checked on the last leg only
     cert = s["fixed_time_certificate"][0]
     assert cert["t0_s"] >= first_leg_end
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["doorway", "corridor", "warehouse", "pillars"])
+def test_shipped_obstacle_scene_passes_check_on_mujoco(tmp_path, name):
+    import json
+    from pathlib import Path
+
+    from ftcbf_mj.cli import main
+
+    scene = Path(__file__).resolve().parents[1] / "scenes" / f"{name}.toml"
+    out = tmp_path / name
+    assert main(["run", str(scene), "--out", str(out), "--check", "--no-recording", "--quiet"]) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["obstacle_collisions"] == 0 and s["collisions"] == 0
+    assert s["min_obstacle_clearance_m"] >= 0 and s["min_pair_distance_m"] >= s["safety_distance_m"]
+    assert s["goals_reached"] == s["n_agents"]
