@@ -220,3 +220,4 @@ def test_shipped_obstacle_scene_passes_check_on_mujoco(tmp_path, name):
     assert s["obstacle_collisions"] == 0 and s["collisions"] == 0
     assert s["min_obstacle_clearance_m"] >= 0 and s["min_pair_distance_m"] >= s["safety_distance_m"]
     assert s["goals_reached"] == s["n_agents"]
+    assert s["arrived_before_fixed_time"] == s["n_agents"]  # every agent at its goal by T
