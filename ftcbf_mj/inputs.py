@@ -21,6 +21,7 @@ from .control import sets
 from .control.barriers import Barrier, GoalSet
 from .control.cooperation import POLICY_CODES
 from .control.params import FleetParams
+from .control.rows import clf_length
 from .control.reach import brake_capability, like_pair_reach, speed_cap
 from .control.reach import surprise_margin as agent_surprise_margin
 from .errors import SceneError
@@ -155,6 +156,7 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         w_pair=np.array([x.weight_pair for x in c]),
         w_smooth=np.array([x.weight_smoothing for x in c]),
         q=np.array([x.clf_linear_cost for x in c]),
+        clf_length=np.array([clf_length(x.clf_normalization, x.weight_clf, x.weight_input) for x in c]),
         slack_max=np.array([scene.slack_max(x) for x in c]),
         nominal_velocity=nominal,
         goal_damping=np.array([x.goal_damping for x in c]),

@@ -94,6 +94,10 @@ class FleetController:
         self._prev_heading = np.array(obs.own_heading, dtype=float, copy=True)
         delta1 = sol.s[:, CLF_ROW]
         self.deadlock.record(delta1, sol.status == STATUS_SOLVED)
+        # report delta_1 in the paper's units (coefficient V): same sign, same certificate (rows.py)
+        coef, Vd = -qp.c[:, CLF_ROW], diag.V
+        scaled = (Vd > 0) & (coef != Vd)
+        delta1 = np.where(scaled, delta1 * coef / np.where(scaled, Vd, 1.0), delta1)
         return ControlOutput(
             command=v,
             status=sol.status,

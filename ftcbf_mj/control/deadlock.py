@@ -11,7 +11,9 @@ from a neighbour (fast, but away from its goal) from counting.
 Resolution: while deadlocked, the linear cost on v gets a term pulling to the right of the goal
 direction t, scaled to the CLF row's own pull on v:
 
-    v_f -= b_dl min((q + w_1 max(delta_1, 0)) |grad V| / V, 1e6) R(-90 deg) t,
+    v_f -= b_dl min((q + w_1 max(delta_1, 0)) |grad V| / c, 1e6) R(-90 deg) t,
+
+(c the CLF row's slack coefficient, V for the printed row, :func:`.rows.clf_slack_coefficient`)
 
 so ``deadlock_bias`` b_dl is dimensionless (1 turns the preferred direction by 45 degrees).
 Only the cost changes: every row of the QP, and so every barrier guarantee, is untouched.
@@ -52,7 +54,8 @@ class DeadlockMonitor:
         if np.any(self.deadlocked):
             d = self.deadlocked
             right = np.stack([to_goal[d, 1], -to_goal[d, 0]], axis=1)
-            pull = (p.q[d] + p.w_clf[d] * np.maximum(self.last_delta1[d], 0.0)) * gnorm[d] / np.maximum(V[d], 1e-12)
+            coef = -qp.c[d, CLF_ROW]  # the row's slack coefficient (V, or its capped form)
+            pull = (p.q[d] + p.w_clf[d] * np.maximum(self.last_delta1[d], 0.0)) * gnorm[d] / np.maximum(coef, 1e-12)
             pull = np.minimum(pull, MAX_PULL)
             qp.v_f[d] -= (p.deadlock_bias[d] * pull)[:, None] * right
 

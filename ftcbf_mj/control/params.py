@@ -90,6 +90,7 @@ class FleetParams:
     w_pair: np.ndarray  # w_n
     w_smooth: np.ndarray  # w_s
     q: np.ndarray  # linear cost of delta_1
+    clf_length: np.ndarray  # m: L of the capped CLF normalisation (rows.clf_row), inf = the paper's V
     slack_max: np.ndarray  # 1/s, upper bound of delta_2 and delta_j
     nominal_velocity: np.ndarray  # (N, 2) the cost pulls v toward it with weight w_u (zeros: none)
     goal_damping: np.ndarray  # weight of the damped goal approach, in units of w_u

@@ -25,8 +25,26 @@ speed target changes by at most ``a dt / r`` per period, or each component of u 
 all boxes in the same coordinates, so their intersection is again 4 rows; the rate box is
 centred on the previous command clipped into the limits, so it is never empty.
 
-Fixed-time CLF (11c) (:func:`clf_row`): ``grad V . v - V delta_1 <= -(a_1 V^g_1 + a_2 V^g_2)``,
-delta_1 free with linear cost q, V = |x - goal|^2 - r^2 or a user goal set's value.
+Fixed-time CLF (11c) (:func:`clf_row`): ``grad V . v - c delta_1 <= -(a_1 V^g_1 + a_2 V^g_2)``,
+delta_1 free with linear cost q, V = |x - goal|^2 - r^2 or a user goal set's value; the paper
+prints c = V.
+
+Far goals (this project's deviation from the printed QP; ``clf_normalization``).  With c = V
+an agent a distance d from its goal moving toward it at speed s needs delta_1 = (decay - 2 d s) / V,
+so the cost's reward for speed, (q + w_1 delta_1) |grad V| / V per m/s ~ 2 (q + w_1 delta_1) / d,
+fades like 1/d: minimising 1/2 w_u s^2 + q delta_1 + 1/2 w_1 delta_1^2 over s, the speed the cost
+settles at peaks at d = L = 2 sqrt(w_1 / w_u) and falls beyond it toward 2 w_1 a_1 / w_u, which
+is inversely proportional to T (a far goal is never reached by T).  ``"capped"`` (the default)
+uses
+
+    c = min(V, L |grad V| / 2),   L = 2 sqrt(w_1 / w_u)     (:func:`clf_slack_coefficient`)
+
+which is V within L of the goal (the printed row) and L d beyond it, where the reward for speed
+stays at its peak value instead of fading.  c is a positive multiple of V wherever V > 0, so the
+row is the printed one with delta_1 rescaled by c / V: the same feasible v for every delta_1 <= 0,
+hence Theorem 2 (iii)'s certificate (the sign of delta_1 is all it uses) is unchanged; only the
+cost of delta_1 > 0 changes.  The controller reports delta_1 in the paper's units (the row's
+slack times c / V).  ``"paper"`` (L = inf) restores c = V.  Measurements: docs/liveness.md.
 
 Safe set (11d) (:func:`safe_set_rows`): an ellipse (1 row) or a box (4 face rows).  For the
 ellipse, h(x + dt v) = h + dt grad.v + dt^2 v' Q v, so the row's right-hand side is the
@@ -39,6 +57,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..options import CLF_NORMALIZATIONS
 from ..robots import box_rows, point_velocity_to_unicycle, unicycle_to_wheels, wheel_limit_rows
 from . import sets
 from .params import CLF_ROW, N_INPUT_ROWS, FleetParams
@@ -124,14 +143,34 @@ def set_input_rows(qp: QPBatch, A_in: np.ndarray, b_in: np.ndarray) -> None:
     qp.kind[:, s] = ROW_INPUT
 
 
+def clf_length(normalization: str, weight_clf: float, weight_input: float) -> float:
+    """L (m) of the capped CLF normalisation, 2 sqrt(w_1 / w_u), where the printed row pulls hardest
+    (module doc, "Far goals"); inf for ``clf_normalization = "paper"`` (c = V everywhere)."""
+    if normalization == CLF_NORMALIZATIONS[1]:
+        return float("inf")
+    return float(2.0 * np.sqrt(weight_clf / weight_input))
+
+
+def clf_slack_coefficient(V: np.ndarray, gradV: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """(N,) coefficient c of delta_1 in row (11c): min(V, L |grad V| / 2) (V where L = inf or V <= 0).
+
+    A positive multiple of V wherever V > 0 (module doc, "Far goals")."""
+    g = np.linalg.norm(gradV, axis=1)
+    finite = np.isfinite(length)
+    capped = np.where(finite, 0.5 * np.where(finite, length, 0.0) * g, np.inf)
+    return np.where(V > 0, np.minimum(V, capped), V)
+
+
 def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray) -> np.ndarray:
-    """Row (11c) in slot ``CLF_ROW``; returns V (N,)."""
+    """Row (11c) in slot ``CLF_ROW`` with the slack coefficient of :func:`clf_slack_coefficient`
+    (stored as ``-qp.c[:, CLF_ROW]``); returns V (N,)."""
     V = sets.goal_value(x, p.goal, p.goal_radius)
     gradV = sets.goal_gradient(x, p.goal)
     for i, g in p.goal_sets.items():
         V[i] = float(np.asarray(g.value(x[i : i + 1])).reshape(-1)[0])
         gradV[i] = np.asarray(g.gradient(x[i : i + 1]), dtype=float).reshape(2)
-    qp.set_slack_rows((slice(None), CLF_ROW), A=gradV, c=-V, b=-sets.fixed_time_decay(V, p.gains), kind=ROW_CLF,
+    coef = clf_slack_coefficient(V, gradV, p.clf_length)
+    qp.set_slack_rows((slice(None), CLF_ROW), A=gradV, c=-coef, b=-sets.fixed_time_decay(V, p.gains), kind=ROW_CLF,
                       lo=-np.inf, hi=np.inf, w=p.w_clf, f=p.q)
     return V
 

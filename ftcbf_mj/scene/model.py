@@ -83,6 +83,11 @@ class ControllerParams:
     weight_pair: float = 1.0  # w_n
     weight_smoothing: float = 0.3  # w_s: cost 1/2 w_s |v - v_prev|^2 on the change of command (0 = the paper's cost)
     clf_linear_cost: float = 10.0  # q
+    # clf_normalization: the coefficient of delta_1 in row (11c). "paper": V, so the cost's pull on
+    # the speed fades like 1/d far from the goal; "capped": min(V, L |grad V| / 2) with
+    # L = 2 sqrt(w_1 / w_u), the same row (a positive rescaling of delta_1) whose pull stays at its
+    # peak beyond L (control/rows.py, "Far goals"; docs/liveness.md)
+    clf_normalization: str = "capped"
     slack_max: float = 0.0  # upper bound of delta_2 and delta_j, 1/s; 0 = 0.5 / control_dt
     tracking_margin: float = 0.0  # m, added to d_s between controlled points (MuJoCo tracking error)
     # Acceleration-aware input rows (see control/, "Acceleration-aware rows"):
