@@ -106,6 +106,8 @@ def _print_table(summary: dict, problems: list[str], out: Path, stream: TextIO =
         ("input limit violations", str(summary["input_limit_violations"])),
         ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}"),
         ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"),
+        ("stalls (progress)", f"{summary['stalls']} detected, {summary['stalled_at_end']} still stalled at end; "
+                              f"{summary['arrived_by_fixed_time']}/{summary['n_agents']} arrived by T"),
         ("tracking error", f"max {summary['tracking_error_max']:.3f} m/s, p99 {summary['tracking_error_p99']:.3f} m/s"),
         ("speed", f"{summary['real_time_factor']:.1f}x real time, controller "
                   f"{summary['controller_us_per_agent_step']:.1f} us per agent-step"

@@ -25,6 +25,7 @@ from .control.rows import clf_length
 from .control.reach import brake_capability, like_pair_reach, speed_cap
 from .control.reach import surprise_margin as agent_surprise_margin
 from .errors import SceneError
+from .options import STALL_DETECTORS
 from .robots import DIFFDRIVE, max_point_speed
 from .scene import AgentSpec, BoxSet, EllipseSet, Scene
 from .sensing import MODEL_CODES
@@ -163,4 +164,7 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         deadlock_time=np.array([x.deadlock_time for x in c]),
         deadlock_speed=np.array([x.deadlock_speed for x in c]),
         deadlock_bias=np.array([x.deadlock_bias for x in c]),
+        stall_progress=np.array([x.stall_detector == STALL_DETECTORS[0] for x in c]),
+        stall_window=np.array([x.stall_window for x in c]),
+        stall_fraction=np.array([x.stall_fraction for x in c]),
     )

@@ -13,6 +13,7 @@ NEIGHBOR_POLICIES = ("noncooperative", "noncooperative_plain", "all")
 ESTIMATE_MODELS = ("uniform", "worst_case")
 NEIGHBOR_VELOCITY_MODES = ("worst", "filtered")
 INSIDE_REACH_MODES = ("robust", "paper")
+STALL_DETECTORS = ("progress", "speed")  # stalled: too little progress over a window, or too slow (the old rule)
 CLF_NORMALIZATIONS = ("capped", "paper")  # slack coefficient of row (11c): min(V, L |grad V| / 2), or V
 LAYOUTS = ("antipodal", "random")
 ROBOT_KINDS = ("holonomic", "diffdrive")

@@ -81,6 +81,7 @@ def summarize(run: RunData) -> dict:
     safe_viol_agents = int(np.count_nonzero((run.hS > 1e-9).any(axis=0))) if S else 0
     min_margin_agent = np.min(run.margin, axis=0) if S else np.full(n, np.inf)
     n_deadlock = int(np.count_nonzero(run.deadlocked[1:] & ~run.deadlocked[:-1])) + int(np.count_nonzero(run.deadlocked[0])) if S else 0
+    n_stall = int(np.count_nonzero(run.stalled[1:] & ~run.stalled[:-1])) + int(np.count_nonzero(run.stalled[0])) if S else 0
     collisions = run.contact_events
     summary = {
         "scene": sc.name,
@@ -129,6 +130,9 @@ def summarize(run: RunData) -> dict:
         "neighbor_overflow": run.neighbor_overflow,
         "deadlocks": n_deadlock,
         "deadlocked_at_end": int(np.count_nonzero(run.deadlocked[-1])) if S else 0,
+        "stalls": n_stall,
+        "stalled_at_end": int(np.count_nonzero(run.stalled[-1])) if S else 0,
+        "arrived_by_fixed_time": int(np.count_nonzero(arrival <= T + 1e-9)),
         "tracking_error_max": float(tracking.max(initial=0.0)),
         "tracking_error_p99": float(np.percentile(tracking, 99)) if tracking.size else 0.0,
         "wall_time_s": run.wall_time_s,

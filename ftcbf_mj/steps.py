@@ -18,12 +18,12 @@ import numpy as np
 
 __all__ = ["Event", "EVENT_KINDS", "StepArrays", "step_array_names", "step_fields"]
 
-EVENT_KINDS = ("fallback", "contact", "goal_reached", "deadlock", "fault")
+EVENT_KINDS = ("fallback", "contact", "goal_reached", "deadlock", "stall", "stall_end", "fault")
 
 
 @dataclass
 class Event:
-    """Something a person should see in the log: fallback, contact, goal reached, deadlock, fault.
+    """Something a person should see in the log: fallback, contact, goal reached, deadlock, stall, fault.
 
     ``agent`` is the agent's index, or None for the whole fleet; ``kind`` is one of
     :data:`EVENT_KINDS` (readers treat any other kind as information).
@@ -64,6 +64,7 @@ class StepArrays:
     tracking_error: np.ndarray = _per_step("S", "N", dtype=np.float32)  # m/s, |realised - commanded| over the step
     wheel_speed: np.ndarray = _per_step("S", "N", 2, dtype=np.float32)  # rad/s targets (diffdrive), 0 holonomic
     deadlocked: np.ndarray = _per_step("S", "N", dtype=bool)  # the deadlock bias is on
+    stalled: np.ndarray = _per_step("S", "N", dtype=bool)  # the stall detector (control/deadlock.py)
 
     @classmethod
     def empty(cls, n_steps: int, n_agents: int) -> StepArrays:

@@ -7,7 +7,8 @@ becomes known:
 2. :meth:`Trace.record_control`: poses, the controller's output, the neighbour links;
 3. :meth:`Trace.record_wheel_speed` (differential-drive agents);
 4. :meth:`Trace.end_step`: distances and new contacts measured on the true bodies; it adds
-   the step's events (contacts, overlaps, then fallbacks, goals reached, deadlocks).
+   the step's events (contacts, overlaps, then fallbacks, goals reached, deadlocks, stalls and
+   their ends).
 
 Events a component finds on its own (faults) are appended to :attr:`Trace.events` directly.
 :meth:`Trace.take_chunk` and :meth:`Trace.take_events` hand out what a recorder has not seen
@@ -69,6 +70,8 @@ class Trace:
         self._events_taken = 0
         self._arrived = np.zeros(n, dtype=bool)
         self._was_deadlocked = np.zeros(n, dtype=bool)
+        self._was_stalled = np.zeros(n, dtype=bool)
+        self._stall_since = np.zeros(n)
 
     @property
     def t(self) -> np.ndarray:
@@ -91,6 +94,7 @@ class Trace:
                                                                            out.n_neighbors)
         a.solve_time_us[k] = out.solve_time_s * 1e6
         a.deadlocked[k] = out.deadlocked
+        a.stalled[k] = out.deadlocked if out.stalled is None else out.stalled
         self._links.append((out.pair_i, out.pair_j, out.pair_constrained))
 
     def record_wheel_speed(self, k: int, agents: np.ndarray, targets: np.ndarray) -> None:
@@ -121,6 +125,16 @@ class Trace:
         for i in np.flatnonzero(deadlocked & ~self._was_deadlocked).tolist():
             self.events.append(Event(tk, k, i, "deadlock", f"{names[i]} stalled away from its goal: right-hand bias on"))
         self._was_deadlocked = deadlocked
+        stalled = a.stalled[k]
+        for i in np.flatnonzero(stalled & ~self._was_stalled).tolist():
+            self._stall_since[i] = tk
+            self.events.append(Event(tk, k, i, "stall", f"{names[i]} stalled (V = {float(a.V[k, i]):.3g}): too little "
+                                     f"progress toward its goal over the stall window"))
+        for i in np.flatnonzero(~stalled & self._was_stalled).tolist():
+            how = "arrived" if a.V[k, i] <= 0 else "progress resumed"
+            self.events.append(Event(tk, k, i, "stall_end", f"{names[i]}: stall ended ({how}) after "
+                                     f"{tk - self._stall_since[i]:.2f} s"))
+        self._was_stalled = stalled
         self.steps_done = k + 1
 
     # ------------------------------------------------------------------ handing data out

@@ -56,7 +56,7 @@ class FleetController:
         self.p = params
         self.solver_name = solver
         self.solver = make_solver(solver, params.n, params.n_slots)
-        self.deadlock = DeadlockMonitor(params.n)
+        self.deadlock = DeadlockMonitor(params.n, params.control_dt, params.stall_window)
         self._u_prev = np.zeros((params.n, 2))  # each agent's own last command
         self._prev_heading: np.ndarray | None = None  # headings the last command was mapped at
 
@@ -115,6 +115,7 @@ class FleetController:
             pair_constrained=diag.constrained,
             overflow=diag.overflow,
             deadlocked=self.deadlock.deadlocked.copy(),
+            stalled=self.deadlock.stalled.copy(),
             assembly_s=t1 - t0,
             solve_s=t2 - t1,
             qp=qp,

@@ -49,3 +49,4 @@ class ControlOutput:
     solve_s: float
     qp: QPBatch | None = None  # the distributed controller's QPs (None for the baselines)
     solution: QPSolution | None = None
+    stalled: np.ndarray | None = None  # (N,) bool, the stall detector (None: the ``deadlocked`` flags)

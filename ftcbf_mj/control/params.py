@@ -98,6 +98,9 @@ class FleetParams:
     deadlock_time: np.ndarray  # s
     deadlock_speed: np.ndarray  # m/s
     deadlock_bias: np.ndarray  # dimensionless, 0 disables
+    stall_progress: np.ndarray  # bool: stalls by progress (deadlock.py), else by speed (the old rule)
+    stall_window: np.ndarray  # s
+    stall_fraction: np.ndarray  # of min(distance to go, top speed x window)
 
     # -- row layout ------------------------------------------------------------------
     @property

@@ -71,6 +71,8 @@ EVENT_LEVELS = {
     "contact": "ERROR",
     "goal_reached": "INFO",
     "deadlock": "WARN",
+    "stall": "WARN",
+    "stall_end": "INFO",
     "fault": "CRITICAL",
 }
 

@@ -64,7 +64,7 @@ def check_controller(c: ControllerParams, src: str, path: str) -> None:
             raise bad(name, f"must be >= 0, got {getattr(c, name):g}")
     for name in ("input_limit", "goal_radius", "cooperation_gain", "guard_factor", "weight_input", "weight_clf",
                  "weight_safe_set", "weight_pair", "clf_linear_cost", "deadlock_time", "deadlock_speed",
-                 "recovery_weight"):
+                 "recovery_weight", "stall_window", "stall_fraction"):
         if getattr(c, name) <= 0:
             raise bad(name, f"must be > 0, got {getattr(c, name):g}")
     if c.max_neighbors < 1:

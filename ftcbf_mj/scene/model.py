@@ -100,6 +100,14 @@ class ControllerParams:
     deadlock_time: float = 0.5  # s of stalling before an agent counts as deadlocked
     deadlock_speed: float = 0.05  # m/s, "stalled" threshold
     deadlock_bias: float = 0.5  # strength of the right-hand cost bias while deadlocked (0 disables)
+    # Stall by progress (control/deadlock.py): an agent away from its goal is stalled when over the
+    # last stall_window s its distance to go fell by less than stall_fraction of the lesser of that
+    # distance and what it could drive in the window at its top speed; it sees an agent that
+    # oscillates as well as one that stands still. "speed": the old rule (deadlock_speed for
+    # deadlock_time), which an oscillating agent never meets.
+    stall_detector: str = "progress"
+    stall_window: float = 1.0  # s
+    stall_fraction: float = 0.1
 
 
 @dataclass(frozen=True)

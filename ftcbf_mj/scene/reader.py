@@ -29,7 +29,7 @@ import numpy as np
 
 from ..errors import SceneError
 from ..options import (CLF_NORMALIZATIONS, ENGINES, ESTIMATE_MODELS, FAULT_KINDS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES,
-                       NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, SOLVERS)
+                       NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, SOLVERS, STALL_DETECTORS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
 from .checks import check_controller, check_physical_sense
 from .fleet import generate_fleet
@@ -160,7 +160,8 @@ def apply_overrides(data: dict, overrides: Mapping[str, Any] | list[str], src: s
 _CONTROLLER_FIELDS = {f.name: f for f in fields(ControllerParams)}
 _CONTROLLER_CHOICES = {"neighbor_policy": NEIGHBOR_POLICIES, "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
                        "neighbor_velocity": NEIGHBOR_VELOCITY_MODES, "inside_reach": INSIDE_REACH_MODES,
-                       "clf_normalization": CLF_NORMALIZATIONS}
+                       "clf_normalization": CLF_NORMALIZATIONS,
+                       "stall_detector": STALL_DETECTORS}
 _ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
 _FAULT_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
                "dead": ("gain",), "push": ("force",)}  # each kind's own keys, beside kind, agent, start, end
