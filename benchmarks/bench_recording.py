@@ -52,6 +52,7 @@ def make_chunk(rng, n: int, k0: int, steps: int, dt: float, pos: np.ndarray, lin
         solve_time_us=40 + 20 * f(), qp_status=(f() < 0.01).astype(int),
         n_rows=rng.integers(3, 10, (steps, n)), n_pair_rows=np.zeros((steps, n)), n_neighbors=np.zeros((steps, n)),
         tracking_error=np.zeros((steps, n)), wheel_speed=np.zeros((steps, n, 2)), deadlocked=np.zeros((steps, n), bool),
+        stalled=np.zeros((steps, n), bool),
         link_step=ls, link_i=li, link_j=lj, link_constrained=rng.random(L) < 0.33,
     )
 

@@ -92,6 +92,7 @@ def synthetic_run(
             qp_status=status, n_rows=3 + (dist < 1.5).sum(axis=2),
             n_pair_rows=(dist < 1.0).sum(axis=2), n_neighbors=(dist <= 1.5).sum(axis=2),
             tracking_error=np.zeros((S, n)), wheel_speed=np.zeros((S, n, 2)), deadlocked=np.zeros((S, n), bool),
+                stalled=np.zeros((S, n), bool),
             link_step=sd, link_i=si, link_j=sj, link_constrained=(dist[sd, si, sj] < 1.0),
         ))
         for s_, a_ in zip(*np.nonzero(status)):
