@@ -13,11 +13,27 @@ Errors (:class:`~ftcbf_mj.errors.SceneError`, one line ``src: key: problem``):
     need = max(d_s,i + 2 eps_i, d_s,j + 2 eps_j) apart, and the controlled points
     q = p + l [cos psi, sin psi] more than need + l_i + l_j + max(tracking margins) apart.
 
-Warnings (:class:`SceneWarning`, same one-line form): a goal the input limits cannot reach
-before T (t_min = (||goal - q|| - goal_radius) / v_max, v_max the largest speed along the goal
-direction: u_max / max(|e_x|, |e_y|) for the holonomic box, the wheel diamond's far vertex for a
-differential drive); two goals closer than d_s once both agents sit anywhere in their goal
-discs; d_s below the bodies' size 2 max r.
+Warnings (:class:`SceneWarning`, same one-line form), also from ``validate`` and the API:
+
+* liveness (:func:`shortest_arrival`): a goal the limits cannot reach before T, with the
+  shortest arrival, the limit that binds and what to change (T, sensing_radius or speed_limit);
+  the controlled point starts at rest a distance d from its goal disc and drives straight at
+  top speed v, reached at acceleration a:
+
+      t_min = d / v + v / (2 a)   if d >= v^2 / (2 a)      (accelerate, then cruise)
+      t_min = sqrt(2 d / a)       otherwise                 (a = inf: t_min = d / v)
+
+  v = min(limit along the goal direction e, speed cap): holonomic, the QP's box
+  min(u_max, cap / sqrt 2) / max(|e_x|, |e_y|); differential drive, the forward speed
+  min(r w_max, cap / max(1, 2 l / b)).  a: ``holonomic_accel_limit`` / max|e_k|, or the rim
+  acceleration ``diffdrive_accel_limit`` forward.  A lower bound: no turning, no neighbours;
+* a sensing radius within one period's closure 2 v dt of d_s + 2 eps (+ m + both lookaheads):
+  a neighbour is first sensed already at its robust reach, and two agents can livelock at the
+  sensing edge (seen, pushed out, unseen, back in: issue 13);
+* an automatic speed cap (:func:`~ftcbf_mj.control.reach.speed_cap`) under half the robot's top
+  speed, with the sensing radius that gives half (:func:`sensing_radius_for_cap`);
+* two goals closer than d_s once both agents sit anywhere in their goal discs; d_s below the
+  bodies' size 2 max r.
 """
 
 from __future__ import annotations
@@ -28,6 +44,7 @@ import warnings
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..control.reach import CLOSURE_SPEED_CAP, brake_capability, like_pair_reach, speed_cap
 from ..errors import SceneError
 from ..robots import DIFFDRIVE, max_point_speed
 from .model import MAX_AGENT_STEPS, AgentSpec, ControllerParams, Scene, safe_set_value
@@ -148,33 +165,144 @@ def _warn(scene: Scene, key: str, problem: str) -> None:
     warnings.warn(f"{scene.source}: {key}: {problem}", SceneWarning, stacklevel=3)
 
 
-def _warn_unreachable_goals(scene: Scene) -> None:
-    """A goal the input limits cannot reach before T: warn with the shortest possible arrival time."""
+def agent_limits(a: AgentSpec, dt: float) -> tuple[float, float, float, float]:
+    """One agent's rate-row acceleration limit (0: none), speed cap (inf: none), braking capability
+    and largest point speed (at most the cap), by the formulas of :mod:`ftcbf_mj.control.reach`
+    (also used by :func:`ftcbf_mj.inputs.acceleration_params`)."""
+    c, rb = a.controller, a.robot
+    lim = c.diffdrive_accel_limit if rb.kind == DIFFDRIVE else c.holonomic_accel_limit
+    ab = brake_capability(rb, lim)
+    v_model = max_point_speed(rb, c.input_limit)
+    reach = like_pair_reach(c.safety_distance, c.measurement_error, rb.lookahead, c.tracking_margin)
+    v_cap = speed_cap(c.speed_limit, ab, v_model, c.sensing_radius, c.measurement_error, reach, dt)
+    return lim, v_cap, ab, min(v_model, v_cap)
+
+
+def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
+    """Per agent: the shortest arrival at its limits ``t_min`` (module doc) with ``dist``, ``speed``,
+    ``accel``, ``cap``, ``free_speed`` (the top speed without the cap) and ``binding``, the limit
+    that binds: "input_limit", "wheel_speed", "speed_cap" (automatic) or "speed_limit"."""
     ags = scene.agents
     start = np.array([a.start for a in ags], dtype=float)
     la = np.array([a.robot.lookahead for a in ags])
     q = start[:, :2] + la[:, None] * np.stack([np.cos(start[:, 2]), np.sin(start[:, 2])], axis=1)
     goal = np.array([a.goal for a in ags], dtype=float)
-    dist = np.maximum(np.linalg.norm(goal - q, axis=1) - np.array([a.controller.goal_radius for a in ags]), 0.0)
-    e = (goal - q) / np.maximum(np.linalg.norm(goal - q, axis=1, keepdims=True), 1e-12)
-    lim = np.array([a.controller.input_limit for a in ags])
-    # holonomic: the box |u_x|, |u_y| <= u_max allows u_max / max(|e_x|, |e_y|) along e;
-    # diffdrive: the wheel-limit diamond's far vertex bounds the point's speed in any direction
-    speed = np.where(np.array([a.robot.kind == DIFFDRIVE for a in ags]),
-                     np.array([max_point_speed(a.robot, a.controller.input_limit) for a in ags]),
-                     lim / np.maximum(np.max(np.abs(e), axis=1), 1e-12))
-    t_min = dist / speed
+    gap = np.linalg.norm(goal - q, axis=1)
+    dist = np.maximum(gap - np.array([a.controller.goal_radius for a in ags]), 0.0)
+    e = (goal - q) / np.maximum(gap, 1e-12)[:, None]
+    emax = np.maximum(np.max(np.abs(e), axis=1), 1e-12)
+    dd = np.array([a.robot.kind == DIFFDRIVE for a in ags])
+    lims = np.array([agent_limits(a, scene.control_dt) for a in ags], dtype=float).reshape(len(ags), 4)
+    accel, cap = lims[:, 0], lims[:, 1]
+    u_max = np.array([a.controller.input_limit for a in ags])
+    wheel = np.array([a.robot.wheel_radius * a.robot.max_wheel_speed for a in ags])
+    spread = np.array([max(1.0, 2.0 * a.robot.lookahead / a.robot.track_width) if a.robot.kind == DIFFDRIVE else 1.0
+                       for a in ags])
+    free = np.where(dd, wheel, u_max / emax)
+    capped = np.where(dd, cap / spread, np.minimum(u_max, cap / np.sqrt(2.0)) / emax)
+    speed = np.minimum(free, capped)
+    has_a = accel > 0
+    a_dir = np.where(has_a, np.where(dd, accel, accel / emax), np.inf)
+    a_safe = np.where(has_a, a_dir, 1.0)
+    ramp = np.where(has_a, speed ** 2 / (2.0 * a_safe), 0.0)
+    t_min = np.where(dist >= ramp, dist / speed + np.where(has_a, speed / (2.0 * a_safe), 0.0),
+                     np.sqrt(2.0 * dist / a_safe))
+    auto = np.array([a.controller.speed_limit == 0 for a in ags])
+    binding = np.where(capped < free, np.where(auto, "speed_cap", "speed_limit"), np.where(dd, "wheel_speed", "input_limit"))
+    return {"t_min": t_min, "dist": dist, "speed": speed, "accel": a_dir, "cap": cap, "free_speed": free,
+            "binding": binding}
+
+
+def sensing_radius_for_cap(a: AgentSpec, v: float, dt: float) -> float:
+    """The sensing radius at which agent ``a``'s automatic speed cap is ``v`` (inverts
+    :func:`~ftcbf_mj.control.reach.speed_cap`: 2 v = s_brake(R_s - eps - D - 2 v_max dt, 2 a_b));
+    ``v`` is a controlled-point speed; inf for an agent without an acceleration limit."""
+    c, rb = a.controller, a.robot
+    lim = c.diffdrive_accel_limit if rb.kind == DIFFDRIVE else c.holonomic_accel_limit
+    ab = brake_capability(rb, lim)
+    if not np.isfinite(ab):
+        return math.inf
+    A = 2.0 * ab
+    gap = ((2.0 * v + A * dt) ** 2 - (A * dt) ** 2) / (2.0 * A)
+    reach = like_pair_reach(c.safety_distance, c.measurement_error, rb.lookahead, c.tracking_margin)
+    return float(gap + c.measurement_error + reach + 2.0 * min(max_point_speed(rb, c.input_limit), CLOSURE_SPEED_CAP) * dt)
+
+
+def _cap_for_time(d: float, T: float, a: float) -> float:
+    """The top speed v with which d is covered in T from rest at acceleration a (inf: d / T)."""
+    if not np.isfinite(a):
+        return d / T
+    disc = a * a * T * T - 2.0 * a * d
+    return a * T - math.sqrt(disc) if disc >= 0 else math.inf
+
+
+def _warn_unreachable_goals(scene: Scene) -> None:
+    """Liveness warnings, one line each (module doc): a goal unreachable before T at the limits,
+    the sensing-edge livelock, an automatic speed cap under half the top speed."""
+    ags = scene.agents
+    sa = shortest_arrival(scene)
+    t_min, dist, speed, binding = sa["t_min"], sa["dist"], sa["speed"], sa["binding"]
     T = np.array([a.controller.fixed_time for a in ags])
     late = np.flatnonzero(t_min > T + 1e-9)
-    if late.size == 0:
-        return
-    i = int(late[np.argmax(t_min[late] - T[late])])
-    a = ags[i]
-    more = f" (and {late.size - 1} more agents)" if late.size > 1 else ""
-    after = f", longer than the run's duration {scene.duration:g} s" if t_min[i] > scene.duration else ""
-    _warn(scene, f"{_agent_path(scene, a)}.goal",
-          f"unreachable before T = {T[i]:g} s at the input limits{more}: {dist[i]:.3g} m at most {speed[i]:.3g} m/s "
-          f"takes at least {t_min[i]:.3g} s{after}")
+    if late.size:
+        i = int(late[np.argmax(t_min[late] - T[late])])
+        a = ags[i]
+        more = f" (and {late.size - 1} more agents)" if late.size > 1 else ""
+        after = f", longer than the run's duration {scene.duration:g} s" if t_min[i] > scene.duration else ""
+        acc = f" from rest at {sa['accel'][i]:.3g} m/s^2" if np.isfinite(sa["accel"][i]) else ""
+        fix = f"raise fixed_time to >= {math.ceil(t_min[i] * 10) / 10:g} s"
+        if binding[i] == "speed_cap":
+            why = (f"; the automatic speed cap binds ({sa['cap'][i]:.3g} m/s at sensing_radius = "
+                   f"{a.controller.sensing_radius:g} m, top speed {sa['free_speed'][i]:.3g} m/s)")
+            need = _cap_for_time(float(dist[i]), float(T[i]), float(sa["accel"][i]))
+            if np.isfinite(need) and need <= sa["free_speed"][i]:
+                fix += (f", or sensing_radius to >= {sensing_radius_for_cap(a, need, scene.control_dt):.2f} m "
+                        f"(cap {need:.2f} m/s), or set speed_limit")
+        elif binding[i] == "speed_limit":
+            why = f"; speed_limit = {a.controller.speed_limit:g} m/s binds"
+        else:
+            why = f"; the {str(binding[i]).replace('_', ' ')} binds"
+        _warn(scene, f"{_agent_path(scene, a)}.goal",
+              f"unreachable before T = {T[i]:g} s at the limits{more}: {dist[i]:.3g} m at most {speed[i]:.3g} m/s"
+              f"{acc} takes at least {t_min[i]:.3g} s{after}{why}: {fix}")
+    _warn_sensing_edge(scene, sa)
+
+
+def _warn_sensing_edge(scene: Scene, sa: dict[str, np.ndarray]) -> None:
+    """R_s within one period's closure of d_s + 2 eps (+ m + lookaheads); an automatic speed cap
+    under half the robot's top speed (module doc)."""
+    ags = scene.agents
+    dt = scene.control_dt
+    if len(ags) > 1 and any(a.avoids_agents for a in ags):
+        v = np.array([agent_limits(a, dt)[3] for a in ags])
+        v = np.where(np.isfinite(v), v, 0.0)
+        c = [a.controller for a in ags]
+        la = np.array([a.robot.lookahead for a in ags])
+        edge = np.array([x.safety_distance + 2 * x.measurement_error + x.tracking_margin for x in c]) + 2 * la
+        closure = 2.0 * v * dt
+        R = np.array([x.sensing_radius for x in c])
+        bad = np.flatnonzero((R <= edge + closure + 1e-12) & np.array([a.avoids_agents for a in ags]))
+        if bad.size:
+            i = int(bad[0])
+            same = len({x.sensing_radius for x in c}) == 1
+            more = f" (and {bad.size - 1} more agents)" if bad.size > 1 else ""
+            _warn(scene, "controller.sensing_radius" if same else f"{_agent_path(scene, ags[i])}.sensing_radius",
+                  f"{R[i]:g} m is within one control period's closure (2 v dt = {closure[i]:.3g} m at "
+                  f"{v[i]:.3g} m/s) of safety_distance + 2 measurement_error{' + lookaheads' if la[i] > 0 else ''} "
+                  f"= {edge[i]:.3g} m{more}: a neighbour is first sensed already at its robust reach and two agents "
+                  f"can livelock at the sensing edge; use sensing_radius > {edge[i] + closure[i]:.3g} m")
+    auto = np.array([a.controller.speed_limit == 0 for a in ags])
+    slow = np.flatnonzero(auto & np.isfinite(sa["cap"]) & (sa["cap"] < 0.5 * sa["free_speed"]))
+    if slow.size:
+        i = int(slow[0])
+        a = ags[i]
+        more = f" (and {slow.size - 1} more agents)" if slow.size > 1 else ""
+        half = 0.5 * float(sa["free_speed"][i])
+        same = len({x.controller.sensing_radius for x in ags}) == 1
+        _warn(scene, "controller.sensing_radius" if same else f"{_agent_path(scene, a)}.sensing_radius",
+              f"the automatic speed cap is {sa['cap'][i]:.3g} m/s at sensing_radius = {a.controller.sensing_radius:g} m, "
+              f"under half the robot's top speed {sa['free_speed'][i]:.3g} m/s{more}: sensing_radius >= "
+              f"{sensing_radius_for_cap(a, half, scene.control_dt):.2f} m gives {half:.3g} m/s (or set speed_limit)")
 
 
 def _warn_goal_pairs_and_bodies(scene: Scene) -> None:
