@@ -1,0 +1,203 @@
+"""The liveness suite (issue 13): seeded scenes where every robot should arrive by its T.
+
+    python -m ftcbf_mj.experiments.liveness --seeds 0:500 [--engine mujoco|ideal] [--json FILE]
+
+``scene_for_seed(seed)`` draws one of five families and one of three fleets (holonomic,
+differential drive, mixed: alternating kinds), deterministically in the seed:
+
+* ``crossing``: two perpendicular groups of m robots in lanes cross (starts and goals 4-8 m
+  either side of the centre);
+* ``intersection``: four groups, one per approach (N, E, S, W), in single file, each robot
+  crossing straight over to the opposite side;
+* ``circle``: N robots on one circle, each swapping with its antipode through the centre;
+* ``dense``: N random starts and goals in a square of side ~1.6 sqrt(N) m;
+* ``far``: 1-3 robots in parallel lanes 4 m apart, goals 20-300 m away.
+
+T is chosen from the distance: every agent's T is 1.3 t_min + 2 s (4 s for the crowded families),
+t_min its shortest arrival at its limits (:func:`ftcbf_mj.scene.checks.shortest_arrival`, which
+counts the speed cap and the acceleration limit), so every goal is reachable by T when nothing
+blocks the robot.  The run lasts 1.5 max T + 2 s.
+
+Reported per seed (:func:`run_seed`): arrivals by T, the largest arrival time over t_min
+(the "distance bound"), min pair distance against d_s, contacts, stalls left at the end.
+:func:`figures` aggregates: arrival rate by T per family and fleet, the distribution of
+arrival / t_min, and the seeds where some agent missed T or safety failed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+import warnings
+
+import numpy as np
+
+from ..api import run
+from ..options import ENGINES
+from ..scene import build_scene
+from ..scene.checks import shortest_arrival
+from .stress.runner import parse_seeds
+
+FAMILIES = ("crossing", "intersection", "circle", "dense", "far")  # pinned: seeds depend on the order
+FLEETS = ("holonomic", "diffdrive", "mixed")
+CONTROLLER = {"safety_distance": 0.5, "measurement_error": 0.1, "sensing_radius": 2.5}
+
+
+def _rng(seed: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([int(seed), 0x11FE]))
+
+
+def _kind(fleet: str, k: int) -> str:
+    return fleet if fleet != "mixed" else ("holonomic", "diffdrive")[k % 2]
+
+
+def _agent(kind: str, start: np.ndarray, goal: np.ndarray) -> dict:
+    yaw = float(math.atan2(goal[1] - start[1], goal[0] - start[0]))
+    return {"robot": kind, "start": [float(start[0]), float(start[1]), yaw], "goal": [float(goal[0]), float(goal[1])]}
+
+
+def _layout(family: str, fleet: str, rng: np.random.Generator) -> list[dict]:
+    out: list[dict] = []
+    if family == "crossing":
+        m = int(rng.integers(2, 7))
+        s = float(rng.uniform(1.0, 1.5))
+        r = float(rng.uniform(4.0, 8.0))
+        lanes = s * (np.arange(m) - (m - 1) / 2)
+        for k, y in enumerate(lanes):
+            out.append(_agent(_kind(fleet, k), np.array([-r, y]), np.array([r, y])))
+        for k, x in enumerate(lanes):
+            out.append(_agent(_kind(fleet, k + 1), np.array([x, -r]), np.array([x, r])))
+    elif family == "intersection":
+        m = int(rng.integers(1, 5))
+        gap = float(rng.uniform(1.2, 2.0))
+        r = float(rng.uniform(3.0, 5.0))
+        lane = 0.6  # keep to the right of the centre line
+        for d, (ex, ey) in enumerate(((1, 0), (0, 1), (-1, 0), (0, -1))):
+            e = np.array([ex, ey], float)
+            side = np.array([ey, -ex], float) * lane
+            for k in range(m):
+                start = -e * (r + k * gap) + side
+                goal = e * (r + (m - 1 - k) * gap) + side
+                out.append(_agent(_kind(fleet, d + k), start, goal))
+    elif family == "circle":
+        n = int(rng.integers(4, 25))
+        radius = max(3.0, 1.3 * n / (2 * math.pi))
+        ph = float(rng.uniform(0, 2 * math.pi))
+        for k in range(n):
+            a = ph + 2 * math.pi * k / n
+            p = radius * np.array([math.cos(a), math.sin(a)])
+            out.append(_agent(_kind(fleet, k), p, -p))
+    elif family == "dense":
+        n = int(rng.integers(6, 21))
+        side = 1.6 * math.sqrt(n) + 2.0
+        pts: dict[str, list[np.ndarray]] = {"s": [], "g": []}
+        for key in ("s", "g"):
+            while len(pts[key]) < n:
+                p = rng.uniform(-side / 2, side / 2, 2)
+                if all(np.linalg.norm(p - q) >= 1.2 for q in pts[key]):
+                    pts[key].append(p)
+        for k in range(n):
+            out.append(_agent(_kind(fleet, k), pts["s"][k], pts["g"][k]))
+    else:  # far
+        n = int(rng.integers(1, 4))
+        for k in range(n):
+            d = float(np.exp(rng.uniform(math.log(20.0), math.log(300.0))))
+            y = 4.0 * k
+            out.append(_agent(_kind(fleet, k), np.array([0.0, y]), np.array([d, y])))
+    return out
+
+
+def scene_for_seed(seed: int, *, engine: str = "mujoco") -> dict:
+    """The liveness scene of ``seed`` (module doc) as a scene dict, T from the distance."""
+    rng = _rng(seed)
+    family = FAMILIES[int(rng.integers(len(FAMILIES)))]
+    fleet = FLEETS[int(rng.integers(len(FLEETS)))]
+    u_max = float(rng.choice([1.0, 2.0, 5.0])) if family != "far" else 10.0
+    agents = _layout(family, fleet, rng)
+    data = {"name": f"liveness_{seed}_{family}_{fleet}", "seed": int(seed), "engine": engine, "duration": 1.0,
+            "controller": {**CONTROLLER, "input_limit": u_max, "fixed_time": 1e6}, "agents": agents}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        t_min = shortest_arrival(build_scene(data))["t_min"]
+    slack = 2.0 if family == "far" else 4.0
+    T = np.round(1.3 * t_min + slack, 1)
+    for a, t in zip(agents, T):
+        a["fixed_time"] = float(t)
+    data["controller"]["fixed_time"] = float(T.max())
+    data["duration"] = float(round(1.5 * T.max() + 2.0, 1))
+    data["description"] = f"liveness suite seed {seed}: {family}, {fleet}"
+    return data
+
+
+def run_seed(seed: int, *, engine: str = "mujoco") -> dict:
+    """Run the scene of ``seed`` and report its liveness and safety figures (module doc)."""
+    data = scene_for_seed(seed, engine=engine)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        sc = build_scene(data)
+        t_min = shortest_arrival(sc)["t_min"]
+        t0 = time.perf_counter()
+        res = run(sc, recording=False)
+    s = res.summary
+    T = np.array([a.controller.fixed_time for a in sc.agents])
+    arr = np.array([np.nan if x is None else x for x in res.arrival_time_s], dtype=float)
+    ratio = np.where(np.isfinite(arr), arr / np.maximum(t_min, 1e-9), np.inf)
+    family, fleet = data["name"].split("_")[2:4]
+    mp = s["min_pair_distance_m"]
+    return {
+        "seed": seed, "family": family, "fleet": fleet, "engine": engine, "n_agents": sc.n_agents,
+        "arrived_by_T": int(np.count_nonzero(arr <= T + 1e-9)), "arrived": int(np.count_nonzero(np.isfinite(arr))),
+        "max_ratio": float(ratio.max()), "ratios": [float(x) for x in ratio],
+        "min_pair_distance_m": mp, "safe": (mp is None or mp >= 0.5 - 1e-9) and s["collisions_covered"] == 0,
+        "collisions": s["collisions"], "stalls": s["stalls"], "stalled_at_end": s["stalled_at_end"],
+        "fallbacks": s["qp_failures"], "wall_s": time.perf_counter() - t0,
+    }
+
+
+def figures(rows: list[dict]) -> dict:
+    """Arrival rate by T (agents, and seeds where all arrived) per family and fleet, arrival /
+    t_min quantiles, and the failing seeds."""
+    out: dict = {"seeds": len(rows), "by": {}}
+    for key in ("family", "fleet"):
+        for val in sorted({r[key] for r in rows}):
+            rs = [r for r in rows if r[key] == val]
+            out["by"][f"{key}={val}"] = {
+                "seeds": len(rs), "agents": sum(r["n_agents"] for r in rs),
+                "agent_rate": sum(r["arrived_by_T"] for r in rs) / max(sum(r["n_agents"] for r in rs), 1),
+                "seed_rate": sum(r["arrived_by_T"] == r["n_agents"] for r in rs) / len(rs)}
+    ratios = np.array([x for r in rows for x in r["ratios"]], dtype=float)
+    fin = ratios[np.isfinite(ratios)]
+    out["agents"] = int(ratios.size)
+    out["agent_rate"] = float(sum(r["arrived_by_T"] for r in rows) / max(ratios.size, 1))
+    out["seed_rate"] = float(sum(r["arrived_by_T"] == r["n_agents"] for r in rows) / max(len(rows), 1))
+    out["ratio_quantiles"] = {q: float(np.quantile(fin, q / 100)) for q in (50, 90, 99, 100)} if fin.size else {}
+    out["late_seeds"] = [r["seed"] for r in rows if r["arrived_by_T"] < r["n_agents"]]
+    out["unsafe_seeds"] = [r["seed"] for r in rows if not r["safe"]]
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m ftcbf_mj.experiments.liveness", description=__doc__.split("\n")[0])
+    ap.add_argument("--seeds", default="0:20", help="A:B (half-open range) or a comma list")
+    ap.add_argument("--engine", default="mujoco", choices=ENGINES)
+    ap.add_argument("--json", default=None, help="append every seed's row as JSON lines to this file")
+    a = ap.parse_args(argv)
+    rows = []
+    for seed in parse_seeds(a.seeds):
+        r = run_seed(seed, engine=a.engine)
+        rows.append(r)
+        if a.json:
+            with open(a.json, "a") as fh:
+                fh.write(json.dumps(r) + "\n")
+        print(f"seed {seed:5d} {r['family']:12s} {r['fleet']:9s} n={r['n_agents']:3d} by T {r['arrived_by_T']:3d}"
+              f"/{r['n_agents']:<3d} max arrival/t_min {r['max_ratio']:.2f} min pair {r['min_pair_distance_m']} "
+              f"stalled at end {r['stalled_at_end']} wall {r['wall_s']:.1f} s", flush=True)
+    print(json.dumps(figures(rows), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,131 @@
+"""Liveness (issue 13): far goals arrive by T, the sensing-edge livelock is seen as a stall, and
+``validate`` warns when T is shorter than the shortest arrival at the limits.
+
+The expected figures are rebuilt independently of the controller: the arrival bound d / v for a
+holonomic point along +x at the input box (10 m/s), and the speed cap from its defining equation.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import pytest
+
+import ftcbf_mj as fm
+from ftcbf_mj.scene import build_scene
+from ftcbf_mj.scene.checks import SceneWarning, agent_limits, sensing_radius_for_cap, shortest_arrival
+
+
+def _far(dist: float, T: float, normalization: str = "capped", dt: float = 0.01) -> dict:
+    return {
+        "name": f"far_{dist:g}", "duration": T + 2.0, "engine": "ideal", "seed": 0, "control_dt": dt,
+        "physics_dt": dt,
+        "controller": {"fixed_time": T, "input_limit": 10.0, "clf_normalization": normalization},
+        "agents": [{"robot": "holonomic", "start": [0.0, 0.0, 0.0], "goal": [float(dist), 0.0]}],
+    }
+
+
+@pytest.mark.parametrize("dist, T, dt", [(1.0, 1.0, 0.01), (100.0, 13.0, 0.01), (1000.0, 115.0, 0.05)])
+def test_far_goal_arrives_by_T(dist, T, dt):
+    # bound: d / 10 m/s along +x (0.1 s, 10 s, 100 s); T leaves 15-30 % over it
+    res = fm.run(_far(dist, T, dt=dt), recording=False)
+    arr = res.arrival_time_s[0]
+    assert arr is not None and arr <= T, f"{dist} m: arrival {arr} s, T = {T} s"
+    assert arr >= (dist - 0.1) / 10.0 - 1e-6  # never faster than the box allows
+
+
+def test_paper_normalisation_crawls_where_capped_does_not():
+    # 300 m, bound 30 s, T = 36 s: the printed coefficient V crawls (issue 13: 300 m never within
+    # 60 s at T = 20), the capped one arrives
+    paper = fm.run(_far(300.0, 36.0, "paper", dt=0.05), recording=False).arrival_time_s[0]
+    capped = fm.run(_far(300.0, 36.0, "capped", dt=0.05), recording=False).arrival_time_s[0]
+    assert paper is None or paper > 36.0
+    assert capped is not None and capped <= 36.0
+
+
+def _livelock() -> dict:
+    return {
+        "name": "livelock_pair", "duration": 8.0, "engine": "ideal", "seed": 1,
+        "controller": {"fixed_time": 5.0, "measurement_error": 0.5, "estimate_model": "worst_case",
+                       "sensing_radius": 1.5, "safety_distance": 0.5},
+        "agents": [{"robot": "holonomic", "start": [-4.0, 0.0], "goal": [4.0, 0.0]},
+                   {"robot": "holonomic", "start": [4.0, 0.0], "goal": [-4.0, 0.0]}],
+    }
+
+
+def test_livelock_pair_is_a_stall_and_resolves():
+    res = fm.run(_livelock(), recording=False)
+    s = res.summary
+    assert s["stalls"] >= 2 and s["events"]["stall"] == s["stalls"]
+    stall_agents = {e.agent for e in res.events if e.kind == "stall"}
+    assert stall_agents == {0, 1}
+    assert s["arrived_by_fixed_time"] == 2 and s["stalled_at_end"] == 0
+    assert s["min_pair_distance_m"] >= 0.5
+
+
+def test_livelock_pair_unseen_by_the_speed_rule_without_bias():
+    # the old rule (speed) never flags the oscillating pair; the progress rule does
+    sc = _livelock()
+    sc["controller"].update({"deadlock_bias": 0.0, "stall_detector": "speed"})
+    s = fm.run(sc, recording=False).summary
+    assert s["stalls"] == 0 and s["arrived_by_fixed_time"] == 0
+    sc["controller"]["stall_detector"] = "progress"
+    s = fm.run(sc, recording=False).summary
+    assert s["stalls"] >= 2 and s["stalled_at_end"] == 2
+
+
+def _warnings(data: dict) -> list[str]:
+    with warnings.catch_warnings(record=True) as w:
+        warnings.simplefilter("always")
+        build_scene(data)
+    return [str(x.message) for x in w if issubclass(x.category, SceneWarning)]
+
+
+def test_warns_sensing_edge_livelock():
+    msgs = _warnings(_livelock())
+    assert any("controller.sensing_radius" in m and "livelock" in m for m in msgs), msgs
+
+
+def _diffdrive(T: float, R: float = 1.5) -> dict:
+    return {"name": "dd", "duration": 12.0, "engine": "ideal",
+            "controller": {"fixed_time": T, "sensing_radius": R},
+            "agents": [{"robot": "diffdrive", "start": [0.0, 0.0, 0.0], "goal": [6.0, 0.0]}]}
+
+
+def test_speed_cap_warning_names_the_binding_limit_and_the_fix():
+    msgs = _warnings(_diffdrive(8.0))
+    late = [m for m in msgs if "unreachable before T = 8 s" in m]
+    assert late and "automatic speed cap binds" in late[0] and "sensing_radius to >=" in late[0], msgs
+    assert any("under half the robot's top speed" in m for m in msgs)
+    # the shortest arrival rebuilt by hand: cap v from 2 v = a_p (sqrt(dt^2 + 2 g / a_p) - dt)
+    sc = build_scene(_diffdrive(20.0))
+    a = sc.agents[0]
+    c, rb, dt = a.controller, a.robot, sc.control_dt
+    cc = 2 * rb.lookahead / rb.track_width
+    ab = c.diffdrive_accel_limit * cc / math.hypot(1.0, cc)
+    v_model = max(rb.wheel_radius * rb.max_wheel_speed, cc * rb.wheel_radius * rb.max_wheel_speed)
+    gap = c.sensing_radius - c.measurement_error - (c.safety_distance + c.measurement_error + 2 * rb.lookahead) \
+        - 2 * v_model * dt
+    cap = 0.5 * 2 * ab * (math.sqrt(dt * dt + 2 * gap / (2 * ab)) - dt)
+    assert agent_limits(a, dt)[1] == pytest.approx(cap, rel=1e-9)
+    v = min(rb.wheel_radius * rb.max_wheel_speed, cap / max(1.0, cc))
+    d = 6.0 + 0.0 - rb.lookahead - c.goal_radius
+    acc = c.diffdrive_accel_limit
+    t = d / v + v / (2 * acc)
+    assert shortest_arrival(sc)["t_min"][0] == pytest.approx(t, rel=1e-9)
+    # the suggested sensing radius gives the suggested cap, and then T = 8 s is feasible
+    R = sensing_radius_for_cap(a, 0.8, dt)
+    assert agent_limits(build_scene(_diffdrive(8.0, R)).agents[0], dt)[1] == pytest.approx(0.8, rel=1e-6)
+    assert not [m for m in _warnings(_diffdrive(8.0, R + 0.01)) if "unreachable" in m]
+
+
+def test_no_liveness_warning_for_a_reachable_goal():
+    assert _warnings(_far(100.0, 13.0)) == []
+
+
+def test_stall_keys_are_validated():
+    with pytest.raises(ValueError, match="stall_window"):
+        build_scene({**_far(1.0, 1.0), "controller": {"stall_window": 0.0}})
+    with pytest.raises(ValueError, match="clf_normalization"):
+        build_scene({**_far(1.0, 1.0), "controller": {"clf_normalization": "other"}})
