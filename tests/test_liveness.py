@@ -8,11 +8,13 @@ holonomic point along +x at the input box (10 m/s), and the speed cap from its d
 from __future__ import annotations
 
 import math
+import os
 import warnings
 
 import pytest
 
 import ftcbf_mj as fm
+from ftcbf_mj.experiments import liveness
 from ftcbf_mj.scene import build_scene
 from ftcbf_mj.scene.checks import SceneWarning, agent_limits, sensing_radius_for_cap, shortest_arrival
 
@@ -129,3 +131,15 @@ def test_stall_keys_are_validated():
         build_scene({**_far(1.0, 1.0), "controller": {"stall_window": 0.0}})
     with pytest.raises(ValueError, match="clf_normalization"):
         build_scene({**_far(1.0, 1.0), "controller": {"clf_normalization": "other"}})
+
+
+@pytest.mark.liveness
+def test_liveness_suite_seeds():
+    """``pytest -m liveness``: FTCBF_LIVENESS_SEEDS (default 0:20) of the liveness suite on
+    FTCBF_LIVENESS_ENGINE (default mujoco): every run safe, every agent in by its T."""
+    spec = os.environ.get("FTCBF_LIVENESS_SEEDS", "0:20")
+    rows = [liveness.run_seed(s, engine=os.environ.get("FTCBF_LIVENESS_ENGINE", "mujoco"))
+            for s in liveness.parse_seeds(spec)]
+    figs = liveness.figures(rows)
+    assert not figs["unsafe_seeds"], figs
+    assert not figs["late_seeds"], figs
