@@ -2,7 +2,7 @@
 
 * :mod:`.scenes`: ``scene_for_seed(seed)`` (the same seed always gives the same scene) and
   ``symmetric_swap(n)``;
-* :mod:`.checks`: ``check_result(result)``: no NaN, every fallback and deadlock accounted for,
+* :mod:`.checks`: ``check_result(result)``: no NaN, every fallback, deadlock and stall accounted for,
   no *covered* pair under d_s or in contact (the module states exactly what is covered);
 * :mod:`.runner`: ``run_seed``, ``run_many`` (a process pool), ``figures``, ``swap_table``.
 

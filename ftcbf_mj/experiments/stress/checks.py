@@ -151,7 +151,7 @@ def check_result(result: Result, seed: int | None = None) -> RunCheck:
             chk.problems.append(f"trajectory has no {key!r}")
     if np.any(~np.isfinite(tr["command"])) or np.any(~np.isfinite(tr["position"])):
         chk.problems.append("non-finite command or position")
-    # 2. every fallback and deadlock accounted for
+    # 2. every fallback, deadlock and stall accounted for
     status = np.asarray(tr["qp_status"])
     fb = int(np.count_nonzero(status != 0))
     chk.fallbacks, chk.fallbacks_infeasible = s["qp_failures"], s["qp_fallbacks_infeasible"]
@@ -169,6 +169,16 @@ def check_result(result: Result, seed: int | None = None) -> RunCheck:
     chk.deadlocks, chk.deadlocked_at_end = s["deadlocks"], s["deadlocked_at_end"]
     if s["deadlocks"] != rises or n_dl_events != rises:
         chk.problems.append(f"deadlocks: summary {s['deadlocks']}, events {n_dl_events}, flag rises {rises}")
+    st = np.asarray(tr["stalled"])
+    st_rises = int(np.count_nonzero(st[0])) + int(np.count_nonzero(st[1:] & ~st[:-1])) if len(st) else 0
+    st_falls = int(np.count_nonzero(st[:-1] & ~st[1:])) if len(st) else 0
+    n_st = sum(e.kind == "stall" for e in result.events)
+    n_st_end = sum(e.kind == "stall_end" for e in result.events)
+    if s["stalls"] != st_rises or n_st != st_rises or n_st_end != st_falls:
+        chk.problems.append(f"stalls: summary {s['stalls']}, events {n_st} (ends {n_st_end}), flag rises {st_rises} "
+                            f"(falls {st_falls})")
+    if len(st) and s["stalled_at_end"] != int(np.count_nonzero(st[-1])):
+        chk.problems.append(f"stalled_at_end {s['stalled_at_end']} != {int(np.count_nonzero(st[-1]))} flags at the end")
     for f in s.get("faults", []):
         chk.faults.append({"kind": f["kind"], "active_steps": f["active_steps"]})
     if len(s.get("faults", [])) != len(sc.faults):
