@@ -180,8 +180,9 @@ def agent_limits(a: AgentSpec, dt: float) -> tuple[float, float, float, float]:
 
 def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     """Per agent: the shortest arrival at its limits ``t_min`` (module doc) with ``dist``, ``speed``,
-    ``accel``, ``cap``, ``free_speed`` (the top speed without the cap) and ``binding``, the limit
-    that binds: "input_limit", "wheel_speed", "speed_cap" (automatic) or "speed_limit"."""
+    ``accel``, ``cap``, ``free_speed`` (the top speed without the cap), ``vmax`` (the largest point
+    speed, at most the cap) and ``binding``, the limit that binds: "input_limit", "wheel_speed",
+    "speed_cap" (automatic) or "speed_limit"."""
     ags = scene.agents
     start = np.array([a.start for a in ags], dtype=float)
     la = np.array([a.robot.lookahead for a in ags])
@@ -192,7 +193,10 @@ def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     e = (goal - q) / np.maximum(gap, 1e-12)[:, None]
     emax = np.maximum(np.max(np.abs(e), axis=1), 1e-12)
     dd = np.array([a.robot.kind == DIFFDRIVE for a in ags])
-    lims = np.array([agent_limits(a, scene.control_dt) for a in ags], dtype=float).reshape(len(ags), 4)
+    memo: dict = {}
+    lims = np.array([memo[key] if (key := (a.robot, a.controller)) in memo
+                     else memo.setdefault(key, agent_limits(a, scene.control_dt)) for a in ags],
+                    dtype=float).reshape(len(ags), 4)
     accel, cap = lims[:, 0], lims[:, 1]
     u_max = np.array([a.controller.input_limit for a in ags])
     wheel = np.array([a.robot.wheel_radius * a.robot.max_wheel_speed for a in ags])
@@ -210,7 +214,7 @@ def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     auto = np.array([a.controller.speed_limit == 0 for a in ags])
     binding = np.where(capped < free, np.where(auto, "speed_cap", "speed_limit"), np.where(dd, "wheel_speed", "input_limit"))
     return {"t_min": t_min, "dist": dist, "speed": speed, "accel": a_dir, "cap": cap, "free_speed": free,
-            "binding": binding}
+            "binding": binding, "vmax": lims[:, 3]}
 
 
 def sensing_radius_for_cap(a: AgentSpec, v: float, dt: float) -> float:
@@ -274,8 +278,7 @@ def _warn_sensing_edge(scene: Scene, sa: dict[str, np.ndarray]) -> None:
     ags = scene.agents
     dt = scene.control_dt
     if len(ags) > 1 and any(a.avoids_agents for a in ags):
-        v = np.array([agent_limits(a, dt)[3] for a in ags])
-        v = np.where(np.isfinite(v), v, 0.0)
+        v = np.where(np.isfinite(sa["vmax"]), sa["vmax"], 0.0)
         c = [a.controller for a in ags]
         la = np.array([a.robot.lookahead for a in ags])
         edge = np.array([x.safety_distance + 2 * x.measurement_error + x.tracking_margin for x in c]) + 2 * la
