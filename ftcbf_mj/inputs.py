@@ -24,9 +24,11 @@ from .control.cooperation import POLICY_CODES
 from .control.obstacle_rows import obstacle_inflation, obstacle_speed_cap
 from .control.params import OBSTACLE_SLOTS, WAYPOINT_SWITCH_RADIUS, FleetParams
 from .control.reach import brake_capability, like_pair_reach, speed_cap
+from .control.rows import clf_length
 from .obstacles import ObstacleSet
 from .control.reach import surprise_margin as agent_surprise_margin
 from .errors import SceneError
+from .options import STALL_DETECTORS
 from .robots import DIFFDRIVE, max_point_speed
 from .scene import AgentSpec, BoxSet, EllipseSet, Scene
 from .sensing import MODEL_CODES
@@ -164,6 +166,7 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         w_pair=np.array([x.weight_pair for x in c]),
         w_smooth=np.array([x.weight_smoothing for x in c]),
         q=np.array([x.clf_linear_cost for x in c]),
+        clf_length=np.array([clf_length(x.clf_normalization, x.weight_clf, x.weight_input) for x in c]),
         slack_max=np.array([scene.slack_max(x) for x in c]),
         nominal_velocity=nominal,
         goal_damping=np.array([x.goal_damping for x in c]),
@@ -176,4 +179,7 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         n_obstacle_slots=min(OBSTACLE_SLOTS, len(scene.obstacles)),
         waypoints=tuple(np.array(a.waypoints, dtype=float).reshape(-1, 2) for a in ags),
         waypoint_switch=WAYPOINT_SWITCH_RADIUS,
+        stall_progress=np.array([x.stall_detector == STALL_DETECTORS[0] for x in c]),
+        stall_window=np.array([x.stall_window for x in c]),
+        stall_fraction=np.array([x.stall_fraction for x in c]),
     )

@@ -61,7 +61,7 @@ class FleetController:
         self.p = params
         self.solver_name = solver
         self.solver = make_solver(solver, params.n, params.n_slots)
-        self.deadlock = DeadlockMonitor(params.n)
+        self.deadlock = DeadlockMonitor(params.n, params.control_dt, params.stall_window)
         self._u_prev = np.zeros((params.n, 2))  # each agent's own last command
         self._prev_heading: np.ndarray | None = None  # headings the last command was mapped at
         self.waypoint = np.zeros(params.n, dtype=np.int64)  # each agent's current target (len(waypoints): goal)
@@ -114,6 +114,10 @@ class FleetController:
         self._prev_heading = np.array(obs.own_heading, dtype=float, copy=True)
         delta1 = sol.s[:, CLF_ROW]
         self.deadlock.record(delta1, sol.status == STATUS_SOLVED)
+        # report delta_1 in the paper's units (coefficient V): same sign, same certificate (rows.py)
+        coef, Vd = -qp.c[:, CLF_ROW], diag.V
+        scaled = (Vd > 0) & (coef != Vd)
+        delta1 = np.where(scaled, delta1 * coef / np.where(scaled, Vd, 1.0), delta1)
         return ControlOutput(
             command=v,
             status=sol.status,
@@ -131,6 +135,7 @@ class FleetController:
             pair_constrained=diag.constrained,
             overflow=diag.overflow,
             deadlocked=self.deadlock.deadlocked.copy(),
+            stalled=self.deadlock.stalled.copy(),
             assembly_s=t1 - t0,
             solve_s=t2 - t1,
             qp=qp,

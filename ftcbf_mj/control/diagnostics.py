@@ -54,3 +54,4 @@ class ControlOutput:
     waypoint: np.ndarray | None = None  # (N,) int, index of the current target (W_i: the goal); None: no waypoints
     n_obstacle_rows: np.ndarray | None = None  # (N,) obstacle rows in each QP (None: no obstacles)
     obstacle_overflow: int = 0  # obstacle rows that did not fit the slots (farthest dropped)
+    stalled: np.ndarray | None = None  # (N,) bool, the stall detector (None: the ``deadlocked`` flags)

@@ -95,6 +95,7 @@ class FleetParams:
     w_pair: np.ndarray  # w_n
     w_smooth: np.ndarray  # w_s
     q: np.ndarray  # linear cost of delta_1
+    clf_length: np.ndarray  # m: L of the capped CLF normalisation (rows.clf_row), inf = the paper's V
     slack_max: np.ndarray  # 1/s, upper bound of delta_2 and delta_j
     nominal_velocity: np.ndarray  # (N, 2) the cost pulls v toward it with weight w_u (zeros: none)
     goal_damping: np.ndarray  # weight of the damped goal approach, in units of w_u
@@ -108,6 +109,9 @@ class FleetParams:
     n_obstacle_slots: int  # obstacle-row slots per agent (0 without obstacles)
     waypoints: tuple[np.ndarray, ...]  # (W_i, 2) per agent, targets before ``goal`` (empty: none)
     waypoint_switch: float  # m, WAYPOINT_SWITCH_RADIUS
+    stall_progress: np.ndarray  # bool: stalls by progress (deadlock.py), else by speed (the old rule)
+    stall_window: np.ndarray  # s
+    stall_fraction: np.ndarray  # of min(distance to go, top speed x window)
 
     # -- row layout ------------------------------------------------------------------
     @property

@@ -73,6 +73,8 @@ EVENT_LEVELS = {
     "contact": "ERROR",
     "goal_reached": "INFO",
     "deadlock": "WARN",
+    "stall": "WARN",
+    "stall_end": "INFO",
     "fault": "CRITICAL",
 }
 
