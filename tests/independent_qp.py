@@ -14,6 +14,8 @@ Rows, per agent i (a . v + c s <= b with slack s in [lo, hi], cost 1/2 w s^2 + f
 * (11b) |v_x|, |v_y| <= u_max: four hard rows;
 * (11c) grad V . v <= delta_1 V - a_1 max(0,V)^g_1 - a_2 max(0,V)^g_2, V = |x - g|^2 - r_G^2,
   grad V = 2 (x - g), a_1 = a_2 = mu pi / (2 T), g_1,2 = 1 +- 1/mu; delta_1 free, cost w_1, q;
+  with clf_normalization = "capped" delta_1's coefficient is min(V, L |x - g|) for V > 0,
+  L = 2 sqrt(w_1 / w_u) (control/rows.py, "Far goals");
 * (11d) grad h_S . v <= -delta_2 h_S, h_S = (x - c)^T Q (x - c) - 1, Q = R diag(1/a^2, 1/b^2) R^T,
   right-hand side -dt lambda_max(Q) (sqrt 2 u_max)^2 with safe_set_tightening; cost w_2;
 * (11e) for every sensed j not dropped: grad_i h~ . v <= -delta_j h~ - 2 (x_i - x^_j)^T v^_j with
@@ -98,7 +100,10 @@ def rebuild(scene, obs, u_prev: np.ndarray) -> list[AgentQP]:
         a12 = c.mu * math.pi / (2.0 * c.fixed_time)
         g1, g2 = 1.0 + 1.0 / c.mu, 1.0 - 1.0 / c.mu
         Vp = max(V, 0.0)
-        qp.rows.append(Row(KIND_CLF, 2.0 * (x - g), -(a12 * Vp ** g1 + a12 * Vp ** g2), c=-V, lo=-math.inf,
+        coef = V
+        if c.clf_normalization == "capped" and V > 0:
+            coef = min(V, 2.0 * math.sqrt(c.weight_clf / c.weight_input) * float(np.linalg.norm(x - g)))
+        qp.rows.append(Row(KIND_CLF, 2.0 * (x - g), -(a12 * Vp ** g1 + a12 * Vp ** g2), c=-coef, lo=-math.inf,
                            hi=math.inf, w=c.weight_clf, f=c.clf_linear_cost))
         lo, hi = _slack_bounds(c, dt)
         # (11d)

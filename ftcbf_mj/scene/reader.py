@@ -27,11 +27,15 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..catalog import is_scene_reference, resolve_scene
 from ..errors import SceneError
-from ..options import (CONTROLLER_PRESETS, ENGINES, ESTIMATE_MODELS, FAULT_KINDS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES,
-                       NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, SLACK_BOUNDS, SOLVERS)
+from ..obstacles import obstacles_from_toml, outline
+from ..options import (CLF_NORMALIZATIONS, CONTROLLER_PRESETS, ENGINES, ESTIMATE_MODELS, FAULT_KINDS, INSIDE_REACH_MODES,
+                       NEIGHBOR_POLICIES, NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, ROUTES, SLACK_BOUNDS, SOLVERS,
+                       STALL_DETECTORS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
-from .checks import check_controller, check_physical_sense
+from ..routing import plan_routes
+from .checks import agent_path, check_controller, check_obstacles, check_physical_sense, obstacle_clearance_of
 from .fleet import generate_fleet
 from .model import (MAX_AGENTS, MAX_CONTROL_STEPS, MAX_PUSH_N, AgentSpec, BoxSet, ControllerParams, EllipseSet, FaultSpec,
                     Scene)
@@ -45,19 +49,21 @@ def load_scene(
     *,
     text: str | None = None,
 ) -> Scene:
-    """Load a scene from a path, a TOML string or a dict; apply overrides; validate.
+    """Load a scene from a path, a shipped scene's name, a TOML string or a dict; apply overrides; validate.
 
-    ``overrides`` is either a mapping of dotted keys (``"controller.measurement_error"``)
-    to values, or a list of ``KEY=VALUE`` strings as given to ``--set``.
+    A path or a name (a ``Path``, or a one-line string without ``=``:
+    :func:`~ftcbf_mj.catalog.is_scene_reference`) goes through
+    :func:`~ftcbf_mj.catalog.resolve_scene`: an existing file wins, else ``"paper_antipodal"``
+    is the shipped scene of that name.  ``overrides`` is either a mapping of dotted keys
+    (``"controller.measurement_error"``) to values, or a list of ``KEY=VALUE`` strings as given
+    to ``--set``.
     """
     if isinstance(source, Mapping):
         data = copy.deepcopy(dict(source))
         src, text = "<dict>", text or _render_toml(data)
-    elif isinstance(source, Path) or (isinstance(source, str) and "\n" not in source and source.endswith(".toml")):
-        path = Path(source)
-        src = str(source)
-        if not path.is_file():
-            raise SceneError(src, "", "no such scene file" if not path.exists() else "not a file")
+    elif isinstance(source, Path) or (isinstance(source, str) and is_scene_reference(source)):
+        path = resolve_scene(source)
+        src = str(path)
         try:
             text = path.read_text(encoding="utf-8")
         except (OSError, UnicodeDecodeError) as exc:
@@ -67,7 +73,8 @@ def load_scene(
         src, text = "<string>", source
         data = _parse_toml(text, src)
     else:
-        raise SceneError("<api>", "source", f"must be a path, a TOML string or a dict, got {type(source).__name__}")
+        raise SceneError("load_scene", "source", f"must be a path, a TOML string or a dict, or a shipped scene's "
+                                                 f"name, got {type(source).__name__}")
     if overrides:
         data = apply_overrides(data, overrides, src)
     return build_scene(data, src, text or "")
@@ -159,18 +166,34 @@ def apply_overrides(data: dict, overrides: Mapping[str, Any] | list[str], src: s
 # --------------------------------------------------------------------------------------
 
 _CONTROLLER_FIELDS = {f.name: f for f in fields(ControllerParams)}
-_CONTROLLER_CHOICES = {"preset": CONTROLLER_PRESETS, "neighbor_policy": NEIGHBOR_POLICIES, "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
+_CONTROLLER_CHOICES = {"preset": CONTROLLER_PRESETS, "neighbor_policy": NEIGHBOR_POLICIES,
+                       "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
                        "neighbor_velocity": NEIGHBOR_VELOCITY_MODES, "inside_reach": INSIDE_REACH_MODES,
-                       "slack_bounds": SLACK_BOUNDS}
+                       "slack_bounds": SLACK_BOUNDS, "clf_normalization": CLF_NORMALIZATIONS,
+                       "stall_detector": STALL_DETECTORS}
 _ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
 _FAULT_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
                "dead": ("gain",), "push": ("force",)}  # each kind's own keys, beside kind, agent, start, end
 assert tuple(_FAULT_KEYS) == FAULT_KINDS
+_FAULT_COMMON_KEYS = ("kind", "agent", "start", "end")
+
+# Every key each table may hold, checked before any read (TableReader.expect): a misspelled
+# key is reported as unknown, with a "did you mean", before a required key is found missing.
+# A new scene key must be added here (and to the README's tables).
+TOP_KEYS = ("name", "description", "duration", "seed", "control_dt", "physics_dt", "engine", "controller",
+            "robots", "workspace", "agents", "fleet", "arena", "faults")
+AGENT_KEYS = ("robot", "start", "goal", "name", "robot_params", "safe_set", "cooperative", "avoids_agents",
+              *_CONTROLLER_FIELDS)  # and any [controller] key, per agent
+SAFE_SET_KEYS = ("ellipse", "box")
+ELLIPSE_KEYS = ("center", "semi_axes", "angle")
+BOX_KEYS = ("lo", "hi")
+FAULT_KEYS = tuple(dict.fromkeys(_FAULT_COMMON_KEYS + sum(_FAULT_KEYS.values(), ())))
 
 
 def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     """Validate a parsed scene table into a :class:`Scene`."""
     top = TableReader(data, "", src)
+    top.expect(TOP_KEYS)
     name = top.string("name", Path(src).stem if src.endswith(".toml") else "scene")
     duration = top.number("duration", gt=0.0, le=1e6)
     seed = top.integer("seed", 0, ge=0)
@@ -187,6 +210,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     top.string("description", "")
 
     ct = top.table("controller") or TableReader({}, "controller", src)
+    ct.expect(tuple(_CONTROLLER_FIELDS))
     scene_keys = _controller_keys(ct)
     ct.finish()
     check_controller(resolve_controller(scene_keys), src, "controller")
@@ -194,6 +218,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     robots_t = top.table("robots")
     robot_defaults: dict[str, dict] = {}
     if robots_t is not None:
+        robots_t.expect(ROBOT_KINDS)
         for kind in ROBOT_KINDS:
             sub = robots_t.raw(kind)
             if sub is not None:
@@ -226,6 +251,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
 
     arena_t = top.table("arena")
     faults_raw = top.raw("faults")  # read below, once the agents are known
+    obstacles = obstacles_from_toml(top.raw("obstacles"), src)
     top.finish()
 
     agents = [_read_agent(TableReader(a, path, src), idx, scene_keys, robot_defaults)
@@ -236,18 +262,55 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
         dup = next(n for n in names if names.count(n) > 1)
         raise SceneError(src, "agents", f"duplicate agent name {dup!r}")
 
-    arena = _arena(arena_t, agents, workspace)
+    arena = _arena(arena_t, agents, workspace, obstacles)
     scene = Scene(name=name, source=src, text=text, duration=duration, seed=seed, control_dt=control_dt,
                   physics_dt=physics_dt, engine=engine, agents=tuple(agents), workspace=workspace, arena=arena,
-                  faults=read_faults(faults_raw, src, len(agents), duration), data=data)
+                  faults=read_faults(faults_raw, src, len(agents), duration), obstacles=obstacles, data=data)
     check_physical_sense(scene)
+    if obstacles or any(a.waypoints or a.route != "straight" for a in agents):
+        check_obstacles(scene)
+        scene = _planned_routes(scene)
     return scene
+
+
+ROUTE_MARGIN = 0.1  # m: a planned route keeps the obstacle rows' inflation R plus this (shortcut to R + half)
+
+
+def _planned_routes(scene: Scene) -> Scene:
+    """Scene with the waypoints of every ``route = "auto"`` agent planned (routing.plan_routes).
+
+    Routes join the controlled point's start q = p + l [cos psi, sin psi] to the goal with
+    clearance R + ROUTE_MARGIN (R = body radius + lookahead + tracking margin), shortcut down
+    to R + ROUTE_MARGIN / 2, inside the workspace when there is one.  An agent's own waypoints
+    are kept as via points: the route is planned leg by leg through them.
+    """
+    auto = [a for a in scene.agents if a.route == "auto"]
+    if not auto:
+        return scene
+    ws = scene.workspace
+    bounds = (ws.lo, ws.hi) if ws is not None else None
+    planned = {}
+    for a in auto:
+        R = float(obstacle_clearance_of(a))
+        q0 = np.array(a.start[:2]) + a.robot.lookahead * np.array([math.cos(a.start[2]), math.sin(a.start[2])])
+        stops = [q0] + [np.array(w) for w in a.waypoints] + [np.array(a.goal)]
+        way: list[tuple[float, float]] = []
+        for leg in range(len(stops) - 1):
+            w = plan_routes(stops[leg][None], stops[leg + 1][None], R + ROUTE_MARGIN, scene.obstacles, bounds,
+                            scene.source, [f"{agent_path(scene, a)}.route"], R + ROUTE_MARGIN / 2)[0]
+            way += [(float(x), float(y)) for x, y in np.asarray(w).reshape(-1, 2)]
+            if leg < len(stops) - 2:
+                way.append((float(stops[leg + 1][0]), float(stops[leg + 1][1])))
+        planned[a.index] = tuple(way)
+    agents = tuple(replace(a, waypoints=planned[a.index]) if a.index in planned else a for a in scene.agents)
+    return replace(scene, agents=agents)
 
 
 def _read_agent(at: TableReader, idx: int, scene_keys: dict[str, Any],
                 robot_defaults: dict[str, dict]) -> AgentSpec:
     """One ``[[agents]]`` table (or a generated one) over the scene's controller defaults."""
     src, path = at.src, at.path
+    at.expect(AGENT_KEYS)
     kind = at.string("robot", HOLONOMIC, choices=ROBOT_KINDS)
     start = at.vector("start", (2, 3))
     goal = at.vector("goal", (2,))
@@ -263,6 +326,8 @@ def _read_agent(at: TableReader, idx: int, scene_keys: dict[str, Any],
         raise SceneError(src, f"{path}.robot_params.lookahead",
                          f"must be > 0 m for a differential-drive robot, got {robot.lookahead:g}")
     safe_set = _safe_set(at.table("safe_set"))
+    waypoints = _waypoints(at)
+    route = at.string("route", "straight", choices=ROUTES)
     controller = resolve_controller(scene_keys, _controller_keys(at))
     check_controller(controller, src, path)
     agent = AgentSpec(
@@ -275,9 +340,24 @@ def _read_agent(at: TableReader, idx: int, scene_keys: dict[str, Any],
         cooperative=at.boolean("cooperative", True),
         avoids_agents=at.boolean("avoids_agents", True),
         controller=controller,
+        waypoints=waypoints,
+        route=route,
     )
     at.finish()
     return agent
+
+
+def _waypoints(at: TableReader) -> tuple[tuple[float, float], ...]:
+    """``waypoints = [[x, y], ...]``: each point read like ``goal`` (key ``<agent>.waypoints[j]``)."""
+    raw = at.raw("waypoints", [])
+    if not isinstance(raw, list):
+        raise at.err("waypoints", f"must be a list of [x, y] points, e.g. [[1.0, 0.0], [2.0, 1.0]], got {show_value(raw)}")
+    wt = TableReader({f"waypoints[{j}]": w for j, w in enumerate(raw)}, at.path, at.src)
+    out = []
+    for j in range(len(raw)):
+        x, y = wt.vector(f"waypoints[{j}]", (2,), what="2 finite numbers [x, y] in m")
+        out.append((x, y))
+    return tuple(out)
 
 
 def _controller_keys(t: TableReader) -> dict[str, Any]:
@@ -320,12 +400,14 @@ def resolve_controller(scene_keys: dict[str, Any], agent_keys: dict[str, Any] | 
 def _safe_set(t: TableReader | None) -> EllipseSet | BoxSet | None:
     if t is None:
         return None
-    kinds = [k for k in ("ellipse", "box") if t.has(k)]
+    t.expect(SAFE_SET_KEYS)
+    kinds = [k for k in SAFE_SET_KEYS if t.has(k)]
     if len(kinds) != 1:
         raise SceneError(t.src, t.path, "must hold exactly one of ellipse = {...} or box = {...}") if not t.data else \
             t.err(next(iter(t.data)), "must be exactly one of ellipse = {center, semi_axes, angle} or box = {lo, hi}")
     sub = t.table(kinds[0])
     assert sub is not None
+    sub.expect(ELLIPSE_KEYS if kinds[0] == "ellipse" else BOX_KEYS)
     if kinds[0] == "ellipse":
         center = sub.vector("center", (2,), default=(0.0, 0.0))
         axes = sub.vector("semi_axes", (2,))
@@ -346,6 +428,7 @@ def _safe_set(t: TableReader | None) -> EllipseSet | BoxSet | None:
 
 def _robot(kind: str, overrides: dict, src: str, path: str) -> RobotParams:
     t = TableReader(overrides, path, src)
+    t.expect(_ROBOT_FIELDS)
     values = {}
     for name in _ROBOT_FIELDS:
         if t.has(name):
@@ -357,9 +440,10 @@ def _robot(kind: str, overrides: dict, src: str, path: str) -> RobotParams:
         raise SceneError(src, path, str(exc)) from None
 
 
-def _arena(t: TableReader | None, agents: list[AgentSpec],
-           workspace: BoxSet | None) -> tuple[float, float, float, float]:
+def _arena(t: TableReader | None, agents: list[AgentSpec], workspace: BoxSet | None,
+           obstacles: tuple = ()) -> tuple[float, float, float, float]:
     if t is not None:
+        t.expect(BOX_KEYS)
         lo = t.vector("lo", (2,))
         hi = t.vector("hi", (2,))
         if not (hi[0] > lo[0] and hi[1] > lo[1]):
@@ -368,7 +452,10 @@ def _arena(t: TableReader | None, agents: list[AgentSpec],
         return (lo[0], hi[0], lo[1], hi[1])
     if workspace is not None:
         return (workspace.lo[0], workspace.hi[0], workspace.lo[1], workspace.hi[1])
-    pts = np.array([a.start[:2] for a in agents] + [a.goal for a in agents])
+    pts = np.array([a.start[:2] for a in agents] + [a.goal for a in agents]
+                   + [w for a in agents for w in a.waypoints])
+    if obstacles:  # the floor covers every obstacle too
+        pts = np.vstack([pts] + [outline(o, 16) for o in obstacles])
     lo, hi = pts.min(axis=0) - 2.0, pts.max(axis=0) + 2.0
     return (float(lo[0]), float(hi[0]), float(lo[1]), float(hi[1]))
 
@@ -383,8 +470,13 @@ def read_faults(raw: Any, src: str, n_agents: int, duration: float) -> tuple[Fau
 
 
 def _read_fault(t: TableReader, n_agents: int, duration: float) -> FaultSpec:
+    given = t.data.get("kind")
+    if isinstance(given, str) and given in FAULT_KINDS:  # the keys of that kind, named as such
+        t.expect((*_FAULT_COMMON_KEYS, *_FAULT_KEYS[given]), where=f"for a {given} fault")
+    else:  # kind missing or wrong: any fault's keys (a misspelled 'kind' is named before it is missing)
+        t.expect(FAULT_KEYS)
     kind = t.choice("kind", FAULT_KINDS)
-    t.finish(allowed_extra=("kind", "agent", "start", "end", *_FAULT_KEYS[kind]), where=f"for a {kind} fault")
+    t.finish(allowed_extra=(*_FAULT_COMMON_KEYS, *_FAULT_KEYS[kind]), where=f"for a {kind} fault")
     agent = t.integer_in("agent", 0, n_agents - 1, what="an agent index")
     assert agent is not None
     start = t.number("start", 0.0, ge=0.0, le=duration, what="a finite number")
