@@ -137,6 +137,8 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         velocity_error=np.array([x.velocity_error for x in c]),
         estimate_model=np.array([MODEL_CODES[x.estimate_model] for x in c]),
         velocity_filter=np.array([x.velocity_filter for x in c]),
+        set_membership=np.array([x.estimator == "set_membership" for x in c]),
+        estimate_speed=vmax * (1.0 + np.array([x.estimate_speed_margin for x in c])),
         tracking_margin=np.array([x.tracking_margin for x in c]),
         surprise=surprise_margin(scene, accel, vmax),
         policy=np.array([POLICY_CODES[x.neighbor_policy] for x in c]),

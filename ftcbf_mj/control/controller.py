@@ -8,6 +8,10 @@ no scene: the parameters come as a :class:`~.params.FleetParams`.
 
 One step (:meth:`FleetController.step`):
 
+0. estimate (:meth:`FleetController.estimate`): observers with ``set_membership`` read the
+   centre c and radius r <= eps of a set that contains the neighbour (:mod:`.estimation`) in
+   place of the raw estimate and eps; the rows stay sound because D(c, r) lies inside
+   D(c, eps), the disc the reach and (11e) assume, and the cone rows take sin beta = r / |x_i - c|;
 1. assemble (:meth:`FleetController.assemble`, testable without solving): the cost on v
    (smoothing, nominal velocity, damped goal approach), input rows (11b) with the rate rows and
    the speed cap, the fixed-time CLF row (11c), the safe set (11d), the workspace, the user
@@ -21,12 +25,14 @@ One step (:meth:`FleetController.step`):
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
 
 from ..sensing import Observations
 from .deadlock import DeadlockMonitor
+from .estimation import EstimateBounds, make_estimator
 from .diagnostics import AssemblyDiagnostics, ControlOutput
 from .pair_rows import pair_rows, select_pairs
 from .params import CLF_ROW, FleetParams
@@ -59,9 +65,26 @@ class FleetController:
         self.deadlock = DeadlockMonitor(params.n)
         self._u_prev = np.zeros((params.n, 2))  # each agent's own last command
         self._prev_heading: np.ndarray | None = None  # headings the last command was mapped at
+        # set-membership estimation for the observers that asked for it (one state per ordered pair)
+        self.estimator = make_estimator("set_membership", EstimateBounds(
+            params.measurement_error, params.velocity_error, params.estimate_speed, np.full(params.n, np.inf))) \
+            if np.any(params.set_membership) else None
 
-    def assemble(self, obs: Observations) -> tuple[QPBatch, AssemblyDiagnostics]:
-        """QP (11) for every agent from its observations (no solving)."""
+    def estimate(self, obs: Observations) -> tuple[Observations, np.ndarray | None]:
+        """Advance the estimator by one period and return the observations the pair rows read:
+        for observers with ``set_membership``, the set's centre replaces the raw estimate, and
+        the (P,) radius of a disc containing the neighbour (None: every observer is raw, eps)."""
+        if self.estimator is None or not len(obs.pair_i):
+            return obs, None
+        e = self.estimator.update(obs, self.p.control_dt)
+        use = self.p.set_membership[obs.pair_i]
+        pos = np.where(use[:, None], e.position, obs.est_position)
+        radius = np.where(use, e.radius, self.p.measurement_error[obs.pair_i])
+        return dataclasses.replace(obs, est_position=pos), radius
+
+    def assemble(self, obs: Observations, radius: np.ndarray | None = None) -> tuple[QPBatch, AssemblyDiagnostics]:
+        """QP (11) for every agent from its observations (no solving); ``radius``: (P,) radius of
+        the disc around each estimate that contains the neighbour (None: eps, the raw disc)."""
         p = self.p
         x = obs.own_position
         qp = QPBatch.empty(p.n, p.n_slots)
@@ -76,7 +99,7 @@ class FleetController:
         n_pair, overflow = np.zeros(p.n, dtype=np.int64), 0
         if len(obs.pair_i):
             geo = select_pairs(p, obs)
-            n_pair, overflow = pair_rows(qp, p, obs, geo)
+            n_pair, overflow = pair_rows(qp, p, obs, geo, radius)
             constrained = geo.constrained
         return qp, AssemblyDiagnostics(V=V, hS=hS, constrained=constrained, overflow=overflow, n_pair=n_pair,
                                        safe_cols=safe_cols + ws_cols)
@@ -84,7 +107,8 @@ class FleetController:
     def step(self, obs: Observations) -> ControlOutput:
         """One control step of the fleet (module doc)."""
         t0 = time.perf_counter()
-        qp, diag = self.assemble(obs)
+        obs, radius = self.estimate(obs)
+        qp, diag = self.assemble(obs, radius)
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V)
         t1 = time.perf_counter()
         sol = self.solver.solve(qp)

@@ -21,7 +21,9 @@ agents with ``inside_reach = "robust"``: against a neighbour that does not avoid
 the reach (nobody else acts on the pair); against one that avoids, once the estimate is inside
 D - eps (the partner's row has evidently not been enough).  The directions from the
 neighbour's possible true positions (the eps-disc around x^_j) to x_i lie within +-beta of
-the estimate's direction, sin beta = eps / |r| (beta at most ``BETA_MAX``); for both edge
+the estimate's direction, sin beta = eps / |r| (beta at most ``BETA_MAX``; with a
+set-membership estimate, x^_j is the set's centre and eps its radius r <= eps: any disc around
+x^_j that contains the neighbour will do); for both edge
 directions u,
 
     u . v_i >= max(u . v^_j, u . v^_j,latest) + eps_v + s_rec - sigma,    0 <= sigma <= s_rec,
@@ -86,8 +88,13 @@ def _closing(direction: np.ndarray, vhat: np.ndarray, vrec: np.ndarray, worst: n
     return np.maximum(a, b)
 
 
-def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry) -> tuple[np.ndarray, int]:
+def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
+              radius: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Rows (11e) and cone rows of the constrained pairs into each agent's pair slots (module doc).
+
+    ``radius``: (P,) radius of a disc around ``obs.est_position`` that contains the neighbour
+    (a set-membership estimate's, <= eps); None: eps.  Only the cone rows read it (their
+    half-width), the reach keeps eps (docs/estimation.md: the eps reach keeps every arrival).
 
     Marks pairs dropped for want of slots in ``geo.constrained``; returns (constrained
     neighbours per agent, overflow).
@@ -118,6 +125,7 @@ def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry)
         geo.constrained[order[~fits]] = False
     order, gi, rr, D, dd, h, inside, offset, worst_v = (
         a[fits] for a in (order, gi, rr, D, dd, h, inside, offset, worst_v))
+    rad = p.measurement_error[gi] if radius is None else radius[order]
     cols = p.pair_base + offset
     vhat = obs.est_velocity[order]
     vrec = obs.est_velocity_recent[order] if obs.est_velocity_recent is not None else vhat
@@ -128,7 +136,7 @@ def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry)
                          worst_v[out])
     if np.any(inside):
         cone_rows(qp, p, gi[inside], cols[inside], nb[inside], rr[inside], dd[inside], D[inside], vhat[inside],
-                  vrec[inside], worst_v[inside])
+                  vrec[inside], worst_v[inside], rad[inside])
     np.add.at(n_pair, gi, 1)
     return n_pair, overflow
 
@@ -146,11 +154,13 @@ def robust_pair_rows(qp: QPBatch, p: FleetParams, g: np.ndarray, cols: np.ndarra
 
 
 def cone_rows(qp: QPBatch, p: FleetParams, g: np.ndarray, cols: np.ndarray, nb: np.ndarray, r: np.ndarray,
-              dist: np.ndarray, reach: np.ndarray, vhat: np.ndarray, vrec: np.ndarray, worst: np.ndarray) -> None:
-    """The two cone rows of pairs (g observes nb) inside the reach, in slots ``cols`` and ``cols + 1``."""
+              dist: np.ndarray, reach: np.ndarray, vhat: np.ndarray, vrec: np.ndarray, worst: np.ndarray,
+              radius: np.ndarray) -> None:
+    """The two cone rows of pairs (g observes nb) inside the reach, in slots ``cols`` and ``cols + 1``;
+    ``radius``: of the disc around the estimate that contains the neighbour (eps, or smaller)."""
     e_v = p.velocity_error[g]
     unit = r / dist[:, None]
-    sin_b = np.minimum(p.measurement_error[g] / dist, np.sin(BETA_MAX))
+    sin_b = np.minimum(radius / dist, np.sin(BETA_MAX))
     cos_b = np.sqrt(1.0 - sin_b ** 2)
     s_rec = np.minimum(p.recovery_gain[g] * (reach - dist), RECOVERY_SPEED_FRACTION * p.max_speed[g])
     for side, col in ((1.0, cols), (-1.0, cols + 1)):

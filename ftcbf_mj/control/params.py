@@ -71,6 +71,8 @@ class FleetParams:
     velocity_error: np.ndarray  # eps_v, m/s
     estimate_model: np.ndarray  # sensing.MODEL_* codes
     velocity_filter: np.ndarray  # s, time constant of the velocity estimate filter
+    set_membership: np.ndarray  # bool: the agent's pair rows read set-membership estimates (control/estimation.py)
+    estimate_speed: np.ndarray  # m/s, speed bound the estimators assume for this agent as a neighbour
     tracking_margin: np.ndarray  # m
     surprise: np.ndarray  # m: one period's unforeseeable closing by this agent (0 if it avoids)
     policy: np.ndarray  # cooperation.POLICY_* codes

@@ -60,6 +60,12 @@ class ControllerParams:
     measurement_error: float = 0.2  # eps, m (bound on neighbour position error)
     velocity_error: float = 0.0  # m/s, bound on neighbour velocity estimate error
     estimate_model: str = "uniform"  # "uniform" in the eps-disc, or "worst_case" (toward the observer)
+    # estimator: agent-side estimation of neighbours the pair rows read (control/estimation.py):
+    # "raw" (the paper's: the latest estimate and its eps-disc) or "set_membership" (the raw disc
+    # intersected with the previous set grown by the neighbour's possible displacement; speed bound
+    # = the neighbour's top speed times 1 + estimate_speed_margin)
+    estimator: str = "raw"
+    estimate_speed_margin: float = 0.1
     velocity_filter: float = 0.03  # s, time constant of the velocity estimate low-pass filter (0: raw)
     # neighbor_velocity "worst": pair rows hold for both the filtered and the latest (unfiltered)
     # velocity estimate, so the filter's lag cannot hide a neighbour that just accelerated;

@@ -28,7 +28,7 @@ from typing import Any, Mapping
 import numpy as np
 
 from ..errors import SceneError
-from ..options import (ENGINES, ESTIMATE_MODELS, FAULT_KINDS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES,
+from ..options import (ENGINES, ESTIMATE_MODELS, ESTIMATORS, FAULT_KINDS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES,
                        NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, SOLVERS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
 from .checks import check_controller, check_physical_sense
@@ -159,7 +159,8 @@ def apply_overrides(data: dict, overrides: Mapping[str, Any] | list[str], src: s
 
 _CONTROLLER_FIELDS = {f.name: f for f in fields(ControllerParams)}
 _CONTROLLER_CHOICES = {"neighbor_policy": NEIGHBOR_POLICIES, "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
-                       "neighbor_velocity": NEIGHBOR_VELOCITY_MODES, "inside_reach": INSIDE_REACH_MODES}
+                       "neighbor_velocity": NEIGHBOR_VELOCITY_MODES, "inside_reach": INSIDE_REACH_MODES,
+                       "estimator": ESTIMATORS}
 _ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
 _FAULT_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
                "dead": ("gain",), "push": ("force",)}  # each kind's own keys, beside kind, agent, start, end
