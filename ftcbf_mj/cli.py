@@ -105,6 +105,7 @@ def _print_table(summary: dict, problems: list[str], out: Path, stream: TextIO =
                           + (f", last at {max(arr):.2f} s (T = {ft_s} s)" if arr else "")),
         ("input limit violations", str(summary["input_limit_violations"])),
         ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}"),
+        ("fallbacks by cause", ", ".join(f"{k} {v}" for k, v in summary.get("qp_fallbacks_by_cause", {}).items())),
         ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"),
         ("tracking error", f"max {summary['tracking_error_max']:.3f} m/s, p99 {summary['tracking_error_p99']:.3f} m/s"),
         ("speed", f"{summary['real_time_factor']:.1f}x real time, controller "

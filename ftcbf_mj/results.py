@@ -121,6 +121,7 @@ def summarize(run: RunData) -> dict:
         "qp_failures": failures,
         "qp_fallbacks_infeasible": int(np.count_nonzero(status == STATUS_FALLBACK_INFEASIBLE)),
         "qp_fallbacks_solver": int(np.count_nonzero(status == STATUS_FALLBACK_SOLVER)),
+        "qp_fallbacks_by_cause": dict(run.fallback_causes),
         "qp_rows_mean": float(run.n_rows.mean()) if S else 0.0,
         "qp_pair_rows_mean": float(run.n_pair_rows.mean()) if S else 0.0,
         "neighbors_mean": float(run.n_neighbors.mean()) if S else 0.0,

@@ -22,6 +22,7 @@ from typing import Sequence
 import numpy as np
 
 from .control import ControlOutput
+from .control.diagnostics import CAUSE_NAMES
 from .control.solvers.problem import STATUS_NAMES, STATUS_SOLVED
 from .recording.types import StepChunk
 from .scene import Scene
@@ -52,6 +53,7 @@ class RunData(StepArrays):
     timing: dict  # s per part: neighbors, assembly, solve, physics, metrics, recording
     neighbor_overflow: int
     fault_summary: dict = field(default_factory=dict)
+    fallback_causes: dict = field(default_factory=dict)  # cause name -> fallbacks (control/diagnostics.py)
 
 
 class Trace:
@@ -64,6 +66,7 @@ class Trace:
         self.arrays.t[:] = np.arange(n_steps) * dt
         self.events: list[Event] = []
         self.steps_done = 0
+        self.fallback_causes = np.zeros(max(CAUSE_NAMES) + 1, dtype=np.int64)  # agent-steps per CAUSE_*
         self._links: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per step since the last chunk
         self._chunk_start = 0
         self._events_taken = 0
@@ -90,6 +93,9 @@ class Trace:
         a.qp_status[k], a.n_rows[k], a.n_pair_rows[k], a.n_neighbors[k] = (out.status, out.n_rows, out.n_pair_rows,
                                                                            out.n_neighbors)
         a.solve_time_us[k] = out.solve_time_s * 1e6
+        if out.fallback_cause is not None:
+            self.fallback_causes += np.bincount(out.fallback_cause, minlength=self.fallback_causes.size)[
+                :self.fallback_causes.size]
         a.deadlocked[k] = out.deadlocked
         self._links.append((out.pair_i, out.pair_j, out.pair_constrained))
 
@@ -155,8 +161,9 @@ class Trace:
 
     def run_data(self, **totals) -> RunData:
         """The :class:`RunData` of the steps done; ``totals`` are its other fields (scene, engine, ...)."""
+        causes = {name: int(self.fallback_causes[code]) for code, name in CAUSE_NAMES.items()}
         return RunData(**self.arrays.rows(0, self.steps_done), events=self.events, steps_done=self.steps_done,
-                       **totals)
+                       fallback_causes=causes, **totals)
 
 
 def _cat(parts: list[np.ndarray], dtype: type) -> np.ndarray:

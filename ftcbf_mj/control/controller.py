@@ -33,7 +33,7 @@ import numpy as np
 from ..sensing import Observations
 from .deadlock import DeadlockMonitor
 from .estimation import EstimateBounds, make_estimator
-from .diagnostics import AssemblyDiagnostics, ControlOutput
+from .diagnostics import AssemblyDiagnostics, ControlOutput, fallback_causes
 from .pair_rows import pair_rows, select_pairs
 from .params import CLF_ROW, FleetParams
 from .rows import (
@@ -139,6 +139,7 @@ class FleetController:
             solve_s=t2 - t1,
             qp=qp,
             solution=sol,
+            fallback_cause=fallback_causes(qp, v, sol.status),
         )
 
 

@@ -2,7 +2,8 @@
 
 :class:`AssemblyDiagnostics` is what :meth:`FleetController.assemble` learns while building the
 rows (barrier values, which pairs entered); :class:`ControlOutput` is the step's result that the
-simulation loop records (the baselines return the same type).
+simulation loop records (the baselines return the same type).  :func:`fallback_causes` names
+why an agent fell back (which row family its least-violation command still violates most).
 """
 
 from __future__ import annotations
@@ -11,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .solvers.problem import QPBatch, QPSolution
+from .solvers.problem import ROW_PAIR, STATUS_SOLVED, QPBatch, QPSolution
 
 
 @dataclass
@@ -49,3 +50,36 @@ class ControlOutput:
     solve_s: float
     qp: QPBatch | None = None  # the distributed controller's QPs (None for the baselines)
     solution: QPSolution | None = None
+    fallback_cause: np.ndarray | None = None  # (N,) int8 CAUSE_* of a fallback (CAUSE_NONE where solved)
+
+
+CAUSE_NONE = 0  # solved
+CAUSE_PAIR = 1  # the fallback command violates a pair row most (after its slack relaxed it fully)
+CAUSE_SAFE = 2  # ... a safe-set, workspace or user barrier row most
+CAUSE_INPUT = 3  # the hard rows (input box, rate rows, speed cap) themselves are inconsistent
+CAUSE_SOLVER = 4  # no row is violated at the fallback command: the solver failed, not the rows
+CAUSE_NAMES = {CAUSE_PAIR: "pair", CAUSE_SAFE: "safe_set", CAUSE_INPUT: "input", CAUSE_SOLVER: "solver"}
+CAUSE_TOL = 1e-7  # m/s of normalised violation that counts
+
+
+def fallback_causes(qp: QPBatch, v: np.ndarray, status: np.ndarray) -> np.ndarray:
+    """(N,) int8 CAUSE_* of each agent's fallback: at its fallback command ``v``, the row family
+    with the largest normalised violation (each slack row at the bound that relaxes it most);
+    hard-row violations first (CAUSE_INPUT), none at all: CAUSE_SOLVER."""
+    out = np.zeros(qp.n_agents, dtype=np.int8)
+    for i in np.flatnonzero(status != STATUS_SOLVED):
+        m = qp.active[i]
+        c = qp.c[i]
+        relax = np.where(c > 0, qp.slack_lo[i], qp.slack_hi[i])
+        soft = qp.has_slack[i] & (c != 0)
+        with np.errstate(invalid="ignore"):
+            bound = np.where(soft, qp.b[i] - c * relax, qp.b[i])
+            viol = (qp.A[i] @ v[i] - bound) / np.maximum(np.linalg.norm(qp.A[i], axis=1), 1e-12)
+        viol = np.where(m & np.isfinite(viol), viol, -np.inf)
+        if np.any(viol[~soft] > CAUSE_TOL):
+            out[i] = CAUSE_INPUT
+        elif np.max(viol, initial=-np.inf) <= CAUSE_TOL:
+            out[i] = CAUSE_SOLVER
+        else:
+            out[i] = CAUSE_PAIR if qp.kind[i, int(np.argmax(viol))] == ROW_PAIR else CAUSE_SAFE
+    return out
