@@ -60,6 +60,8 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         ("goals reached", _arrival_row(summary, agent_names)),
         ("input limit violations", str(summary["input_limit_violations"])),
         ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}"),
+        ("fallbacks by cause", ", ".join(f"{k} {v}" for k, v in summary.get("qp_fallbacks_by_cause", {}).items())
+         or "none"),
         ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"),
         ("stalls (progress)", f"{summary['stalls']} detected, {summary['stalled_at_end']} still stalled at end; "
                               f"{summary['arrived_by_fixed_time']}/{summary['n_agents']} arrived by T"),
