@@ -72,6 +72,10 @@ class FleetController:
         self._prev_heading: np.ndarray | None = None  # headings the last command was mapped at
         self.waypoint = np.zeros(params.n, dtype=np.int64)  # each agent's current target (len(waypoints): goal)
         self.target = params.goal  # the current targets (N, 2)
+        # set-membership estimation for the observers that asked for it (one state per ordered pair)
+        self.estimator = make_estimator("set_membership", EstimateBounds(
+            params.measurement_error, params.velocity_error, params.estimate_speed, np.full(params.n, np.inf))) \
+            if np.any(params.set_membership) else None
 
     def advance_targets(self, x: np.ndarray) -> None:
         """Move every agent on along its waypoints (class doc); no-op without waypoints."""
@@ -81,10 +85,6 @@ class FleetController:
         self.waypoint = advance_waypoints(x, p.waypoints, self.waypoint, p.goal, p.waypoint_switch,
                                           p.obstacle_inflation, p.obstacles)
         self.target = current_targets(p.waypoints, self.waypoint, p.goal)
-        # set-membership estimation for the observers that asked for it (one state per ordered pair)
-        self.estimator = make_estimator("set_membership", EstimateBounds(
-            params.measurement_error, params.velocity_error, params.estimate_speed, np.full(params.n, np.inf))) \
-            if np.any(params.set_membership) else None
 
     def estimate(self, obs: Observations) -> tuple[Observations, np.ndarray | None]:
         """Advance the estimator by one period and return the observations the pair rows read:
