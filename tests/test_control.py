@@ -401,6 +401,7 @@ def test_deadlock_bias_is_cost_only():
     """The bias changes the linear cost on v and nothing else: every row is the same."""
     sc = load_scene(stress.symmetric_swap(4, radius=3.0, duration=1.0))
     params = fleet_params(sc)
+    params.stall_progress[:] = False  # the speed rule, whose timers this test sets by hand
     ctrl = FleetController(params)
     from ftcbf_mj.sensing import Sensor, neighbour_pairs
 
