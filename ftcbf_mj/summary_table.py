@@ -63,14 +63,16 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         ("fallbacks by cause", ", ".join(f"{k} {v}" for k, v in summary.get("qp_fallbacks_by_cause", {}).items())
          or "none"),
         ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"),
-        ("stalls (progress)", f"{summary['stalls']} detected, {summary['stalled_at_end']} still stalled at end; "
-                              f"{summary['arrived_by_fixed_time']}/{summary['n_agents']} arrived by T"),
         ("tracking error", f"max {summary['tracking_error_max']:.3f} m/s, p99 {summary['tracking_error_p99']:.3f} m/s"),
         ("speed", f"{summary['real_time_factor']:.1f}x real time, controller "
                   f"{summary['controller_us_per_agent_step']:.1f} us per agent-step"
          if summary["real_time_factor"] else "n/a"),
         ("outputs", str(out)),
     ]
+    if "stalls" in summary:  # summaries written before stalls were counted have no such fields
+        at = next(k for k, (name, _) in enumerate(rows) if name == "deadlocks resolved") + 1
+        rows.insert(at, ("stalls (progress)", f"{summary['stalls']} detected, {summary['stalled_at_end']} still stalled "
+                                              f"at end; {summary['arrived_by_fixed_time']}/{summary['n_agents']} arrived by T"))
     width = max(len(k) for k, _ in rows)
     lines = [f"  {k:<{width}}  {v}" for k, v in rows]
     if check:

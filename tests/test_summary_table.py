@@ -68,7 +68,7 @@ def test_check_line_only_when_asked(problems: list[str]) -> None:
     s = summary([1.0, 2.0])
     assert not any("check:" in line for line in format_table(s, problems, "o"))
     checked = format_table(s, problems, "o", check=True)
-    tail = checked[12:]
+    tail = checked[len(format_table(s, problems, "o")):]  # the lines the check adds
     if problems:
         assert tail == ["  check: FAILED"] + [f"    - {p}" for p in problems]
     else:
