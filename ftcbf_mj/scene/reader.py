@@ -30,9 +30,9 @@ import numpy as np
 from ..catalog import is_scene_reference, resolve_scene
 from ..errors import SceneError
 from ..obstacles import obstacles_from_toml, outline
-from ..options import (CLF_NORMALIZATIONS, CONTROLLER_PRESETS, ENGINES, ESTIMATE_MODELS, FAULT_KINDS, INSIDE_REACH_MODES,
-                       NEIGHBOR_POLICIES, NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, ROUTES, SLACK_BOUNDS, SOLVERS,
-                       STALL_DETECTORS)
+from ..options import (CLF_NORMALIZATIONS, CONTROLLER_PRESETS, ENGINES, ESTIMATE_MODELS, ESTIMATORS, FAULT_KINDS,
+                       INSIDE_REACH_MODES, NEIGHBOR_POLICIES, NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, ROUTES, SLACK_BOUNDS,
+                       SOLVERS, STALL_DETECTORS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
 from ..routing import plan_routes
 from .checks import agent_path, check_controller, check_obstacles, check_physical_sense, obstacle_clearance_of
@@ -170,7 +170,7 @@ _CONTROLLER_CHOICES = {"preset": CONTROLLER_PRESETS, "neighbor_policy": NEIGHBOR
                        "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
                        "neighbor_velocity": NEIGHBOR_VELOCITY_MODES, "inside_reach": INSIDE_REACH_MODES,
                        "slack_bounds": SLACK_BOUNDS, "clf_normalization": CLF_NORMALIZATIONS,
-                       "stall_detector": STALL_DETECTORS}
+                       "stall_detector": STALL_DETECTORS, "estimator": ESTIMATORS}
 _ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
 _FAULT_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
                "dead": ("gain",), "push": ("force",)}  # each kind's own keys, beside kind, agent, start, end
@@ -181,8 +181,9 @@ _FAULT_COMMON_KEYS = ("kind", "agent", "start", "end")
 # key is reported as unknown, with a "did you mean", before a required key is found missing.
 # A new scene key must be added here (and to the README's tables).
 TOP_KEYS = ("name", "description", "duration", "seed", "control_dt", "physics_dt", "engine", "controller",
-            "robots", "workspace", "agents", "fleet", "arena", "faults")
+            "robots", "workspace", "agents", "fleet", "arena", "faults", "obstacles")
 AGENT_KEYS = ("robot", "start", "goal", "name", "robot_params", "safe_set", "cooperative", "avoids_agents",
+              "waypoints", "route",
               *_CONTROLLER_FIELDS)  # and any [controller] key, per agent
 SAFE_SET_KEYS = ("ellipse", "box")
 ELLIPSE_KEYS = ("center", "semi_axes", "angle")
