@@ -7,7 +7,7 @@ scene's own data (AgentSpec, ControllerParams, the safe set) and the step's Obse
 
 Scope: holonomic agents (single integrators, the paper's setting), ellipse or no safe set, no
 workspace, no user barriers, no rate rows (both presets have holonomic_accel_limit = 0),
-velocity_error = 0, no deadlock bias (a test must not hand it a deadlocked agent).
+velocity_error = 0, estimator = "raw", no deadlock bias (a test must not hand it a deadlocked agent).
 
 Rows, per agent i (a . v + c s <= b with slack s in [lo, hi], cost 1/2 w s^2 + f s):
 
@@ -88,6 +88,7 @@ def rebuild(scene, obs, u_prev: np.ndarray) -> list[AgentQP]:
     for i, ag in enumerate(scene.agents):
         c = ag.controller
         assert ag.robot.kind == "holonomic" and c.holonomic_accel_limit == 0 and c.velocity_error == 0
+        assert c.estimator == "raw", "the set-membership estimate is not rebuilt here"
         x = obs.own_position[i]
         L = c.input_limit
         vmax = math.sqrt(2.0) * L
