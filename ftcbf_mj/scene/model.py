@@ -12,6 +12,9 @@ Safe sets, with h_S(x) <= 0 inside:
   i.e. in the ellipse's own axes u = R(theta)^T (x - c): h_S = (u_1/a)^2 + (u_2/b)^2 - 1;
 * :class:`BoxSet`: lo <= x <= hi, one linear barrier per face; h_S(x) = max(x - hi, lo - x).
 
+Obstacles (``Scene.obstacles``) are the shapes of :mod:`ftcbf_mj.obstacles`; an agent's
+``waypoints`` are intermediate targets of its controlled point, taken in order before its goal.
+
 Units: metres, seconds, radians, newtons.  Option names (engines, solvers, policies, ...) are not
 defined here: they live in :mod:`ftcbf_mj.options`.
 """
@@ -23,9 +26,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..obstacles import MAX_COORDINATE, Obstacle  # the one copy of the coordinate bound (larger ones overflow V)
 from ..robots import RobotParams
-
-MAX_COORDINATE = 1e6  # m: larger coordinates overflow V = ||x - goal||^2 terms
 MAX_AGENT_STEPS = 25_000_000  # agents x control steps a run may keep in memory
 MAX_AGENTS = 100_000  # agents in one scene
 MAX_CONTROL_STEPS = 5e6  # duration / control_dt
@@ -83,6 +85,11 @@ class ControllerParams:
     weight_pair: float = 1.0  # w_n
     weight_smoothing: float = 0.3  # w_s: cost 1/2 w_s |v - v_prev|^2 on the change of command (0 = the paper's cost)
     clf_linear_cost: float = 10.0  # q
+    # clf_normalization: the coefficient of delta_1 in row (11c). "paper": V, so the cost's pull on
+    # the speed fades like 1/d far from the goal; "capped": min(V, L |grad V| / 2) with
+    # L = 2 sqrt(w_1 / w_u), the same row (a positive rescaling of delta_1) whose pull stays at its
+    # peak beyond L (control/rows.py, "Far goals"; docs/liveness.md)
+    clf_normalization: str = "capped"
     slack_max: float = 0.0  # upper bound of delta_2 and delta_j, 1/s; 0 = 0.5 / control_dt
     tracking_margin: float = 0.0  # m, added to d_s between controlled points (MuJoCo tracking error)
     # Acceleration-aware input rows (see control/, "Acceleration-aware rows"):
@@ -95,6 +102,14 @@ class ControllerParams:
     deadlock_time: float = 0.5  # s of stalling before an agent counts as deadlocked
     deadlock_speed: float = 0.05  # m/s, "stalled" threshold
     deadlock_bias: float = 0.5  # strength of the right-hand cost bias while deadlocked (0 disables)
+    # Stall by progress (control/deadlock.py): an agent away from its goal is stalled when over the
+    # last stall_window s its distance to go fell by less than stall_fraction of the lesser of that
+    # distance and what it could drive in the window at its top speed; it sees an agent that
+    # oscillates as well as one that stands still. "speed": the old rule (deadlock_speed for
+    # deadlock_time), which an oscillating agent never meets.
+    stall_detector: str = "progress"
+    stall_window: float = 1.0  # s
+    stall_fraction: float = 0.1
 
 
 @dataclass(frozen=True)
@@ -110,6 +125,10 @@ class AgentSpec:
     cooperative: bool
     avoids_agents: bool
     controller: ControllerParams
+    # intermediate targets of the controlled point, taken in order before ``goal`` (route "auto":
+    # the planned ones); the CLF tracks the current one (README "Waypoints")
+    waypoints: tuple[tuple[float, float], ...] = ()
+    route: str = "straight"  # options.ROUTES
 
 
 @dataclass(frozen=True)
@@ -148,6 +167,7 @@ class Scene:
     workspace: BoxSet | None
     arena: tuple[float, float, float, float]  # xmin, xmax, ymin, ymax
     faults: tuple[FaultSpec, ...] = ()
+    obstacles: tuple[Obstacle, ...] = ()  # static [[obstacles]] (ftcbf_mj.obstacles shapes)
     data: dict = field(repr=False, compare=False, default_factory=dict)  # the raw (overridden) table
 
     @property
