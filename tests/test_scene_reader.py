@@ -118,3 +118,19 @@ def test_did_you_mean_and_unknown_key_wording() -> None:
     assert unknown_key("gaol", ["goal", "start"]) == "unknown key (did you mean 'goal'?)"
     assert unknown_key("q", ["start", "goal"]) == "unknown key (known here: goal, start)"
     assert unknown_key("q", ["b", "a"], "for a push fault") == "unknown key for a push fault (known here: a, b)"
+
+
+def test_a_key_read_but_not_listed_is_a_bug_that_shows_at_once() -> None:
+    t = TableReader({"a": 1}, "tbl", "f.toml")
+    t.expect(("a",))
+    assert t.number("a") == 1.0
+    with pytest.raises(AssertionError, match=r"f.toml: tbl.b is read but not in the table's expect\(\) list"):
+        t.number("b", 0.0)
+
+
+def test_obstacle_and_route_keys_are_known() -> None:
+    assert {"obstacles"} <= set(TOP_KEYS) and {"waypoints", "route"} <= set(AGENT_KEYS)
+    assert message("duration = 5\nobstacle = []\n" + AGENTS) == \
+        "<string>: obstacle: unknown key (did you mean 'obstacles'?)"
+    assert message("duration = 5\n[[agents]]\nstart = [0, 0]\ngoal = [1, 0]\nwaypoint = [[0.5, 0]]\n") == \
+        "<string>: agents[0].waypoint: unknown key (did you mean 'waypoints'?)"

@@ -176,11 +176,12 @@ _FAULT_COMMON_KEYS = ("kind", "agent", "start", "end")
 
 # Every key each table may hold, checked before any read (TableReader.expect): a misspelled
 # key is reported as unknown, with a "did you mean", before a required key is found missing.
-# A new scene key must be added here (and to the README's tables).
+# A new scene key must be added here (and to the README's tables): TableReader refuses to read a
+# key missing from its table's list (an AssertionError, so the omission shows in the first test).
 TOP_KEYS = ("name", "description", "duration", "seed", "control_dt", "physics_dt", "engine", "controller",
-            "robots", "workspace", "agents", "fleet", "arena", "faults")
+            "robots", "workspace", "agents", "fleet", "arena", "faults", "obstacles")
 AGENT_KEYS = ("robot", "start", "goal", "name", "robot_params", "safe_set", "cooperative", "avoids_agents",
-              *_CONTROLLER_FIELDS)  # and any [controller] key, per agent
+              "waypoints", "route", *_CONTROLLER_FIELDS)  # and any [controller] key, per agent
 SAFE_SET_KEYS = ("ellipse", "box")
 ELLIPSE_KEYS = ("center", "semi_axes", "angle")
 BOX_KEYS = ("lo", "hi")

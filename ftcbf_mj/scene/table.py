@@ -53,6 +53,13 @@ class TableReader:
             if k not in self.known:
                 raise self.err(k, unknown_key(str(k), self.known, where))
 
+    def _mark(self, name: str) -> None:
+        """Record a read of ``name``; a key missing from the table's :meth:`expect` list is a bug here."""
+        if self.known and name not in self.known:
+            raise AssertionError(f"{self.src}: {self.key(name)} is read but not in the table's expect() list: "
+                                 "add it there (a bug in the reader, not in the scene)")
+        self.used.add(name)
+
     def key(self, name: str) -> str:
         """The full dotted key of ``name`` in this table."""
         return f"{self.path}.{name}" if self.path else name
@@ -66,7 +73,7 @@ class TableReader:
 
     def raw(self, name: str, default: Any = None) -> Any:
         """The value as parsed, unchecked (the caller checks it)."""
-        self.used.add(name)
+        self._mark(name)
         return self.data.get(name, default)
 
     def number(self, name: str, default: float | None = None, *, gt: float | None = None,
@@ -74,7 +81,7 @@ class TableReader:
         """A finite int or float (not a bool) as float, optionally bounded: > gt, >= ge, <= le.
 
         ``what`` names the value in the missing and wrong-type messages."""
-        self.used.add(name)
+        self._mark(name)
         if name not in self.data:
             if default is None:
                 raise self.err(name, f"missing ({what} is required)")
@@ -95,7 +102,7 @@ class TableReader:
 
     def integer(self, name: str, default: int | None = None, *, ge: int | None = None, le: int | None = None) -> int:
         """An integer (a float with an integral value, e.g. 1e3, is accepted), optionally in [ge, le]."""
-        self.used.add(name)
+        self._mark(name)
         if name not in self.data:
             if default is None:
                 raise self.err(name, "missing (an integer is required)")
@@ -117,7 +124,7 @@ class TableReader:
 
         For indices and counts (an agent index, a number of steps); every failure reads
         ``must be <what> lo..hi``.  An absent key is an error if ``required``, else None."""
-        self.used.add(name)
+        self._mark(name)
         if name not in self.data:
             if required:
                 raise self.err(name, f"missing (must be {what} {lo}..{hi})")
@@ -129,7 +136,7 @@ class TableReader:
 
     def boolean(self, name: str, default: bool) -> bool:
         """``true`` or ``false``."""
-        self.used.add(name)
+        self._mark(name)
         v = self.data.get(name, default)
         if not isinstance(v, bool):
             raise self.err(name, f"must be true or false, got {show_value(v)}")
@@ -137,7 +144,7 @@ class TableReader:
 
     def string(self, name: str, default: str | None = None, *, choices: tuple[str, ...] | None = None) -> str:
         """A string, optionally one of ``choices`` (the error lists them)."""
-        self.used.add(name)
+        self._mark(name)
         if name not in self.data:
             if default is None:
                 raise self.err(name, "missing (a string is required)")
@@ -153,7 +160,7 @@ class TableReader:
         """A required key that selects what the rest of the table means (a fault's ``kind``).
 
         Every failure, an absent key included, reads ``must be one of a, b, c``: the list is the fix."""
-        self.used.add(name)
+        self._mark(name)
         v = self.data.get(name)
         if not isinstance(v, str) or v not in choices:
             got = show_value(v) if name in self.data else "nothing"
@@ -166,7 +173,7 @@ class TableReader:
 
         ``what`` (e.g. "2 finite numbers [fx, fy] in N") replaces "<sizes> numbers" and
         "finite numbers" in the messages."""
-        self.used.add(name)
+        self._mark(name)
         shape = what or f"{_sizes(sizes)} numbers"
         if name not in self.data:
             if default is None:
@@ -186,7 +193,7 @@ class TableReader:
 
     def table(self, name: str) -> TableReader | None:
         """The sub-table ``name`` as its own reader, or None when absent."""
-        self.used.add(name)
+        self._mark(name)
         if name not in self.data:
             return None
         return TableReader(self.data[name], self.key(name), self.src)
