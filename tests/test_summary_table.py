@@ -18,6 +18,7 @@ def summary(arrivals: list[float | None], *, covered: float | None = 0.9, uncove
         "safe_set_violations": 0, "goals_reached": sum(t is not None for t in arrivals), "arrival_time_s": arrivals,
         "fixed_time_s": fixed_time, "input_limit_violations": 0, "qp_failures": 0, "qp_solves": 6000,
         "deadlocks": 0, "deadlocked_at_end": 0, "tracking_error_max": 0.0, "tracking_error_p99": 0.0,
+        "stalls": 0, "stalled_at_end": 0, "arrived_by_fixed_time": sum(t is not None for t in arrivals),
         "real_time_factor": 10.0, "controller_us_per_agent_step": 5.0,
     }
 
@@ -68,7 +69,7 @@ def test_check_line_only_when_asked(problems: list[str]) -> None:
     s = summary([1.0, 2.0])
     assert not any("check:" in line for line in format_table(s, problems, "o"))
     checked = format_table(s, problems, "o", check=True)
-    tail = checked[12:]
+    tail = checked[next(i for i, line in enumerate(checked) if line.strip().startswith("outputs")) + 1:]
     if problems:
         assert tail == ["  check: FAILED"] + [f"    - {p}" for p in problems]
     else:
