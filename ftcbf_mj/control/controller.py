@@ -8,6 +8,10 @@ no scene: the parameters come as a :class:`~.params.FleetParams`.
 
 One step (:meth:`FleetController.step`):
 
+0. estimate (:meth:`FleetController.estimate`): observers with ``set_membership`` read the
+   centre c and radius r <= eps of a set that contains the neighbour (:mod:`.estimation`) in
+   place of the raw estimate and eps; the rows stay sound because D(c, r) lies inside
+   D(c, eps), the disc the reach and (11e) assume, and the cone rows take sin beta = r / |x_i - c|;
 1. assemble (:meth:`FleetController.assemble`, testable without solving): the cost on v
    (smoothing, nominal velocity, damped goal approach), input rows (11b) with the rate rows and
    the speed cap, the fixed-time CLF row (11c), the safe set (11d), the workspace, the user
@@ -24,6 +28,7 @@ One step (:meth:`FleetController.step`):
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import numpy as np
@@ -31,7 +36,8 @@ import numpy as np
 from ..routing import advance_waypoints, current_targets
 from ..sensing import Observations
 from .deadlock import DeadlockMonitor
-from .diagnostics import AssemblyDiagnostics, ControlOutput
+from .diagnostics import AssemblyDiagnostics, ControlOutput, fallback_causes
+from .estimation import EstimateBounds, make_estimator
 from .obstacle_rows import set_obstacle_rows
 from .pair_rows import pair_rows, select_pairs
 from .params import CLF_ROW, FleetParams
@@ -66,6 +72,10 @@ class FleetController:
         self._prev_heading: np.ndarray | None = None  # headings the last command was mapped at
         self.waypoint = np.zeros(params.n, dtype=np.int64)  # each agent's current target (len(waypoints): goal)
         self.target = params.goal  # the current targets (N, 2)
+        # set-membership estimation for the observers that asked for it (one state per ordered pair)
+        self.estimator = make_estimator("set_membership", EstimateBounds(
+            params.measurement_error, params.velocity_error, params.estimate_speed, np.full(params.n, np.inf))) \
+            if np.any(params.set_membership) else None
 
     def advance_targets(self, x: np.ndarray) -> None:
         """Move every agent on along its waypoints (class doc); no-op without waypoints."""
@@ -76,8 +86,21 @@ class FleetController:
                                           p.obstacle_inflation, p.obstacles)
         self.target = current_targets(p.waypoints, self.waypoint, p.goal)
 
-    def assemble(self, obs: Observations) -> tuple[QPBatch, AssemblyDiagnostics]:
-        """QP (11) for every agent from its observations (no solving)."""
+    def estimate(self, obs: Observations) -> tuple[Observations, np.ndarray | None]:
+        """Advance the estimator by one period and return the observations the pair rows read:
+        for observers with ``set_membership``, the set's centre replaces the raw estimate, and
+        the (P,) radius of a disc containing the neighbour (None: every observer is raw, eps)."""
+        if self.estimator is None or not len(obs.pair_i):
+            return obs, None
+        e = self.estimator.update(obs, self.p.control_dt)
+        use = self.p.set_membership[obs.pair_i]
+        pos = np.where(use[:, None], e.position, obs.est_position)
+        radius = np.where(use, e.radius, self.p.measurement_error[obs.pair_i])
+        return dataclasses.replace(obs, est_position=pos), radius
+
+    def assemble(self, obs: Observations, radius: np.ndarray | None = None) -> tuple[QPBatch, AssemblyDiagnostics]:
+        """QP (11) for every agent from its observations (no solving); ``radius``: (P,) radius of
+        the disc around each estimate that contains the neighbour (None: eps, the raw disc)."""
         p = self.p
         x = obs.own_position
         qp = QPBatch.empty(p.n, p.n_slots)
@@ -93,7 +116,7 @@ class FleetController:
         n_pair, overflow = np.zeros(p.n, dtype=np.int64), 0
         if len(obs.pair_i):
             geo = select_pairs(p, obs)
-            n_pair, overflow = pair_rows(qp, p, obs, geo)
+            n_pair, overflow = pair_rows(qp, p, obs, geo, radius)
             constrained = geo.constrained
         return qp, AssemblyDiagnostics(V=V, hS=hS, constrained=constrained, overflow=overflow, n_pair=n_pair,
                                        safe_cols=safe_cols + ws_cols,
@@ -104,7 +127,8 @@ class FleetController:
         """One control step of the fleet (module doc)."""
         t0 = time.perf_counter()
         self.advance_targets(obs.own_position)
-        qp, diag = self.assemble(obs)
+        obs, radius = self.estimate(obs)
+        qp, diag = self.assemble(obs, radius)
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V)
         t1 = time.perf_counter()
         sol = self.solver.solve(qp)
@@ -143,6 +167,7 @@ class FleetController:
             waypoint=self.waypoint.copy() if self.p.has_waypoints else None,
             n_obstacle_rows=diag.n_obstacle,
             obstacle_overflow=diag.obstacle_overflow,
+            fallback_cause=fallback_causes(qp, v, sol.status),
         )
 
 

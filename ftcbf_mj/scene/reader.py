@@ -30,8 +30,8 @@ import numpy as np
 from ..catalog import is_scene_reference, resolve_scene
 from ..errors import SceneError
 from ..obstacles import obstacles_from_toml, outline
-from ..options import (CLF_NORMALIZATIONS, ENGINES, ESTIMATE_MODELS, FAULT_KINDS, INSIDE_REACH_MODES, NEIGHBOR_POLICIES,
-                       NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, ROUTES, SOLVERS, STALL_DETECTORS)
+from ..options import (CLF_NORMALIZATIONS, ENGINES, ESTIMATE_MODELS, ESTIMATORS, FAULT_KINDS, INSIDE_REACH_MODES,
+                       NEIGHBOR_POLICIES, NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, ROUTES, SOLVERS, STALL_DETECTORS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
 from ..routing import plan_routes
 from .checks import agent_path, check_controller, check_obstacles, check_physical_sense, obstacle_clearance_of
@@ -167,7 +167,8 @@ _CONTROLLER_FIELDS = {f.name: f for f in fields(ControllerParams)}
 _CONTROLLER_CHOICES = {"neighbor_policy": NEIGHBOR_POLICIES, "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
                        "neighbor_velocity": NEIGHBOR_VELOCITY_MODES, "inside_reach": INSIDE_REACH_MODES,
                        "clf_normalization": CLF_NORMALIZATIONS,
-                       "stall_detector": STALL_DETECTORS}
+                       "stall_detector": STALL_DETECTORS,
+                       "estimator": ESTIMATORS}
 _ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
 _FAULT_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
                "dead": ("gain",), "push": ("force",)}  # each kind's own keys, beside kind, agent, start, end
@@ -181,7 +182,8 @@ _FAULT_COMMON_KEYS = ("kind", "agent", "start", "end")
 TOP_KEYS = ("name", "description", "duration", "seed", "control_dt", "physics_dt", "engine", "controller",
             "robots", "workspace", "agents", "fleet", "arena", "faults", "obstacles")
 AGENT_KEYS = ("robot", "start", "goal", "name", "robot_params", "safe_set", "cooperative", "avoids_agents",
-              "waypoints", "route", *_CONTROLLER_FIELDS)  # and any [controller] key, per agent
+              "waypoints", "route",
+              *_CONTROLLER_FIELDS)  # and any [controller] key, per agent
 SAFE_SET_KEYS = ("ellipse", "box")
 ELLIPSE_KEYS = ("center", "semi_axes", "angle")
 BOX_KEYS = ("lo", "hi")
