@@ -9,10 +9,12 @@ from __future__ import annotations
 ENGINES = ("mujoco", "ideal")  # physics: MuJoCo, or integrated kinematics (engines/)
 SOLVERS = ("osqp", "batched")  # per-agent OSQP (the reference) or the compiled exact active set
 CONTROLLERS = ("distributed", "centralized", "orca")  # the paper's QPs, and the two baselines
+CONTROLLER_PRESETS = ("default", "paper")  # [controller] preset: tables in scene/presets.py
 NEIGHBOR_POLICIES = ("noncooperative", "noncooperative_plain", "all")
 ESTIMATE_MODELS = ("uniform", "worst_case", "correlated", "dropout")  # sensing.py; codes are the indices
 ESTIMATORS = ("set_membership", "raw")  # control/estimation.py: agent-side estimation, the first is the default
 NEIGHBOR_VELOCITY_MODES = ("worst", "filtered")
+SLACK_BOUNDS = ("discrete", "nonnegative", "free")  # delta_2, delta_j in [0, slack_max], [0, inf) or R
 INSIDE_REACH_MODES = ("robust", "paper")
 STALL_DETECTORS = ("progress", "speed")  # stalled: too little progress over a window, or too slow (the old rule)
 CLF_NORMALIZATIONS = ("capped", "paper")  # slack coefficient of row (11c): min(V, L |grad V| / 2), or V

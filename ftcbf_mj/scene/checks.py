@@ -23,6 +23,8 @@ Errors (:class:`~ftcbf_mj.errors.SceneError`, one line ``src: key: problem``):
 
 Warnings (:class:`SceneWarning`, same one-line form), also from ``validate`` and the API:
 
+* a controller preset known to be unsafe (:data:`.presets.PRESET_WARNINGS`), with its figure;
+
 * liveness (:func:`shortest_arrival`): a goal the limits cannot reach before T, with the
   shortest arrival, the limit that binds and what to change (T, sensing_radius or speed_limit);
   the controlled point starts at rest a distance d from its goal disc and drives straight at
@@ -57,6 +59,7 @@ from ..errors import SceneError
 from ..obstacles import ObstacleSet, label, nearest_clearance, obstacle_inflation
 from ..robots import DIFFDRIVE, max_point_speed
 from .model import MAX_AGENT_STEPS, AgentSpec, ControllerParams, Scene, safe_set_value
+from .presets import PRESET_WARNINGS
 
 
 class SceneWarning(UserWarning):
@@ -133,6 +136,7 @@ def check_physical_sense(scene: Scene) -> None:
         same = len({b.controller.fixed_time for b in scene.agents}) == 1
         raise SceneError(src, "controller.fixed_time" if same else f"{_agent_path(scene, a)}.fixed_time",
                          f"must be at least one control period ({scene.control_dt:g} s), got {a.controller.fixed_time:g}")
+    _warn_presets(scene)
     _warn_unreachable_goals(scene)
     if n < 2:
         return
@@ -168,6 +172,16 @@ def check_physical_sense(scene: Scene) -> None:
                                  f"more than safety_distance + 2 measurement_error + both lookaheads + tracking_margin "
                                  f"= {need_q:.3f} m: space the starts out or turn the robots")
     _warn_goal_pairs_and_bodies(scene)
+
+
+def _warn_presets(scene: Scene) -> None:
+    """A preset with a known problem (:data:`.presets.PRESET_WARNINGS`): one line per preset used."""
+    used = {a.controller.preset for a in scene.agents}
+    for name in sorted(used & set(PRESET_WARNINGS)):
+        users = [a for a in scene.agents if a.controller.preset == name]
+        key = "controller.preset" if len(users) == len(scene.agents) else f"{_agent_path(scene, users[0])}.preset"
+        more = f" ({len(users)} of {len(scene.agents)} agents)" if len(users) < len(scene.agents) else ""
+        _warn(scene, key, PRESET_WARNINGS[name] + more)
 
 
 def _warn(scene: Scene, key: str, problem: str) -> None:
