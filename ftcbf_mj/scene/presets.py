@@ -38,6 +38,7 @@ PRESETS: dict[str, dict[str, Any]] = {
     "paper": {
         "weight_smoothing": 0.0,  # (11a): the printed cost has no 1/2 w_s |v - v_prev|^2 term
         "clf_normalization": "paper",  # (11c): delta_1's coefficient is V, not min(V, L |grad V| / 2)
+        "estimator": "raw",  # the pair rows use the raw estimate and the eps-disc, as printed
         "velocity_filter": 0.0,  # the neighbour velocity estimate is the latest realised velocity, unfiltered
         "neighbor_velocity": "filtered",  # (11e) holds for that one estimate (with no filter: the raw one)
         "inside_reach": "paper",  # row (11e) as printed inside the robust reach too (no cone rows)
