@@ -24,7 +24,7 @@ PAPER_SCENE = ROOT / "scenes" / "paper_antipodal.toml"
 
 # The printed QP (11), key by key, written out independently of scene/presets.py.
 PRINTED = {
-    "weight_smoothing": 0.0, "clf_normalization": "paper", "velocity_filter": 0.0, "neighbor_velocity": "filtered", "inside_reach": "paper",
+    "weight_smoothing": 0.0, "clf_normalization": "paper", "estimator": "raw", "velocity_filter": 0.0, "neighbor_velocity": "filtered", "inside_reach": "paper",
     "neighbor_policy": "noncooperative_plain", "tracking_margin": 0.0, "holonomic_accel_limit": 0.0,
     "diffdrive_accel_limit": 0.0, "speed_limit": 0.0, "goal_damping": 0.0, "deadlock_bias": 0.0,
     "safe_set_tightening": False, "surprise_margin": False, "slack_bounds": "free",
