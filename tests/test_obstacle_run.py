@@ -201,7 +201,7 @@ def test_waypoints_lead_round_the_wall_and_arrival_waits_for_them():
     goal_events = [e for e in res.events if e.kind == "goal_reached"]
     assert len(goal_events) == 1 and goal_events[0].t == pytest.approx(s["arrival_time_s"][0])
     # the certificate is checked on the last leg only
-    cert = s["fixed_time_certificate"][0]
+    cert = s["fixed_time_consistency"][0]
     assert cert["t0_s"] >= first_leg_end
 
 

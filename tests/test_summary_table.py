@@ -69,7 +69,7 @@ def test_check_line_only_when_asked(problems: list[str]) -> None:
     s = summary([1.0, 2.0])
     assert not any("check:" in line for line in format_table(s, problems, "o"))
     checked = format_table(s, problems, "o", check=True)
-    tail = checked[len(format_table(s, problems, "o")):]  # the lines the check adds
+    tail = checked[next(i for i, line in enumerate(checked) if line.strip().startswith("outputs")) + 1:]
     if problems:
         assert tail == ["  check: FAILED"] + [f"    - {p}" for p in problems]
     else:

@@ -53,8 +53,13 @@ class BoxSet:
 
 @dataclass(frozen=True)
 class ControllerParams:
-    """Controller parameters of one agent (scene ``[controller]`` defaults, per-agent overrides)."""
+    """Controller parameters of one agent (scene ``[controller]`` defaults, per-agent overrides).
 
+    ``preset`` names the preset the values were resolved over (:mod:`.presets`); the other
+    fields are the resolved values, whatever the preset.
+    """
+
+    preset: str = "default"  # "default" or "paper" (options.CONTROLLER_PRESETS)
     fixed_time: float = 5.0  # T, s
     mu: float = 2.0  # > 1
     safety_distance: float = 0.5  # d_s, m (between robot centres)
@@ -97,6 +102,11 @@ class ControllerParams:
     # peak beyond L (control/rows.py, "Far goals"; docs/liveness.md)
     clf_normalization: str = "capped"
     slack_max: float = 0.0  # upper bound of delta_2 and delta_j, 1/s; 0 = 0.5 / control_dt
+    # slack_bounds: "discrete" delta_2, delta_j in [0, slack_max]; "nonnegative" [0, inf); "free" (-inf, inf)
+    # as printed (control/rows.py, "Slack bounds")
+    slack_bounds: str = "discrete"
+    safe_set_tightening: bool = True  # the ellipse row (11d) keeps its second-order term (control/rows.py)
+    surprise_margin: bool = True  # the reach grows by a non-avoiding neighbour's one-period surprise (control/reach.py)
     tracking_margin: float = 0.0  # m, added to d_s between controlled points (MuJoCo tracking error)
     # Acceleration-aware input rows (see control/, "Acceleration-aware rows"):
     diffdrive_accel_limit: float = 2.5  # m/s^2, per-wheel rim acceleration per control step (0: off)
