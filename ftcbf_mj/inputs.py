@@ -21,16 +21,16 @@ import numpy as np
 from .control import sets
 from .control.barriers import Barrier, GoalSet
 from .control.cooperation import POLICY_CODES
-from .control.obstacle_rows import obstacle_inflation, obstacle_speed_cap
+from .control.obstacle_rows import obstacle_inflation
 from .control.params import OBSTACLE_SLOTS, WAYPOINT_SWITCH_RADIUS, FleetParams
-from .control.reach import brake_capability, like_pair_reach, speed_cap
 from .control.rows import clf_length
 from .obstacles import ObstacleSet
 from .control.reach import surprise_margin as agent_surprise_margin
 from .errors import SceneError
 from .options import STALL_DETECTORS
-from .robots import DIFFDRIVE, max_point_speed
+from .robots import DIFFDRIVE
 from .scene import AgentSpec, BoxSet, EllipseSet, Scene
+from .scene.checks import agent_limits
 from .sensing import MODEL_CODES
 
 
@@ -44,23 +44,9 @@ def acceleration_params(scene: Scene) -> tuple[np.ndarray, np.ndarray, np.ndarra
     :func:`~ftcbf_mj.control.obstacle_rows.obstacle_speed_cap`: an obstacle first sensed at R_s
     can still be braked for.
     """
-    accel, cap, brake, vmax = [], [], [], []
-    dt = scene.control_dt
-    for a in scene.agents:
-        c, rb = a.controller, a.robot
-        lim = c.diffdrive_accel_limit if rb.kind == DIFFDRIVE else c.holonomic_accel_limit
-        ab = brake_capability(rb, lim)
-        v_model = max_point_speed(rb, c.input_limit)
-        reach = like_pair_reach(c.safety_distance, c.measurement_error, rb.lookahead, c.tracking_margin)
-        v_cap = speed_cap(c.speed_limit, ab, v_model, c.sensing_radius, c.measurement_error, reach, dt)
-        if scene.obstacles and c.speed_limit <= 0:
-            R = obstacle_inflation(rb.radius, rb.lookahead, c.tracking_margin)
-            v_cap = min(v_cap, float(obstacle_speed_cap(c.sensing_radius, R, ab, dt)))
-        accel.append(lim)
-        cap.append(v_cap)
-        brake.append(ab)
-        vmax.append(min(v_model, v_cap))
-    return np.array(accel, float), np.array(cap, float), np.array(brake, float), np.array(vmax, float)
+    rows = np.array([agent_limits(a, scene.control_dt, obstacles=bool(scene.obstacles)) for a in scene.agents],
+                    dtype=float).reshape(-1, 4)
+    return rows[:, 0].copy(), rows[:, 1].copy(), rows[:, 2].copy(), rows[:, 3].copy()
 
 
 def surprise_margin(scene: Scene, accel: np.ndarray, vmax: np.ndarray) -> np.ndarray:

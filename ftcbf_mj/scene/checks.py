@@ -54,6 +54,7 @@ import warnings
 import numpy as np
 from scipy.spatial import cKDTree
 
+from ..control.obstacle_rows import obstacle_speed_cap
 from ..control.reach import CLOSURE_SPEED_CAP, brake_capability, like_pair_reach, speed_cap
 from ..errors import SceneError
 from ..obstacles import ObstacleSet, label, nearest_clearance, obstacle_inflation
@@ -189,16 +190,21 @@ def _warn(scene: Scene, key: str, problem: str) -> None:
     warnings.warn(f"{scene.source}: {key}: {problem}", SceneWarning, stacklevel=3)
 
 
-def agent_limits(a: AgentSpec, dt: float) -> tuple[float, float, float, float]:
+def agent_limits(a: AgentSpec, dt: float, obstacles: bool = False) -> tuple[float, float, float, float]:
     """One agent's rate-row acceleration limit (0: none), speed cap (inf: none), braking capability
-    and largest point speed (at most the cap), by the formulas of :mod:`ftcbf_mj.control.reach`
-    (also used by :func:`ftcbf_mj.inputs.acceleration_params`)."""
+    and largest point speed (at most the cap), by the formulas of :mod:`ftcbf_mj.control.reach`;
+    the one place they are applied (:func:`ftcbf_mj.inputs.acceleration_params` calls it too).
+    With ``obstacles`` the automatic cap (``speed_limit = 0``) is also at most
+    :func:`~ftcbf_mj.control.obstacle_rows.obstacle_speed_cap`."""
     c, rb = a.controller, a.robot
     lim = c.diffdrive_accel_limit if rb.kind == DIFFDRIVE else c.holonomic_accel_limit
     ab = brake_capability(rb, lim)
     v_model = max_point_speed(rb, c.input_limit)
     reach = like_pair_reach(c.safety_distance, c.measurement_error, rb.lookahead, c.tracking_margin)
     v_cap = speed_cap(c.speed_limit, ab, v_model, c.sensing_radius, c.measurement_error, reach, dt)
+    if obstacles and c.speed_limit <= 0:
+        R = obstacle_inflation(rb.radius, rb.lookahead, c.tracking_margin)
+        v_cap = min(v_cap, float(obstacle_speed_cap(c.sensing_radius, R, ab, dt)))
     return lim, v_cap, ab, min(v_model, v_cap)
 
 
