@@ -6,6 +6,11 @@ lines the terminal shows:
 * ``min pair distance``: over the covered pairs (at least one agent avoids others), against d_s;
   the pairs of two agents that both ignore others follow as "uncovered". When no pair is covered
   (every agent has ``avoids_agents = false``) the uncovered minimum is shown and said to be one.
+* ``obstacle clearance`` (only when the scene has obstacles): the smallest body-to-surface
+  clearance over every physics step, who and where (``min_obstacle_clearance_at``), and the
+  robot-obstacle contact events; the same two figures ``--check``
+  (:func:`~ftcbf_mj.results.safety_verdict`) and
+  :func:`~ftcbf_mj.assertions.assert_clear_of_obstacles` judge.
 * ``goals reached``: ``n/N``; when every agent arrived, the last arrival and T; otherwise how
   many never arrived and who (:func:`~ftcbf_mj.results.name_list`: the first 8 and
   ``and N more``), with no "last at" that would read as if everyone had.
@@ -30,6 +35,14 @@ def _distance_row(summary: dict) -> str:
         return (f"{mu:.3f} m, uncovered: no pair has an agent that avoids others (avoids_agents = false "
                 f"everywhere), so the controller does not keep them apart  ({ds})")
     return "n/a (fewer than two agents)"
+
+
+def _obstacle_row(summary: dict) -> str:
+    clear, at = summary["min_obstacle_clearance_m"], summary.get("min_obstacle_clearance_at")
+    n = summary["n_obstacles"]
+    head = f"min {clear:.3f} m" if clear is not None else "min n/a (no step simulated)"
+    where = f" ({at['agent']} to {at['obstacle']} at {at['t_s']:.2f} s)" if at and clear is not None else ""
+    return f"{head}{where}; {summary['obstacle_collisions']} contact(s)  ({n} obstacle{'s' if n != 1 else ''})"
 
 
 def _arrival_row(summary: dict, names: Sequence[str]) -> str:
@@ -69,6 +82,9 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
          if summary["real_time_factor"] else "n/a"),
         ("outputs", str(out)),
     ]
+    if summary.get("n_obstacles"):  # summaries of scenes without obstacles (or written before) have none
+        at = next(k for k, (name, _) in enumerate(rows) if name == "collisions") + 1
+        rows.insert(at, ("obstacle clearance", _obstacle_row(summary)))
     if "stalls" in summary:  # summaries written before stalls were counted have no such fields
         at = next(k for k, (name, _) in enumerate(rows) if name == "deadlocks resolved") + 1
         rows.insert(at, ("stalls (progress)", f"{summary['stalls']} detected, {summary['stalled_at_end']} still stalled "

@@ -187,6 +187,48 @@ force = [400.0, 0.0]
         fm.assert_clear_of_obstacles(res)
 
 
+def _table_row(res: fm.Result) -> str:
+    from ftcbf_mj.summary_table import format_table
+
+    lines = format_table(res.summary, res.problems, "o", agent_names=[a.name for a in res.scene.agents])
+    found = [line.strip() for line in lines if line.strip().startswith("obstacle clearance")]
+    assert len(found) == 1, lines
+    return found[0][len("obstacle clearance"):].strip()
+
+
+def test_table_check_and_assertion_agree_on_obstacles(wall_run):
+    # a clear run: the table's clearance is the trajectory's (rebuilt from the body positions in
+    # test_trajectory_clearance_is_the_body_clearance_rebuilt), --check and the assertion pass
+    tr = wall_run.trajectory
+    c = float(tr["obstacle_clearance"].min())
+    assert c > 0
+    assert _table_row(wall_run).startswith(f"min {c:.3f} m (runner to wall at ")
+    assert "; 0 contact(s)  (2 obstacles)" in _table_row(wall_run)
+    assert not any("obstacle" in p for p in wall_run.problems)
+    fm.assert_clear_of_obstacles(wall_run)
+    # a push on the ideal engine shoves the body into the wall: all three report the same overlap
+    sc = fm.load_scene(WALL_RUN.format(duration=1.0, engine="ideal", agent="") + """
+[[faults]]
+kind = "push"
+agent = 0
+start = 0.0
+end = 1.0
+force = [30.0, 0.0]
+""", {"agents[0].start": [-0.5, 0.2]})
+    res = fm.run(sc, out_dir=None, recording=False)
+    body = np.min(res.trajectory["obstacle_clearance"])
+    assert body < -0.05
+    text = f"{-body:.3f} m"
+    t = res.summary["min_obstacle_clearance_at"]["t_s"]
+    n = res.summary["obstacle_collisions"]
+    assert n >= 1
+    assert _table_row(res) == f"min {body:.3f} m (runner to wall at {t:.2f} s); {n} contact(s)  (2 obstacles)"
+    assert f"runner's body overlapped obstacle wall by {text} at {t:.2f} s" in res.problems
+    assert any(p.startswith(f"{n} robot-obstacle contact event(s)") for p in res.problems)
+    with pytest.raises(AssertionError, match=f"runner came {body:.3f} m from obstacle 'wall' at t = {t:.2f} s"):
+        fm.assert_clear_of_obstacles(res)
+
+
 def test_waypoints_lead_round_the_wall_and_arrival_waits_for_them():
     res = fm.run(wall_scene(9.0, agent="waypoints = [[-0.9, 2.5], [0.9, 2.5]]"), out_dir=None, recording=False)
     s = res.summary

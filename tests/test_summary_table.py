@@ -83,3 +83,15 @@ def test_name_list() -> None:
     assert name_list(eight) == ", ".join(eight)
     assert name_list(eight + ["8", "9"]) == ", ".join(eight) + " and 2 more"
     assert name_list(list("abcdef"), shown=2) == "a, b and 4 more"
+
+
+def test_obstacle_row_only_for_scenes_with_obstacles() -> None:
+    s = summary([1.0, 2.0])
+    assert not any(line.strip().startswith("obstacle clearance") for line in format_table(s, [], "o"))
+    s.update(n_obstacles=3, min_obstacle_clearance_m=-0.0123, obstacle_collisions=2,
+             min_obstacle_clearance_at={"agent": "agent_1", "obstacle": "wall", "t_s": 4.216, "margin_m": -0.0123})
+    lines = format_table(s, [], "o")
+    assert row(lines, "obstacle clearance") == "min -0.012 m (agent_1 to wall at 4.22 s); 2 contact(s)  (3 obstacles)"
+    # right after the robot-robot collisions
+    keys = [line.split("  ")[1].strip() for line in lines]
+    assert keys.index("obstacle clearance") == keys.index("collisions") + 1
