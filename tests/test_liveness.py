@@ -122,6 +122,46 @@ def test_speed_cap_warning_names_the_binding_limit_and_the_fix():
     assert not [m for m in _warnings(_diffdrive(8.0, R + 0.01)) if "unreachable" in m]
 
 
+def _slow_by_a_wall(T: float, R_s: float = 0.9, wall: bool = True) -> dict:
+    # a slow-braking differential drive (0.005 m/s^2 at the rim): at R_s = 0.9 m the pair cap sits on
+    # its 0.1 m/s floor (R_s - eps - D < 0) while the obstacle cap brake(R_s - R) is about 0.058 m/s
+    d = {"name": "slow_dd", "duration": 80.0, "engine": "ideal",
+         "controller": {"fixed_time": T, "sensing_radius": R_s, "diffdrive_accel_limit": 0.005},
+         "agents": [{"robot": "diffdrive", "start": [0.0, 0.0, 0.0], "goal": [4.0, 0.0]}]}
+    if wall:
+        d["obstacles"] = [{"name": "wall", "box": {"center": [2.0, 2.0], "size": [6.0, 0.4]}}]
+    return d
+
+
+def test_liveness_warning_uses_the_obstacle_speed_cap_of_the_controller():
+    from ftcbf_mj.inputs import acceleration_params
+
+    sc = build_scene(_slow_by_a_wall(50.0))
+    a, dt = sc.agents[0], sc.control_dt
+    rb, c = a.robot, a.controller
+    cc = 2 * rb.lookahead / rb.track_width
+    ab = c.diffdrive_accel_limit * cc / math.hypot(1.0, cc)
+    g = c.sensing_radius - (rb.radius + rb.lookahead + c.tracking_margin)
+    cap = ab * (math.sqrt(dt * dt + 2 * g / ab) - dt)  # braking for a wall first sensed at R_s
+    assert cap < 0.1  # under the pair cap's floor, so the obstacle cap is the one that binds
+    assert acceleration_params(sc)[1][0] == pytest.approx(cap, rel=1e-9)  # the controller's cap
+    sa = shortest_arrival(sc)
+    assert sa["cap"][0] == pytest.approx(cap, rel=1e-9) and sa["binding"][0] == "obstacle_speed_cap"
+    v = cap / max(1.0, cc)
+    d = 4.0 - rb.lookahead - c.goal_radius
+    assert sa["t_min"][0] == pytest.approx(d / v + v / (2 * c.diffdrive_accel_limit), rel=1e-9)  # about 72 s
+    late = [m for m in _warnings(_slow_by_a_wall(50.0)) if "unreachable before T = 50 s" in m]
+    assert late and "automatic obstacle speed cap" in late[0] and f"{cap:.3g} m/s" in late[0], late
+    # without the wall the pair cap (0.1 m/s, t_min about 49 s) makes T = 50 s reachable
+    assert not [m for m in _warnings(_slow_by_a_wall(50.0, wall=False)) if "unreachable" in m]
+    # the sensing radius the warning suggests makes T = 50 s reachable with the wall too
+    import re
+
+    R_s = float(re.search(r"or sensing_radius to >= ([0-9.]+) m", late[0]).group(1))
+    assert R_s >= sensing_radius_for_cap(a, 0.09, dt, obstacles=True) > c.sensing_radius
+    assert not [m for m in _warnings(_slow_by_a_wall(50.0, R_s + 0.01)) if "unreachable" in m]
+
+
 def test_no_liveness_warning_for_a_reachable_goal():
     assert _warnings(_far(100.0, 13.0)) == []
 

@@ -49,6 +49,12 @@ def braking_speed(gap: np.ndarray | float, accel: np.ndarray | float, dt: float)
     return accel * (np.sqrt(dt * dt + 2.0 * gap / accel) - dt)
 
 
+def braking_gap(speed: float, accel: float, dt: float) -> float:
+    """The gap g with s_brake(g, a) = ``speed``: ((s + a dt)^2 - (a dt)^2) / (2 a), the inverse of
+    :func:`braking_speed` (for the sensing radius that gives a speed cap); needs 0 < a < inf."""
+    return ((speed + accel * dt) ** 2 - (accel * dt) ** 2) / (2.0 * accel)
+
+
 def stop_speed(gap: float, a_pair: float, dt: float) -> float:
     """Closing speed from which a pair braking at a_pair (after one period) stops within ``gap``;
     0 if the gap is not positive."""

@@ -55,7 +55,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..control.obstacle_rows import obstacle_speed_cap
-from ..control.reach import CLOSURE_SPEED_CAP, brake_capability, like_pair_reach, speed_cap
+from ..control.reach import CLOSURE_SPEED_CAP, brake_capability, braking_gap, like_pair_reach, speed_cap
 from ..errors import SceneError
 from ..obstacles import ObstacleSet, label, nearest_clearance, obstacle_inflation
 from ..robots import DIFFDRIVE, max_point_speed
@@ -223,11 +223,14 @@ def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     e = (goal - q) / np.maximum(gap, 1e-12)[:, None]
     emax = np.maximum(np.max(np.abs(e), axis=1), 1e-12)
     dd = np.array([a.robot.kind == DIFFDRIVE for a in ags])
+    walls = bool(scene.obstacles)
     memo: dict = {}
     lims = np.array([memo[key] if (key := (a.robot, a.controller)) in memo
-                     else memo.setdefault(key, agent_limits(a, scene.control_dt)) for a in ags],
+                     else memo.setdefault(key, agent_limits(a, scene.control_dt, obstacles=walls)) for a in ags],
                     dtype=float).reshape(len(ags), 4)
     accel, cap = lims[:, 0], lims[:, 1]
+    # the obstacle cap binds where it is below the pair cap (the same agent_limits without obstacles)
+    by_walls = np.array([walls and agent_limits(a, scene.control_dt)[1] > c for a, c in zip(ags, cap)], dtype=bool)
     u_max = np.array([a.controller.input_limit for a in ags])
     wheel = np.array([a.robot.wheel_radius * a.robot.max_wheel_speed for a in ags])
     spread = np.array([max(1.0, 2.0 * a.robot.lookahead / a.robot.track_width) if a.robot.kind == DIFFDRIVE else 1.0
@@ -242,24 +245,28 @@ def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     t_min = np.where(dist >= ramp, dist / speed + np.where(has_a, speed / (2.0 * a_safe), 0.0),
                      np.sqrt(2.0 * dist / a_safe))
     auto = np.array([a.controller.speed_limit == 0 for a in ags])
-    binding = np.where(capped < free, np.where(auto, "speed_cap", "speed_limit"), np.where(dd, "wheel_speed", "input_limit"))
+    binding = np.where(capped < free, np.where(auto, np.where(by_walls, "obstacle_speed_cap", "speed_cap"), "speed_limit"),
+                       np.where(dd, "wheel_speed", "input_limit"))
     return {"t_min": t_min, "dist": dist, "speed": speed, "accel": a_dir, "cap": cap, "free_speed": free,
             "binding": binding, "vmax": lims[:, 3]}
 
 
-def sensing_radius_for_cap(a: AgentSpec, v: float, dt: float) -> float:
+def sensing_radius_for_cap(a: AgentSpec, v: float, dt: float, obstacles: bool = False) -> float:
     """The sensing radius at which agent ``a``'s automatic speed cap is ``v`` (inverts
     :func:`~ftcbf_mj.control.reach.speed_cap`: 2 v = s_brake(R_s - eps - D - 2 v_max dt, 2 a_b));
+    with ``obstacles`` also at least the one at which the obstacle cap is ``v`` (inverts
+    :func:`~ftcbf_mj.control.obstacle_rows.obstacle_speed_cap`: v = s_brake(R_s - R, a_b)).
     ``v`` is a controlled-point speed; inf for an agent without an acceleration limit."""
     c, rb = a.controller, a.robot
     lim = c.diffdrive_accel_limit if rb.kind == DIFFDRIVE else c.holonomic_accel_limit
     ab = brake_capability(rb, lim)
     if not np.isfinite(ab):
         return math.inf
-    A = 2.0 * ab
-    gap = ((2.0 * v + A * dt) ** 2 - (A * dt) ** 2) / (2.0 * A)
     reach = like_pair_reach(c.safety_distance, c.measurement_error, rb.lookahead, c.tracking_margin)
-    return float(gap + c.measurement_error + reach + 2.0 * min(max_point_speed(rb, c.input_limit), CLOSURE_SPEED_CAP) * dt)
+    pairs = braking_gap(2.0 * v, 2.0 * ab, dt) + c.measurement_error + reach \
+        + 2.0 * min(max_point_speed(rb, c.input_limit), CLOSURE_SPEED_CAP) * dt
+    walls = braking_gap(v, ab, dt) + obstacle_clearance_of(a) if obstacles else -math.inf
+    return float(max(pairs, walls))
 
 
 def _cap_for_time(d: float, T: float, a: float) -> float:
@@ -285,12 +292,15 @@ def _warn_unreachable_goals(scene: Scene) -> None:
         after = f", longer than the run's duration {scene.duration:g} s" if t_min[i] > scene.duration else ""
         acc = f" from rest at {sa['accel'][i]:.3g} m/s^2" if np.isfinite(sa["accel"][i]) else ""
         fix = f"raise fixed_time to >= {math.ceil(t_min[i] * 10) / 10:g} s"
-        if binding[i] == "speed_cap":
-            why = (f"; the automatic speed cap binds ({sa['cap'][i]:.3g} m/s at sensing_radius = "
+        if binding[i] in ("speed_cap", "obstacle_speed_cap"):
+            which = "obstacle speed cap (an obstacle first sensed at R_s)" if binding[i] == "obstacle_speed_cap" \
+                else "speed cap"
+            why = (f"; the automatic {which} binds ({sa['cap'][i]:.3g} m/s at sensing_radius = "
                    f"{a.controller.sensing_radius:g} m, top speed {sa['free_speed'][i]:.3g} m/s)")
             need = _cap_for_time(float(dist[i]), float(T[i]), float(sa["accel"][i]))
             if np.isfinite(need) and need <= sa["free_speed"][i]:
-                fix += (f", or sensing_radius to >= {sensing_radius_for_cap(a, need, scene.control_dt):.2f} m "
+                r_s = sensing_radius_for_cap(a, need, scene.control_dt, bool(scene.obstacles))
+                fix += (f", or sensing_radius to >= {r_s:.2f} m "
                         f"(cap {need:.2f} m/s), or set speed_limit")
         elif binding[i] == "speed_limit":
             why = f"; speed_limit = {a.controller.speed_limit:g} m/s binds"
@@ -335,7 +345,8 @@ def _warn_sensing_edge(scene: Scene, sa: dict[str, np.ndarray]) -> None:
         _warn(scene, "controller.sensing_radius" if same else f"{_agent_path(scene, a)}.sensing_radius",
               f"the automatic speed cap is {sa['cap'][i]:.3g} m/s at sensing_radius = {a.controller.sensing_radius:g} m, "
               f"under half the robot's top speed {sa['free_speed'][i]:.3g} m/s{more}: sensing_radius >= "
-              f"{sensing_radius_for_cap(a, half, scene.control_dt):.2f} m gives {half:.3g} m/s (or set speed_limit)")
+              f"{sensing_radius_for_cap(a, half, scene.control_dt, bool(scene.obstacles)):.2f} m gives {half:.3g} m/s "
+              f"(or set speed_limit)")
 
 
 def _warn_goal_pairs_and_bodies(scene: Scene) -> None:
