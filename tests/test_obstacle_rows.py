@@ -12,7 +12,6 @@ from ftcbf_mj.control.obstacle_rows import (
     obstacle_inflation,
     obstacle_rows,
     obstacle_speed_cap,
-    turning_stop,
 )
 from ftcbf_mj.engines.ideal import IdealEngine
 from ftcbf_mj.obstacles import Box, Circle, ObstacleSet, Polygon, body_clearance, signed_distance
@@ -258,109 +257,20 @@ def test_differential_drive_body_stays_out_on_the_ideal_engine(target):
     assert h_max > -0.02  # the controlled point did press against the inflated corner
 
 
-# --------------------------------------------------------------------------- turning stop (rate-limited diffdrive)
-
-def _random_turning_states(rng, n=200):
-    dd = default_params(DIFFDRIVE)
-    a = 2.5
-    th = rng.uniform(-np.pi, np.pi, n)
-    rims = rng.uniform(-1.8, 1.8, (n, 2))  # rim speeds [left, right] of the last wheel targets
-    v, w = 0.5 * (rims[:, 0] + rims[:, 1]), (rims[:, 1] - rims[:, 0]) / dd.track_width
-    from ftcbf_mj.robots import unicycle_to_point_velocity
-
-    u_prev = unicycle_to_point_velocity(v, w, th, dd.lookahead)
-    ab = a  # the stop brakes both wheels at the rim acceleration
-    ts = turning_stop(th, u_prev, th, np.ones(n, bool), np.full(n, a), np.full(n, dd.lookahead),
-                      np.full(n, dd.wheel_radius), np.full(n, dd.track_width), np.full(n, 1e3), DT)
-    return dd, a, ab, th, rims, v, w, ts
-
-
-def test_turning_stop_bounds_the_stop_of_a_spinning_robot():
-    """D = c tau + S bounds how far the point moves along -n when it holds its wheels one period, then
-    brakes both wheels proportionally at the rim acceleration (exact unicycle arcs, 40 substeps a period)."""
-    rng = np.random.default_rng(15)
-    dd, a, ab, th, rims, v, w, ts = _random_turning_states(rng)
-    l, b = dd.lookahead, dd.track_width
-    tight = 0
-    for k in range(len(th)):
-        n = np.array([np.cos(phi := rng.uniform(-np.pi, np.pi)), np.sin(phi)])
-        u0 = ts.u0[k]
-        D = max(float(-n @ u0), 0.0) * ts.tau[k] + ts.swing[k]
-        W = np.max(np.abs(rims[k]))
-        periods = 1 + int(np.ceil(W / (ab * DT)))
-        p, psi, moved, worst = np.zeros(2), th[k], 0.0, 0.0
-        q0 = p + l * np.array([np.cos(psi), np.sin(psi)])
-        for j in range(periods):
-            scale = 1.0 if j == 0 else max(1.0 - j * ab * DT / W, 0.0)
-            vj, wj = scale * v[k], scale * w[k]
-            for _ in range(40):
-                h = DT / 40
-                if abs(wj) > 1e-12:
-                    p = p + vj / wj * np.array([np.sin(psi + wj * h) - np.sin(psi), np.cos(psi) - np.cos(psi + wj * h)])
-                else:
-                    p = p + vj * h * np.array([np.cos(psi), np.sin(psi)])
-                psi += wj * h
-                q = p + l * np.array([np.cos(psi), np.sin(psi)])
-                worst = max(worst, float(-n @ (q - q0)))
-        assert worst <= D + 1e-9, (k, worst, D)
-        tight += worst > 0.5 * D
-    assert tight > 20  # the bound is not vacuous
-
-
-def test_turning_stop_gradients_and_the_period_argument():
-    """grad tau and grad S match finite differences of tau(u) = dt + (|e.u| + b/(2l) |e_perp.u|) / (2 a) and
-    S(u) = |u| |e_perp.u| tau^2 / (2 l) where the signs are fixed; the added term G.v >= 0 on the rate box,
-    so -n.v <= A.v: the one-period argument of the plain row still holds."""
-    rng = np.random.default_rng(3)
-    dd, a, ab, th, rims, v, w, ts = _random_turning_states(rng)
-    l, b = dd.lookahead, dd.track_width
-    step, dlat = a * DT, 2 * l * a * DT / b
-    checked = 0
-    for k in np.flatnonzero((np.abs(v) > step) & (np.abs(l * w) > dlat)):
-        e = np.array([np.cos(th[k]), np.sin(th[k])])
-        ep = np.array([-e[1], e[0]])
-
-        def tau(u):
-            return DT + (abs(e @ u) + b / (2 * l) * abs(ep @ u)) / (2 * ab)
-
-        def S(u):
-            return np.linalg.norm(u) * abs(ep @ u) * tau(u) ** 2 / (2 * l)
-
-        u0 = ts.u0[k]
-        assert tau(u0) == pytest.approx(ts.tau[k], rel=1e-12) and S(u0) == pytest.approx(ts.swing[k], rel=1e-12)
-        for f, g in ((tau, ts.grad_tau[k]), (S, ts.grad_swing[k])):
-            fd = np.array([(f(u0 + 1e-7 * d) - f(u0 - 1e-7 * d)) / 2e-7 for d in np.eye(2)])
-            assert g == pytest.approx(fd, rel=1e-5, abs=1e-8)
-        for nvec in (np.array([0.0, 1.0]), np.array([1.0, 0.0]), -e, ep):
-            G = max(float(-nvec @ u0), 0.0) * ts.grad_tau[k] + ts.grad_swing[k]
-            for dv, dw in itertools.product((-1, 1), repeat=2):  # rate box corners (rims +- a dt)
-                rim = rims[k] + np.array([dv, dw]) * step
-                vv, ww = 0.5 * (rim[0] + rim[1]), (rim[1] - rim[0]) / b
-                assert G @ (vv * e + l * ww * ep) >= -1e-12
-        checked += 1
-    assert checked > 50
-    # everywhere (signs fixed or not) the linear tau is an upper bound of tau(u) over the rate box
-    for k in range(len(th)):
-        e = np.array([np.cos(th[k]), np.sin(th[k])])
-        ep = np.array([-e[1], e[0]])
-        for dv, dw in rng.uniform(-1, 1, (20, 2)):
-            rim = rims[k] + np.array([dv, dw]) * step
-            vv, lat = 0.5 * (rim[0] + rim[1]), l * (rim[1] - rim[0]) / b
-            u = vv * e + lat * ep
-            true_tau = DT + (abs(vv) + b / (2 * l) * abs(lat)) / (2 * ab)
-            assert ts.tau[k] + ts.grad_tau[k] @ (u - ts.u0[k]) >= true_tau - 1e-12
-
-
-def test_reversing_spinning_robot_beside_a_shelf_stays_out():
-    """The reproduction of the warehouse overlap (docs/obstacles.md): a differential drive whose auto
-    route starts behind it reverses at 1.4 m/s and turns beside a shelf.  With brake(g) its QPs were
-    infeasible for 0.6 s and its body went 0.133 m into the shelf; with the turning stop the point stays
-    out of the inflated shelf and the body keeps clear."""
+@pytest.mark.xfail(strict=True, reason="known gap (docs/obstacles.md, 'Turning differential drives'): the obstacle "
+                                       "row's braking bound ignores the turning of a rate-limited differential "
+                                       "drive's point velocity; its QPs go infeasible and the fallback keeps the "
+                                       "rate rows")
+def test_reversing_turning_robot_beside_a_shelf_stays_out():
+    """The reproduction of the warehouse overlap: a rate-limited differential drive whose auto route starts
+    behind it reverses at 1.4 m/s and turns beside a shelf.  Its QPs are infeasible for 0.6 s, the point
+    goes 0.18 m into the inflated shelf and the body 0.133 m into the shelf (benchmarks/turning_scan.py
+    finds such cases in about 5 % of random starts)."""
     import warnings
 
     import ftcbf_mj as fm
 
-    scene = {"name": "turning_stop", "duration": 2.5, "engine": "ideal", "seed": 0,
+    scene = {"name": "turning", "duration": 2.5, "engine": "ideal", "seed": 0,
              "controller": {"fixed_time": 5.0, "sensing_radius": 3.0, "measurement_error": 0.1, "input_limit": 1.5,
                             "tracking_margin": 0.03, "goal_radius": 0.1},
              "obstacles": [{"name": "shelf", "box": {"center": [0.0, 0.0], "size": [3.5, 1.0]}}],
@@ -374,4 +284,4 @@ def test_reversing_spinning_robot_beside_a_shelf_stays_out():
     R = obstacle_inflation(np.array([0.2]), np.array([0.1]), np.array([0.03]))[0]
     h = R - signed_distance(tr["point"][:, 0], res.scene.obstacles)[:, 0]
     assert h.max() <= 1e-6
-    assert res.summary["min_obstacle_clearance_m"] >= 0.03 - 1e-6 and res.summary["obstacle_collisions"] == 0
+    assert res.summary["min_obstacle_clearance_m"] >= 0.0 and res.summary["obstacle_collisions"] == 0

@@ -111,7 +111,7 @@ class FleetController:
         hS, safe_cols = safe_set_rows(qp, p, x)
         hS, ws_cols = workspace_rows(qp, p, x, hS)
         barrier_rows(qp, p, x)
-        n_obst, obst_overflow = set_obstacle_rows(qp, p, x, obs.own_heading, self._u_prev, self._prev_heading)
+        n_obst, obst_overflow = set_obstacle_rows(qp, p, x)
         constrained = np.zeros(len(obs.pair_i), dtype=bool)
         n_pair, overflow = np.zeros(p.n, dtype=np.int64), 0
         if len(obs.pair_i):
