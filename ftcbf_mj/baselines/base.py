@@ -1,4 +1,4 @@
-"""What the two baselines share: the nominal go-to-goal velocity, the input rows, the stall turn.
+"""What the two baselines share: the nominal go-to-goal velocity, waypoints, the input rows, the stall turn.
 
 Both baselines (:mod:`.centralized`, :mod:`.orca`) have the interface of
 :class:`~ftcbf_mj.control.controller.FleetController` (``step(obs) -> ControlOutput``), so
@@ -9,6 +9,12 @@ Nominal velocity: ``v_nom = k_p (goal - x)``, scaled to norm at most the agent's
 (its ``max_speed`` if finite, else the input limit; never above the input limit).  An agent
 away from its goal whose speed stays under ``deadlock_speed`` for ``deadlock_time`` has its
 ``v_nom`` turned 0.5 rad to the right (cost only): that breaks symmetric deadlocks.
+
+Waypoints: like the distributed controller, ``goal`` above is each agent's current target
+(``routing.advance_waypoints``: move on within ``waypoint_switch`` of a waypoint with the next
+target in sight), and ``ControlOutput.waypoint`` reports it, so arrival waits for the route.
+Obstacles are each baseline's own business (:mod:`.centralized`: the obstacle rows;
+:mod:`.orca`: RVO2 polygons).
 """
 
 from __future__ import annotations
@@ -17,6 +23,7 @@ import numpy as np
 
 from ..control import ControlOutput, FleetParams
 from ..robots import box_rows, wheel_limit_rows
+from ..routing import advance_waypoints, current_targets
 
 
 def nominal_velocity(x: np.ndarray, goal: np.ndarray, speed: np.ndarray, k_p: float = 5.0) -> np.ndarray:
@@ -54,13 +61,24 @@ class BaselineController:
         self.p = params
         self.k_p = k_p
         self._stall = np.zeros(params.n)
+        self.waypoint = np.zeros(params.n, dtype=np.int64)  # current target (len(waypoints): the goal)
+
+    def _targets(self, x: np.ndarray) -> np.ndarray:
+        """(N, 2) each agent's current target after moving on along its waypoints (module doc)."""
+        p = self.p
+        if not p.has_waypoints:
+            return p.goal
+        self.waypoint = advance_waypoints(x, p.waypoints, self.waypoint, p.goal, p.waypoint_switch,
+                                          p.obstacle_inflation, p.obstacles)
+        return current_targets(p.waypoints, self.waypoint, p.goal)
 
     def _nominal(self, x: np.ndarray, own_v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         p = self.p
         speed = np.where(np.isfinite(p.max_speed), p.max_speed, p.input_limit)
         speed = np.minimum(speed, p.input_limit)
-        v_nom = nominal_velocity(x, p.goal, speed, self.k_p)
-        dist = np.linalg.norm(p.goal - x, axis=1)
+        target = self._targets(x)
+        v_nom = nominal_velocity(x, target, speed, self.k_p)
+        dist = np.linalg.norm(target - x, axis=1)
         away = dist > p.goal_radius
         stalled = away & (np.linalg.norm(own_v, axis=1) < p.deadlock_speed)
         self._stall = np.where(stalled, self._stall + p.control_dt, 0.0)
@@ -80,4 +98,5 @@ class BaselineController:
             n_rows=n_rows, n_pair_rows=n_pair, n_neighbors=n_nb, solve_time_s=np.full(n, (t2 - t1) / max(n, 1)),
             pair_i=pi, pair_j=pj, pair_constrained=np.ones(len(pi), dtype=bool), overflow=0,
             deadlocked=self._stall >= self.p.deadlock_time, assembly_s=t1 - t0, solve_s=t2 - t1,
+            waypoint=self.waypoint.copy() if self.p.has_waypoints else None,
         )

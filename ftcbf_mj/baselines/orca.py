@@ -8,6 +8,13 @@ d_s / 2 + l_i (l_i the lookahead, 0 for a holonomic robot, whose collision-free 
 "no pair closer than d_s"), neighbour distance R_s, time horizon ``horizon``.  ORCA's velocity is a
 disc of radius max speed; it is scaled into the input rows (the box of a holonomic robot,
 the wheel rows of a diff-drive) when needed.
+
+Obstacles are RVO2 polygons (``addObstacle`` + ``processObstacles``, counter-clockwise):
+boxes and polygons as they are, circles by a circumscribed polygon
+(:func:`~ftcbf_mj.routing.inflated_corners`), each grown by max_i(R_i - r_i) when an
+agent's obstacle inflation R_i (body radius + lookahead + tracking margin, what the
+distributed rows keep) exceeds its RVO radius r_i, so ORCA keeps at least what the rows keep.
+Agents follow their waypoints (:mod:`.base`).
 """
 
 from __future__ import annotations
@@ -19,7 +26,22 @@ import numpy as np
 from ..control import ControlOutput, FleetParams
 from ..control.solvers.problem import STATUS_SOLVED
 from ..errors import UsageError
+from ..obstacles import Circle, Obstacle
+from ..routing import inflated_corners
 from .base import BaselineController, input_rows, into_input_set
+
+
+def rvo_polygons(obstacles: tuple[Obstacle, ...], grow: float) -> list[list[tuple[float, float]]]:
+    """Each obstacle as the counter-clockwise corners of a convex polygon containing it grown by
+    ``grow`` >= 0 m (circles: circumscribed; boxes and polygons exact when ``grow`` = 0)."""
+    out = []
+    for o in obstacles:
+        if grow > 0 or isinstance(o, Circle):
+            corners = inflated_corners(o, grow)
+        else:
+            corners = o.corners()
+        out.append([(float(x), float(y)) for x, y in corners])
+    return out
 
 
 INSTALL_HINT = "pip install 'ftcbf-mj[bench]'"  # what a user types, in a checkout or not
@@ -49,9 +71,16 @@ class OrcaController(BaselineController):
                                       float(np.max(p.safety_distance)) / 2 + float(np.max(p.lookahead)),
                                       float(np.max(speed)))
         self.ids = [self.sim.add_agent((0.0, 0.0)) for _ in range(p.n)]
+        radius = p.safety_distance / 2 + p.lookahead
         for i in self.ids:
-            self.sim.set_agent_radius(i, float(p.safety_distance[i]) / 2 + float(p.lookahead[i]))
+            self.sim.set_agent_radius(i, float(radius[i]))
             self.sim.set_agent_max_speed(i, float(speed[i]))
+        obstacles = p.obstacles.obstacles
+        if obstacles:
+            grow = float(np.max(np.maximum(p.obstacle_inflation - radius, 0.0)))
+            for poly in rvo_polygons(obstacles, grow):
+                self.sim.add_obstacle(poly)
+            self.sim.process_obstacles()
 
     def step(self, obs) -> ControlOutput:
         t0 = time.perf_counter()
