@@ -26,13 +26,13 @@ with four corners, so every formula for polygons is exact for boxes too.
 :class:`ObstacleSet` packs a tuple of shapes into padded arrays once; :func:`proximity`
 (points x obstacles) and :func:`proximity_pairs` (given pairs) evaluate sd, p* and n
 vectorised.  :func:`body_clearance` / :func:`nearest_clearance` give a disc body's clearance
-sd(centre) - radius; :func:`point_clear` checks starts, goals and waypoints.
-:func:`obstacles_from_toml` reads the scene's ``[[obstacles]]`` array.
+sd(centre) - radius; :func:`point_clear` checks starts, goals and waypoints.  The scene's
+``[[obstacles]]`` array is read by :mod:`ftcbf_mj.obstacle_toml` with the validators here
+(:func:`read_point`, :func:`read_number`, :func:`read_name`, :func:`convex_ccw`).
 """
 
 from __future__ import annotations
 
-import difflib
 import math
 from dataclasses import dataclass
 from typing import Any, Sequence, Union
@@ -45,36 +45,32 @@ MAX_COORDINATE = 1e6  # m, the scene reader's bound on any coordinate (squares m
 _REL_TOL = 1e-9  # relative tolerance of the degeneracy tests (repeated / collinear points)
 _CHUNK = 1 << 16  # points per block in the clearance helpers (bounds temporary memory)
 
-SHAPE_KEYS = ("circle", "box", "polygon")
-_ITEM_KEYS = ("name",) + SHAPE_KEYS
-_FIELD_KEYS = {"circle": ("center", "radius"), "box": ("center", "size", "angle"), "polygon": ("points",)}
-
 
 # --------------------------------------------------------------------------- shapes
 
 
-def _point(value: Any, source: str, key: str) -> tuple[float, float]:
+def read_point(value: Any, source: str, key: str) -> tuple[float, float]:
     """Two finite numbers within +-MAX_COORDINATE, else SceneError naming ``key``."""
     if isinstance(value, np.ndarray):
         value = value.tolist()
     if not isinstance(value, (list, tuple)) or len(value) != 2:
-        raise SceneError(source, key, f"must be 2 numbers [x, y], got {_show(value)}")
+        raise SceneError(source, key, f"must be 2 numbers [x, y], got {show(value)}")
     out = []
     for v in value:
         if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-            raise SceneError(source, key, f"must be 2 numbers [x, y], got {_show(value)}")
+            raise SceneError(source, key, f"must be 2 numbers [x, y], got {show(value)}")
         v = float(v)
         if not math.isfinite(v):
-            raise SceneError(source, key, f"must be finite numbers, got {_show(value)}")
+            raise SceneError(source, key, f"must be finite numbers, got {show(value)}")
         if abs(v) > MAX_COORDINATE:
             raise SceneError(source, key, f"must be within +-{MAX_COORDINATE:g} m, got {v:g}")
         out.append(v)
     return (out[0], out[1])
 
 
-def _number(value: Any, source: str, key: str, *, positive: bool) -> float:
+def read_number(value: Any, source: str, key: str, *, positive: bool) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise SceneError(source, key, f"must be a number, got {_show(value)}")
+        raise SceneError(source, key, f"must be a number, got {show(value)}")
     v = float(value)
     if not math.isfinite(v):
         raise SceneError(source, key, f"must be a finite number, got {v}")
@@ -85,11 +81,11 @@ def _number(value: Any, source: str, key: str, *, positive: bool) -> float:
     return v
 
 
-def _name(value: Any, source: str, key: str) -> str | None:
+def read_name(value: Any, source: str, key: str) -> str | None:
     if value is None:
         return None
     if not isinstance(value, str) or not value.strip():
-        raise SceneError(source, key, f"must be a non-empty string, got {_show(value)}")
+        raise SceneError(source, key, f"must be a non-empty string, got {show(value)}")
     return value
 
 
@@ -104,17 +100,17 @@ def convex_ccw(points: Any, source: str = "", key: str = "polygon.points") -> tu
     if isinstance(points, np.ndarray):
         points = points.tolist()
     if not isinstance(points, (list, tuple)):
-        raise SceneError(source, key, f"must be an array of [x, y] corners, got {_show(points)}")
+        raise SceneError(source, key, f"must be an array of [x, y] corners, got {show(points)}")
     if len(points) < 3:
         raise SceneError(source, key, f"needs at least 3 corners [x, y], got {len(points)}")
-    P = np.array([_point(p, source, f"{key}[{k}]") for k, p in enumerate(points)])
+    P = np.array([read_point(p, source, f"{key}[{k}]") for k, p in enumerate(points)])
     n = len(P)
     scale = float(np.max(np.ptp(P, axis=0))) or 1.0
     gaps = np.linalg.norm(P[:, None] - P[None], axis=2)
     same = np.argwhere(np.triu(gaps <= _REL_TOL * scale, 1))
     if len(same):
         a, b = (int(v) for v in same[0])
-        raise SceneError(source, key, f"points[{a}] and points[{b}] are the same corner {_xy(P[a])}: "
+        raise SceneError(source, key, f"points[{a}] and points[{b}] are the same corner {xy(P[a])}: "
                                       "remove the repeat")
     e_in = P - np.roll(P, 1, axis=0)  # edge arriving at corner k
     e_out = np.roll(P, -1, axis=0) - P  # edge leaving corner k
@@ -124,13 +120,13 @@ def convex_ccw(points: Any, source: str = "", key: str = "polygon.points") -> tu
     if np.any(flat):
         k = int(np.flatnonzero(flat)[0])
         raise SceneError(source, key, f"points[{(k - 1) % n}], points[{k}], points[{(k + 1) % n}] are collinear "
-                                      f"(degenerate corner {_xy(P[k])}): remove points[{k}]")
+                                      f"(degenerate corner {xy(P[k])}): remove points[{k}]")
     area2 = float(np.sum(P[:, 0] * np.roll(P[:, 1], -1) - np.roll(P[:, 0], -1) * P[:, 1]))
     sign = 1.0 if area2 > 0 else -1.0
     bad = sign * cross < 0
     if np.any(bad):
         k = int(np.flatnonzero(bad)[0])
-        raise SceneError(source, key, f"is not convex: it turns the other way at points[{k}] {_xy(P[k])}; "
+        raise SceneError(source, key, f"is not convex: it turns the other way at points[{k}] {xy(P[k])}; "
                                       "give the corners of a convex polygon in order (split a concave shape "
                                       "into several [[obstacles]])")
     turning = float(np.sum(np.arctan2(sign * cross, dot)))
@@ -151,9 +147,9 @@ class Circle:
     name: str | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", _point(self.center, "", "circle.center"))
-        object.__setattr__(self, "radius", _number(self.radius, "", "circle.radius", positive=True))
-        object.__setattr__(self, "name", _name(self.name, "", "name"))
+        object.__setattr__(self, "center", read_point(self.center, "", "circle.center"))
+        object.__setattr__(self, "radius", read_number(self.radius, "", "circle.radius", positive=True))
+        object.__setattr__(self, "name", read_name(self.name, "", "name"))
 
 
 @dataclass(frozen=True)
@@ -166,13 +162,13 @@ class Box:
     name: str | None = None
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", _point(self.center, "", "box.center"))
-        size = _point(self.size, "", "box.size")
+        object.__setattr__(self, "center", read_point(self.center, "", "box.center"))
+        size = read_point(self.size, "", "box.size")
         if not (size[0] > 0 and size[1] > 0):
-            raise SceneError("", "box.size", f"must be 2 numbers > 0 (full width, height in m), got {_xy(size)}")
+            raise SceneError("", "box.size", f"must be 2 numbers > 0 (full width, height in m), got {xy(size)}")
         object.__setattr__(self, "size", size)
-        object.__setattr__(self, "angle", _number(self.angle, "", "box.angle", positive=False))
-        object.__setattr__(self, "name", _name(self.name, "", "name"))
+        object.__setattr__(self, "angle", read_number(self.angle, "", "box.angle", positive=False))
+        object.__setattr__(self, "name", read_name(self.name, "", "name"))
 
     def corners(self) -> np.ndarray:
         """(4, 2) corners, counter-clockwise."""
@@ -191,7 +187,7 @@ class Polygon:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "points", convex_ccw(self.points, "", "polygon.points"))
-        object.__setattr__(self, "name", _name(self.name, "", "name"))
+        object.__setattr__(self, "name", read_name(self.name, "", "name"))
 
     def corners(self) -> np.ndarray:
         """(V, 2) corners, counter-clockwise."""
@@ -421,87 +417,12 @@ def overlaps(centres: np.ndarray, radii: np.ndarray | float,
     return np.stack([i[hit], k[hit]], axis=1).astype(np.int64)
 
 
-# --------------------------------------------------------------------------- TOML
-
-
-def obstacles_from_toml(items: Any, source: str) -> tuple[Obstacle, ...]:
-    """The scene's ``[[obstacles]]`` array as shapes; SceneError naming the key on bad input.
-
-    Each entry: optional ``name`` (unique) and exactly one of
-    ``circle = { center = [x, y], radius = r }``,
-    ``box = { center = [x, y], size = [w, h], angle = rad }`` (angle optional, 0) or
-    ``polygon = { points = [[x, y], ...] }`` (convex, either orientation).
-    """
-    if items is None:
-        return ()
-    if not isinstance(items, list):
-        raise SceneError(source, "obstacles", f"must be an array of tables ([[obstacles]] entries), got {_show(items)}")
-    out: list[Obstacle] = []
-    names: dict[str, int] = {}
-    for k, item in enumerate(items):
-        path = f"obstacles[{k}]"
-        if not isinstance(item, dict):
-            raise SceneError(source, path, f"must be a table (a [[obstacles]] entry), got {_show(item)}")
-        _no_unknown(item, _ITEM_KEYS, source, path)
-        shapes = [s for s in SHAPE_KEYS if s in item]
-        if not shapes:
-            raise SceneError(source, path, "needs exactly one shape: circle = { center, radius }, "
-                                           "box = { center, size, angle } or polygon = { points }")
-        if len(shapes) > 1:
-            raise SceneError(source, path, f"has {' and '.join(shapes)}: give exactly one shape per "
-                                           "[[obstacles]] entry (one entry per obstacle)")
-        name = _name(item.get("name"), source, f"{path}.name")
-        if name is not None:
-            if name in names:
-                raise SceneError(source, f"{path}.name", f"{name!r} is already the name of obstacles[{names[name]}]: "
-                                                         "names must be unique")
-            names[name] = k
-        kind = shapes[0]
-        spec = item[kind]
-        spath = f"{path}.{kind}"
-        if not isinstance(spec, dict):
-            raise SceneError(source, spath, f"must be a table such as {_EXAMPLES[kind]}, got {_show(spec)}")
-        _no_unknown(spec, _FIELD_KEYS[kind], source, spath)
-        for f in _FIELD_KEYS[kind]:
-            if f not in spec and not (kind == "box" and f == "angle"):
-                raise SceneError(source, f"{spath}.{f}", f"missing (e.g. {_EXAMPLES[kind]})")
-        if kind == "circle":
-            center = _point(spec["center"], source, f"{spath}.center")
-            radius = _number(spec["radius"], source, f"{spath}.radius", positive=True)
-            out.append(Circle(center, radius, name))
-        elif kind == "box":
-            center = _point(spec["center"], source, f"{spath}.center")
-            size = _point(spec["size"], source, f"{spath}.size")
-            if not (size[0] > 0 and size[1] > 0):
-                raise SceneError(source, f"{spath}.size",
-                                 f"must be 2 numbers > 0 (full width, height in m), got {_xy(size)}")
-            angle = _number(spec.get("angle", 0.0), source, f"{spath}.angle", positive=False)
-            out.append(Box(center, size, angle, name))
-        else:
-            pts = convex_ccw(spec["points"], source, f"{spath}.points")
-            out.append(Polygon(pts, name))
-    return tuple(out)
-
-
-_EXAMPLES = {
-    "circle": "{ center = [0.0, 0.0], radius = 1.0 }",
-    "box": "{ center = [0.0, 5.0], size = [10.0, 0.4], angle = 0.0 }",
-    "polygon": "{ points = [[0, 0], [2, 0], [1, 1.5]] }",
-}
-
-
-def _no_unknown(table: dict, known: tuple[str, ...], source: str, path: str) -> None:
-    for key in table:
-        if key not in known:
-            near = difflib.get_close_matches(str(key), known, n=1, cutoff=0.6)
-            hint = f"did you mean {near[0]!r}? " if near else ""
-            raise SceneError(source, f"{path}.{key}", f"unknown key ({hint}known here: {', '.join(known)})")
-
-
-def _xy(p: Any) -> str:
+def xy(p: Any) -> str:
+    """``(x, y)`` for messages."""
     return f"({float(p[0]):g}, {float(p[1]):g})"
 
 
-def _show(v: Any) -> str:
+def show(v: Any) -> str:
+    """A value as messages quote it (repr, cut at 60 characters)."""
     s = repr(v)
     return s if len(s) <= 60 else s[:57] + "..."

@@ -15,6 +15,7 @@ from scipy.spatial import cKDTree
 from ftcbf_mj.engines import IdealEngine, MujocoEngine, make_engine
 from ftcbf_mj.engines.mujoco_engine import OBSTACLE_HEIGHT, MujocoFleet
 from ftcbf_mj.errors import SceneError
+from ftcbf_mj.obstacle_toml import obstacles_from_toml
 from ftcbf_mj.obstacles import (
     Box,
     Circle,
@@ -25,7 +26,6 @@ from ftcbf_mj.obstacles import (
     convex_ccw,
     label,
     nearest_clearance,
-    obstacles_from_toml,
     outline,
     overlaps,
     point_clear,

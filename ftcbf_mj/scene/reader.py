@@ -29,7 +29,8 @@ import numpy as np
 
 from ..catalog import is_scene_reference, resolve_scene
 from ..errors import SceneError
-from ..obstacles import obstacles_from_toml, outline
+from ..obstacle_toml import obstacles_from_toml
+from ..obstacles import outline
 from ..options import (CLF_NORMALIZATIONS, CONTROLLER_PRESETS, ENGINES, ESTIMATE_MODELS, ESTIMATORS, FAULT_KINDS,
                        INSIDE_REACH_MODES, NEIGHBOR_POLICIES, NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, ROUTES, SLACK_BOUNDS,
                        SOLVERS, STALL_DETECTORS)
