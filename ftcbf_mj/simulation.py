@@ -46,6 +46,13 @@ def _check_radius(scene: Scene, params: FleetParams) -> float:
     return float(np.max(params.safety_distance)) + 3.0 * closure + 1.0
 
 
+def make_sensor(params: FleetParams, rng: np.random.Generator) -> Sensor:
+    """The run's :class:`Sensor` from the fleet's sensing parameters (every estimate-model key)."""
+    return Sensor(params.sensing_radius, params.measurement_error, params.velocity_error, params.estimate_model,
+                  params.velocity_filter, params.control_dt, rng, correlation_time=params.correlation_time,
+                  dropout_probability=params.dropout_probability, dropout_duration=params.dropout_duration)
+
+
 def _controller(name: str, params: FleetParams, solver: str):
     """The fleet controller by name (the registry in baselines/): ``step(Observations) -> ControlOutput``."""
     return make_controller(name, params, solver)
@@ -79,8 +86,7 @@ def simulate(
     solver_name = solver or scene.agents[0].controller.solver
     eng = make_engine(engine_name, scene, obstacles=scene.obstacles)
     rng = np.random.default_rng(np.random.SeedSequence([scene.seed, 1]))
-    sensor = Sensor(params.sensing_radius, params.measurement_error, params.velocity_error, params.estimate_model,
-                    params.velocity_filter, scene.control_dt, rng)
+    sensor = make_sensor(params, rng)
     ctrl = _controller(controller, params, solver_name)
     faults = FaultInjector.from_scene(scene, eng, sensor)
 

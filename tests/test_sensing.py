@@ -80,3 +80,65 @@ def test_velocity_filter_is_the_first_order_low_pass_of_time_constant_tau():
     raw = make_sensor(n, 0.0, tau=0.0, dt=dt)
     raw.filter_velocity(np.zeros((n, 2)))
     np.testing.assert_array_equal(raw.filter_velocity(np.full((n, 2), 7.0)), np.full((n, 2), 7.0))
+
+
+def _scene_sensor(controller: dict, seed: int = 3) -> tuple[Sensor, np.ndarray]:
+    """The run's sensor (simulation.make_sensor) of a two-agent scene 1 m apart with these
+    [controller] keys, and the two agents' points."""
+    from ftcbf_mj.inputs import fleet_params
+    from ftcbf_mj.scene import load_scene
+    from ftcbf_mj.simulation import make_sensor
+
+    sc = load_scene({"name": "two", "duration": 1.0, "controller": controller,
+                     "agents": [{"start": [0.0, 0.0], "goal": [0.0, 3.0]}, {"start": [1.0, 0.0], "goal": [1.0, 3.0]}]})
+    params = fleet_params(sc)
+    return make_sensor(params, np.random.default_rng(seed)), np.array([[0.0, 0.0], [1.0, 0.0]])
+
+
+def _errors(sensor: Sensor, x: np.ndarray, steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """(steps, 2, 2) position errors of the pairs (0, 1), (1, 0) (NaN where hidden) and (steps, 2) seen."""
+    pairs = np.array([[0, 1], [1, 0]])
+    err = np.full((steps, 2, 2), np.nan)
+    seen = np.zeros((steps, 2), dtype=bool)
+    for k in range(steps):
+        o = sensor.observe(x, np.zeros((2, 2)), np.zeros(2), pairs)
+        for p, i in enumerate(o.pair_i):
+            err[k, i] = o.est_position[p] - x[o.pair_j[p]]
+            seen[k, i] = True
+    return err, seen
+
+
+def test_scene_correlation_time_reaches_the_sensor():
+    """controller.correlation_time sets the correlated model's drift: the error's autocorrelation at
+    lag L periods is about exp(-L dt / tau) (sensing.py), measured for two values of the key."""
+    lag, dt = 10, 0.01  # the scene's control_dt default
+    corr = {}
+    for tau in (0.02, 2.0):
+        sensor, x = _scene_sensor({"estimate_model": "correlated", "correlation_time": tau})
+        assert np.all(sensor.correlation_time == tau)
+        e, _ = _errors(sensor, x, 3000)
+        corr[tau] = float(np.mean(e[:-lag] * e[lag:]) / np.mean(e * e))
+    assert abs(corr[0.02]) < 0.15  # exp(-5): decorrelated within the lag
+    assert corr[2.0] > 0.85  # exp(-0.05) = 0.95
+    assert np.exp(-lag * dt / 2.0) - 0.1 < corr[2.0]
+
+
+def test_scene_dropout_keys_reach_the_sensor():
+    """controller.dropout_probability / dropout_duration set the dropout model: with mean duration
+    one period every dropout lasts exactly the period it starts in, so a pair is hidden at each
+    step independently with probability p; with p = 0 nothing is ever hidden."""
+    p = 0.3
+    sensor, x = _scene_sensor({"estimate_model": "dropout", "dropout_probability": p, "dropout_duration": 0.01})
+    _, seen = _errors(sensor, x, 4000)
+    hidden = 1.0 - float(np.mean(seen))
+    assert hidden == pytest.approx(p, abs=0.03)
+    sensor, x = _scene_sensor({"estimate_model": "dropout", "dropout_probability": 0.0})
+    _, seen = _errors(sensor, x, 500)
+    assert seen.all()
+
+
+def test_scene_rejects_a_dropout_probability_outside_zero_one():
+    from ftcbf_mj.errors import SceneError
+
+    with pytest.raises(SceneError, match="dropout_probability"):
+        _scene_sensor({"estimate_model": "dropout", "dropout_probability": 1.5})

@@ -77,6 +77,9 @@ class FleetParams:
     velocity_error: np.ndarray  # eps_v, m/s
     estimate_model: np.ndarray  # sensing.MODEL_* codes
     velocity_filter: np.ndarray  # s, time constant of the velocity estimate filter
+    correlation_time: np.ndarray  # s, the correlated estimate model's (sensing.py)
+    dropout_probability: np.ndarray  # per period and sensed pair, the dropout model's start rate
+    dropout_duration: np.ndarray  # s, the dropout model's mean dropout length
     set_membership: np.ndarray  # bool: the agent's pair rows read set-membership estimates (control/estimation.py)
     estimate_speed: np.ndarray  # m/s, speed bound the estimators assume for this agent as a neighbour
     tracking_margin: np.ndarray  # m

@@ -95,9 +95,11 @@ def check_controller(c: ControllerParams, src: str, path: str) -> None:
             raise bad(name, f"must be >= 0, got {getattr(c, name):g}")
     for name in ("input_limit", "goal_radius", "cooperation_gain", "guard_factor", "weight_input", "weight_clf",
                  "weight_safe_set", "weight_pair", "clf_linear_cost", "deadlock_time", "deadlock_speed",
-                 "recovery_weight", "stall_window", "stall_fraction"):
+                 "recovery_weight", "stall_window", "stall_fraction", "correlation_time", "dropout_duration"):
         if getattr(c, name) <= 0:
             raise bad(name, f"must be > 0, got {getattr(c, name):g}")
+    if not 0.0 <= c.dropout_probability <= 1.0:
+        raise bad("dropout_probability", f"must be in [0, 1] (per control period), got {c.dropout_probability:g}")
     if c.max_neighbors < 1:
         raise bad("max_neighbors", f"must be >= 1, got {c.max_neighbors}")
 

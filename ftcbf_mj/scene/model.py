@@ -28,6 +28,7 @@ import numpy as np
 
 from ..obstacles import MAX_COORDINATE, Obstacle  # the one copy of the coordinate bound (larger ones overflow V)
 from ..robots import RobotParams
+from ..sensing import DEFAULT_CORRELATION_TIME, DEFAULT_DROPOUT_DURATION, DEFAULT_DROPOUT_PROBABILITY
 MAX_AGENT_STEPS = 25_000_000  # agents x control steps a run may keep in memory
 MAX_AGENTS = 100_000  # agents in one scene
 MAX_CONTROL_STEPS = 5e6  # duration / control_dt
@@ -66,7 +67,13 @@ class ControllerParams:
     sensing_radius: float = 1.5  # R_s, m
     measurement_error: float = 0.2  # eps, m (bound on neighbour position error)
     velocity_error: float = 0.0  # m/s, bound on neighbour velocity estimate error
-    estimate_model: str = "uniform"  # "uniform" in the eps-disc, or "worst_case" (toward the observer)
+    # estimate_model (sensing.py): "uniform" in the eps-disc, "worst_case" (toward the observer),
+    # "correlated" (an error drifting in the disc with correlation_time), "dropout" (uniform, and a
+    # sensed neighbour goes missing with dropout_probability per period for dropout_duration on average)
+    estimate_model: str = "uniform"
+    correlation_time: float = DEFAULT_CORRELATION_TIME  # s, the correlated model's error decorrelates as exp(-t / correlation_time)
+    dropout_probability: float = DEFAULT_DROPOUT_PROBABILITY  # per control period and sensed neighbour, the dropout model's start rate
+    dropout_duration: float = DEFAULT_DROPOUT_DURATION  # s, mean length of a dropout (at least one period)
     # estimator: agent-side estimation of neighbours the pair rows read (control/estimation.py):
     # "raw" (the paper's: the latest estimate and its eps-disc) or "set_membership" (the raw disc
     # intersected with the previous set grown by the neighbour's possible displacement; speed bound
