@@ -154,6 +154,8 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         set_membership=np.array([x.estimator == "set_membership" for x in c]),
         estimate_speed=vmax * (1.0 + np.array([x.estimate_speed_margin for x in c])),
         tracking_margin=np.array([x.tracking_margin for x in c]),
+        row_floor=np.array([x.row_reachability == "floor" for x in c], dtype=bool),
+        reach_budget=np.array([x.reach_budget for x in c]),
         surprise=surprise_margin(scene, accel, vmax),
         use_surprise=np.array([x.surprise_margin for x in c], dtype=bool),
         policy=np.array([POLICY_CODES[x.neighbor_policy] for x in c]),

@@ -12,6 +12,7 @@ CONTROLLERS = ("distributed", "centralized", "orca")  # the paper's QPs, and the
 CONTROLLER_PRESETS = ("default", "paper")  # [controller] preset: tables in scene/presets.py
 NEIGHBOR_POLICIES = ("noncooperative", "noncooperative_plain", "all")
 ESTIMATE_MODELS = ("uniform", "worst_case", "correlated", "dropout")  # sensing.py; codes are the indices
+ROW_REACHABILITY = ("floor", "none")  # control/reachability.py: bounded reachable floor + pair-first fallback, or neither
 ESTIMATORS = ("set_membership", "raw")  # control/estimation.py: agent-side estimation, the first is the default
 NEIGHBOR_VELOCITY_MODES = ("worst", "filtered")
 SLACK_BOUNDS = ("discrete", "nonnegative", "free")  # delta_2, delta_j in [0, slack_max], [0, inf) or R

@@ -186,6 +186,13 @@ def summarize(run: RunData) -> dict:
         "qp_fallbacks_infeasible": int(np.count_nonzero(status == STATUS_FALLBACK_INFEASIBLE)),
         "qp_fallbacks_solver": int(np.count_nonzero(status == STATUS_FALLBACK_SOLVER)),
         "qp_fallbacks_by_cause": dict(run.fallback_causes),
+        # control/reachability.py: rows the bounded floor lifted, the extra closing it allowed
+        # (sum of lift x dt), and how the pair-first fallback did
+        "rows_lifted": int(run.lifted_rows.sum(dtype=np.int64)),
+        "row_lift_max_m_s": float(run.row_lift.max(initial=0.0)),
+        "row_lift_closing_m": float(run.row_lift.sum(dtype=np.float64) * sc.control_dt),
+        "fallbacks_pair_first_solved": int(np.count_nonzero(run.pair_first)),
+        "fallback_pair_excess_max_m_s": float(run.fallback_pair_excess.max(initial=0.0)),
         "qp_rows_mean": float(run.n_rows.mean()) if S else 0.0,
         "qp_pair_rows_mean": float(run.n_pair_rows.mean()) if S else 0.0,
         "neighbors_mean": float(run.n_neighbors.mean()) if S else 0.0,

@@ -68,6 +68,11 @@ class StepArrays:
     obstacle_clearance: np.ndarray = _per_step("S", "N", fill=np.inf)
     waypoint: np.ndarray = _per_step("S", "N", dtype=np.int16)  # index of the current target (len(waypoints): goal)
     stalled: np.ndarray = _per_step("S", "N", dtype=bool)  # the stall detector (control/deadlock.py)
+    # the reachable floor and the pair-first fallback (control/reachability.py; zeros when off)
+    lifted_rows: np.ndarray = _per_step("S", "N", dtype=np.int16)  # pair rows the floor lifted
+    row_lift: np.ndarray = _per_step("S", "N", dtype=np.float32)  # m/s, sum of those lifts along the rows' normals
+    pair_first: np.ndarray = _per_step("S", "N", dtype=bool)  # the fallback command is the pair-first QP's
+    fallback_pair_excess: np.ndarray = _per_step("S", "N", dtype=np.float32)  # m/s, pair-row violation of a fallback
 
     @classmethod
     def empty(cls, n_steps: int, n_agents: int) -> StepArrays:

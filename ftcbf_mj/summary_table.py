@@ -46,6 +46,15 @@ def _arrival_row(summary: dict, names: Sequence[str]) -> str:
     return f"{head}: {len(missing)} never arrived ({t_text}): {name_list(missing)}"
 
 
+def _floor_row(summary: dict) -> str:
+    """The reachable floor's and the pair-first fallback's figures (control/reachability.py)."""
+    if "rows_lifted" not in summary:  # summaries written before the floor existed
+        return "n/a"
+    return (f"{summary['rows_lifted']} pair rows lifted (at most {summary['row_lift_max_m_s']:.3f} m/s, "
+            f"{summary['row_lift_closing_m']:.3f} m of closing in all); {summary['fallbacks_pair_first_solved']} "
+            f"fallbacks solved pair-first, pair-row excess at most {summary['fallback_pair_excess_max_m_s']:.3f} m/s")
+
+
 def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, agent_names: Sequence[str] = (),
                  check: bool = False) -> list[str]:
     """The table's lines (no newlines); ``check`` adds the ``check:`` verdict of ``problems``."""
@@ -62,6 +71,7 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}"),
         ("fallbacks by cause", ", ".join(f"{k} {v}" for k, v in summary.get("qp_fallbacks_by_cause", {}).items())
          or "none"),
+        ("reachable rows", _floor_row(summary)),
         ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"),
         ("tracking error", f"max {summary['tracking_error_max']:.3f} m/s, p99 {summary['tracking_error_p99']:.3f} m/s"),
         ("speed", f"{summary['real_time_factor']:.1f}x real time, controller "

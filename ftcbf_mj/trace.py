@@ -111,6 +111,10 @@ class Trace:
         if out.waypoint is not None:
             a.waypoint[k] = out.waypoint
         a.stalled[k] = out.deadlocked if out.stalled is None else out.stalled
+        if out.lifted_rows is not None:
+            a.lifted_rows[k], a.row_lift[k] = out.lifted_rows, out.row_lift
+        if out.pair_first is not None:
+            a.pair_first[k], a.fallback_pair_excess[k] = out.pair_first, out.fallback_pair_excess
         self._links.append((out.pair_i, out.pair_j, out.pair_constrained))
 
     def record_wheel_speed(self, k: int, agents: np.ndarray, targets: np.ndarray) -> None:

@@ -21,7 +21,9 @@ One step (:meth:`FleetController.step`):
    ``waypoint_switch`` of it with the next target in sight; then the goal);
 2. the deadlock bias of stalled agents (:mod:`.deadlock`: cost only);
 3. solve; every agent whose QP is infeasible or whose answer fails the row check gets the
-   least-violation fallback command, with its status;
+   least-violation fallback command, with its status; with ``row_reachability = "floor"``
+   (:mod:`.reachability`) the assembly has raised the pair rows the rate box cannot meet (within
+   the reach budget) and the fallback is the pair-first one (pair rows first, then the goal);
 4. report (:class:`~.diagnostics.ControlOutput`): command, status, V, h_S, delta_1, delta_2
    (the slack of the most active safe-set row), row and neighbour counts, timings.
 """
@@ -37,9 +39,11 @@ from ..routing import advance_waypoints, current_targets
 from ..sensing import Observations
 from .deadlock import DeadlockMonitor
 from .diagnostics import AssemblyDiagnostics, ControlOutput, fallback_causes
+from .reachability import FloorReport
 from .estimation import EstimateBounds, make_estimator
 from .obstacle_rows import set_obstacle_rows
 from .pair_rows import pair_rows, select_pairs
+from .reachability import floor_pair_rows, pair_first_fallback
 from .params import CLF_ROW, FleetParams
 from .rows import (
     barrier_rows,
@@ -52,7 +56,7 @@ from .rows import (
     workspace_rows,
 )
 from .solvers import make_solver
-from .solvers.problem import STATUS_SOLVED, QPBatch
+from .solvers.problem import STATUS_SOLVED, QPBatch, QPSolution
 
 
 class FleetController:
@@ -67,6 +71,8 @@ class FleetController:
         self.p = params
         self.solver_name = solver
         self.solver = make_solver(solver, params.n, params.n_slots)
+        self.floor_on = bool(np.any(params.row_floor))  # reachable floor and pair-first fallback (.reachability)
+        self._rescue = None  # the pair-first fallback's own solver (its sub-batches must not disturb warm starts)
         self.deadlock = DeadlockMonitor(params.n, params.control_dt, params.stall_window)
         self._u_prev = np.zeros((params.n, 2))  # each agent's own last command
         self._prev_heading: np.ndarray | None = None  # headings the last command was mapped at
@@ -114,14 +120,19 @@ class FleetController:
         n_obst, obst_overflow = set_obstacle_rows(qp, p, x)
         constrained = np.zeros(len(obs.pair_i), dtype=bool)
         n_pair, overflow = np.zeros(p.n, dtype=np.int64), 0
+        floor = None
         if len(obs.pair_i):
             geo = select_pairs(p, obs)
-            n_pair, overflow = pair_rows(qp, p, obs, geo, radius)
+            cap = np.zeros((p.n, qp.n_slots)) if self.floor_on else None
+            n_pair, overflow = pair_rows(qp, p, obs, geo, radius, cap)
             constrained = geo.constrained
+            if cap is not None:
+                cap[~p.row_floor] = 0.0
+                floor = floor_pair_rows(qp, cap)
         return qp, AssemblyDiagnostics(V=V, hS=hS, constrained=constrained, overflow=overflow, n_pair=n_pair,
                                        safe_cols=safe_cols + ws_cols,
                                        n_obstacle=n_obst if p.n_obstacle_slots else None,
-                                       obstacle_overflow=obst_overflow)
+                                       obstacle_overflow=obst_overflow, floor=floor)
 
     def step(self, obs: Observations) -> ControlOutput:
         """One control step of the fleet (module doc)."""
@@ -132,6 +143,7 @@ class FleetController:
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V)
         t1 = time.perf_counter()
         sol = self.solver.solve(qp)
+        pair_first, excess = self._pair_first(qp, sol, diag.floor)
         t2 = time.perf_counter()
         v = sol.v
         self._u_prev = np.array(v, dtype=float, copy=True)
@@ -168,7 +180,38 @@ class FleetController:
             n_obstacle_rows=diag.n_obstacle,
             obstacle_overflow=diag.obstacle_overflow,
             fallback_cause=fallback_causes(qp, v, sol.status),
+            lifted_rows=None if diag.floor is None else diag.floor.lifted,
+            row_lift=None if diag.floor is None else diag.floor.lift,
+            pair_first=pair_first,
+            fallback_pair_excess=excess,
         )
+
+    def _pair_first(self, qp: QPBatch, sol: QPSolution,
+                    floor: FloorReport | None) -> tuple[np.ndarray | None, np.ndarray | None]:
+        """Replace, in ``sol``, the fallback command of every failed agent with ``row_reachability =
+        "floor"`` by the pair-first fallback (:func:`.reachability.pair_first_fallback`); agents
+        whose joint floor stays within the caps become solved (``sol.status``), their raises added
+        to ``floor``.  Returns (N,) bool "the fallback command is stage 2's" and (N,) m/s the
+        fallbacks' pair-row excess (None if the floor is off)."""
+        if not self.floor_on:
+            return None, None
+        n = self.p.n
+        solved, excess = np.zeros(n, dtype=bool), np.zeros(n)
+        fb = np.flatnonzero((sol.status != STATUS_SOLVED) & self.p.row_floor)
+        if fb.size:
+            if self._rescue is None:
+                self._rescue = make_solver(self.solver_name, n, self.p.n_slots)
+            cap_left = floor.cap_left if floor is not None else np.zeros(qp.b.shape)
+            res = pair_first_fallback(qp, fb, self._rescue.solve, cap_left)
+            sol.v[fb], sol.s[fb] = res.v, res.s
+            ok = fb[res.within]
+            sol.status[ok] = STATUS_SOLVED
+            if floor is not None:
+                floor.lifted[ok] += res.lifted[res.within]
+                floor.lift[ok] += res.lift[res.within]
+            still = ~res.within
+            solved[fb[still]], excess[fb[still]] = res.solved[still], res.excess[still]
+        return solved, excess
 
 
 def _most_active_slack(qp: QPBatch, s: np.ndarray, cols: list[int]) -> np.ndarray:

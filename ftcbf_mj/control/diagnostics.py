@@ -12,6 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .reachability import FloorReport
 from .solvers.problem import ROW_PAIR, STATUS_SOLVED, QPBatch, QPSolution
 
 
@@ -27,6 +28,7 @@ class AssemblyDiagnostics:
     safe_cols: list[int]  # slots of the safe-set and workspace rows
     n_obstacle: np.ndarray | None = None  # (N,) obstacle rows per agent (None without obstacles)
     obstacle_overflow: int = 0  # obstacle rows dropped for lack of slots
+    floor: FloorReport | None = None  # what the reachable floor lifted (None: no agent has it on)
 
 
 @dataclass
@@ -57,6 +59,11 @@ class ControlOutput:
     obstacle_overflow: int = 0  # obstacle rows that did not fit the slots (farthest dropped)
     stalled: np.ndarray | None = None  # (N,) bool, the stall detector (None: the ``deadlocked`` flags)
     fallback_cause: np.ndarray | None = None  # (N,) int8 CAUSE_* of a fallback (CAUSE_NONE where solved)
+    # the reachable floor and the pair-first fallback (control/reachability.py); None: not on
+    lifted_rows: np.ndarray | None = None  # (N,) pair rows the floor lifted
+    row_lift: np.ndarray | None = None  # (N,) m/s, sum of those lifts along the rows' normals
+    pair_first: np.ndarray | None = None  # (N,) bool: the fallback command is the pair-first QP's solution
+    fallback_pair_excess: np.ndarray | None = None  # (N,) m/s, largest pair-row violation the fallback needed
 
 
 CAUSE_NONE = 0  # solved

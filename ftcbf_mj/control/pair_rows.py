@@ -48,7 +48,7 @@ import numpy as np
 from ..sensing import Observations
 from .cooperation import constrained_mask, guard_distance, robustly_cooperative
 from .params import FleetParams
-from .reach import braking_slack_bound, pair_brake_accel
+from .reach import braking_slack_bound, lift_cap, pair_brake_accel
 from .solvers.problem import ROW_PAIR, QPBatch
 
 BETA_MAX = np.deg2rad(75.0)  # cone half-width cap when the estimate is within ~eps of the agent
@@ -90,12 +90,16 @@ def _closing(direction: np.ndarray, vhat: np.ndarray, vrec: np.ndarray, worst: n
 
 
 def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
-              radius: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+              radius: np.ndarray | None = None, lift_cap_out: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Rows (11e) and cone rows of the constrained pairs into each agent's pair slots (module doc).
 
     ``radius``: (P,) radius of a disc around ``obs.est_position`` that contains the neighbour
     (a set-membership estimate's, <= eps); None: eps.  Only the cone rows read it (their
     half-width), the reach keeps eps (docs/estimation.md: the eps reach keeps every arrival).
+
+    ``lift_cap_out``: (N, K), filled at every pair slot with the row's reachable-floor cap in m/s
+    (:func:`.reach.lift_cap` with beta = (eps - rho) + ``reach_budget`` x eps, rho the radius of
+    the disc that contains the neighbour, eps for a raw estimate; :mod:`.reachability`).
 
     Marks pairs dropped for want of slots in ``geo.constrained``; returns (constrained
     neighbours per agent, overflow).
@@ -131,6 +135,12 @@ def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
     vhat = obs.est_velocity[order]
     vrec = obs.est_velocity_recent[order] if obs.est_velocity_recent is not None else vhat
     nb = pj[order]
+    if lift_cap_out is not None:  # beta = (eps - rho) + reach_budget eps: the set's unused margin is free
+        eps = p.measurement_error[gi]
+        cap = lift_cap(dd - D, np.maximum(eps - rad, 0.0) + p.reach_budget[gi] * eps,
+                       pair_brake_accel(p.brake_accel[gi], p.brake_accel[nb]), p.control_dt)
+        lift_cap_out[gi, cols] = cap
+        lift_cap_out[gi[inside], cols[inside] + 1] = cap[inside]
     out = ~inside
     if np.any(out):
         robust_pair_rows(qp, p, gi[out], cols[out], nb[out], rr[out], dd[out], D[out], h[out], vhat[out], vrec[out],

@@ -83,6 +83,8 @@ class FleetParams:
     set_membership: np.ndarray  # bool: the agent's pair rows read set-membership estimates (control/estimation.py)
     estimate_speed: np.ndarray  # m/s, speed bound the estimators assume for this agent as a neighbour
     tracking_margin: np.ndarray  # m
+    row_floor: np.ndarray  # bool: row_reachability = "floor" (control/reachability.py)
+    reach_budget: np.ndarray  # fraction of eps a floor-lifted pair row may give up
     surprise: np.ndarray  # m: one period's unforeseeable closing by this agent (0 if it avoids)
     use_surprise: np.ndarray  # bool: this agent's reach to others includes their surprise margin
     policy: np.ndarray  # cooperation.POLICY_* codes

@@ -134,3 +134,17 @@ def braking_slack_bound(dist: np.ndarray, reach: np.ndarray, a_pair: np.ndarray,
         s_brake = braking_speed(g, a, dt)
         out[ok] = 2.0 * dist[ok] * s_brake / (dist[ok] ** 2 - reach[ok] ** 2)
     return out
+
+
+def lift_cap(gap: np.ndarray, budget: np.ndarray, a_pair: np.ndarray, dt: float) -> np.ndarray:
+    """(P,) m/s: the most the reachable floor may raise a pair row's allowed closing speed
+    (:mod:`.reachability`), s_brake(max(g + beta, 0), a_p) - s_brake(max(g, 0), a_p) with g the
+    estimated gap |r| - D (negative inside the reach) and beta = ``budget`` (m); 0 where a_p is
+    not finite or beta <= 0.  The row then allows at most s_brake(max(g + beta, 0)): the braking
+    row of the same pair with the reach D - beta."""
+    out = np.zeros(len(gap))
+    ok = np.isfinite(a_pair) & (a_pair > 0) & (budget > 0)
+    if np.any(ok):
+        a, g, b = a_pair[ok], gap[ok], budget[ok]
+        out[ok] = braking_speed(np.maximum(g + b, 0.0), a, dt) - braking_speed(np.maximum(g, 0.0), a, dt)
+    return out

@@ -98,6 +98,8 @@ def check_controller(c: ControllerParams, src: str, path: str) -> None:
                  "recovery_weight", "stall_window", "stall_fraction", "correlation_time", "dropout_duration"):
         if getattr(c, name) <= 0:
             raise bad(name, f"must be > 0, got {getattr(c, name):g}")
+    if not 0.0 <= c.reach_budget <= 1.0:
+        raise bad("reach_budget", f"must be in [0, 1] (a fraction of measurement_error), got {c.reach_budget:g}")
     if not 0.0 <= c.dropout_probability <= 1.0:
         raise bad("dropout_probability", f"must be in [0, 1] (per control period), got {c.dropout_probability:g}")
     if c.max_neighbors < 1:

@@ -32,7 +32,7 @@ from ..errors import SceneError
 from ..obstacles import obstacles_from_toml, outline
 from ..options import (CLF_NORMALIZATIONS, CONTROLLER_PRESETS, ENGINES, ESTIMATE_MODELS, ESTIMATORS, FAULT_KINDS,
                        INSIDE_REACH_MODES, NEIGHBOR_POLICIES, NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, ROUTES, SLACK_BOUNDS,
-                       SOLVERS, STALL_DETECTORS)
+                       ROW_REACHABILITY, SOLVERS, STALL_DETECTORS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
 from ..routing import plan_routes
 from .checks import agent_path, check_controller, check_obstacles, check_physical_sense, obstacle_clearance_of
@@ -170,7 +170,8 @@ _CONTROLLER_CHOICES = {"preset": CONTROLLER_PRESETS, "neighbor_policy": NEIGHBOR
                        "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
                        "neighbor_velocity": NEIGHBOR_VELOCITY_MODES, "inside_reach": INSIDE_REACH_MODES,
                        "slack_bounds": SLACK_BOUNDS, "clf_normalization": CLF_NORMALIZATIONS,
-                       "stall_detector": STALL_DETECTORS, "estimator": ESTIMATORS}
+                       "stall_detector": STALL_DETECTORS, "estimator": ESTIMATORS,
+                       "row_reachability": ROW_REACHABILITY}
 _ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
 _FAULT_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
                "dead": ("gain",), "push": ("force",)}  # each kind's own keys, beside kind, agent, start, end
