@@ -187,7 +187,7 @@ def test_every_solution_satisfies_its_rows():
     """Each step's command: within the assembled rows (check_rows, as the solver checks itself), and,
     independently, the KKT point of the QP rebuilt from the observations by tests/independent_qp
     (its rows equal to the assembled ones); a fallback only where the rebuilt QP is infeasible."""
-    sc = two_agent_scene()
+    sc = two_agent_scene(estimator="raw")  # the rebuild reads the raw eps-disc
     ctrl = FleetController(fleet_params(sc))
     kinds = {ROW_INPUT: "input", ROW_CLF: "clf", ROW_SAFE_SET: "safe", ROW_PAIR: "pair"}
     u_prev = np.zeros((2, 2))
@@ -289,7 +289,7 @@ def test_inside_the_reach_a_pair_gets_two_cone_rows():
 
 def test_cone_rows_keep_the_true_distance_for_every_position_in_the_eps_disc():
     """Whatever the QP picks, the true separation speed is >= 0 for any x_j within eps of x^_j."""
-    sc, p, _ = _inside_setup(weight_smoothing=0.0)
+    sc, p, _ = _inside_setup(weight_smoothing=0.0, estimator="raw")  # the estimates jump: the raw disc
     p.avoids = np.array([True, False])  # agent 1 ignores others: cone rows anywhere inside the reach
     p.surprise = np.zeros(2)
     ctrl = FleetController(p)

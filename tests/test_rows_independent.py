@@ -45,7 +45,9 @@ def _scene(preset: str, **controller):
         agents.append(a)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
-        return load_scene({"duration": 1.0, "controller": {"preset": preset, "measurement_error": 0.15, **controller},
+        # raw estimates: tests/independent_qp.py rebuilds the rows from the raw eps-disc
+        return load_scene({"duration": 1.0, "controller": {"preset": preset, "measurement_error": 0.15,
+                                                           "estimator": "raw", **controller},
                            "agents": agents})
 
 
@@ -152,7 +154,8 @@ def _recorded_steps(monkeypatch, preset: str, seconds: float, **overrides):
             return out
 
     monkeypatch.setattr(simulation, "_controller", lambda *a, **k: Recorder(make(*a, **k)))
-    sets = [f"controller.preset={preset}", f"duration={seconds}", *[f"{k}={v}" for k, v in overrides.items()]]
+    sets = [f"controller.preset={preset}", f"duration={seconds}", "controller.estimator=raw",
+            *[f"{k}={v}" for k, v in overrides.items()]]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
         scene = load_scene(PAPER_SCENE, sets)

@@ -75,10 +75,11 @@ class ControllerParams:
     dropout_probability: float = DEFAULT_DROPOUT_PROBABILITY  # per control period and sensed neighbour, the dropout model's start rate
     dropout_duration: float = DEFAULT_DROPOUT_DURATION  # s, mean length of a dropout (at least one period)
     # estimator: agent-side estimation of neighbours the pair rows read (control/estimation.py):
-    # "raw" (the paper's: the latest estimate and its eps-disc) or "set_membership" (the raw disc
-    # intersected with the previous set grown by the neighbour's possible displacement; speed bound
-    # = the neighbour's top speed times 1 + estimate_speed_margin)
-    estimator: str = "raw"
+    # "set_membership" (the raw disc intersected with the previous set grown by the neighbour's
+    # possible displacement; speed bound = the neighbour's top speed times 1 + estimate_speed_margin)
+    # or "raw" (the paper's: the latest estimate and its eps-disc).  The default since the reachable
+    # floor (row_reachability): together they remove the fallbacks and keep the arrivals (docs/estimation.md)
+    estimator: str = "set_membership"
     estimate_speed_margin: float = 0.1
     # row_reachability (control/reachability.py): "floor" raises a pair row the rate box cannot meet
     # to "brake as hard as the box allows" when that costs at most reach_budget x eps of the reach,
