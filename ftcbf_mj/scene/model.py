@@ -28,6 +28,7 @@ import numpy as np
 
 from ..obstacles import MAX_COORDINATE, Obstacle  # the one copy of the coordinate bound (larger ones overflow V)
 from ..robots import RobotParams
+from ..sensing import DEFAULT_CORRELATION_TIME, DEFAULT_DROPOUT_DURATION, DEFAULT_DROPOUT_PROBABILITY
 MAX_AGENT_STEPS = 25_000_000  # agents x control steps a run may keep in memory
 MAX_AGENTS = 100_000  # agents in one scene
 MAX_CONTROL_STEPS = 5e6  # duration / control_dt
@@ -66,13 +67,25 @@ class ControllerParams:
     sensing_radius: float = 1.5  # R_s, m
     measurement_error: float = 0.2  # eps, m (bound on neighbour position error)
     velocity_error: float = 0.0  # m/s, bound on neighbour velocity estimate error
-    estimate_model: str = "uniform"  # "uniform" in the eps-disc, or "worst_case" (toward the observer)
+    # estimate_model (sensing.py): "uniform" in the eps-disc, "worst_case" (toward the observer),
+    # "correlated" (an error drifting in the disc with correlation_time), "dropout" (uniform, and a
+    # sensed neighbour goes missing with dropout_probability per period for dropout_duration on average)
+    estimate_model: str = "uniform"
+    correlation_time: float = DEFAULT_CORRELATION_TIME  # s, the correlated model's error decorrelates as exp(-t / correlation_time)
+    dropout_probability: float = DEFAULT_DROPOUT_PROBABILITY  # per control period and sensed neighbour, the dropout model's start rate
+    dropout_duration: float = DEFAULT_DROPOUT_DURATION  # s, mean length of a dropout (at least one period)
     # estimator: agent-side estimation of neighbours the pair rows read (control/estimation.py):
-    # "raw" (the paper's: the latest estimate and its eps-disc) or "set_membership" (the raw disc
-    # intersected with the previous set grown by the neighbour's possible displacement; speed bound
-    # = the neighbour's top speed times 1 + estimate_speed_margin)
-    estimator: str = "raw"
+    # "set_membership" (the raw disc intersected with the previous set grown by the neighbour's
+    # possible displacement; speed bound = the neighbour's top speed times 1 + estimate_speed_margin)
+    # or "raw" (the paper's: the latest estimate and its eps-disc).  The default since the reachable
+    # floor (row_reachability): together they remove the fallbacks and keep the arrivals (docs/estimation.md)
+    estimator: str = "set_membership"
     estimate_speed_margin: float = 0.1
+    # row_reachability (control/reachability.py): "floor" raises a pair row the rate box cannot meet
+    # to "brake as hard as the box allows" when that costs at most reach_budget x eps of the reach,
+    # and a failed QP falls back pairs first (least pair-row violation, then the goal); "none": neither
+    row_reachability: str = "floor"
+    reach_budget: float = 0.5  # fraction of eps a floor-lifted row may give up (the kept guarantee: d_s' - budget eps)
     velocity_filter: float = 0.03  # s, time constant of the velocity estimate low-pass filter (0: raw)
     # neighbor_velocity "worst": pair rows hold for both the filtered and the latest (unfiltered)
     # velocity estimate, so the filter's lag cannot hide a neighbour that just accelerated;
