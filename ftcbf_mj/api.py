@@ -152,8 +152,10 @@ def run(
 
     ``scene`` is a :class:`Scene`, a path, a TOML string or a dict.  With ``out_dir``
     the run writes ``summary.json``, ``trajectory.npz``, ``events.jsonl`` and (unless
-    ``recording=False``) ``recording.rrd`` there.  Bad input raises :class:`SceneError`
-    before anything is written.
+    ``recording=False``) ``recording.rrd`` there.  ``controller`` is one of
+    ``options.CONTROLLERS``: "distributed" (the paper's QPs), "centralized", "orca" (needs pyrvo)
+    or "nominal" (straight at the goal, no avoidance: the physics-only floor).  Bad input raises
+    :class:`SceneError` before anything is written.
     """
     if not isinstance(scene, Scene) or overrides or seed is not None:
         ov = dict(overrides) if isinstance(overrides, Mapping) else {}

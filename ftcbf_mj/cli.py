@@ -109,7 +109,8 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--solver", choices=SOLVERS, default=None, help="QP solver (default: the scene's)")
     p.add_argument("--controller", choices=CONTROLLERS, default="distributed",
                    help="the paper's distributed QPs (default), or a baseline: one centralised barrier-certificate "
-                        "QP over all agents, or ORCA (needs pyrvo: pip install 'ftcbf-mj[bench]')")
+                        "QP over all agents, ORCA (needs pyrvo: pip install 'ftcbf-mj[bench]'), or nominal "
+                        "(straight at the goal, no avoidance: the physics-only floor)")
     p.add_argument("--check", action="store_true",
                    help="exit 1 if safety broke (pair under d_s, collision, safe-set exit) or an agent did not arrive")
     p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 ENGINES = ("mujoco", "ideal")  # physics: MuJoCo, or integrated kinematics (engines/)
 SOLVERS = ("osqp", "batched")  # per-agent OSQP (the reference) or the compiled exact active set
-CONTROLLERS = ("distributed", "centralized", "orca")  # the paper's QPs, and the two baselines
+CONTROLLERS = ("distributed", "centralized", "orca", "nominal")  # the paper's QPs, two baselines, the floor
 CONTROLLER_PRESETS = ("default", "paper")  # [controller] preset: tables in scene/presets.py
 NEIGHBOR_POLICIES = ("noncooperative", "noncooperative_plain", "all")
 ESTIMATE_MODELS = ("uniform", "worst_case", "correlated", "dropout")  # sensing.py; codes are the indices

@@ -18,7 +18,7 @@ from typing import Callable, Sequence, TextIO
 
 import numpy as np
 
-from .baselines import make_controller
+from .baselines import make_controller, senses_neighbours
 from .control import FleetParams
 from .control.barriers import Barrier, GoalSet
 from .engines import Actuation, make_engine
@@ -68,8 +68,8 @@ def simulate(
     """Run a scene to its duration (or until ``should_stop()``) and return the plain data.
 
     ``controller``: "distributed" (the paper's per-agent QPs), or a benchmark baseline,
-    "centralized" (one barrier-certificate QP over all agents) or "orca" (pyrvo); see
-    control/centralized.py. ``recorder`` gets the steps every ``chunk_steps`` steps and at
+    "centralized" (one barrier-certificate QP over all agents), "orca" (pyrvo) or "nominal"
+    (straight at the goal, no avoidance: the physics-only floor); see baselines/. ``recorder`` gets the steps every ``chunk_steps`` steps and at
     the end (the caller closes it); None records nothing."""
     if controller not in CONTROLLERS:
         raise UsageError("controller", f"unknown controller {controller!r}: use one of {CONTROLLERS}")
@@ -83,6 +83,8 @@ def simulate(
                     params.velocity_filter, scene.control_dt, rng)
     ctrl = _controller(controller, params, solver_name)
     faults = FaultInjector.from_scene(scene, eng, sensor)
+    sensing = senses_neighbours(ctrl)  # False for the nominal floor: no neighbour search
+    no_pairs = np.zeros((0, 2), dtype=np.int64)
 
     n = params.n
     dt = scene.control_dt
@@ -127,7 +129,7 @@ def simulate(
         prev_points = pts
 
         tm = time.perf_counter()
-        pairs = neighbour_pairs(pts, params.sensing_radius)
+        pairs = neighbour_pairs(pts, params.sensing_radius) if sensing else no_pairs
         faults.before_step(k, tk, pts, trace.events, Event)
         pairs = faults.filter_pairs(pairs)
         timing["neighbors_s"] += time.perf_counter() - tm

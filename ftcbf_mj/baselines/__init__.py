@@ -5,7 +5,12 @@ Every controller has ``step(obs) -> ControlOutput``:
 
 * ``distributed``: :class:`~ftcbf_mj.control.controller.FleetController` (one QP per agent);
 * ``centralized``: :class:`.centralized.CentralizedController` (one barrier-certificate QP over all agents);
-* ``orca``: :class:`.orca.OrcaController` (RVO2 through the optional ``pyrvo``).
+* ``orca``: :class:`.orca.OrcaController` (RVO2 through the optional ``pyrvo``);
+* ``nominal``: :class:`.nominal.NominalController` (straight at the goal within the input
+  limits, no avoidance: the physics-only floor the others are timed against).
+
+A controller whose ``senses_neighbours`` attribute is False is given no neighbour estimates
+(the loop skips the neighbour search); every other one gets them.
 """
 
 from __future__ import annotations
@@ -17,6 +22,7 @@ from ..errors import UsageError
 from ..options import CONTROLLERS
 from ..sensing import Observations
 from .centralized import CentralizedController
+from .nominal import NominalController
 from .orca import OrcaController, pyrvo_missing
 
 _MISSING: dict[str, Callable[[], str | None]] = {"orca": pyrvo_missing}  # optional dependencies, by controller
@@ -32,6 +38,7 @@ _FACTORIES: dict[str, Callable[[FleetParams, str], Controller]] = {
     "distributed": lambda params, solver: FleetController(params, solver=solver),
     "centralized": lambda params, solver: CentralizedController(params),
     "orca": lambda params, solver: OrcaController(params),
+    "nominal": lambda params, solver: NominalController(params),
 }
 assert set(_FACTORIES) == set(CONTROLLERS), "options.CONTROLLERS and the registry must name the same controllers"
 
@@ -55,4 +62,10 @@ def make_controller(name: str, params: FleetParams, solver: str) -> Controller:
     return factory(params, solver)
 
 
-__all__ = ["Controller", "check_available", "make_controller", "CentralizedController", "OrcaController"]
+def senses_neighbours(controller: Controller) -> bool:
+    """Whether the loop must search and estimate neighbours for ``controller`` (default True)."""
+    return bool(getattr(controller, "senses_neighbours", True))
+
+
+__all__ = ["Controller", "check_available", "make_controller", "senses_neighbours", "CentralizedController",
+           "NominalController", "OrcaController"]
