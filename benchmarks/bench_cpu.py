@@ -5,8 +5,7 @@
 
 Why: on a shared machine the wall-clock figures of ``ftcbf-mj bench`` (which times with
 ``time.perf_counter``) include waiting for a core.  Here each case runs in a fresh child
-process in which the simulation loop's and the controller's timers are switched to
-``time.process_time`` (this process's CPU time), so neighbour search, assembly, solve, physics
+process in which the part timers are switched to process CPU time (``ftcbf_mj.clock``), so neighbour search, assembly, solve, physics
 and metrics are CPU-time figures, and ``rtf_cpu`` = simulated s / CPU s of the whole loop.
 The child warms up first (imports, numba cache load, MuJoCo model compile: a 0.1 s run of the
 same scene), then times ``--repeats`` runs and reports the fastest.
@@ -28,17 +27,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def child(case: str, n: int, repeats: int, solver: str) -> dict:
     import time
-    import types
 
-    import ftcbf_mj.control.controller as ctl
     import ftcbf_mj.simulation as sim
+    from ftcbf_mj import clock
     from ftcbf_mj.experiments.bench import scene_dict
     from ftcbf_mj.scene import build_scene, load_scene
 
-    cpu_clock = types.SimpleNamespace(perf_counter=time.process_time, process_time=time.process_time,
-                                      time=time.time, monotonic=time.monotonic, sleep=time.sleep)
-    sim.time = cpu_clock
-    ctl.time = cpu_clock
+    clock.use_cpu_time(True)  # every part timer on this process's CPU time
 
     def scene(duration=None):
         if case == "paper":

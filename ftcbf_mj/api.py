@@ -79,7 +79,8 @@ class Result:
         return self.trajectory["margin"]
 
 
-def _static_for_recording(scene: Scene, barriers: Sequence[Barrier]) -> RecordingStatic:
+def recording_static(scene: Scene, barriers: Sequence[Barrier] = ()) -> RecordingStatic:
+    """What a run's recording shows that does not change: scene, sets, obstacles, per-agent constants."""
     ags = scene.agents
     obstacles = []
     for b in barriers:
@@ -181,7 +182,7 @@ def run(
     if out is not None:
         prepare_out_dir(out)
     records = out is not None and recording
-    recorder: RunRecorder = (_recording.Recorder(out / "recording.rrd", _static_for_recording(scene, barriers))
+    recorder: RunRecorder = (_recording.Recorder(out / "recording.rrd", recording_static(scene, barriers))
                              if records else NullRecorder())
     data: RunData | None = None
     try:

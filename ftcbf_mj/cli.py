@@ -35,7 +35,7 @@ from .api import check_out_dir, run
 from .baselines import check_available
 from .catalog import listing, resolve_scene, resolve_sweep, shipped_file
 from .errors import FtcbfError, SceneError, UsageError
-from .experiments import bench, reproduce, stress, sweep
+from .experiments import bench, bench_report, reproduce, stress, sweep
 from .experiments.sweep.plan import show_value
 from .options import CONTROLLER_PRESETS, CONTROLLERS, ENGINES, ROBOT_KINDS, SOLVERS, SWEEP_BACKENDS
 from .scene import SceneWarning, apply_overrides, load_scene
@@ -313,18 +313,21 @@ def cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def _add_bench(sub: argparse._SubParsersAction) -> None:
-    b = sub.add_parser("bench", help="speed and safety of the controller vs ORCA and a centralised QP")
-    b.add_argument("--sizes", default="10,100,1000", help="fleet sizes (default 10,100,1000)")
+    b = sub.add_parser("bench", help="every controller's cost by part on circle swaps, and the ratios between them")
+    b.add_argument("--sizes", default="10,100,1000,10000", help="fleet sizes (default 10,100,1000,10000)")
     b.add_argument("--kinds", default=",".join(ROBOT_KINDS), help=f"robot kinds (default {','.join(ROBOT_KINDS)})")
     b.add_argument("--controllers", default=None,
                    help=f"comma list of controllers (default {','.join(CONTROLLERS)}, orca left out when pyrvo is "
                         "not installed; see run --help; orca needs pip install 'ftcbf-mj[bench]')")
     b.add_argument("--solver", default="batched", choices=SOLVERS, help="QP solver of ours")
     b.add_argument("--engine", default="mujoco", choices=ENGINES)
-    b.add_argument("--duration", type=float, default=None, help="simulated seconds (default: the scene's)")
-    b.add_argument("--diffdrive-1000-duration", type=float, default=4.0,
-                   help="simulated seconds of the 1000 diffdrive cases (default 4: a speed figure, not a swap)")
+    b.add_argument("--duration", type=float, default=None, help="simulated seconds of every case (default: the "
+                   "scene's, --large-duration for N >= 10000 and 1000 diffdrive robots)")
+    b.add_argument("--large-duration", type=float, default=2.0,
+                   help="simulated seconds of the N >= 10000 and the 1000-diffdrive cases (default 2)")
     b.add_argument("--max-centralized", type=int, default=1000, help="skip the centralised QP above this N")
+    b.add_argument("--repeats", type=int, default=1, help="run every case this many times, in turn (medians)")
+    b.add_argument("--no-recording", action="store_true", help="skip the distributed controller's recording-on case")
     b.add_argument("--json", default=None, help="also write the rows as JSON to this file")
     b.add_argument("--quiet", action="store_true")
     b.set_defaults(handler=cmd_bench)
@@ -350,7 +353,9 @@ def cmd_bench(args: argparse.Namespace) -> int:
             raise UsageError("--controllers", f"must name at least one of {', '.join(CONTROLLERS)}")
         for c in controllers:
             check_available(c, "--controllers")
-    for flag, value in (("--duration", args.duration), ("--diffdrive-1000-duration", args.diffdrive_1000_duration)):
+    if args.repeats < 1:
+        raise UsageError("--repeats", f"must be >= 1, got {args.repeats}")
+    for flag, value in (("--duration", args.duration), ("--large-duration", args.large_duration)):
         if value is not None and not value > 0:
             raise UsageError(flag, f"must be > 0 simulated seconds, got {value:g}")
     if args.json:
@@ -363,15 +368,19 @@ def cmd_bench(args: argparse.Namespace) -> int:
 
     def on_row(row: dict) -> None:
         if not args.quiet:
-            sys.stderr.write(bench.format_table([row]).splitlines()[-1] + "\n")
+            sys.stderr.write(bench_report.format_table([row]).splitlines()[-1] + "\n")
 
     if "distributed" in controllers and uses_compiled_kernel("distributed", args.solver):
         _warm_kernel(args.quiet)  # once here: every case's child process then loads it from the cache
     rows = bench.run_bench(sizes, kinds, controllers, solver=args.solver, engine=args.engine,
-                           duration=args.duration, diffdrive_1000_duration=args.diffdrive_1000_duration,
-                           max_centralized=args.max_centralized, log=log, on_row=on_row)
-    print(bench.format_table(rows))
-    print(bench.LEGEND)
+                           duration=args.duration, large_duration=args.large_duration,
+                           max_centralized=args.max_centralized, recording=not args.no_recording,
+                           repeats=args.repeats, log=log, on_row=on_row)
+    print(bench_report.format_table(bench_report.median_rows(rows)))
+    print(bench_report.LEGEND)
+    print()
+    print(bench_report.format_ratios(bench_report.ratios(rows)))
+    print(bench_report.RATIO_LEGEND)
     if args.json:
         with open(args.json, "w") as fh:
             json.dump(rows, fh, indent=1)

@@ -18,6 +18,7 @@ from typing import Callable, Sequence, TextIO
 
 import numpy as np
 
+from . import clock
 from .baselines import make_controller, senses_neighbours
 from .control import FleetParams
 from .control.barriers import Barrier, GoalSet
@@ -73,6 +74,7 @@ def simulate(
     the end (the caller closes it); None records nothing."""
     if controller not in CONTROLLERS:
         raise UsageError("controller", f"unknown controller {controller!r}: use one of {CONTROLLERS}")
+    setup0 = clock.now()
     recorder = NullRecorder() if recorder is None else recorder
     engine_name = engine or scene.engine
     params = fleet_params(scene, barriers=barriers, goal_sets=goal_sets, nominal_velocity=nominal_velocity)
@@ -99,10 +101,10 @@ def simulate(
     overflow = 0
     obstacle_overflow = 0
     timing = {"neighbors_s": 0.0, "assembly_s": 0.0, "solve_s": 0.0, "physics_s": 0.0, "metrics_s": 0.0,
-              "recording_s": 0.0}
+              "recording_s": 0.0, "setup_s": 0.0}
 
     def flush() -> None:
-        t0 = time.perf_counter()
+        t0 = clock.now()
         chunk = trace.take_chunk()
         if chunk is None:
             return
@@ -110,8 +112,9 @@ def simulate(
         events = trace.take_events()
         if events:
             recorder.log_events(events)
-        timing["recording_s"] += time.perf_counter() - t0
+        timing["recording_s"] += clock.now() - t0
 
+    timing["setup_s"] = clock.now() - setup0  # engine build, controller (kernel load), sensor, buffers
     wall0 = time.perf_counter()
     prev_points = None
     interrupted = False
@@ -128,11 +131,11 @@ def simulate(
             trace.record_tracking(k - 1, vel)
         prev_points = pts
 
-        tm = time.perf_counter()
+        tm = clock.now()
         pairs = neighbour_pairs(pts, params.sensing_radius) if sensing else no_pairs
         faults.before_step(k, tk, pts, trace.events, Event)
         pairs = faults.filter_pairs(pairs)
-        timing["neighbors_s"] += time.perf_counter() - tm
+        timing["neighbors_s"] += clock.now() - tm
         obs = sensor.observe(pts, vel, yaw, pairs)
         obs = faults.corrupt(obs)
         out = ctrl.step(obs)
@@ -145,12 +148,12 @@ def simulate(
         if np.any(is_dd):
             trace.record_wheel_speed(k, is_dd, actuation.targets(cmd, yaw))  # the wheel targets the engine is given
 
-        tp = time.perf_counter()
+        tp = clock.now()
         eng.apply(cmd)
         log = eng.advance()
-        timing["physics_s"] += time.perf_counter() - tp
+        timing["physics_s"] += clock.now() - tp
 
-        tm = time.perf_counter()
+        tm = clock.now()
         seen = monitor.observe(k, centres, log.centres, log.contact_pairs)
         if obst is None:
             trace.end_step(k, seen.margin, seen.min_distance, seen.new_contacts, seen.new_overlaps)
@@ -158,7 +161,7 @@ def simulate(
             clearance, new_obst = obst.observe(k, log.centres, log.obstacle_contacts)
             trace.end_step(k, seen.margin, seen.min_distance, seen.new_contacts, seen.new_overlaps, clearance,
                            new_obst, overlap_engine=engine_name == "ideal")
-        timing["metrics_s"] += time.perf_counter() - tm
+        timing["metrics_s"] += clock.now() - tm
 
         if trace.steps_pending >= chunk_steps:
             flush()
@@ -170,7 +173,7 @@ def simulate(
         pts = controlled_points(eng.centres(), eng.headings(), params.lookahead)
         trace.record_tracking(trace.steps_done - 1, (pts - prev_points) / dt)
     flush()
-    wall = time.perf_counter() - wall0 - timing["recording_s"]
+    wall = time.perf_counter() - wall0 - (timing["recording_s"] if not clock.is_cpu_time() else 0.0)
     return trace.run_data(
         scene=scene, engine=engine_name, solver=solver_name, substep_min_covered=monitor.substep_min_covered,
         substep_min_uncovered=monitor.substep_min_uncovered, contact_events=monitor.contact_events,

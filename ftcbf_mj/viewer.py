@@ -30,7 +30,7 @@ from typing import IO
 from urllib.parse import quote
 
 from .errors import FtcbfError, UsageError
-from .recording import rerun_executable
+from . import recording as _recording  # its names load on first use: rerun only when a viewer opens
 
 HOST = "127.0.0.1"
 DEFAULT_WEB_PORT = 9090  # Rerun's own default for the web viewer's HTTP server
@@ -78,7 +78,7 @@ def open_native(path: str | os.PathLike[str], *, wait: bool = True) -> int:
         raise UsageError("view", f"no display here (none of {', '.join(DISPLAY_VARS)} is set): serve it to a browser "
                                  f"with `ftcbf-mj view {path} --web`, or copy {shown} to a machine with a display "
                                  "and open it there with `rerun`")
-    proc = subprocess.Popen([rerun_executable(), *map(str, files)], env=_rerun_env())
+    proc = subprocess.Popen([_recording.rerun_executable(), *map(str, files)], env=_rerun_env())
     return proc.wait() if wait else proc.pid
 
 
@@ -214,7 +214,7 @@ def serve_web(path: str | os.PathLike[str], port: int = DEFAULT_WEB_PORT, *, grp
         raise UsageError("view --web", f"the gRPC port must differ from the web viewer's port {web}")
     # The proxy buffers the whole recording for late-joining browsers: never drop part of it.
     memory = max(_MIN_SERVER_MEMORY, 2 * sum(f.stat().st_size for f in files))
-    cmd = [rerun_executable(), *map(str, files), "--serve-web", "--bind", HOST, "--web-viewer-port", str(web),
+    cmd = [_recording.rerun_executable(), *map(str, files), "--serve-web", "--bind", HOST, "--web-viewer-port", str(web),
            "--port", str(grpc), "--server-memory-limit", f"{memory}B"]
     log = tempfile.TemporaryFile()
     proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=log, stderr=subprocess.STDOUT, env=_rerun_env(),

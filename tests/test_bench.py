@@ -1,4 +1,5 @@
-"""experiments/bench.py: the bench scenes and the CLI table (tiny cases; speed is never asserted).
+"""experiments/bench.py: the bench scenes, its cases (every controller plus a recording-on case, the
+10 000-robot scene) and the CLI table (tiny cases; speed is never asserted).
 The baselines it compares are tests/test_baselines.py."""
 
 from __future__ import annotations
@@ -38,14 +39,39 @@ def test_shipped_scenes_load_and_match_the_generator(name):
     assert path.read_text() == bench.scene_toml(name, **kw)
 
 
-def test_bench_cli_prints_a_table(tmp_path, capsys):
+def test_default_cases_add_a_recording_case_and_skip_the_centralised_qp_at_scale():
+    cases = bench.default_cases([10, 10000], ["holonomic"], ["distributed", "centralized", "nominal"], 1000)
+    names = [(c["n"], c["controller"], c["recording"]) for c in cases]
+    assert (10, "distributed", True) in names and (10000, "distributed", True) in names
+    assert (10, "centralized", False) in names and (10000, "centralized", False) not in names
+    assert sum(1 for c in cases if c["recording"]) == 2
+
+
+def test_circle_10000_is_the_same_density():
+    s, g = bench.circle_tiles(10000)
+    assert s.shape == (10000, 2)
+    side = np.ptp(s[:, 0]) + 2 * bench.CIRCLE_RADIUS
+    assert abs(10000 / side ** 2 - 0.1) < 0.01  # 0.1 robot per m^2, as at N = 100 and 1000
+    scene = bench.case_scene("holonomic", 10000, duration=0.02)
+    assert scene.n_agents == 10000 and scene.name == "circle_10000"
+
+
+def test_bench_cli_prints_parts_and_ratios(tmp_path, capsys):
     from ftcbf_mj.cli import main
 
     out = tmp_path / "b.json"
-    rc = main(["bench", "--sizes", "10", "--kinds", "holonomic", "--controllers", "distributed",
+    rc = main(["bench", "--sizes", "10", "--kinds", "holonomic", "--controllers", "distributed,nominal",
                "--engine", "ideal", "--duration", "0.2", "--json", str(out), "--quiet"])
     assert rc == 0
     text = capsys.readouterr().out
-    assert "distributed" in text and "ctrl" in text and "dmin" in text
+    for word in ("nbr", "asm", "phys", "metr", "rec", "whole/nominal", "ctrl/orca", "rec on/off"):
+        assert word in text
     rows = json.loads(out.read_text())
-    assert rows[0]["n"] == 10 and rows[0]["controller_us"] > 0 and "error" not in rows[0]
+    assert {(r["controller"], r["recording"]) for r in rows} == {("distributed", False), ("nominal", False),
+                                                                  ("distributed", True)}
+    for r in rows:
+        assert "error" not in r and r["steps"] == 20
+        parts = sum(r[f"{p}_us"] for p in bench.PARTS) + r["other_us"] + r["setup_us"]
+        assert abs(parts - r["total_us"]) < 1e-6 * max(1.0, r["total_us"])
+    rec = [r for r in rows if r["recording"]][0]
+    assert rec["recording_us"] > 0 and rec["rrd_mb"] > 0

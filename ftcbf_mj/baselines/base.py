@@ -48,7 +48,13 @@ def into_input_set(v: np.ndarray, A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 
 class BaselineController:
-    """The shared part of a baseline: the nominal velocity with the stall turn, and the output record."""
+    """The shared part of a baseline: the nominal velocity with the stall turn, and the output record.
+
+    A baseline reads the true controlled points (``obs.own_position``) and finds its neighbours
+    itself (RVO2's own search; the centralised QP's pair radius), so the loop's neighbour
+    estimates are not made for it (``senses_neighbours = False``)."""
+
+    senses_neighbours = False
 
     def __init__(self, params: FleetParams, k_p: float = 5.0):
         self.p = params

@@ -19,13 +19,13 @@ satisfies every pair row of this QP).
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 import osqp
 import scipy.sparse as sp
 from scipy.spatial import cKDTree
 
+from .. import clock
 from ..control import ControlOutput, FleetParams
 from ..control.solvers.problem import STATUS_FALLBACK_SOLVER, STATUS_SOLVED
 from .base import BaselineController, input_rows
@@ -43,7 +43,7 @@ class CentralizedController(BaselineController):
         self.last_osqp_status = None
 
     def step(self, obs) -> ControlOutput:
-        t0 = time.perf_counter()
+        t0 = clock.now()
         p = self.p
         n = p.n
         x = obs.own_position
@@ -71,7 +71,7 @@ class CentralizedController(BaselineController):
         l = np.full(u.shape, -np.inf)
         P = sp.identity(2 * n, format="csc") * 2.0
         q = -2.0 * v_nom.reshape(-1)
-        t1 = time.perf_counter()
+        t1 = clock.now()
         status = np.full(n, STATUS_SOLVED, dtype=np.int64)
         try:
             prob = osqp.OSQP()
@@ -86,7 +86,7 @@ class CentralizedController(BaselineController):
         else:
             v = np.zeros((n, 2))
             status[:] = STATUS_FALLBACK_SOLVER
-        t2 = time.perf_counter()
+        t2 = clock.now()
         n_pair = np.bincount(np.concatenate([pi, pj]), minlength=n)
         return self._output(v, status, V, np.concatenate([pi, pj]), np.concatenate([pj, pi]), n_pair + k, n_pair,
                             t0, t1, t2)

@@ -10,10 +10,10 @@ the loop, the engine, the metrics and the outputs cost, with a controller of a f
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 
+from .. import clock
 from ..control import ControlOutput, FleetParams
 from ..control.solvers.problem import STATUS_SOLVED
 from ..sensing import Observations
@@ -44,7 +44,7 @@ class NominalController:
                            overflow=0, deadlocked=np.zeros(n, dtype=bool), solve_s=0.0)
 
     def step(self, obs: Observations) -> ControlOutput:
-        t0 = time.perf_counter()
+        t0 = clock.now()
         p = self.p
         x = obs.own_position
         d = p.goal - x
@@ -59,5 +59,5 @@ class NominalController:
             ratio[dd] = np.max(np.where(lhs > 0, lhs / np.maximum(b_w, 1e-12), 0.0), axis=1)
         v /= np.maximum(ratio, 1.0)[:, None]
         V = d[:, 0] * d[:, 0] + d[:, 1] * d[:, 1] - self._r2
-        t1 = time.perf_counter()
+        t1 = clock.now()
         return ControlOutput(command=v, V=V, assembly_s=t1 - t0, **self._const)

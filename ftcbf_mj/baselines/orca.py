@@ -12,10 +12,10 @@ the wheel rows of a diff-drive) when needed.
 
 from __future__ import annotations
 
-import time
 
 import numpy as np
 
+from .. import clock
 from ..control import ControlOutput, FleetParams
 from ..control.solvers.problem import STATUS_SOLVED
 from ..errors import UsageError
@@ -54,7 +54,7 @@ class OrcaController(BaselineController):
             self.sim.set_agent_max_speed(i, float(speed[i]))
 
     def step(self, obs) -> ControlOutput:
-        t0 = time.perf_counter()
+        t0 = clock.now()
         p = self.p
         x = obs.own_position
         v_nom, V = self._nominal(x, obs.own_velocity)
@@ -64,12 +64,12 @@ class OrcaController(BaselineController):
             sim.set_agent_position(i, tuple(xs[i]))
             sim.set_agent_velocity(i, tuple(vs[i]))
             sim.set_agent_pref_velocity(i, tuple(vn[i]))
-        t1 = time.perf_counter()
+        t1 = clock.now()
         sim.do_step()
         v = np.array([sim.get_agent_velocity(i).to_tuple() for i in self.ids], dtype=float)
         A_in, b_in = input_rows(p, obs.own_heading)
         v = into_input_set(v, A_in, b_in)
-        t2 = time.perf_counter()
+        t2 = clock.now()
         z = np.zeros(0, dtype=np.int64)
         return self._output(v, np.full(p.n, STATUS_SOLVED, dtype=np.int64), V, z, z,
                             np.full(p.n, A_in.shape[1]), np.zeros(p.n, np.int64), t0, t1, t2)

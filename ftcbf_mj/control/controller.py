@@ -29,10 +29,10 @@ One step (:meth:`FleetController.step`):
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 
+from .. import clock
 from ..routing import advance_waypoints, current_targets
 from ..sensing import Observations
 from .deadlock import DeadlockMonitor
@@ -125,14 +125,14 @@ class FleetController:
 
     def step(self, obs: Observations) -> ControlOutput:
         """One control step of the fleet (module doc)."""
-        t0 = time.perf_counter()
+        t0 = clock.now()
         self.advance_targets(obs.own_position)
         obs, radius = self.estimate(obs)
         qp, diag = self.assemble(obs, radius)
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V)
-        t1 = time.perf_counter()
+        t1 = clock.now()
         sol = self.solver.solve(qp)
-        t2 = time.perf_counter()
+        t2 = clock.now()
         v = sol.v
         self._u_prev = np.array(v, dtype=float, copy=True)
         self._prev_heading = np.array(obs.own_heading, dtype=float, copy=True)

@@ -1,11 +1,13 @@
-"""``ftcbf-mj bench``: controller, physics and whole-run speed, side by side with ORCA and a
-centralised barrier-certificate QP on the same circle-swap scenes.
+"""``ftcbf-mj bench``: every controller's cost by part, on the same circle-swap scenes, and the
+ratios between them measured in the same run (the report: :mod:`.bench_report`).
 
-Scenes are tiled circle swaps (:func:`circle_tiles`): circles of ``per_circle`` robots
-on a square grid, each robot swapping with the antipodal robot of its own circle, so the
-density is the same at every N.  Each case runs in a child process
+Scenes are tiled circle swaps (:func:`circle_tiles`): circles of ``per_circle`` robots on a
+square grid, each robot swapping with the antipodal robot of its own circle, so the density
+is the same at every N (``circle_<N>``: :func:`scene_dict` for any N, e.g. 10 000;
+``benchmarks/make_scenes.py --n N`` writes it as TOML).  Each case runs in a child process
 (``python -m ftcbf_mj.experiments.bench --one ...``): its own peak memory, no interference
-between cases.  Figures are per agent-step (one control step of one agent); see :data:`LEGEND`.
+between cases.  Figures are per agent-step (one control step of one agent), on process CPU
+time: the part timers (:mod:`ftcbf_mj.clock`) and the whole run.
 """
 
 from __future__ import annotations
@@ -16,12 +18,18 @@ import os
 import resource
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 from typing import Callable, Sequence
 
 import numpy as np
 
-from ..scene import build_scene
+from .. import clock
+from ..api import recording_static
+from .. import recording as _recording  # its names load on first use: rerun only when recording
+from ..recording.types import NullRecorder
+from ..scene import Scene, build_scene
 from ..simulation import simulate
 
 PITCH = 10.0  # m between circle centres
@@ -120,149 +128,145 @@ def scene_toml(name: str, **kw) -> str:
 
 
 # ----------------------------------------------------------------------------------------------
-# running one case (in a child process: its own peak memory, no interference between cases)
+# one case (in a child process: its own peak memory, no interference between cases)
 # ----------------------------------------------------------------------------------------------
+
+PARTS = ("neighbors", "assembly", "solve", "physics", "metrics", "recording")  # the loop's part timers
+
+
+def case_scene(kind: str, n: int, duration: float | None = None, solver: str | None = None) -> Scene:
+    """The tiled circle swap of ``n`` robots of ``kind`` (``circle_<n>`` / ``diffdrive_<n>``)."""
+    name = f"{'circle' if kind == 'holonomic' else 'diffdrive'}_{n}"
+    return build_scene(scene_dict(name, n=n, robot=kind, duration=duration, solver=solver))
 
 
 def run_case(kind: str, n: int, controller: str, solver: str = "batched", engine: str = "mujoco",
-             duration: float | None = None) -> dict:
-    """Simulate one tiled circle-swap scene and return its figures (plain dict)."""
-    scene = build_scene(scene_dict(f"{'circle' if kind == 'holonomic' else 'diffdrive'}_{n}", n=n, robot=kind,
-                                   duration=duration, solver=solver))
-    wall0, cpu0 = time.perf_counter(), time.process_time()
-    data = simulate(scene, engine=engine, solver=solver, controller=controller)
-    wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+             duration: float | None = None, recording: bool = False) -> dict:
+    """Simulate one tiled circle-swap scene and return its figures (plain dict, :data:`LEGEND`).
+
+    The part timers read process CPU time (:func:`ftcbf_mj.clock.use_cpu_time`); ``cpu_s`` and
+    ``wall_s`` are the whole run: engine build, controller set-up, every step, the recording and
+    its close; ``loop_cpu_s`` leaves out the set-up.  The outputs written after the loop
+    (summary, trajectory) are the same for every controller and are not timed.
+    """
+    clock.use_cpu_time(True)
+    scene = case_scene(kind, n, duration, solver)
+    with tempfile.TemporaryDirectory(prefix="ftcbf-bench-") as tmp:
+        recorder = _recording.Recorder(Path(tmp) / "recording.rrd", recording_static(scene)) if recording else NullRecorder()
+        wall0, cpu0 = time.perf_counter(), time.process_time()
+        data = simulate(scene, engine=engine, solver=solver, controller=controller, recorder=recorder)
+        tc = time.process_time()
+        recorder.close()
+        close_s = time.process_time() - tc
+        wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
+        rrd_mb = (Path(tmp) / "recording.rrd").stat().st_size / 2**20 if recording else 0.0
     steps = max(data.steps_done, 1)
     per = 1e6 / (n * steps)
-    tm = data.timing
-    sim_s = steps * scene.control_dt
+    tm = dict(data.timing)
+    tm["recording_s"] += close_s
     substeps = int(round(scene.control_dt / scene.physics_dt))
+    row = {"kind": kind, "n": n, "controller": controller, "recording": recording,
+           "solver": solver if controller == "distributed" else "-", "engine": engine,
+           "sim_s": steps * scene.control_dt, "steps": steps}
+    for part in PARTS:
+        row[f"{part}_us"] = tm[f"{part}_s"] * per
+    row["controller_us"] = row["neighbors_us"] + row["assembly_us"] + row["solve_us"]
+    row["setup_us"] = tm["setup_s"] * per  # engine build, controller (kernel load), buffers
+    row["other_us"] = cpu * per - row["setup_us"] - sum(row[f"{p}_us"] for p in PARTS)  # sensing, trace, loop
+    row["physics_us_robot_step"] = row["physics_us"] / substeps
+    row["total_us"] = cpu * per  # process CPU per agent-step, the whole run
     arrived = np.any(data.V <= 0, axis=0)
     first = np.where(arrived, np.argmax(data.V <= 0, axis=0), -1)
     pos = data.position
-    path = float(np.sum(np.linalg.norm(np.diff(pos, axis=0), axis=2))) if len(pos) > 1 else 0.0
     min_d = float(min(data.substep_min_covered, np.nanmin(data.min_distance))) if n > 1 else float("nan")
-    collisions = data.contact_events if engine == "mujoco" else data.overlap_events
-    ds = float(scene.agents[0].controller.safety_distance)
-    return {
-        "kind": kind, "n": n, "controller": controller, "solver": solver if controller == "distributed" else "-",
-        "engine": engine, "sim_s": sim_s, "duration_s": scene.duration,
-        "neighbors_us": tm["neighbors_s"] * per, "assembly_us": tm["assembly_s"] * per, "solve_us": tm["solve_s"] * per,
-        "controller_us": (tm["neighbors_s"] + tm["assembly_s"] + tm["solve_s"]) * per,
-        "physics_us_robot_step": tm["physics_s"] * per / substeps, "metrics_us": tm["metrics_s"] * per,
-        "wall_s": wall, "cpu_s": cpu, "rtf": sim_s / wall, "rtf_cpu": sim_s / max(cpu, 1e-9),
-        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0,
-        "min_distance_m": min_d, "d_s": ds, "pairs_under_ds": bool(min_d < ds), "collisions": int(collisions),
-        "arrived": int(arrived.sum()), "last_arrival_s": float(first.max() * scene.control_dt) if arrived.all() else None,
-        "fallbacks": int(np.sum(data.qp_status != 0)), "path_m": path,
+    row.update({
+        "wall_s": wall, "cpu_s": cpu, "loop_cpu_s": cpu - tm["setup_s"], "rtf": row["sim_s"] / wall, "rtf_cpu": row["sim_s"] / max(cpu, 1e-9),
+        "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "rrd_mb": rrd_mb,
+        "min_distance_m": min_d, "d_s": float(scene.agents[0].controller.safety_distance),
+        "collisions": int(data.contact_events if engine == "mujoco" else data.overlap_events),
+        "arrived": int(arrived.sum()),
+        "last_arrival_s": float(first.max() * scene.control_dt) if arrived.all() else None,
+        "fallbacks": int(np.sum(data.qp_status != 0)),
+        "path_m": float(np.sum(np.linalg.norm(np.diff(pos, axis=0), axis=2))) if len(pos) > 1 else 0.0,
+        "tracking_error_max": float(np.max(data.tracking_error)),
         "load_avg": os.getloadavg()[0],
-    }
+    })
+    row["pairs_under_ds"] = bool(min_d < row["d_s"])
+    return row
 
 
-def _child(args: list[str]) -> dict:
-    cmd = [sys.executable, "-m", "ftcbf_mj.experiments.bench", *args]
+def _child(case: dict) -> dict:
+    cmd = [sys.executable, "-m", "ftcbf_mj.experiments.bench", "--one", json.dumps(case)]
     res = subprocess.run(cmd, capture_output=True, text=True)
     if res.returncode != 0:
-        return {"error": (res.stderr.strip().splitlines() or ["failed"])[-1]}
+        return {**case, "error": (res.stderr.strip().splitlines() or ["failed"])[-1]}
     return json.loads(res.stdout.strip().splitlines()[-1])
 
 
-COLUMNS = [
-    ("kind", "{}", 9), ("n", "{}", 5), ("controller", "{}", 11), ("solver", "{}", 7), ("sim_s", "{:.1f}", 5),
-    ("neighbors_us", "{:.2f}", 6), ("assembly_us", "{:.2f}", 6), ("solve_us", "{:.2f}", 7),
-    ("controller_us", "{:.2f}", 7), ("physics_us_robot_step", "{:.2f}", 7), ("metrics_us", "{:.2f}", 6),
-    ("rtf", "{:.2f}", 5), ("rtf_cpu", "{:.2f}", 5), ("peak_rss_mb", "{:.0f}", 6), ("min_distance_m", "{:.3f}", 6),
-    ("collisions", "{}", 5), ("arrived", "{}", 6), ("last_arrival_s", "{}", 6), ("fallbacks", "{}", 6),
-    ("path_m", "{:.0f}", 7), ("load_avg", "{:.1f}", 4),
-]
-HEADERS = {"neighbors_us": "nbr", "assembly_us": "asm", "solve_us": "solve", "controller_us": "ctrl",
-           "physics_us_robot_step": "phys", "metrics_us": "metr", "rtf_cpu": "rtfc", "peak_rss_mb": "MB",
-           "min_distance_m": "dmin", "collisions": "coll", "arrived": "arr", "last_arrival_s": "t_arr",
-           "fallbacks": "fb", "path_m": "path", "load_avg": "load", "controller": "controller", "sim_s": "sim"}
-
-
-def format_table(rows: list[dict]) -> str:
-    """The rows as a fixed-width table (header line first; a failed case is one ERROR line)."""
-    head = "  ".join(f"{HEADERS.get(k, k):>{w}}" for k, _, w in COLUMNS)
-    out = [head]
-    for r in rows:
-        if "error" in r:
-            out.append(f"{r.get('kind', '?'):>9}  {r.get('n', '?'):>5}  {r.get('controller', '?'):>11}  ERROR {r['error']}")
-            continue
-        cells = []
-        for k, fmt, w in COLUMNS:
-            v = r.get(k)
-            if v is None:
-                s = "-"
-            elif isinstance(v, float) and fmt == "{}":
-                s = f"{v:.2f}"
-            else:
-                s = fmt.format(v)
-            cells.append(f"{s:>{w}}")
-        out.append("  ".join(cells))
-    return "\n".join(out)
-
-
-LEGEND = """\
-columns: us per agent-step (one control step of one agent) for nbr = neighbour search, asm = QP assembly,
-solve = QP solve, ctrl = nbr + asm + solve (for orca: pyrvo set-up + do_step; for centralized: one OSQP QP over
-all agents); phys = MuJoCo us per robot per physics step (physics_dt 0.002, 5 per control step); metr = safety
-metrics us per agent-step; rtf = simulated s / wall s (whole loop: controller + physics + metrics, recording off);
-rtfc = the same on process CPU time (robust to other load on the machine); MB = peak RSS of the case's process;
-dmin = minimum centre distance over every physics substep (d_s = 0.5); coll = robot-robot contact events;
-arr = robots that reached their goal; t_arr = last arrival (s); fb = QP fallbacks; path = total path length (m);
-load = 1-min load average when the case ended (2 cores: above ~2 the timings include waiting)."""
-
-
-def default_cases(sizes: Sequence[int], kinds: Sequence[str], controllers: Sequence[str],
-                  max_centralized: int) -> list[tuple[str, int, str]]:
-    """Every (kind, n, controller), kinds outermost; the centralised QP only up to ``max_centralized`` agents."""
+def default_cases(sizes: Sequence[int], kinds: Sequence[str], controllers: Sequence[str], max_centralized: int,
+                  recording: bool = True) -> list[dict]:
+    """Every case, kinds outermost: each controller with the recording off, and (``recording``)
+    the distributed controller once more with it on.  The centralised QP only up to
+    ``max_centralized`` agents."""
     cases = []
     for kind in kinds:
         for n in sizes:
             for c in controllers:
                 if c == "centralized" and n > max_centralized:
                     continue
-                cases.append((kind, n, c))
+                cases.append({"kind": kind, "n": n, "controller": c, "recording": False})
+            if recording and "distributed" in controllers:
+                cases.append({"kind": kind, "n": n, "controller": "distributed", "recording": True})
     return cases
 
 
-def run_bench(sizes: Sequence[int], kinds: Sequence[str], controllers: Sequence[str], *, solver: str = "batched",
-              engine: str = "mujoco", duration: float | None = None, diffdrive_1000_duration: float = 4.0,
-              max_centralized: int = 1000, log: Callable[[str], None] = lambda line: None,
-              on_row: Callable[[dict], None] | None = None) -> list[dict]:
-    """Run the cases one after another, each in a child process; return their rows.
+def case_duration(kind: str, n: int, duration: float | None, large_duration: float) -> float | None:
+    """Simulated seconds of a case: ``duration`` if given; ``large_duration`` for N >= 10 000 and
+    for 1000 differential-drive robots (a speed figure, not a whole swap); else the scene's."""
+    if duration is not None:
+        return duration
+    if n >= 10000 or (kind == "diffdrive" and n >= 1000):
+        return large_duration
+    return None
 
-    ORCA is left out (with a ``log`` line) when pyrvo is not installed.  ``duration`` (simulated
-    seconds) overrides the scenes'; the 1000-robot diff-drive cases run ``diffdrive_1000_duration``
-    unless ``duration`` is given.  ``on_row`` is called with each row as it finishes.
+
+def run_bench(sizes: Sequence[int], kinds: Sequence[str], controllers: Sequence[str], *, solver: str = "batched",
+              engine: str = "mujoco", duration: float | None = None, large_duration: float = 2.0,
+              max_centralized: int = 1000, recording: bool = True, repeats: int = 1,
+              log: Callable[[str], None] = lambda line: None,
+              on_row: Callable[[dict], None] | None = None) -> list[dict]:
+    """Run every case ``repeats`` times, each in a child process, one after another, the cases of
+    one repeat in turn (A B C A B C ...: a drift in the machine's speed hits every case alike);
+    return the rows (``repeat`` numbers them).
+
+    ORCA is left out (with a ``log`` line) when pyrvo is not installed.  ``on_row`` is called
+    with each row as it finishes.
     """
     controllers = list(controllers)
     if "orca" in controllers:
         try:
-            import pyrvo  # noqa: F401
+            import pyrvo  # noqa: F401  (optional dependency)
         except ImportError:
-            log("pyrvo is not installed (pip install pyrvo): ORCA is skipped")
+            log("pyrvo is not installed (pip install 'pyrvo>=0.4,<0.5'): ORCA is skipped")
             controllers = [c for c in controllers if c != "orca"]
     rows = []
-    for kind, n, c in default_cases(sizes, kinds, controllers, max_centralized):
-        dur = duration
-        if dur is None and kind == "diffdrive" and n >= 1000:
-            dur = diffdrive_1000_duration
-        child = ["--one", kind, str(n), c, solver, engine, "" if dur is None else str(dur)]
-        log(f"bench: {kind} N={n} {c} ...")
-        r = _child(child)
-        r.setdefault("kind", kind)
-        r.setdefault("n", n)
-        r.setdefault("controller", c)
-        rows.append(r)
-        if on_row is not None:
-            on_row(r)
+    cases = default_cases(sizes, kinds, controllers, max_centralized, recording)
+    for rep in range(repeats):
+        for case in cases:
+            dur = case_duration(case["kind"], case["n"], duration, large_duration)
+            full = {**case, "solver": solver, "engine": engine, "duration": dur}
+            log(f"bench: {case['kind']} N={case['n']} {case['controller']}"
+                f"{' +recording' if case['recording'] else ''} (repeat {rep + 1}/{repeats}) ...")
+            r = _child(full)
+            r["repeat"] = rep
+            rows.append(r)
+            if on_row is not None:
+                on_row(r)
     return rows
 
 
-if __name__ == "__main__":  # the child: python -m ftcbf_mj.experiments.bench --one kind n controller solver engine dur
-    if len(sys.argv) >= 8 and sys.argv[1] == "--one":
-        kind, n, c, solver, engine, dur = sys.argv[2], int(sys.argv[3]), sys.argv[4], sys.argv[5], sys.argv[6], sys.argv[7]
-        r = run_case(kind, n, c, solver=solver, engine=engine, duration=float(dur) if dur else None)
-        print(json.dumps(r))
+if __name__ == "__main__":  # the child: python -m ftcbf_mj.experiments.bench --one '{"kind": ..., ...}'
+    if len(sys.argv) == 3 and sys.argv[1] == "--one":
+        c = json.loads(sys.argv[2])
+        print(json.dumps(run_case(c["kind"], int(c["n"]), c["controller"], solver=c["solver"], engine=c["engine"],
+                                  duration=c["duration"], recording=bool(c["recording"]))))

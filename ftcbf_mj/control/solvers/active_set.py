@@ -50,6 +50,7 @@ import time
 import numpy as np
 from numba import njit
 
+from ... import clock
 from .fallback import f64, fallback_agent, fallback_velocity, kernel_arrays
 from .kernel import INF, finite, finite_or_zero, minimise, nmax, nmin, normalise, phase1, scratch
 from .osqp import OsqpSolver
@@ -291,7 +292,7 @@ class CompiledSolver:
             warm_up()
 
     def solve(self, qp: QPBatch) -> QPSolution:
-        t0 = time.perf_counter()
+        t0 = clock.now()
         n, k = qp.n_agents, qp.n_slots
         v = np.zeros((n, 2))
         s = np.zeros((n, k))
@@ -307,7 +308,7 @@ class CompiledSolver:
             v, s, status, iters = self._reference_solve(qp)
         self.last_iterations = iters
         self._v_prev = np.where((status == STATUS_SOLVED)[:, None], v, np.nan)
-        dt = time.perf_counter() - t0
+        dt = clock.now() - t0
         return QPSolution(v=v, s=s, status=status, solve_time_s=np.full(n, dt / max(n, 1)))
 
     def _reference_solve(self, qp: QPBatch) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

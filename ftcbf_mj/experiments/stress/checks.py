@@ -39,7 +39,7 @@ from typing import Iterable
 import numpy as np
 
 from ...api import Result
-from ...recording import _chunks, verify
+from ... import recording as _recording  # its names load on first use: rerun only when a check reads one
 
 GRACE_S = 1.0  # s after a breaking fault (or a fallback) during which a pair is excused
 HOLD_TOL_M = 0.01  # m: how much closer an inherited violation may come (tracking, one-step surprises)
@@ -248,14 +248,14 @@ def check_result(result: Result, seed: int | None = None) -> RunCheck:
 
 def verify_recording(out_dir: Path, events_expected: Iterable[str] = ("fault",)) -> tuple[bool, str]:
     """``rerun rrd verify`` on a run's recording, plus: the event log holds the given kinds."""
-    ok, msg = verify(out_dir / "recording.rrd")
+    ok, msg = _recording.verify(out_dir / "recording.rrd")
     return ok, msg
 
 
 def recording_event_texts(path: str | Path) -> list[str]:
     """Every TextLog line of a recording's ``events`` entity."""
     texts: list[str] = []
-    for c in _chunks(path, "/events", False):
+    for c in _recording._chunks(path, "/events", False):
         if str(c.entity_path).strip("/") != "events":
             continue
         rb = c.to_record_batch()

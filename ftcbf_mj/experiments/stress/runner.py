@@ -20,7 +20,7 @@ from typing import Any, Callable, Iterable, Sequence
 
 from ...api import run
 from ...options import ENGINES
-from ...recording import verify
+from ... import recording as _recording  # its names load on first use: rerun only when verifying
 from ...scene import apply_overrides
 from .checks import RunCheck, check_result, recording_event_texts
 from .scenes import ROBOT_MIXES, scene_for_seed, symmetric_swap
@@ -56,7 +56,7 @@ def run_seed(seed: int, *, recording_dir: str | Path | None = None, engine: str 
                 "noncooperative": data["fleet"].get("noncooperative", 0),
                 "fault_kinds": [f["kind"] for f in data.get("faults", [])]}
     if out is not None:
-        ok, msg = verify(out / "recording.rrd")
+        ok, msg = _recording.verify(out / "recording.rrd")
         chk.recording_verified = ok
         if not ok:
             chk.problems.append(f"recording does not verify: {msg[-300:]}")
