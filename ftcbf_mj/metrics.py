@@ -28,18 +28,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.spatial import cKDTree
 
+from . import proximity
 from .obstacles import Obstacle, ObstacleSet, nearest_clearance
 
 
-def nearest_distances(x: np.ndarray, tree: cKDTree | None = None) -> np.ndarray:
-    """(N,) distance from each point to its nearest other point (inf when alone).
-
-    Pass ``tree`` (a cKDTree of ``x``) when the caller needs the tree for more queries."""
-    n = x.shape[0]
-    if n < 2:
-        return np.full(n, np.inf)
-    d, _ = (tree if tree is not None else cKDTree(x)).query(x, k=2)
-    return d[:, 1]
+def nearest_distances(x: np.ndarray) -> np.ndarray:
+    """(N,) distance from each point to its nearest other point (inf when alone)."""
+    return proximity.nearest_distances(x)
 
 
 def covered_min_distance(x: np.ndarray, avoids: np.ndarray, nearest: np.ndarray | None = None) -> tuple[float, float]:
@@ -47,7 +42,7 @@ def covered_min_distance(x: np.ndarray, avoids: np.ndarray, nearest: np.ndarray 
 
     Covered pairs have at least one avoiding agent a, so their minimum is the minimum of
     a's nearest-neighbour distance over avoiding a (exact).  Uncovered pairs are pairs of
-    two non-avoiding agents.  ``nearest`` (``nearest_distances(x)``) saves a tree build.
+    two non-avoiding agents.  ``nearest`` (``nearest_distances(x)``) saves a search.
     """
     n = x.shape[0]
     if n < 2:
@@ -257,6 +252,7 @@ class SafetyMonitor:
         self.overlaps = ContactCounter()
         self.pairs_seen: set[tuple[int, int]] = set()
         self.contact_events_covered = 0
+        self._mixed = not bool(np.all(avoids))  # some agents do not avoid: the covered / uncovered split
 
     def observe(self, step: int, centres: np.ndarray, substep_centres: np.ndarray,
                 contact_pairs: np.ndarray) -> StepSafety:
@@ -264,21 +260,15 @@ class SafetyMonitor:
         during it, ``contact_pairs`` (M, 2) reported by the engine."""
         n = centres.shape[0]
         avoids = self.avoids
-        tree = cKDTree(centres) if n > 1 else None  # one tree for both queries
-        nn = nearest_distances(centres, tree)
+        nn = nearest_distances(centres)
         margin = nn - self.safety_distance
         min_distance = float(np.min(nn)) if n > 1 else np.nan
         if n > 1:
-            cand = tree.query_pairs(self.check_radius, output_type="ndarray")
-            if cand.size:
-                d = np.linalg.norm(substep_centres[:, cand[:, 0]] - substep_centres[:, cand[:, 1]], axis=2)  # (sub, M)
-                dmin = d.min(axis=0)
-                cov = avoids[cand[:, 0]] | avoids[cand[:, 1]]
-                if np.any(cov):
-                    self.substep_min_covered = min(self.substep_min_covered, float(dmin[cov].min()))
-                if np.any(~cov):
-                    self.substep_min_uncovered = min(self.substep_min_uncovered, float(dmin[~cov].min()))
-            c_now, u_now = covered_min_distance(centres, avoids, nn)
+            cand = proximity.undirected_pairs(centres, self.check_radius)
+            cov, unc = proximity.substep_minima(substep_centres, cand, avoids)
+            self.substep_min_covered = min(self.substep_min_covered, cov)
+            self.substep_min_uncovered = min(self.substep_min_uncovered, unc)
+            c_now, u_now = covered_min_distance(centres, avoids, nn) if self._mixed else (min_distance, np.inf)
             self.substep_min_covered = min(self.substep_min_covered, c_now)
             self.substep_min_uncovered = min(self.substep_min_uncovered, u_now)
         new_contacts = self._count(self.contacts.update(step, contact_pairs))

@@ -39,11 +39,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from .errors import SceneError
 from .options import ESTIMATE_MODELS
 from .pairstate import PairTable, pair_keys
+from .proximity import directed_pairs
 
 MODEL_CODES = {name: code for code, name in enumerate(ESTIMATE_MODELS)}
 MODEL_UNIFORM = MODEL_CODES["uniform"]
@@ -84,20 +84,9 @@ def disc_samples(rng: np.random.Generator, n: int, radius: np.ndarray) -> np.nda
 
 
 def neighbour_pairs(points: np.ndarray, sensing_radius: np.ndarray) -> np.ndarray:
-    """(P, 2) directed pairs (i, j), j inside i's sensing radius; O(N log N) with a k-d tree."""
-    n = points.shape[0]
-    if n < 2:
-        return np.zeros((0, 2), dtype=np.int64)
-    r_max = float(np.max(sensing_radius))
-    und = cKDTree(points).query_pairs(r_max, output_type="ndarray")
-    if und.size == 0:
-        return np.zeros((0, 2), dtype=np.int64)
-    both = np.concatenate([und, und[:, ::-1]], axis=0)
-    d2 = np.sum((points[both[:, 0]] - points[both[:, 1]]) ** 2, axis=1)
-    keep = d2 <= sensing_radius[both[:, 0]] ** 2
-    both = both[keep]
-    order = np.lexsort((both[:, 1], both[:, 0]))
-    return both[order]
+    """(P, 2) directed pairs (i, j), j inside i's sensing radius, sorted by (i, j); O(N) at fixed
+    density (:func:`ftcbf_mj.proximity.directed_pairs`)."""
+    return directed_pairs(points, sensing_radius)
 
 
 def _per_agent(value, default: float, n: int, key: str, lo: float, hi: float, lo_open: bool) -> np.ndarray:

@@ -18,7 +18,7 @@ from typing import Callable, Sequence, TextIO
 
 import numpy as np
 
-from . import clock
+from . import clock, proximity
 from .baselines import make_controller, senses_neighbours
 from .control import FleetParams
 from .control.barriers import Barrier, GoalSet
@@ -114,6 +114,7 @@ def simulate(
             recorder.log_events(events)
         timing["recording_s"] += clock.now() - t0
 
+    proximity.warm_up()  # the loop's compiled pair searches: loaded here, not inside the first step's parts
     timing["setup_s"] = clock.now() - setup0  # engine build, controller (kernel load), sensor, buffers
     wall0 = time.perf_counter()
     prev_points = None

@@ -12,7 +12,8 @@ numba's on-disk cache in about a second afterwards.  Without a word the first ru
   bytecode hash; the index itself is discarded by numba when the source file's stamp
   changes).  None when it cannot tell (a numba whose cache internals differ).
 * :func:`uses_compiled_kernel`: whether a run with this controller and solver calls the kernel.
-* :func:`warm_up_kernel` warms the kernels (:func:`ftcbf_mj.control.solvers.warm_up`) and, when
+* :func:`warm_up_kernel` warms the kernels (:func:`warm_up`: the solver's and the pair searches of
+  :mod:`ftcbf_mj.proximity`) and, when
   the cache was cold, writes one line before (``compiling the QP kernel once (numba; about
   30 s ...) ...``) and one after (``compiled the QP kernel in 27.3 s; ...``).  If coldness could not be told, it
   says only afterwards, and only if the warm-up took long enough to have been a compile.
@@ -23,13 +24,25 @@ first simulation, so worker processes find the cache filled instead of compiling
 
 from __future__ import annotations
 
+import time
 from typing import Any, Callable, Sequence
 
-from .control.solvers import active_set, fallback, warm_up
+from . import proximity
+from .control.solvers import active_set, fallback
+from .control.solvers import warm_up as _warm_solver
 
-COLD_COMPILE_S = 30  # s of CPU for a cold compile of both kernels (26 s measured on an Intel Xeon)
+COLD_COMPILE_S = 35  # s of CPU for a cold compile of every kernel (26 s the QP kernels, 5.4 s the pair searches, Intel Xeon)
 SLOW_WARM_UP_S = 5.0  # s: a warm-up this long was a compile (loading from the cache takes ~1 s)
-KERNELS = (active_set.solve_kernel, fallback.fallback_kernel)
+KERNELS = (active_set.solve_kernel, fallback.fallback_kernel, proximity._pairs, proximity._nearest_grid,
+           proximity._nearest_brute, proximity._substep_minima)
+
+
+def warm_up() -> float:
+    """Load (or compile) the QP kernels and the loop's pair searches (:mod:`ftcbf_mj.proximity`); seconds taken."""
+    seconds = _warm_solver()
+    t0 = time.perf_counter()
+    proximity.warm_up()
+    return seconds + time.perf_counter() - t0
 
 
 def uses_compiled_kernel(controller: str, solver: str) -> bool:
@@ -59,7 +72,7 @@ def warm_up_kernel(write: Callable[[str], None], *, warm: Callable[[], float] | 
                    cold: Callable[[], bool | None] | None = None) -> float:
     """Warm the compiled kernel; say so through ``write`` (one line each) when it compiles.
 
-    ``warm`` and ``cold`` default to :func:`~ftcbf_mj.control.solvers.warm_up` and
+    ``warm`` and ``cold`` default to :func:`warm_up` and
     :func:`kernel_cache_cold`.  Returns the seconds the warm-up took (0 if this process had
     already done it)."""
     warm = warm or warm_up

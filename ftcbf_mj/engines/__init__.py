@@ -25,15 +25,19 @@ class MujocoEngine:
         self.n_agents = self.fleet.n_agents
         self.n_substeps = int(round(control_dt / physics_dt))
         self._act = Actuation.from_robots(list(robots))
+        self._headings: np.ndarray | None = None  # of the current state (physics has not stepped since)
 
     def centres(self) -> np.ndarray:
         return self.fleet.centres()
 
     def headings(self) -> np.ndarray:
-        return self.fleet.headings()
+        """(N,) yaw of the current state (read once per control period: do not modify it)."""
+        if self._headings is None:
+            self._headings = self.fleet.headings()
+        return self._headings
 
     def apply(self, commands: np.ndarray) -> None:
-        self.fleet.set_targets(self._act.targets(commands, self.fleet.headings()))
+        self.fleet.set_targets(self._act.targets(commands, self.headings()))
 
     def apply_external_force(self, forces: np.ndarray) -> None:
         self.fleet.apply_external_force(forces)
@@ -42,7 +46,8 @@ class MujocoEngine:
         self.fleet.set_actuator_gain(scale)
 
     def advance(self) -> AdvanceLog:
-        log = self.fleet.step(self.n_substeps)
+        self._headings = None
+        log = self.fleet.step(self.n_substeps, with_headings=False)
         return AdvanceLog(centres=log.centres, contact_pairs=log.contact_pairs,
                           obstacle_contacts=log.obstacle_contacts)
 

@@ -56,7 +56,7 @@ def agent_prefix(i: int) -> str:
 @dataclass
 class SubstepLog:
     centres: np.ndarray  # (n_substeps, N, 2) centre position after each substep
-    headings: np.ndarray  # (n_substeps, N)
+    headings: np.ndarray | None  # (n_substeps, N); None when not asked for
     contact_pairs: np.ndarray  # (M, 2) int, unique agent pairs (i < j) whose chassis touched
     # (C, 3) int rows [substep, agent, obstacle]: chassis-obstacle contacts of each physics step
     obstacle_contacts: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int64))
@@ -324,11 +324,15 @@ class MujocoFleet:
 
     def headings(self) -> np.ndarray:
         """(N,) yaw in (-pi, pi]."""
-        out = np.empty(self.n_agents)
-        q = self.data.qpos[self._quat_idx]  # (Nd, 4) w, x, y, z
-        w, x, y, z = q[:, 0], q[:, 1], q[:, 2], q[:, 3]
-        out[self._dd] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        out[self._ho] = np.angle(np.exp(1j * self.data.qpos[self._hinge_idx]))
+        return self._headings_of(self.data.qpos)
+
+    def _headings_of(self, qpos: np.ndarray) -> np.ndarray:
+        """Yaw of every robot from ``qpos`` (nq,), or from a stack of them (S, nq) -> (S, N)."""
+        out = np.empty(qpos.shape[:-1] + (self.n_agents,))
+        q = qpos[..., self._quat_idx]  # (..., Nd, 4) w, x, y, z
+        w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+        out[..., self._dd] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        out[..., self._ho] = np.angle(np.exp(1j * qpos[..., self._hinge_idx]))
         return out
 
     def centre_velocities(self) -> np.ndarray:
@@ -399,30 +403,32 @@ class MujocoFleet:
                                 np.stack([ag[second, 0], ob[second, 1]], axis=1)])
         return np.unique(pairs, axis=0) if len(pairs) else pairs
 
-    def step(self, n_substeps: int) -> SubstepLog:
-        """Run ``n_substeps`` physics steps; log poses after each, chassis contacts, and
-        chassis-obstacle contacts per physics step."""
+    def step(self, n_substeps: int, with_headings: bool = True) -> SubstepLog:
+        """Run ``n_substeps`` physics steps; log poses after each (headings unless
+        ``with_headings`` is False), chassis contacts, and chassis-obstacle contacts per physics step."""
         n_substeps = int(n_substeps)
         if n_substeps < 1:
             raise ValueError("n_substeps must be >= 1")
         m, d = self.model, self.data
         n = self.n_agents
-        centres = np.empty((n_substeps, n, 2))
-        headings = np.empty((n_substeps, n))
+        qpos = np.empty((n_substeps, m.nq))  # one copy per substep; poses are read from it at the end
         codes = []
         hits = []
         with_obstacles = len(self.obstacles) > 0
+        step = mujoco.mj_step
         for k in range(n_substeps):
-            mujoco.mj_step(m, d)
-            centres[k] = self.centres()
-            headings[k] = self.headings()
-            c = self._contact_codes()
-            if c.size:
-                codes.append(c)
+            step(m, d)
+            qpos[k] = d.qpos
+            if d.ncon:
+                c = self._contact_codes()
+                if c.size:
+                    codes.append(c)
             if with_obstacles:
                 oc = self._obstacle_contacts()
                 if len(oc):
                     hits.append(np.concatenate([np.full((len(oc), 1), k, dtype=np.intp), oc], axis=1))
+        centres = qpos[:, self._pxy] + self._offset
+        headings = self._headings_of(qpos) if with_headings else None
         if codes:
             u = np.unique(np.concatenate(codes))
             pairs = np.stack((u // n, u % n), axis=1).astype(np.intp)
