@@ -92,6 +92,7 @@ def simulate(
     dt = scene.control_dt
     S = int(round(scene.duration / dt))
     is_dd = params.is_diffdrive
+    any_dd = bool(np.any(is_dd))
     actuation = Actuation.from_robots([a.robot for a in scene.agents])
     monitor = SafetyMonitor(params.safety_distance, np.array([a.robot.radius for a in scene.agents]), params.avoids,
                             _check_radius(scene, params), overlaps=eng.n_substeps == 1)
@@ -146,7 +147,7 @@ def simulate(
         obstacle_overflow += out.obstacle_overflow
         cmd = faults.actuate(out.command)
         trace.record_control(k, centres, yaw, pts, out)
-        if np.any(is_dd):
+        if any_dd:
             trace.record_wheel_speed(k, is_dd, actuation.targets(cmd, yaw))  # the wheel targets the engine is given
 
         tp = clock.now()

@@ -175,6 +175,8 @@ def _most_active_slack(qp: QPBatch, s: np.ndarray, cols: list[int]) -> np.ndarra
     """(N,) slack of the active row with the largest barrier value h among ``cols`` (0 without any)."""
     if not cols:
         return np.zeros(qp.n_agents)
+    if len(cols) == 1:  # one safe-set row: the argmax below always picks it
+        return s[:, cols[0]].copy()
     hvals = np.where(qp.active[:, cols], qp.c[:, cols], -np.inf)
     pick = np.argmax(hvals, axis=1)
     return s[np.arange(qp.n_agents), np.asarray(cols)[pick]]

@@ -21,6 +21,7 @@ Row layout of every agent's QP (slots; unused ones are padding):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -147,12 +148,14 @@ class FleetParams:
         """First pair slot."""
         return N_INPUT_ROWS + 1 + self.n_safe_slots + self.n_workspace_slots + len(self.barriers) + self.n_obstacle_slots
 
-    @property
+    @cached_property
     def has_waypoints(self) -> bool:
+        """Some agent has waypoints (computed once: read twice per step, O(N))."""
         return any(len(w) for w in self.waypoints)
 
-    @property
+    @cached_property
     def n_slots(self) -> int:
+        """Row slots per agent (computed once: the layout does not change during a run)."""
         return self.pair_base + int(np.max(self.max_neighbors))
 
     def pair_reach(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:

@@ -103,8 +103,7 @@ def input_rows(p: FleetParams, heading: np.ndarray, u_prev: np.ndarray,
     the headings it was mapped at (None on the first step: robots start at rest).
     """
     n, dt = p.n, p.control_dt
-    A_in, b_in = box_rows(p.input_limit, n)
-    A_in, b_in = A_in.copy(), b_in.copy()
+    A_in, b_in = box_rows(p.input_limit, n)  # new arrays, written below
     rate = p.accel_limit > 0
     hol = ~p.is_diffdrive
     if np.any(hol):

@@ -329,10 +329,12 @@ class MujocoFleet:
     def _headings_of(self, qpos: np.ndarray) -> np.ndarray:
         """Yaw of every robot from ``qpos`` (nq,), or from a stack of them (S, nq) -> (S, N)."""
         out = np.empty(qpos.shape[:-1] + (self.n_agents,))
-        q = qpos[..., self._quat_idx]  # (..., Nd, 4) w, x, y, z
-        w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-        out[..., self._dd] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        out[..., self._ho] = np.angle(np.exp(1j * qpos[..., self._hinge_idx]))
+        if self._dd.size:
+            q = qpos[..., self._quat_idx]  # (..., Nd, 4) w, x, y, z
+            w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
+            out[..., self._dd] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+        if self._ho.size:
+            out[..., self._ho] = np.angle(np.exp(1j * qpos[..., self._hinge_idx]))
         return out
 
     def centre_velocities(self) -> np.ndarray:
