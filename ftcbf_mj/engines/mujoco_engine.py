@@ -44,6 +44,8 @@ CHASSIS_CENTRE_HEIGHT = 0.08  # above the floor, both kinds: the chassis bands o
 CASTER_RADIUS = 0.02
 COM_BEHIND_AXLE = -0.005  # diffdrive centre of mass, x from the axle
 CASTER_GAP = 0.003  # casters clear the floor at rest: the wheels carry the load
+LARGE_FLEET = 2000  # robots from which the engine sizes MuJoCo's arena itself
+BASE_ARENA_BYTES = 64 << 20
 TYRE_HALF_WIDTH = 0.015
 OBSTACLE_HEIGHT = 0.4  # m: obstacles rise from the floor well above the chassis band (0.03-0.13 m)
 CHASSIS_BITS = 2  # contype = conaffinity of chassis geoms (robot-robot contacts); obstacles share it
@@ -217,6 +219,9 @@ class MujocoFleet:
                     frame = group.worldbody.add_frame(pos=[x, y, 0.0])
                 frame.attach_body(child.body("chassis"), prefix=f"{i}/")
             spec.attach(group, frame=spec.worldbody.add_frame(), prefix="agent_")
+        if n >= LARGE_FLEET:  # MuJoCo's automatic arena size fails to allocate for such fleets
+            ngeom = len(spec.geoms)
+            spec.memory = BASE_ARENA_BYTES + 2 * ngeom * ngeom  # the broadphase takes about ngeom^2 / 2 bytes
         self.spec = spec
         self.model: mujoco.MjModel = spec.compile()
         self.data: mujoco.MjData = mujoco.MjData(self.model)
