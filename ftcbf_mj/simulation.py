@@ -7,7 +7,9 @@ physics substeps (engines/) -> distances and contacts on the true bodies (metric
 pairs and, in a scene with obstacles, robot-obstacle clearances and contacts at every physics
 step.  The scene's obstacles are in the engine (MuJoCo geoms; overlaps on the ideal engine).
 Every step's data goes to a :class:`~ftcbf_mj.trace.Trace`, which owns the arrays; every
-``chunk_steps`` steps the trace's new steps and events go to the recorder.
+``chunk_steps`` steps (default: every ``CHUNK_STEPS`` steps or every ``CHUNK_AGENT_STEPS``
+agent-steps, whichever is rarer: a small fleet's steps are cheap, and each chunk costs the
+recorder about the same whatever its size) the trace's new steps and events go to the recorder.
 """
 
 from __future__ import annotations
@@ -39,6 +41,8 @@ from .trace import RunData, Trace
 __all__ = ["simulate", "terminal_progress", "RunData", "Event", "ProgressFn"]
 
 ProgressFn = Callable[[int, int, float], None]
+CHUNK_STEPS = 50  # at least this many control steps per recording chunk
+CHUNK_AGENT_STEPS = 5000  # and at least this many agent-steps (500 steps for 10 agents)
 
 
 def _check_radius(scene: Scene, params: FleetParams) -> float:
@@ -58,7 +62,7 @@ def simulate(
     engine: str | None = None,
     solver: str | None = None,
     recorder: RunRecorder | None = None,
-    chunk_steps: int = 50,
+    chunk_steps: int | None = None,
     progress: ProgressFn | None = None,
     should_stop: Callable[[], bool] | None = None,
     barriers: Sequence[Barrier] = (),
@@ -89,6 +93,8 @@ def simulate(
     no_pairs = np.zeros((0, 2), dtype=np.int64)
 
     n = params.n
+    if chunk_steps is None:
+        chunk_steps = max(CHUNK_STEPS, -(-CHUNK_AGENT_STEPS // max(n, 1)))
     dt = scene.control_dt
     S = int(round(scene.duration / dt))
     is_dd = params.is_diffdrive

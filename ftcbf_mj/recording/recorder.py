@@ -3,7 +3,8 @@
 The simulation loop hands plain numpy data (recording/types.py) to a :class:`Recorder`:
 
 * once, a :class:`RecordingStatic` (scene, sets, obstacles, per-agent constants);
-* every ~50 control steps, a :class:`StepChunk`, sent in bulk with ``send_columns`` and
+* every 50 control steps (500 for 10 agents: see ``simulation.CHUNK_AGENT_STEPS``), a
+  :class:`StepChunk`, sent in bulk with ``send_columns`` and
   flushed to disk before ``log_chunk`` returns, so a process killed with SIGKILL leaves a
   readable ``.rrd`` that holds every chunk logged before the kill;
 * events (fallbacks, contacts, goals, deadlocks, faults) as a text log.
