@@ -79,7 +79,8 @@ class Result:
         return self.trajectory["margin"]
 
 
-def _static_for_recording(scene: Scene, barriers: Sequence[Barrier]) -> RecordingStatic:
+def recording_static(scene: Scene, barriers: Sequence[Barrier] = ()) -> RecordingStatic:
+    """What a run's recording shows that does not change: scene, sets, obstacles, per-agent constants."""
     ags = scene.agents
     obstacles = []
     for b in barriers:
@@ -152,8 +153,10 @@ def run(
 
     ``scene`` is a :class:`Scene`, a path, a TOML string or a dict.  With ``out_dir``
     the run writes ``summary.json``, ``trajectory.npz``, ``events.jsonl`` and (unless
-    ``recording=False``) ``recording.rrd`` there.  Bad input raises :class:`SceneError`
-    before anything is written.
+    ``recording=False``) ``recording.rrd`` there.  ``controller`` is one of
+    ``options.CONTROLLERS``: "distributed" (the paper's QPs), "centralized", "orca" (needs pyrvo)
+    or "nominal" (straight at the goal, no avoidance: the physics-only floor).  Bad input raises
+    :class:`SceneError` before anything is written.
     """
     if not isinstance(scene, Scene) or overrides or seed is not None:
         ov = dict(overrides) if isinstance(overrides, Mapping) else {}
@@ -179,7 +182,7 @@ def run(
     if out is not None:
         prepare_out_dir(out)
     records = out is not None and recording
-    recorder: RunRecorder = (_recording.Recorder(out / "recording.rrd", _static_for_recording(scene, barriers))
+    recorder: RunRecorder = (_recording.Recorder(out / "recording.rrd", recording_static(scene, barriers))
                              if records else NullRecorder())
     data: RunData | None = None
     try:

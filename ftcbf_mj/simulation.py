@@ -7,7 +7,9 @@ physics substeps (engines/) -> distances and contacts on the true bodies (metric
 pairs and, in a scene with obstacles, robot-obstacle clearances and contacts at every physics
 step.  The scene's obstacles are in the engine (MuJoCo geoms; overlaps on the ideal engine).
 Every step's data goes to a :class:`~ftcbf_mj.trace.Trace`, which owns the arrays; every
-``chunk_steps`` steps the trace's new steps and events go to the recorder.
+``chunk_steps`` steps (default: every ``CHUNK_STEPS`` steps or every ``CHUNK_AGENT_STEPS``
+agent-steps, whichever is rarer: a small fleet's steps are cheap, and each chunk costs the
+recorder about the same whatever its size) the trace's new steps and events go to the recorder.
 """
 
 from __future__ import annotations
@@ -18,7 +20,8 @@ from typing import Callable, Sequence, TextIO
 
 import numpy as np
 
-from .baselines import make_controller
+from . import clock, proximity
+from .baselines import make_controller, senses_neighbours
 from .control import FleetParams
 from .control.barriers import Barrier, GoalSet
 from .engines import Actuation, make_engine
@@ -38,6 +41,8 @@ from .trace import RunData, Trace
 __all__ = ["simulate", "terminal_progress", "RunData", "Event", "ProgressFn"]
 
 ProgressFn = Callable[[int, int, float], None]
+CHUNK_STEPS = 50  # at least this many control steps per recording chunk
+CHUNK_AGENT_STEPS = 5000  # and at least this many agent-steps (500 steps for 10 agents)
 
 
 def _check_radius(scene: Scene, params: FleetParams) -> float:
@@ -64,7 +69,7 @@ def simulate(
     engine: str | None = None,
     solver: str | None = None,
     recorder: RunRecorder | None = None,
-    chunk_steps: int = 50,
+    chunk_steps: int | None = None,
     progress: ProgressFn | None = None,
     should_stop: Callable[[], bool] | None = None,
     barriers: Sequence[Barrier] = (),
@@ -75,11 +80,12 @@ def simulate(
     """Run a scene to its duration (or until ``should_stop()``) and return the plain data.
 
     ``controller``: "distributed" (the paper's per-agent QPs), or a benchmark baseline,
-    "centralized" (one barrier-certificate QP over all agents) or "orca" (pyrvo); see
-    control/centralized.py. ``recorder`` gets the steps every ``chunk_steps`` steps and at
+    "centralized" (one barrier-certificate QP over all agents), "orca" (pyrvo) or "nominal"
+    (straight at the goal, no avoidance: the physics-only floor); see baselines/. ``recorder`` gets the steps every ``chunk_steps`` steps and at
     the end (the caller closes it); None records nothing."""
     if controller not in CONTROLLERS:
         raise UsageError("controller", f"unknown controller {controller!r}: use one of {CONTROLLERS}")
+    setup0 = clock.now()
     recorder = NullRecorder() if recorder is None else recorder
     engine_name = engine or scene.engine
     params = fleet_params(scene, barriers=barriers, goal_sets=goal_sets, nominal_velocity=nominal_velocity)
@@ -89,11 +95,16 @@ def simulate(
     sensor = make_sensor(params, rng)
     ctrl = _controller(controller, params, solver_name)
     faults = FaultInjector.from_scene(scene, eng, sensor)
+    sensing = senses_neighbours(ctrl)  # False for the nominal floor: no neighbour search
+    no_pairs = np.zeros((0, 2), dtype=np.int64)
 
     n = params.n
+    if chunk_steps is None:
+        chunk_steps = max(CHUNK_STEPS, -(-CHUNK_AGENT_STEPS // max(n, 1)))
     dt = scene.control_dt
     S = int(round(scene.duration / dt))
     is_dd = params.is_diffdrive
+    any_dd = bool(np.any(is_dd))
     actuation = Actuation.from_robots([a.robot for a in scene.agents])
     monitor = SafetyMonitor(params.safety_distance, np.array([a.robot.radius for a in scene.agents]), params.avoids,
                             _check_radius(scene, params), overlaps=eng.n_substeps == 1)
@@ -103,10 +114,10 @@ def simulate(
     overflow = 0
     obstacle_overflow = 0
     timing = {"neighbors_s": 0.0, "assembly_s": 0.0, "solve_s": 0.0, "physics_s": 0.0, "metrics_s": 0.0,
-              "recording_s": 0.0}
+              "recording_s": 0.0, "setup_s": 0.0}
 
     def flush() -> None:
-        t0 = time.perf_counter()
+        t0 = clock.now()
         chunk = trace.take_chunk()
         if chunk is None:
             return
@@ -114,8 +125,10 @@ def simulate(
         events = trace.take_events()
         if events:
             recorder.log_events(events)
-        timing["recording_s"] += time.perf_counter() - t0
+        timing["recording_s"] += clock.now() - t0
 
+    proximity.warm_up()  # the loop's compiled pair searches: loaded here, not inside the first step's parts
+    timing["setup_s"] = clock.now() - setup0  # engine build, controller (kernel load), sensor, buffers
     wall0 = time.perf_counter()
     prev_points = None
     interrupted = False
@@ -132,11 +145,11 @@ def simulate(
             trace.record_tracking(k - 1, vel)
         prev_points = pts
 
-        tm = time.perf_counter()
-        pairs = neighbour_pairs(pts, params.sensing_radius)
+        tm = clock.now()
+        pairs = neighbour_pairs(pts, params.sensing_radius) if sensing else no_pairs
         faults.before_step(k, tk, pts, trace.events, Event)
         pairs = faults.filter_pairs(pairs)
-        timing["neighbors_s"] += time.perf_counter() - tm
+        timing["neighbors_s"] += clock.now() - tm
         obs = sensor.observe(pts, vel, yaw, pairs)
         obs = faults.corrupt(obs)
         out = ctrl.step(obs)
@@ -146,15 +159,15 @@ def simulate(
         obstacle_overflow += out.obstacle_overflow
         cmd = faults.actuate(out.command)
         trace.record_control(k, centres, yaw, pts, out)
-        if np.any(is_dd):
+        if any_dd:
             trace.record_wheel_speed(k, is_dd, actuation.targets(cmd, yaw))  # the wheel targets the engine is given
 
-        tp = time.perf_counter()
+        tp = clock.now()
         eng.apply(cmd)
         log = eng.advance()
-        timing["physics_s"] += time.perf_counter() - tp
+        timing["physics_s"] += clock.now() - tp
 
-        tm = time.perf_counter()
+        tm = clock.now()
         seen = monitor.observe(k, centres, log.centres, log.contact_pairs)
         if obst is None:
             trace.end_step(k, seen.margin, seen.min_distance, seen.new_contacts, seen.new_overlaps)
@@ -162,7 +175,7 @@ def simulate(
             clearance, new_obst = obst.observe(k, log.centres, log.obstacle_contacts)
             trace.end_step(k, seen.margin, seen.min_distance, seen.new_contacts, seen.new_overlaps, clearance,
                            new_obst, overlap_engine=engine_name == "ideal")
-        timing["metrics_s"] += time.perf_counter() - tm
+        timing["metrics_s"] += clock.now() - tm
 
         if trace.steps_pending >= chunk_steps:
             flush()
@@ -174,7 +187,7 @@ def simulate(
         pts = controlled_points(eng.centres(), eng.headings(), params.lookahead)
         trace.record_tracking(trace.steps_done - 1, (pts - prev_points) / dt)
     flush()
-    wall = time.perf_counter() - wall0 - timing["recording_s"]
+    wall = time.perf_counter() - wall0 - (timing["recording_s"] if not clock.is_cpu_time() else 0.0)
     return trace.run_data(
         scene=scene, engine=engine_name, solver=solver_name, substep_min_covered=monitor.substep_min_covered,
         substep_min_uncovered=monitor.substep_min_uncovered, contact_events=monitor.contact_events,

@@ -31,10 +31,10 @@ One step (:meth:`FleetController.step`):
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 
+from .. import clock
 from ..routing import advance_waypoints, current_targets
 from ..sensing import Observations
 from .deadlock import DeadlockMonitor
@@ -136,15 +136,15 @@ class FleetController:
 
     def step(self, obs: Observations) -> ControlOutput:
         """One control step of the fleet (module doc)."""
-        t0 = time.perf_counter()
+        t0 = clock.now()
         self.advance_targets(obs.own_position)
         obs, radius = self.estimate(obs)
         qp, diag = self.assemble(obs, radius)
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V)
-        t1 = time.perf_counter()
+        t1 = clock.now()
         sol = self.solver.solve(qp)
         pair_first, excess = self._pair_first(qp, sol, diag.floor)
-        t2 = time.perf_counter()
+        t2 = clock.now()
         v = sol.v
         self._u_prev = np.array(v, dtype=float, copy=True)
         self._prev_heading = np.array(obs.own_heading, dtype=float, copy=True)
@@ -218,6 +218,8 @@ def _most_active_slack(qp: QPBatch, s: np.ndarray, cols: list[int]) -> np.ndarra
     """(N,) slack of the active row with the largest barrier value h among ``cols`` (0 without any)."""
     if not cols:
         return np.zeros(qp.n_agents)
+    if len(cols) == 1:  # one safe-set row: the argmax below always picks it
+        return s[:, cols[0]].copy()
     hvals = np.where(qp.active[:, cols], qp.c[:, cols], -np.inf)
     pick = np.argmax(hvals, axis=1)
     return s[np.arange(qp.n_agents), np.asarray(cols)[pick]]
