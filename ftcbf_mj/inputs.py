@@ -186,4 +186,8 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         stall_progress=np.array([x.stall_detector == STALL_DETECTORS[0] for x in c]),
         stall_window=np.array([x.stall_window for x in c]),
         stall_fraction=np.array([x.stall_fraction for x in c]),
+        deadlock_growth=np.array([x.deadlock_growth for x in c]),
+        deadlock_bias_max=np.array([x.deadlock_bias_max for x in c]),
+        anticipation=np.where(accel > 0, [x.deadlock_anticipation_rate_limited for x in c],
+                              [x.deadlock_anticipation for x in c]).astype(float),
     )

@@ -444,16 +444,101 @@ def test_deadlock_bias_is_cost_only():
     assert dv[0, 1] > 0 and abs(dv[0, 0]) < 1e-9 * abs(dv[0, 1])
 
 
+def test_anticipation_is_cost_only_and_turns_right():
+    """Anticipation (bias episodes off) changes only v_f, to the right of the goal direction, and
+    only for agents with a neighbour ahead; with deadlock_anticipation = 0 nothing changes."""
+    sc = load_scene(stress.symmetric_swap(4, radius=3.0, duration=1.0))
+    params = fleet_params(sc)
+    from ftcbf_mj.sensing import Sensor, neighbour_pairs
+
+    # agents 0 and 1 head-on along x, 1.2 m apart; agent 2 far away (no neighbour); agent 3 behind 0
+    pts = np.array([[0.6, 0.0], [-0.6, 0.0], [0.0, 2.9], [1.4, 0.0]])
+    goal = np.array([[-3.0, 0.0], [3.0, 0.0], [0.0, -2.9], [-3.0, 0.05]])
+    params.goal[:] = goal
+    sensor = Sensor(params.sensing_radius, np.zeros(4), params.velocity_error, params.estimate_model,
+                    params.velocity_filter, sc.control_dt, np.random.default_rng(0))
+    obs = sensor.observe(pts, np.zeros((4, 2)), np.zeros(4), neighbour_pairs(pts, params.sensing_radius))
+    ctrl = FleetController(params)
+    qp0, diag = ctrl.assemble(obs)
+    qp1, _ = ctrl.assemble(obs)
+    ctrl.deadlock.apply(qp1, params, obs.own_velocity, diag.V, obs)
+    assert not ctrl.deadlock.deadlocked.any()  # no stall yet: anticipation alone
+    for name in qp0.__dataclass_fields__:
+        if name != "v_f":
+            assert np.array_equal(getattr(qp0, name), getattr(qp1, name)), name
+    dv = qp0.v_f - qp1.v_f  # the pull added (v_f enters the cost with a minus sign)
+    # agent 0 heads -x, its right is +y; agent 1 heads +x, its right is -y: both pass on their right
+    assert dv[0, 1] > 0 and abs(dv[0, 0]) < 1e-9 * dv[0, 1]
+    assert dv[1, 1] < 0 and abs(dv[1, 0]) < 1e-9 * abs(dv[1, 1])
+    assert np.all(dv[2] == 0)  # nobody sensed
+    # agent 3's neighbour 0 is ahead of it; rebuild its pull from the module's formula:
+    # a min(1, prox) clip(togo / R_s, 0, 1) q |grad V| / c along its right
+    from ftcbf_mj.control.params import CLF_ROW
+
+    g = qp0.A[3, CLF_ROW]
+    t = -g / np.linalg.norm(g)
+    D = params.pair_reach(np.array([3]), np.array([0]))[0]
+    R = params.sensing_radius[3]
+    r = pts[0] - pts[3]
+    prox = np.clip(1 - (np.linalg.norm(r) - D) / (R - D), 0, 1) * max(0.0, r @ t / np.linalg.norm(r))
+    togo = 2 * diag.V[3] / np.linalg.norm(g)
+    w3 = min(1.0, prox) * np.clip(togo / R, 0, 1)
+    pull = params.q[3] * np.linalg.norm(g) / -qp0.c[3, CLF_ROW]
+    expect = params.anticipation[3] * w3 * min(pull, 1e6) * np.array([t[1], -t[0]])
+    assert w3 > 0 and np.allclose(dv[3], expect, rtol=1e-9, atol=0)
+    params.anticipation[:] = 0.0
+    qp2, _ = ctrl.assemble(obs)
+    FleetController(params).deadlock.apply(qp2, params, obs.own_velocity, diag.V, obs)
+    assert np.array_equal(qp2.v_f, qp0.v_f)
+
+
+def test_bias_episode_needs_a_neighbour_in_sight():
+    """Progress rule: an agent stalled through a whole window starts an episode only with a
+    neighbour in sight; the episode ends when nobody is sensed any more."""
+    sc = load_scene(stress.symmetric_swap(2, radius=3.0, duration=1.0))
+    params = fleet_params(sc)
+    params.anticipation[:] = 0.0
+    from ftcbf_mj.sensing import Sensor, neighbour_pairs
+
+    sensor = Sensor(params.sensing_radius, np.zeros(2), params.velocity_error, params.estimate_model,
+                    params.velocity_filter, sc.control_dt, np.random.default_rng(0))
+    near = np.array([[0.5, 0.0], [-0.5, 0.0]])
+    far = np.array([[0.5, 0.0], [-9.0, 0.0]])
+    for pts, expect in ((near, True), (far, False)):
+        ctrl = FleetController(params)
+        obs = sensor.observe(pts, np.zeros((2, 2)), np.zeros(2), neighbour_pairs(pts, params.sensing_radius))
+        win = int(round(params.stall_window[0] / params.control_dt))
+        for _ in range(win + 2):  # standing still for more than a window
+            qp, diag = ctrl.assemble(obs)
+            ctrl.deadlock.apply(qp, params, obs.own_velocity, diag.V, obs)
+        assert ctrl.deadlock.stalled[0]
+        assert bool(ctrl.deadlock.deadlocked[0]) is expect
+    # the near pair's episode ends as soon as nobody is in sight
+    obs_far = sensor.observe(far, np.zeros((2, 2)), np.zeros(2), neighbour_pairs(far, params.sensing_radius))
+    ctrl = FleetController(params)
+    obs = sensor.observe(near, np.zeros((2, 2)), np.zeros(2), neighbour_pairs(near, params.sensing_radius))
+    for _ in range(win + 2):
+        qp, diag = ctrl.assemble(obs)
+        ctrl.deadlock.apply(qp, params, obs.own_velocity, diag.V, obs)
+    assert ctrl.deadlock.deadlocked[0]
+    qp, diag = ctrl.assemble(obs_far)
+    ctrl.deadlock.apply(qp, params, obs_far.own_velocity, diag.V, obs_far)
+    assert not ctrl.deadlock.deadlocked[0]
+
+
 @pytest.mark.parametrize("engine", ["ideal", "mujoco"])
-def test_perfectly_symmetric_ten_robot_swap_finishes(engine):
-    res = run(stress.symmetric_swap(10, radius=10.0, eps=0.0, duration=8.0), engine=engine, recording=False)
+@pytest.mark.parametrize("anticipation", [0.0, None])
+def test_perfectly_symmetric_ten_robot_swap_finishes(engine, anticipation):
+    res = run(stress.symmetric_swap(10, radius=10.0, eps=0.0, duration=8.0, anticipation=anticipation),
+              engine=engine, recording=False)
     s = res.summary
     assert s["goals_reached"] == 10, s["arrival_time_s"]
-    # Every detected deadlock was resolved.  On MuJoCo the jam always forms and the bias ends
-    # it; on the ideal engine floating-point round-off in the latest-velocity estimates can
-    # break the symmetry first (docs/reliability.md, swap table), so detection is not asserted.
+    # Every detected deadlock was resolved.  Without anticipation the jam forms on MuJoCo and the
+    # bias episodes end it; on the ideal engine floating-point round-off in the latest-velocity
+    # estimates can break the symmetry first (docs/reliability.md, swap table), and with
+    # anticipation the agents may pass before any jam, so detection is not asserted there.
     assert s["deadlocked_at_end"] == 0
-    if engine == "mujoco":
+    if engine == "mujoco" and anticipation == 0.0:
         assert s["deadlocks"] > 0
     assert s["events"]["deadlock"] == s["deadlocks"]
     assert s["min_pair_distance_m"] >= s["safety_distance_m"]

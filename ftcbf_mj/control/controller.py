@@ -129,7 +129,7 @@ class FleetController:
         self.advance_targets(obs.own_position)
         obs, radius = self.estimate(obs)
         qp, diag = self.assemble(obs, radius)
-        self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V)
+        self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V, obs)
         t1 = time.perf_counter()
         sol = self.solver.solve(qp)
         t2 = time.perf_counter()

@@ -20,23 +20,46 @@ sensing-edge livelock of issue 13: its speed never drops) as well as one that st
 agent that has reached its goal once is not stalled when a passing neighbour nudges it out of
 the disc.  The stalled agents are the deadlocked ones (bias on) when ``deadlock_bias`` > 0.
 
-Resolution: while deadlocked, the linear cost on v gets a term pulling to the right of the goal
-direction t, scaled to the CLF row's own pull on v:
+Resolution runs in *episodes* (progress rule): an episode starts when an agent that avoids others
+is stalled with a neighbour in sight and none ended within the last window; it lasts while the
+agent is away from its goal, has a neighbour in sight and makes no progress (speed toward the
+goal under 4 ``deadlock_speed``).  The agents in an episode are the *deadlocked* ones.  (Switching
+the bias with the stall flag itself flickers, and a bias left on after the agent got free drove it
+in circles away from its goal.)  With the speed rule the deadlocked agents are the stalled ones.
 
-    v_f -= b_dl min((q + w_1 max(delta_1, 0)) |grad V| / c, 1e6) R(-90 deg) t,
+While deadlocked, the linear cost on v gets a term pulling to the right of the goal direction t,
+scaled to the CLF row's own pull on v, P = min((q + w_1 max(delta_1, 0)) |grad V| / c, 1e6)
+(c the CLF row's slack coefficient, V for the printed row, :func:`.rows.clf_slack_coefficient`):
 
-(c the CLF row's slack coefficient, V for the printed row, :func:`.rows.clf_slack_coefficient`)
+    v_f -= b(tau) P R(-90 deg) t,    b(tau) = min(b_dl (1 + g tau), max(b_max, b_dl)),
 
-so ``deadlock_bias`` b_dl is dimensionless (1 turns the preferred direction by 45 degrees).
-Only the cost changes: every row of the QP, and so every barrier guarantee, is untouched.
+tau the episode's age, b_dl = ``deadlock_bias`` (dimensionless: 1 turns the preferred direction by
+45 degrees), g = ``deadlock_growth``, b_max = ``deadlock_bias_max``.
+
+Anticipation (every step, before any stall), for agents that avoid others:
+
+    v_f -= a_i min(1, sum_j prox_ij ahead_ij) clip(togo_i / R_s, 0, 1) P R(-90 deg) t,
+    prox_ij = clip(1 - (|x_i - x^_j| - D_ij) / (R_s - D_ij), 0, 1),   ahead_ij = max(0, cos(x^_j - x_i, t)),
+
+over the sensed neighbours j (D_ij the pair's robust reach), a_i = ``anticipation``: agents that
+meet head-on or converge on a point start passing on the same side (a roundabout convention)
+before they jam; the fade within R_s of the goal keeps an agent from orbiting its goal among
+neighbours parked there.
+
+Only ``v_f`` (the cost) changes: every row of the QP, and so every barrier guarantee, is untouched.
 """
 
 from __future__ import annotations
+
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .params import CLF_ROW, FleetParams
 from .solvers.problem import QPBatch
+
+if TYPE_CHECKING:
+    from ..sensing import Observations
 
 MAX_PULL = 1e6  # cap of the bias scale (V -> 0 at the goal boundary)
 
@@ -56,10 +79,14 @@ class DeadlockMonitor:
         self._togo = np.zeros((int(self._win.max(initial=1)), n))
         self._k = 0
         self._arrived = np.zeros(n, dtype=bool)  # reached the goal set at least once
+        self._episode_age = np.zeros(n)  # s the current resolution episode has lasted
+        self._episode_end = np.full(n, -(10 ** 9), dtype=np.int64)  # step the last episode ended
 
-    def apply(self, qp: QPBatch, p: FleetParams, own_velocity: np.ndarray, V: np.ndarray) -> None:
-        """Update the stall timers and flags from this step's QP (its CLF row) and the measured
-        velocities, and add the right-hand bias of deadlocked agents to ``qp.v_f`` (module doc)."""
+    def apply(self, qp: QPBatch, p: FleetParams, own_velocity: np.ndarray, V: np.ndarray,
+              obs: "Observations | None" = None) -> None:
+        """Update the stall timers, flags and episodes from this step's QP (its CLF row), the
+        measured velocities and the sensed neighbours ``obs`` (pairs, estimates), and add the
+        right-hand bias of deadlocked agents and the anticipation to ``qp.v_f`` (module doc)."""
         grad = qp.A[:, CLF_ROW]  # grad V (the CLF row's coefficients on v)
         gnorm = np.linalg.norm(grad, axis=1)
         to_goal = -grad / np.maximum(gnorm, 1e-12)[:, None]
@@ -70,16 +97,34 @@ class DeadlockMonitor:
         self.stall = np.where(stalled, self.stall + p.control_dt, 0.0)
         moving = progress > 4.0 * p.deadlock_speed
         self._slow = ((self._slow & ~moving & away) | (self.stall >= p.deadlock_time)) & away
+        k = self._k  # this step's index (before _progress_stall advances it)
         by_progress = self._progress_stall(p, V, gnorm)
         self.stalled = np.where(p.stall_progress, by_progress, self._slow)
-        self.deadlocked = self.stalled & (p.deadlock_bias > 0) & away
+        in_sight = np.zeros(p.n, dtype=bool)
+        if obs is not None and len(obs.pair_i):
+            in_sight[obs.pair_i] = True
+        on = (p.deadlock_bias > 0) & away & in_sight & p.avoids
+        keep = self.deadlocked & on & ~moving
+        start = self.stalled & on & ~self.deadlocked & (k - self._episode_end >= self._win)
+        self._episode_end = np.where(self.deadlocked & ~keep, k, self._episode_end)
+        self.deadlocked = np.where(p.stall_progress, keep | start, self._slow & (p.deadlock_bias > 0) & away)
+        self._episode_age = np.where(self.deadlocked, self._episode_age + p.control_dt, 0.0)
+        coef = -qp.c[:, CLF_ROW]  # the row's slack coefficient (V, or its capped form)
         if np.any(self.deadlocked):
             d = self.deadlocked
-            right = np.stack([to_goal[d, 1], -to_goal[d, 0]], axis=1)
-            coef = -qp.c[d, CLF_ROW]  # the row's slack coefficient (V, or its capped form)
-            pull = (p.q[d] + p.w_clf[d] * np.maximum(self.last_delta1[d], 0.0)) * gnorm[d] / np.maximum(coef, 1e-12)
-            pull = np.minimum(pull, MAX_PULL)
-            qp.v_f[d] -= (p.deadlock_bias[d] * pull)[:, None] * right
+            b = np.minimum(p.deadlock_bias[d] * (1.0 + p.deadlock_growth[d] * self._episode_age[d]),
+                           np.maximum(p.deadlock_bias_max[d], p.deadlock_bias[d]))
+            qp.v_f[d] -= (b * self._pull(p, d, gnorm, coef))[:, None] * _right(to_goal[d])
+        if obs is not None and len(obs.pair_i) and np.any(p.anticipation > 0):
+            w = anticipation_weight(p, obs, to_goal, V, gnorm)
+            m = away & (w > 0) & (p.anticipation > 0) & p.avoids
+            if np.any(m):
+                qp.v_f[m] -= (p.anticipation[m] * w[m] * self._pull(p, m, gnorm, coef))[:, None] * _right(to_goal[m])
+
+    def _pull(self, p: FleetParams, m: np.ndarray, gnorm: np.ndarray, coef: np.ndarray) -> np.ndarray:
+        """P of the agents ``m``: the CLF row's pull on v, (q + w_1 max(delta_1, 0)) |grad V| / c, capped."""
+        pull = (p.q[m] + p.w_clf[m] * np.maximum(self.last_delta1[m], 0.0)) * gnorm[m] / np.maximum(coef[m], 1e-12)
+        return np.minimum(pull, MAX_PULL)
 
     def _progress_stall(self, p: FleetParams, V: np.ndarray, gnorm: np.ndarray) -> np.ndarray:
         """(N,) bool: stalled by progress over the window (module doc); pushes this step's togo."""
@@ -97,3 +142,23 @@ class DeadlockMonitor:
     def record(self, delta1: np.ndarray, solved: np.ndarray) -> None:
         """Keep this step's delta_1 where the QP was solved (the last one elsewhere)."""
         self.last_delta1 = np.where(solved, delta1, self.last_delta1)
+
+
+def _right(t: np.ndarray) -> np.ndarray:
+    """(M, 2) the unit directions ``t`` turned by -90 degrees (to the right)."""
+    return np.stack([t[:, 1], -t[:, 0]], axis=1)
+
+
+def anticipation_weight(p: FleetParams, obs: "Observations", to_goal: np.ndarray, V: np.ndarray,
+                        gnorm: np.ndarray) -> np.ndarray:
+    """(N,) min(1, sum_j prox_ij ahead_ij) clip(togo_i / R_s, 0, 1) over the sensed pairs (module doc)."""
+    pi, pj = obs.pair_i, obs.pair_j
+    r = obs.est_position - obs.own_position[pi]  # from i to its neighbour's estimate
+    dist = np.maximum(np.linalg.norm(r, axis=1), 1e-9)
+    D = p.pair_reach(pi, pj)
+    prox = np.clip(1.0 - (dist - D) / np.maximum(p.sensing_radius[pi] - D, 1e-9), 0.0, 1.0)
+    ahead = np.maximum(np.sum(r * to_goal[pi], axis=1) / dist, 0.0)
+    w = np.zeros(p.n)
+    np.add.at(w, pi, prox * ahead)
+    togo = np.where(gnorm > 1e-12, 2.0 * np.maximum(V, 0.0) / np.maximum(gnorm, 1e-12), 0.0)
+    return np.minimum(w, 1.0) * np.clip(togo / p.sensing_radius, 0.0, 1.0)

@@ -117,6 +117,9 @@ class FleetParams:
     stall_progress: np.ndarray  # bool: stalls by progress (deadlock.py), else by speed (the old rule)
     stall_window: np.ndarray  # s
     stall_fraction: np.ndarray  # of min(distance to go, top speed x window)
+    deadlock_growth: np.ndarray  # 1/s, growth of the bias over an episode
+    deadlock_bias_max: np.ndarray  # dimensionless, the grown bias's ceiling
+    anticipation: np.ndarray  # right-hand pull per unit proximity of the neighbours ahead (0: off)
 
     # -- row layout ------------------------------------------------------------------
     @property

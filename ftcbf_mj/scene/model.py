@@ -126,6 +126,18 @@ class ControllerParams:
     stall_detector: str = "progress"
     stall_window: float = 1.0  # s
     stall_fraction: float = 0.1
+    # Jam resolution (control/deadlock.py, cost only): a bias episode starts on a stall with a
+    # neighbour in sight and ends on arrival, progress or no neighbour; the right-hand bias grows as
+    # deadlock_bias (1 + deadlock_growth t) up to deadlock_bias_max over the episode.
+    deadlock_growth: float = 1.0  # 1/s
+    deadlock_bias_max: float = 3.0
+    # Anticipation (cost only, before any stall): deadlock_anticipation x the goal pull x the
+    # proximity of the sensed neighbours ahead (1 at the reach, 0 at R_s), faded within R_s of the
+    # goal, so agents converging on a point pass on the same side (a roundabout convention).
+    deadlock_anticipation: float = 0.5  # agents without rate rows
+    # rate-limited agents (differential drive, or holonomic_accel_limit > 0): their speed cap and
+    # braking rows already slow them near others, and the pull delayed mixed fleets (docs/liveness.md)
+    deadlock_anticipation_rate_limited: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -48,7 +48,9 @@ PRESETS: dict[str, dict[str, Any]] = {
         "diffdrive_accel_limit": 0.0,  # ... for either robot kind (so no braking slack bound either)
         "speed_limit": 0.0,  # 0 with no rate rows: no speed cap
         "goal_damping": 0.0,  # no damped goal approach in the cost
-        "deadlock_bias": 0.0,  # Remark 4 leaves deadlock open: no right-hand bias
+        "deadlock_bias": 0.0,  # Remark 4 leaves deadlock open: no right-hand bias ...
+        "deadlock_anticipation": 0.0,  # ... and none before a stall either
+        "deadlock_anticipation_rate_limited": 0.0,
         "safe_set_tightening": False,  # (11d) with right-hand side 0, no discrete-time second-order term
         "surprise_margin": False,  # the reach is d_s + eps (+ lookaheads) against every neighbour
         "slack_bounds": "free",  # delta_2, delta_j free, as printed (the project bounds them to [0, slack_max])

@@ -24,16 +24,21 @@ ROBOT_MIXES = ("holonomic", "diffdrive", "mixed")
 
 def symmetric_swap(n: int, *, radius: float = 10.0, bias: float | None = None, eps: float = 0.0,
                    estimate_model: str = "uniform", duration: float = 10.0, robot: str = "holonomic",
-                   seed: int = 0, safe_ellipse: bool = True) -> dict:
+                   seed: int = 0, safe_ellipse: bool = True, anticipation: float | None = None) -> dict:
     """A perfectly symmetric antipodal swap of ``n`` agents on a circle (no jitter).
 
     With eps = 0 (or ``estimate_model = "worst_case"``, whose error is deterministic) no
     noise breaks the symmetry: the deadlock mechanism is what is meant to (Remark 4).
-    ``bias = 0`` switches the mechanism off; ``None`` keeps the default.
+    ``bias = 0`` switches the mechanism off (anticipation too); ``None`` keeps the default.
+    ``anticipation`` sets ``deadlock_anticipation`` (0: the jam forms and only the bias can end it).
     """
     ctrl: dict[str, Any] = {"measurement_error": float(eps), "estimate_model": estimate_model}
     if bias is not None:
         ctrl["deadlock_bias"] = float(bias)
+        if bias == 0:
+            ctrl["deadlock_anticipation"] = 0.0  # the whole mechanism off: no pull before a stall either
+    if anticipation is not None:
+        ctrl["deadlock_anticipation"] = float(anticipation)
     fleet: dict[str, Any] = {"layout": "antipodal", "count": int(n), "radius": float(radius), "jitter": 0.0,
                              "robot": robot}
     if safe_ellipse:
