@@ -56,8 +56,17 @@ def _livelock() -> dict:
     }
 
 
+def test_livelock_pair_passes_with_anticipation():
+    # the default's anticipation turns both agents right before the sensing edge can trap them
+    s = fm.run(_livelock(), recording=False).summary
+    assert s["arrived_by_fixed_time"] == 2 and s["stalled_at_end"] == 0
+    assert s["min_pair_distance_m"] >= 0.5
+
+
 def test_livelock_pair_is_a_stall_and_resolves():
-    res = fm.run(_livelock(), recording=False)
+    sc = _livelock()
+    sc["controller"]["deadlock_anticipation"] = 0.0  # the livelock forms; the episodes must end it
+    res = fm.run(sc, recording=False)
     s = res.summary
     assert s["stalls"] >= 2 and s["events"]["stall"] == s["stalls"]
     stall_agents = {e.agent for e in res.events if e.kind == "stall"}
@@ -69,7 +78,7 @@ def test_livelock_pair_is_a_stall_and_resolves():
 def test_livelock_pair_unseen_by_the_speed_rule_without_bias():
     # the old rule (speed) never flags the oscillating pair; the progress rule does
     sc = _livelock()
-    sc["controller"].update({"deadlock_bias": 0.0, "stall_detector": "speed"})
+    sc["controller"].update({"deadlock_bias": 0.0, "deadlock_anticipation": 0.0, "stall_detector": "speed"})
     s = fm.run(sc, recording=False).summary
     assert s["stalls"] == 0 and s["arrived_by_fixed_time"] == 0
     sc["controller"]["stall_detector"] = "progress"
