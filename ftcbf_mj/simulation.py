@@ -167,6 +167,7 @@ def simulate(
         # the last step's velocity tracking, measured on the final pose
         pts = controlled_points(eng.centres(), eng.headings(), params.lookahead)
         trace.record_tracking(trace.steps_done - 1, (pts - prev_points) / dt)
+    trace.close_open_stalls()
     flush()
     wall = time.perf_counter() - wall0 - timing["recording_s"]
     return trace.run_data(

@@ -164,6 +164,17 @@ class Trace:
         self._was_stalled = stalled
         self.steps_done = k + 1
 
+    def close_open_stalls(self) -> None:
+        """A ``stall_end`` event for every stall still open after the last step done (it says so, and
+        for how long), so every ``stall`` event has its end."""
+        if self.steps_done == 0:
+            return
+        k = self.steps_done - 1
+        tk = float(self.arrays.t[k])
+        for i in np.flatnonzero(self.arrays.stalled[k]).tolist():
+            self.events.append(Event(tk, k, i, "stall_end", f"{self.names[i]}: still stalled at the end of the run, "
+                                     f"for {tk - self._stall_since[i]:.2f} s"))
+
     # ------------------------------------------------------------------ handing data out
     @property
     def steps_pending(self) -> int:

@@ -82,8 +82,13 @@ def test_livelock_pair_unseen_by_the_speed_rule_without_bias():
     s = fm.run(sc, recording=False).summary
     assert s["stalls"] == 0 and s["arrived_by_fixed_time"] == 0
     sc["controller"]["stall_detector"] = "progress"
-    s = fm.run(sc, recording=False).summary
+    res = fm.run(sc, recording=False)
+    s = res.summary
     assert s["stalls"] >= 2 and s["stalled_at_end"] == 2
+    # each stall still open at the end gets its end event, which says so
+    still = [e for e in res.events if e.kind == "stall_end" and "still stalled at the end" in e.message]
+    assert sorted(e.agent for e in still) == [0, 1]
+    assert sum(e.kind == "stall_end" for e in res.events) == sum(e.kind == "stall" for e in res.events)
 
 
 def _warnings(data: dict) -> list[str]:

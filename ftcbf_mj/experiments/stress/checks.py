@@ -174,7 +174,8 @@ def check_result(result: Result, seed: int | None = None) -> RunCheck:
     st_falls = int(np.count_nonzero(st[:-1] & ~st[1:])) if len(st) else 0
     n_st = sum(e.kind == "stall" for e in result.events)
     n_st_end = sum(e.kind == "stall_end" for e in result.events)
-    if s["stalls"] != st_rises or n_st != st_rises or n_st_end != st_falls:
+    st_open = int(np.count_nonzero(st[-1])) if len(st) else 0  # each gets its "still stalled" end event
+    if s["stalls"] != st_rises or n_st != st_rises or n_st_end != st_falls + st_open:
         chk.problems.append(f"stalls: summary {s['stalls']}, events {n_st} (ends {n_st_end}), flag rises {st_rises} "
                             f"(falls {st_falls})")
     if len(st) and s["stalled_at_end"] != int(np.count_nonzero(st[-1])):
