@@ -188,6 +188,7 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         stall_fraction=np.array([x.stall_fraction for x in c]),
         deadlock_growth=np.array([x.deadlock_growth for x in c]),
         deadlock_bias_max=np.array([x.deadlock_bias_max for x in c]),
+        deadlock_episode_max=np.array([x.deadlock_episode_max for x in c]),
         anticipation=np.where(accel > 0, [x.deadlock_anticipation_rate_limited for x in c],
                               [x.deadlock_anticipation for x in c]).astype(float),
     )

@@ -23,7 +23,9 @@ the disc.  The stalled agents are the deadlocked ones (bias on) when ``deadlock_
 Resolution runs in *episodes* (progress rule): an episode starts when an agent that avoids others
 is stalled with a neighbour in sight and none ended within the last window; it lasts while the
 agent is away from its goal, has a neighbour in sight and makes no progress (speed toward the
-goal under 4 ``deadlock_speed``).  The agents in an episode are the *deadlocked* ones.  (Switching
+goal under 4 ``deadlock_speed``), for at most ``deadlock_episode_max`` s (0: no limit).  An episode
+that times out still stalled flips the side of the next one (right <-> left: a wall or a parked
+crowd on the right); any other end restores the right-hand side.  The agents in an episode are the *deadlocked* ones.  (Switching
 the bias with the stall flag itself flickers, and a bias left on after the agent got free drove it
 in circles away from its goal.)  With the speed rule the deadlocked agents are the stalled ones.
 
@@ -31,14 +33,17 @@ While deadlocked, the linear cost on v gets a term pulling to the right of the g
 scaled to the CLF row's own pull on v, P = min((q + w_1 max(delta_1, 0)) |grad V| / c, 1e6)
 (c the CLF row's slack coefficient, V for the printed row, :func:`.rows.clf_slack_coefficient`):
 
-    v_f -= b(tau) P R(-90 deg) t,    b(tau) = min(b_dl (1 + g tau), max(b_max, b_dl)),
+    v_f -= s_i b(tau) P R(-90 deg) t,    b(tau) = min(b_dl (1 + g tau), max(b_dl + f_i (b_max - b_dl), b_dl)),
 
-tau the episode's age, b_dl = ``deadlock_bias`` (dimensionless: 1 turns the preferred direction by
-45 degrees), g = ``deadlock_growth``, b_max = ``deadlock_bias_max``.
+s_i = +1 (right) or -1 (left) the episode's side, tau its age, b_dl = ``deadlock_bias`` (dimensionless: 1 turns the preferred direction by
+45 degrees), g = ``deadlock_growth``, b_max = ``deadlock_bias_max``, f_i = clip(togo_i / R_s, 0, 1)
+(togo = 2 V / |grad V|, the distance to go): within R_s of the goal the ceiling falls back toward
+b_dl, because a grown bias (72 degrees at 3) near the goal made differential-drive robots orbit
+their goals among neighbours parked there.
 
 Anticipation (every step, before any stall), for agents that avoid others:
 
-    v_f -= a_i min(1, sum_j prox_ij ahead_ij) clip(togo_i / R_s, 0, 1) P R(-90 deg) t,
+    v_f -= a_i min(1, sum_j prox_ij ahead_ij) f_i P R(-90 deg) t,
     prox_ij = clip(1 - (|x_i - x^_j| - D_ij) / (R_s - D_ij), 0, 1),   ahead_ij = max(0, cos(x^_j - x_i, t)),
 
 over the sensed neighbours j (D_ij the pair's robust reach), a_i = ``anticipation``: agents that
@@ -81,6 +86,7 @@ class DeadlockMonitor:
         self._arrived = np.zeros(n, dtype=bool)  # reached the goal set at least once
         self._episode_age = np.zeros(n)  # s the current resolution episode has lasted
         self._episode_end = np.full(n, -(10 ** 9), dtype=np.int64)  # step the last episode ended
+        self.side = np.ones(n)  # +1: the episode's bias pulls to the right of the goal direction, -1: left
 
     def apply(self, qp: QPBatch, p: FleetParams, own_velocity: np.ndarray, V: np.ndarray,
               obs: "Observations | None" = None) -> None:
@@ -104,17 +110,25 @@ class DeadlockMonitor:
         if obs is not None and len(obs.pair_i):
             in_sight[obs.pair_i] = True
         on = (p.deadlock_bias > 0) & away & in_sight & p.avoids
-        keep = self.deadlocked & on & ~moving
+        timed_out = self._episode_age >= np.where(p.deadlock_episode_max > 0, p.deadlock_episode_max, np.inf)
+        keep = self.deadlocked & on & ~moving & ~timed_out
         start = self.stalled & on & ~self.deadlocked & (k - self._episode_end >= self._win)
-        self._episode_end = np.where(self.deadlocked & ~keep, k, self._episode_end)
+        ended = self.deadlocked & ~keep
+        self._episode_end = np.where(ended, k, self._episode_end)
+        # an episode that timed out still stalled turns the next one to the other side (a wall on the
+        # right); any other end restores the right-hand convention
+        failed = ended & on & ~moving & timed_out
+        self.side = np.where(failed, -self.side, np.where(ended, 1.0, self.side))
         self.deadlocked = np.where(p.stall_progress, keep | start, self._slow & (p.deadlock_bias > 0) & away)
         self._episode_age = np.where(self.deadlocked, self._episode_age + p.control_dt, 0.0)
         coef = -qp.c[:, CLF_ROW]  # the row's slack coefficient (V, or its capped form)
         if np.any(self.deadlocked):
             d = self.deadlocked
-            b = np.minimum(p.deadlock_bias[d] * (1.0 + p.deadlock_growth[d] * self._episode_age[d]),
-                           np.maximum(p.deadlock_bias_max[d], p.deadlock_bias[d]))
-            qp.v_f[d] -= (b * self._pull(p, d, gnorm, coef))[:, None] * _right(to_goal[d])
+            b0 = p.deadlock_bias[d]
+            near = goal_fade(p, V, gnorm)[d]  # the ceiling falls back to b_dl within R_s of the goal
+            b = np.minimum(b0 * (1.0 + p.deadlock_growth[d] * self._episode_age[d]),
+                           np.maximum(b0 + near * (p.deadlock_bias_max[d] - b0), b0))
+            qp.v_f[d] -= (self.side[d] * b * self._pull(p, d, gnorm, coef))[:, None] * _right(to_goal[d])
         if obs is not None and len(obs.pair_i) and np.any(p.anticipation > 0):
             w = anticipation_weight(p, obs, to_goal, V, gnorm)
             m = away & (w > 0) & (p.anticipation > 0) & p.avoids
@@ -160,5 +174,10 @@ def anticipation_weight(p: FleetParams, obs: "Observations", to_goal: np.ndarray
     ahead = np.maximum(np.sum(r * to_goal[pi], axis=1) / dist, 0.0)
     w = np.zeros(p.n)
     np.add.at(w, pi, prox * ahead)
+    return np.minimum(w, 1.0) * goal_fade(p, V, gnorm)
+
+
+def goal_fade(p: FleetParams, V: np.ndarray, gnorm: np.ndarray) -> np.ndarray:
+    """(N,) clip(togo / R_s, 0, 1), togo = 2 V / |grad V| the distance to go (module doc)."""
     togo = np.where(gnorm > 1e-12, 2.0 * np.maximum(V, 0.0) / np.maximum(gnorm, 1e-12), 0.0)
-    return np.minimum(w, 1.0) * np.clip(togo / p.sensing_radius, 0.0, 1.0)
+    return np.clip(togo / p.sensing_radius, 0.0, 1.0)

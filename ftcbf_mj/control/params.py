@@ -119,6 +119,7 @@ class FleetParams:
     stall_fraction: np.ndarray  # of min(distance to go, top speed x window)
     deadlock_growth: np.ndarray  # 1/s, growth of the bias over an episode
     deadlock_bias_max: np.ndarray  # dimensionless, the grown bias's ceiling
+    deadlock_episode_max: np.ndarray  # s, longest resolution episode (0: no limit)
     anticipation: np.ndarray  # right-hand pull per unit proximity of the neighbours ahead (0: off)
 
     # -- row layout ------------------------------------------------------------------

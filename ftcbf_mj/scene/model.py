@@ -131,6 +131,9 @@ class ControllerParams:
     # deadlock_bias (1 + deadlock_growth t) up to deadlock_bias_max over the episode.
     deadlock_growth: float = 1.0  # 1/s
     deadlock_bias_max: float = 3.0
+    # an episode lasts at most this long (s, 0: no limit); one that times out still stalled turns the
+    # next episode's bias to the other side (a wall on the right)
+    deadlock_episode_max: float = 4.0
     # Anticipation (cost only, before any stall): deadlock_anticipation x the goal pull x the
     # proximity of the sensed neighbours ahead (1 at the reach, 0 at R_s), faded within R_s of the
     # goal, so agents converging on a point pass on the same side (a roundabout convention).
