@@ -7,7 +7,8 @@ scene's own data (AgentSpec, ControllerParams, the safe set) and the step's Obse
 
 Scope: holonomic agents (single integrators, the paper's setting), ellipse or no safe set, no
 workspace, no user barriers, no rate rows (both presets have holonomic_accel_limit = 0),
-velocity_error = 0, estimator = "raw", no deadlock bias (a test must not hand it a deadlocked agent).
+velocity_error = 0, estimator = "raw", no deadlock bias (a test must not hand it a deadlocked agent)
+and no anticipation (deadlock_anticipation = 0: its cost term is checked in tests/test_control.py).
 
 Rows, per agent i (a . v + c s <= b with slack s in [lo, hi], cost 1/2 w s^2 + f s):
 
@@ -16,6 +17,10 @@ Rows, per agent i (a . v + c s <= b with slack s in [lo, hi], cost 1/2 w s^2 + f
   grad V = 2 (x - g), a_1 = a_2 = mu pi / (2 T), g_1,2 = 1 +- 1/mu; delta_1 free, cost w_1, q;
   with clf_normalization = "capped" delta_1's coefficient is min(V, L |x - g|) for V > 0,
   L = 2 sqrt(w_1 / w_u) (control/rows.py, "Far goals");
+  and where the speed that minimises the cost along the goal direction t with delta_1 eliminated,
+  argmin_s 1/2 w_u s^2 + q delta_1(s) + 1/2 w_1 delta_1(s)^2, delta_1(s) = (decay - |grad V| s) / coef,
+  exceeds 1.1 u_max / max(|t_x|, |t_y|) (1.1 times the box's speed along t), coef is raised until it
+  equals it (found here by bisection on coef, control/rows.py "Keeping the goal direction");
 * (11d) grad h_S . v <= -delta_2 h_S, h_S = (x - c)^T Q (x - c) - 1, Q = R diag(1/a^2, 1/b^2) R^T,
   right-hand side -dt lambda_max(Q) (sqrt 2 u_max)^2 with safe_set_tightening; cost w_2;
 * (11e) for every sensed j not dropped: grad_i h~ . v <= -delta_j h~ - 2 (x_i - x^_j)^T v^_j with
@@ -104,6 +109,7 @@ def rebuild(scene, obs, u_prev: np.ndarray) -> list[AgentQP]:
         coef = V
         if c.clf_normalization == "capped" and V > 0:
             coef = min(V, 2.0 * math.sqrt(c.weight_clf / c.weight_input) * float(np.linalg.norm(x - g)))
+            coef = _direction_capped(coef, x, g, a12 * Vp ** g1 + a12 * Vp ** g2, c)
         qp.rows.append(Row(KIND_CLF, 2.0 * (x - g), -(a12 * Vp ** g1 + a12 * Vp ** g2), c=-coef, lo=-math.inf,
                            hi=math.inf, w=c.weight_clf, f=c.clf_linear_cost))
         lo, hi = _slack_bounds(c, dt)
@@ -301,3 +307,30 @@ def row_mismatches(mine: list[Row], theirs: list[Row], rtol: float = 1e-9) -> li
             if not np.all(same):
                 problems.append(f"{r.kind} row (neighbour {r.neighbor}): {name} rebuilt {x} vs assembled {y}")
     return problems
+
+
+def _preferred_speed(coef: float, gnorm: float, decay: float, c) -> float:
+    """argmin over s of 1/2 w_u s^2 + q d(s) + 1/2 w_1 d(s)^2 with d(s) = (decay - gnorm s) / coef."""
+    k = gnorm / coef  # d'(s) = -k
+    # derivative: w_u s - q k - w_1 k (decay / coef - k s) = 0
+    return (c.clf_linear_cost * k + c.weight_clf * k * decay / coef) / (c.weight_input + c.weight_clf * k * k)
+
+
+def _direction_capped(coef: float, x: np.ndarray, g: np.ndarray, decay: float, c) -> float:
+    """The CLF slack coefficient raised (by bisection) until the preferred speed along the goal
+    direction is 1.1 times the box's speed along it (module doc); unchanged where it is below."""
+    gnorm = 2.0 * float(np.linalg.norm(x - g))
+    t = (g - x) / max(float(np.linalg.norm(x - g)), 1e-300)
+    v_ref = 1.1 * c.input_limit / max(abs(t[0]), abs(t[1]))
+    if _preferred_speed(coef, gnorm, decay, c) <= v_ref:
+        return coef
+    lo, hi = coef, coef
+    while _preferred_speed(hi, gnorm, decay, c) > v_ref:
+        hi *= 2.0
+    for _ in range(200):  # the preferred speed falls as coef grows on this side of its peak
+        mid = 0.5 * (lo + hi)
+        if _preferred_speed(mid, gnorm, decay, c) > v_ref:
+            lo = mid
+        else:
+            hi = mid
+    return 0.5 * (lo + hi)

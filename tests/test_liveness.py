@@ -11,6 +11,8 @@ import math
 import os
 import warnings
 
+import numpy as np
+
 import pytest
 
 import ftcbf_mj as fm
@@ -157,3 +159,20 @@ def test_liveness_suite_seeds():
     figs = liveness.figures(rows)
     assert not figs["unsafe_seeds"], figs
     assert not figs["late_seeds"], figs
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 30.0, 60.0])
+def test_far_goal_keeps_its_direction_in_the_input_box(angle_deg):
+    """Far from its goal a holonomic agent drives along the goal direction at the box's speed along
+    it, not to the box corner nearest a huge preferred velocity (45 degrees off at 30 or 60)."""
+    a = np.radians(angle_deg)
+    goal = [100.0 * np.cos(a), 100.0 * np.sin(a)]
+    sc = {"name": "far", "duration": 3.0, "engine": "ideal", "seed": 0,
+          "controller": {"fixed_time": 20.0, "input_limit": 10.0},
+          "arena": {"lo": [-5.0, -5.0], "hi": [105.0, 105.0]},
+          "agents": [{"robot": "holonomic", "start": [0.0, 0.0, 0.0], "goal": goal}]}
+    cmd = fm.run(sc, recording=False).trajectory["command"][50:300, 0]
+    heading = np.degrees(np.arctan2(cmd[:, 1], cmd[:, 0]))
+    assert np.all(np.abs(heading - angle_deg) < 3.0), (heading.min(), heading.max())
+    box_speed = 10.0 / max(abs(np.cos(a)), abs(np.sin(a)))  # the box's speed along the goal direction
+    assert np.all(np.linalg.norm(cmd, axis=1) > 0.97 * box_speed)

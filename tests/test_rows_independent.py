@@ -45,7 +45,7 @@ def _scene(preset: str, **controller):
         agents.append(a)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
-        return load_scene({"duration": 1.0, "controller": {"preset": preset, "measurement_error": 0.15, **controller},
+        return load_scene({"duration": 1.0, "controller": {"preset": preset, "measurement_error": 0.15, "deadlock_anticipation": 0.0, **controller},
                            "agents": agents})
 
 
@@ -152,7 +152,8 @@ def _recorded_steps(monkeypatch, preset: str, seconds: float, **overrides):
             return out
 
     monkeypatch.setattr(simulation, "_controller", lambda *a, **k: Recorder(make(*a, **k)))
-    sets = [f"controller.preset={preset}", f"duration={seconds}", *[f"{k}={v}" for k, v in overrides.items()]]
+    sets = [f"controller.preset={preset}", f"duration={seconds}", "controller.deadlock_anticipation=0",
+            *[f"{k}={v}" for k, v in overrides.items()]]  # anticipation is outside the rebuild's scope
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
         scene = load_scene(PAPER_SCENE, sets)

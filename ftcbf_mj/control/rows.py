@@ -52,6 +52,22 @@ hence Theorem 2 (iii)'s certificate (the sign of delta_1 is all it uses) is unch
 cost of delta_1 > 0 changes.  The controller reports delta_1 in the paper's units (the row's
 slack times c / V).  ``"paper"`` (L = inf) restores c = V.  Measurements: docs/liveness.md.
 
+Keeping the goal direction (capped normalisation, holonomic robots; :func:`clf_direction_cap`).
+Eliminating delta_1, the cost along the goal direction t is that of a preferred speed
+
+    s*(y) = (q y + w_1 y^2 v_FxT) / (w_u + w_1 y^2),   y = |grad V| / c,  v_FxT = decay / |grad V|,
+
+and across t only w_u acts.  Far away v_FxT grows like d^2, so s* is far beyond the input box and
+the box's nearest point to s* t is a corner: an agent heads up to 45 degrees off its goal
+direction at 10 sqrt(2) m/s (measured on one circle of 1000: ring neighbours 1.05 m apart came
+within 0.85 m in 0.2 s).  Where s*(y) exceeds v_ref = ``SPEED_MARGIN`` s_box, s_box = u_max /
+max(|t_x|, |t_y|) the box's speed along t, c is raised to |grad V| / y_ref with s*(y_ref) = v_ref,
+
+    y_ref = 2 w_u v_ref / (q + sqrt(q^2 + 4 w_1 w_u v_ref (v_FxT - v_ref))),
+
+so the preferred velocity is v_ref t, just outside the box along the goal direction.  c stays a
+positive multiple of V: the same row, the same certificate.
+
 Safe set (11d) (:func:`safe_set_rows`): an ellipse (1 row) or a box (4 face rows).  For the
 ellipse, h(x + dt v) = h + dt grad.v + dt^2 v' Q v, so with ``safe_set_tightening`` (the
 default) the row's right-hand side is the second-order term's bound -dt lambda_max(Q) s_max^2;
@@ -168,6 +184,33 @@ def clf_slack_coefficient(V: np.ndarray, gradV: np.ndarray, length: np.ndarray) 
     return np.where(V > 0, np.minimum(V, capped), V)
 
 
+SPEED_MARGIN = 1.1  # v_ref / s_box of :func:`clf_direction_cap`: the box binds along the goal direction
+
+
+def clf_direction_cap(coef: np.ndarray, V: np.ndarray, gradV: np.ndarray, decay: np.ndarray,
+                      p: FleetParams) -> np.ndarray:
+    """(N,) the slack coefficient raised where the preferred speed along the goal direction would
+    exceed ``SPEED_MARGIN`` times the input box's speed along it (module doc, "Keeping the goal
+    direction"); holonomic agents with the capped normalisation only, others unchanged."""
+    g = np.linalg.norm(gradV, axis=1)
+    on = (V > 0) & (g > 1e-12) & np.isfinite(p.clf_length) & ~p.is_diffdrive & (coef > 0)
+    if not np.any(on):
+        return coef
+    t = gradV[on] / g[on, None]
+    v_ref = SPEED_MARGIN * p.input_limit[on] / np.maximum(np.max(np.abs(t), axis=1), 1e-12)
+    w_u, w_1, q = p.w_input[on], p.w_clf[on], p.q[on]
+    v_fxt = decay[on] / g[on]
+    y = g[on] / coef[on]
+    s_star = (q * y + w_1 * y ** 2 * v_fxt) / (w_u + w_1 * y ** 2)
+    disc = q ** 2 + 4.0 * w_1 * w_u * v_ref * (v_fxt - v_ref)
+    raise_ = (s_star > v_ref) & (disc >= 0)
+    y_ref = 2.0 * w_u * v_ref / (q + np.sqrt(np.maximum(disc, 0.0)))
+    out = coef.copy()
+    idx = np.flatnonzero(on)[raise_]
+    out[idx] = g[idx] / y_ref[raise_]
+    return out
+
+
 def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
     """Row (11c) in slot ``CLF_ROW`` toward ``goal`` (the current targets, default ``p.goal``), with the
     slack coefficient of :func:`clf_slack_coefficient` (stored as ``-qp.c[:, CLF_ROW]``); returns V (N,)."""
@@ -177,8 +220,9 @@ def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None 
     for i, g in p.goal_sets.items():
         V[i] = float(np.asarray(g.value(x[i : i + 1])).reshape(-1)[0])
         gradV[i] = np.asarray(g.gradient(x[i : i + 1]), dtype=float).reshape(2)
-    coef = clf_slack_coefficient(V, gradV, p.clf_length)
-    qp.set_slack_rows((slice(None), CLF_ROW), A=gradV, c=-coef, b=-sets.fixed_time_decay(V, p.gains), kind=ROW_CLF,
+    decay = sets.fixed_time_decay(V, p.gains)
+    coef = clf_direction_cap(clf_slack_coefficient(V, gradV, p.clf_length), V, gradV, decay, p)
+    qp.set_slack_rows((slice(None), CLF_ROW), A=gradV, c=-coef, b=-decay, kind=ROW_CLF,
                       lo=-np.inf, hi=np.inf, w=p.w_clf, f=p.q)
     return V
 
