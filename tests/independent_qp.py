@@ -19,7 +19,8 @@ Rows, per agent i (a . v + c s <= b with slack s in [lo, hi], cost 1/2 w s^2 + f
   L = 2 sqrt(w_1 / w_u) (control/rows.py, "Far goals");
   and where the speed that minimises the cost along the goal direction t with delta_1 eliminated,
   argmin_s 1/2 w_u s^2 + q delta_1(s) + 1/2 w_1 delta_1(s)^2, delta_1(s) = (decay - |grad V| s) / coef,
-  exceeds 1.1 u_max / max(|t_x|, |t_y|) (1.1 times the box's speed along t), coef is raised until it
+  exceeds max(1.1 u_max / max(|t_x|, |t_y|), q / (2 sqrt(w_u w_1))) (1.1 times the box's speed along
+  t, or the capped row's peak preferred speed if larger), coef is raised until it
   equals it (found here by bisection on coef, control/rows.py "Keeping the goal direction");
 * (11d) grad h_S . v <= -delta_2 h_S, h_S = (x - c)^T Q (x - c) - 1, Q = R diag(1/a^2, 1/b^2) R^T,
   right-hand side -dt lambda_max(Q) (sqrt 2 u_max)^2 with safe_set_tightening; cost w_2;
@@ -321,7 +322,8 @@ def _direction_capped(coef: float, x: np.ndarray, g: np.ndarray, decay: float, c
     direction is 1.1 times the box's speed along it (module doc); unchanged where it is below."""
     gnorm = 2.0 * float(np.linalg.norm(x - g))
     t = (g - x) / max(float(np.linalg.norm(x - g)), 1e-300)
-    v_ref = 1.1 * c.input_limit / max(abs(t[0]), abs(t[1]))
+    v_ref = max(1.1 * c.input_limit / max(abs(t[0]), abs(t[1])),
+                c.clf_linear_cost / (2.0 * math.sqrt(c.weight_input * c.weight_clf)))
     if _preferred_speed(coef, gnorm, decay, c) <= v_ref:
         return coef
     lo, hi = coef, coef

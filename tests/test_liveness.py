@@ -163,8 +163,9 @@ def test_liveness_suite_seeds():
 
 @pytest.mark.parametrize("angle_deg", [0.0, 30.0, 60.0])
 def test_far_goal_keeps_its_direction_in_the_input_box(angle_deg):
-    """Far from its goal a holonomic agent drives along the goal direction at the box's speed along
-    it, not to the box corner nearest a huge preferred velocity (45 degrees off at 30 or 60)."""
+    """Far from its goal a holonomic agent's preferred velocity is 15.8 m/s along the goal direction
+    (the capped row's peak), not a huge one whose nearest box point is a corner (45 degrees off
+    at 30 or 60 degrees before): the box clips it to within 8.3 degrees of the goal direction."""
     a = np.radians(angle_deg)
     goal = [100.0 * np.cos(a), 100.0 * np.sin(a)]
     sc = {"name": "far", "duration": 3.0, "engine": "ideal", "seed": 0,
@@ -173,6 +174,9 @@ def test_far_goal_keeps_its_direction_in_the_input_box(angle_deg):
           "agents": [{"robot": "holonomic", "start": [0.0, 0.0, 0.0], "goal": goal}]}
     cmd = fm.run(sc, recording=False).trajectory["command"][50:300, 0]
     heading = np.degrees(np.arctan2(cmd[:, 1], cmd[:, 0]))
-    assert np.all(np.abs(heading - angle_deg) < 3.0), (heading.min(), heading.max())
+    v = 15.8 * np.array([np.cos(a), np.sin(a)])
+    clipped = np.degrees(np.arctan2(*np.clip(v, -10.0, 10.0)[::-1]))  # the box's point nearest v
+    assert abs(clipped - angle_deg) < 8.5
+    assert np.all(np.abs(heading - angle_deg) < 9.0), (clipped, heading.min(), heading.max())
     box_speed = 10.0 / max(abs(np.cos(a)), abs(np.sin(a)))  # the box's speed along the goal direction
     assert np.all(np.linalg.norm(cmd, axis=1) > 0.97 * box_speed)

@@ -60,12 +60,16 @@ Eliminating delta_1, the cost along the goal direction t is that of a preferred 
 and across t only w_u acts.  Far away v_FxT grows like d^2, so s* is far beyond the input box and
 the box's nearest point to s* t is a corner: an agent heads up to 45 degrees off its goal
 direction at 10 sqrt(2) m/s (measured on one circle of 1000: ring neighbours 1.05 m apart came
-within 0.85 m in 0.2 s).  Where s*(y) exceeds v_ref = ``SPEED_MARGIN`` s_box, s_box = u_max /
-max(|t_x|, |t_y|) the box's speed along t, c is raised to |grad V| / y_ref with s*(y_ref) = v_ref,
+within 0.85 m in 0.2 s).  Where s*(y) exceeds v_ref = max(``SPEED_MARGIN`` s_box, q / (2
+sqrt(w_u w_1))), s_box = u_max / max(|t_x|, |t_y|) the box's speed along t and the second term the
+capped row's peak preferred speed at L (15.8 m/s with the defaults: the pull is not weakened where
+it was already at that level, which a slow box's crowd needs to push through), c is raised to
+|grad V| / y_ref with s*(y_ref) = v_ref,
 
     y_ref = 2 w_u v_ref / (q + sqrt(q^2 + 4 w_1 w_u v_ref (v_FxT - v_ref))),
 
-so the preferred velocity is v_ref t, just outside the box along the goal direction.  c stays a
+so the preferred velocity is v_ref t: just outside a fast box along the goal direction, and at most
+about 8 degrees off it for the 10 m/s box (45 degrees before).  c stays a
 positive multiple of V: the same row, the same certificate.
 
 Safe set (11d) (:func:`safe_set_rows`): an ellipse (1 row) or a box (4 face rows).  For the
@@ -197,8 +201,9 @@ def clf_direction_cap(coef: np.ndarray, V: np.ndarray, gradV: np.ndarray, decay:
     if not np.any(on):
         return coef
     t = gradV[on] / g[on, None]
-    v_ref = SPEED_MARGIN * p.input_limit[on] / np.maximum(np.max(np.abs(t), axis=1), 1e-12)
     w_u, w_1, q = p.w_input[on], p.w_clf[on], p.q[on]
+    v_box = SPEED_MARGIN * p.input_limit[on] / np.maximum(np.max(np.abs(t), axis=1), 1e-12)
+    v_ref = np.maximum(v_box, q / (2.0 * np.sqrt(w_u * w_1)))  # never below the capped row's own peak pull
     v_fxt = decay[on] / g[on]
     y = g[on] / coef[on]
     s_star = (q * y + w_1 * y ** 2 * v_fxt) / (w_u + w_1 * y ** 2)
