@@ -11,6 +11,8 @@ import math
 import os
 import warnings
 
+import numpy as np
+
 import pytest
 
 import ftcbf_mj as fm
@@ -56,8 +58,17 @@ def _livelock() -> dict:
     }
 
 
+def test_livelock_pair_passes_with_anticipation():
+    # the default's anticipation turns both agents right before the sensing edge can trap them
+    s = fm.run(_livelock(), recording=False).summary
+    assert s["arrived_by_fixed_time"] == 2 and s["stalled_at_end"] == 0
+    assert s["min_pair_distance_m"] >= 0.5
+
+
 def test_livelock_pair_is_a_stall_and_resolves():
-    res = fm.run(_livelock(), recording=False)
+    sc = _livelock()
+    sc["controller"]["deadlock_anticipation"] = 0.0  # the livelock forms; the episodes must end it
+    res = fm.run(sc, recording=False)
     s = res.summary
     assert s["stalls"] >= 2 and s["events"]["stall"] == s["stalls"]
     stall_agents = {e.agent for e in res.events if e.kind == "stall"}
@@ -69,12 +80,17 @@ def test_livelock_pair_is_a_stall_and_resolves():
 def test_livelock_pair_unseen_by_the_speed_rule_without_bias():
     # the old rule (speed) never flags the oscillating pair; the progress rule does
     sc = _livelock()
-    sc["controller"].update({"deadlock_bias": 0.0, "stall_detector": "speed"})
+    sc["controller"].update({"deadlock_bias": 0.0, "deadlock_anticipation": 0.0, "stall_detector": "speed"})
     s = fm.run(sc, recording=False).summary
     assert s["stalls"] == 0 and s["arrived_by_fixed_time"] == 0
     sc["controller"]["stall_detector"] = "progress"
-    s = fm.run(sc, recording=False).summary
+    res = fm.run(sc, recording=False)
+    s = res.summary
     assert s["stalls"] >= 2 and s["stalled_at_end"] == 2
+    # each stall still open at the end gets its end event, which says so
+    still = [e for e in res.events if e.kind == "stall_end" and "still stalled at the end" in e.message]
+    assert sorted(e.agent for e in still) == [0, 1]
+    assert sum(e.kind == "stall_end" for e in res.events) == sum(e.kind == "stall" for e in res.events)
 
 
 def _warnings(data: dict) -> list[str]:
@@ -183,3 +199,24 @@ def test_liveness_suite_seeds():
     figs = liveness.figures(rows)
     assert not figs["unsafe_seeds"], figs
     assert not figs["late_seeds"], figs
+
+
+@pytest.mark.parametrize("angle_deg", [0.0, 30.0, 60.0])
+def test_far_goal_keeps_its_direction_in_the_input_box(angle_deg):
+    """Far from its goal a holonomic agent's preferred velocity is 15.8 m/s along the goal direction
+    (the capped row's peak), not a huge one whose nearest box point is a corner (45 degrees off
+    at 30 or 60 degrees before): the box clips it to within 8.3 degrees of the goal direction."""
+    a = np.radians(angle_deg)
+    goal = [100.0 * np.cos(a), 100.0 * np.sin(a)]
+    sc = {"name": "far", "duration": 3.0, "engine": "ideal", "seed": 0,
+          "controller": {"fixed_time": 20.0, "input_limit": 10.0},
+          "arena": {"lo": [-5.0, -5.0], "hi": [105.0, 105.0]},
+          "agents": [{"robot": "holonomic", "start": [0.0, 0.0, 0.0], "goal": goal}]}
+    cmd = fm.run(sc, recording=False).trajectory["command"][50:300, 0]
+    heading = np.degrees(np.arctan2(cmd[:, 1], cmd[:, 0]))
+    v = 15.8 * np.array([np.cos(a), np.sin(a)])
+    clipped = np.degrees(np.arctan2(*np.clip(v, -10.0, 10.0)[::-1]))  # the box's point nearest v
+    assert abs(clipped - angle_deg) < 8.5
+    assert np.all(np.abs(heading - angle_deg) < 9.0), (clipped, heading.min(), heading.max())
+    box_speed = 10.0 / max(abs(np.cos(a)), abs(np.sin(a)))  # the box's speed along the goal direction
+    assert np.all(np.linalg.norm(cmd, axis=1) > 0.97 * box_speed)

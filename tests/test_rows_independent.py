@@ -45,9 +45,10 @@ def _scene(preset: str, **controller):
         agents.append(a)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
-        # raw estimates: tests/independent_qp.py rebuilds the rows from the raw eps-disc
+        # raw estimates: tests/independent_qp.py rebuilds the rows from the raw eps-disc (and no anticipation)
         return load_scene({"duration": 1.0, "controller": {"preset": preset, "measurement_error": 0.15,
-                                                           "estimator": "raw", **controller},
+                                                           "estimator": "raw", "deadlock_anticipation": 0.0,
+                                                           **controller},
                            "agents": agents})
 
 
@@ -155,6 +156,7 @@ def _recorded_steps(monkeypatch, preset: str, seconds: float, **overrides):
 
     monkeypatch.setattr(simulation, "_controller", lambda *a, **k: Recorder(make(*a, **k)))
     sets = [f"controller.preset={preset}", f"duration={seconds}", "controller.estimator=raw",
+            "controller.deadlock_anticipation=0",  # anticipation is outside the rebuild's scope
             *[f"{k}={v}" for k, v in overrides.items()]]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", SceneWarning)
