@@ -3,10 +3,11 @@
     python benchmarks/bench_cpu.py                       # circle scenes N = 10, 100, 1000 + paper scene
     python benchmarks/bench_cpu.py --sizes 1000 --solvers batched,osqp --repeats 3
 
-Why: on a shared machine the wall-clock figures of ``ftcbf-mj bench`` (which times with
-``time.perf_counter``) include waiting for a core.  Here each case runs in a fresh child
-process in which the part timers are switched to process CPU time (``ftcbf_mj.clock``), so neighbour search, assembly, solve, physics
-and metrics are CPU-time figures, and ``rtf_cpu`` = simulated s / CPU s of the whole loop.
+Why: ``ftcbf-mj bench`` times one run per case and controller; this script compares QP solvers
+and keeps the fastest of ``--repeats`` runs after a warm-up.  Each case runs in a fresh child
+process in which the part timers are switched to process CPU time (``ftcbf_mj.clock``, as in
+the bench), so neighbour search, assembly, solve, physics and metrics are CPU-time figures, and
+``rtf_cpu`` = simulated s / CPU s of the whole loop.
 The child warms up first (imports, numba cache load, MuJoCo model compile: a 0.1 s run of the
 same scene), then times ``--repeats`` runs and reports the fastest.
 
