@@ -31,7 +31,7 @@ from . import proximity
 from .control.solvers import active_set, fallback
 from .control.solvers import warm_up as _warm_solver
 
-COLD_COMPILE_S = 35  # s of CPU for a cold compile of every kernel (26 s the QP kernels, 5.4 s the pair searches, Intel Xeon)
+COLD_COMPILE_S = 30  # s of CPU for a cold compile of every kernel, QP kernels and pair searches (about 27 s on an Intel Xeon)
 SLOW_WARM_UP_S = 5.0  # s: a warm-up this long was a compile (loading from the cache takes ~1 s)
 KERNELS = (active_set.solve_kernel, fallback.fallback_kernel, proximity._pairs, proximity._nearest_grid,
            proximity._nearest_brute, proximity._substep_minima)
