@@ -14,6 +14,7 @@ lines the terminal shows:
 * ``goals reached``: ``n/N``; when every agent arrived, the last arrival and T; otherwise how
   many never arrived and who (:func:`~ftcbf_mj.results.name_list`: the first 8 and
   ``and N more``), with no "last at" that would read as if everyone had.
+* ``fallbacks by cause``: ``qp_fallbacks_by_cause``; "obstacle" only for scenes with obstacles.
 * ``check:`` only when the run was asked to check (``--check``): passed, or FAILED and why.
 """
 
@@ -73,8 +74,8 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         ("goals reached", _arrival_row(summary, agent_names)),
         ("input limit violations", str(summary["input_limit_violations"])),
         ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}"),
-        ("fallbacks by cause", ", ".join(f"{k} {v}" for k, v in summary.get("qp_fallbacks_by_cause", {}).items())
-         or "none"),
+        ("fallbacks by cause", ", ".join(f"{k} {v}" for k, v in summary.get("qp_fallbacks_by_cause", {}).items()
+                                         if k != "obstacle" or summary.get("n_obstacles")) or "none"),
         ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"),
         ("tracking error", f"max {summary['tracking_error_max']:.3f} m/s, p99 {summary['tracking_error_p99']:.3f} m/s"),
         ("speed", f"{summary['real_time_factor']:.1f}x real time, controller "

@@ -39,3 +39,36 @@ def test_a_quiet_step_has_no_causes():
     out = FleetController(p).step(_obs(np.array([[0.0, 0.0], [1.0, 0.0]]), np.zeros((2, 2))))
     assert np.all(out.status == STATUS_SOLVED)
     np.testing.assert_array_equal(out.fallback_cause, CAUSE_NONE)
+
+
+def test_an_obstacle_row_the_rate_box_cannot_meet_is_an_obstacle_fallback():
+    """A holonomic robot at 1.5 m/s, 1 cm outside its inflated wall and heading straight at it, with a rate
+    box of 0.03 m/s per period: braking cannot meet the wall row, and the cause names the obstacle."""
+    import ftcbf_mj as fm
+    from ftcbf_mj.control.diagnostics import CAUSE_NAMES, CAUSE_OBSTACLE
+
+    sc = fm.load_scene("""
+name = "wall_cause"
+duration = 1.0
+engine = "ideal"
+[controller]
+input_limit = 1.5
+holonomic_accel_limit = 3.0
+[[obstacles]]
+name = "wall"
+box = { center = [1.0, 0.0], size = [0.4, 4.0] }
+[[agents]]
+start = [-2.0, 0.0]
+goal = [3.0, 0.0]
+""")
+    p = fleet_params(sc)
+    ctrl = FleetController(p)
+    R = float(p.obstacle_inflation[0])
+    x = np.array([[0.8 - R - 0.01, 0.0]])
+    ctrl._u_prev = np.array([[1.5, 0.0]])  # the last command: full speed at the wall
+    obs = Observations(own_position=x, own_velocity=np.array([[1.5, 0.0]]), own_heading=np.zeros(1),
+                       pair_i=np.zeros(0, np.int64), pair_j=np.zeros(0, np.int64),
+                       est_position=np.zeros((0, 2)), est_velocity=np.zeros((0, 2)))
+    out = ctrl.step(obs)
+    assert out.status[0] != STATUS_SOLVED
+    assert out.fallback_cause[0] == CAUSE_OBSTACLE and CAUSE_NAMES[CAUSE_OBSTACLE] == "obstacle"

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .solvers.problem import ROW_PAIR, STATUS_SOLVED, QPBatch, QPSolution
+from .solvers.problem import ROW_OBSTACLE, ROW_PAIR, STATUS_SOLVED, QPBatch, QPSolution
 
 
 @dataclass
@@ -64,13 +64,17 @@ CAUSE_PAIR = 1  # the fallback command violates a pair row most (after its slack
 CAUSE_SAFE = 2  # ... a safe-set, workspace or user barrier row most
 CAUSE_INPUT = 3  # the hard rows (input box, rate rows, speed cap) themselves are inconsistent
 CAUSE_SOLVER = 4  # no row is violated at the fallback command: the solver failed, not the rows
-CAUSE_NAMES = {CAUSE_PAIR: "pair", CAUSE_SAFE: "safe_set", CAUSE_INPUT: "input", CAUSE_SOLVER: "solver"}
+CAUSE_OBSTACLE = 5  # ... an obstacle row most (control/obstacle_rows.py)
+CAUSE_NAMES = {CAUSE_PAIR: "pair", CAUSE_SAFE: "safe_set", CAUSE_OBSTACLE: "obstacle", CAUSE_INPUT: "input",
+               CAUSE_SOLVER: "solver"}
 CAUSE_TOL = 1e-7  # m/s of normalised violation that counts
 
 
 def fallback_causes(qp: QPBatch, v: np.ndarray, status: np.ndarray) -> np.ndarray:
     """(N,) int8 CAUSE_* of each agent's fallback: at its fallback command ``v``, the row family
-    with the largest normalised violation (each slack row at the bound that relaxes it most);
+    (pair, obstacle, or the other barrier rows) with the largest normalised violation (each
+    slack row at the bound that relaxes it most; the fallback weights obstacle rows 1e4, so a
+    conflict of pairs and walls shows as "pair");
     hard-row violations first (CAUSE_INPUT), none at all: CAUSE_SOLVER."""
     out = np.zeros(qp.n_agents, dtype=np.int8)
     for i in np.flatnonzero(status != STATUS_SOLVED):
@@ -87,5 +91,6 @@ def fallback_causes(qp: QPBatch, v: np.ndarray, status: np.ndarray) -> np.ndarra
         elif np.max(viol, initial=-np.inf) <= CAUSE_TOL:
             out[i] = CAUSE_SOLVER
         else:
-            out[i] = CAUSE_PAIR if qp.kind[i, int(np.argmax(viol))] == ROW_PAIR else CAUSE_SAFE
+            kind = qp.kind[i, int(np.argmax(viol))]
+            out[i] = CAUSE_PAIR if kind == ROW_PAIR else CAUSE_OBSTACLE if kind == ROW_OBSTACLE else CAUSE_SAFE
     return out
