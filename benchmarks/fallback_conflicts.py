@@ -15,7 +15,8 @@ both.  Each fallback is then counted once:
 * ``other``: infeasible even without both (the remaining rows: safe set, workspace, user
   barriers against the input and rate rows).
 
-Also prints ``summary.json``'s ``qp_fallbacks_by_cause``.  docs/obstacles.md has the figures.
+Also prints ``summary.json``'s ``qp_fallbacks_by_cause``, the agents at their goal by T, the
+minimum body clearance to an obstacle and the contacts.  docs/obstacles.md has the figures.
 """
 
 from __future__ import annotations
@@ -53,7 +54,7 @@ def classify(qp, solver) -> list[str]:
     return out
 
 
-def run(name: str, engine: str) -> tuple[Counter, dict, int]:
+def run(name: str, engine: str) -> tuple[Counter, dict]:
     counts: Counter = Counter()
     original = control.FleetController.step
     solvers: dict = {}
@@ -75,8 +76,7 @@ def run(name: str, engine: str) -> tuple[Counter, dict, int]:
             res = fm.run(fm.load_scene(ROOT / "scenes" / f"{name}.toml"), engine=engine, out_dir=None, recording=False)
     finally:
         control.FleetController.step = original
-    s = res.summary
-    return counts, s["qp_fallbacks_by_cause"], s["qp_solves"]
+    return counts, res.summary
 
 
 def main() -> None:
@@ -85,14 +85,16 @@ def main() -> None:
     ap.add_argument("--engine", default="ideal", choices=("ideal", "mujoco"))
     args = ap.parse_args()
     kinds = ("pairs x walls", "pairs", "walls", "both", "other")
-    print("| scene | fallbacks / solves | by cause (summary) | " + " | ".join(kinds) + " |")
-    print("| --- | --- | --- | " + " | ".join("---" for _ in kinds) + " |")
+    print("| scene | at goal by T | min obstacle clearance | contacts | fallbacks / solves | by cause (summary) | "
+          + " | ".join(kinds) + " |")
+    print("| --- | --- | --- | --- | --- | --- | " + " | ".join("---" for _ in kinds) + " |")
     for name in args.scenes:
-        counts, causes, solves = run(name, args.engine)
-        total = sum(causes.values())
+        counts, s = run(name, args.engine)
+        causes = s["qp_fallbacks_by_cause"]
         cause_text = ", ".join(f"{k} {v}" for k, v in causes.items() if v)
-        print(f"| `{name}` | {total} / {solves} | {cause_text} | " + " | ".join(str(counts[k]) for k in kinds) + " |",
-              flush=True)
+        print(f"| `{name}` | {s['arrived_before_fixed_time']}/{s['n_agents']} | {s['min_obstacle_clearance_m']:.3f} m | "
+              f"{s['obstacle_collisions']} | {s['qp_failures']} / {s['qp_solves']} | {cause_text} | "
+              + " | ".join(str(counts[k]) for k in kinds) + " |", flush=True)
 
 
 if __name__ == "__main__":
