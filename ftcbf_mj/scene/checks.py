@@ -33,7 +33,8 @@ Warnings (:class:`SceneWarning`, same one-line form), also from ``validate`` and
       t_min = d / v + v / (2 a)   if d >= v^2 / (2 a)      (accelerate, then cruise)
       t_min = sqrt(2 d / a)       otherwise                 (a = inf: t_min = d / v)
 
-  v = min(limit along the goal direction e, speed cap): holonomic, the QP's box
+  v = min(limit along the goal direction e, speed cap), the cap being the controller's own
+  (:func:`agent_limits`; in a scene with obstacles also the obstacle cap): holonomic, the QP's box
   min(u_max, cap / sqrt 2) / max(|e_x|, |e_y|); differential drive, the forward speed
   min(r w_max, cap / max(1, 2 l / b)).  a: ``holonomic_accel_limit`` / max|e_k|, or the rim
   acceleration ``diffdrive_accel_limit`` forward.  A lower bound: no turning, no neighbours;
