@@ -15,6 +15,10 @@ both.  Each fallback is then counted once:
 * ``other``: infeasible even without both (the remaining rows: safe set, workspace, user
   barriers against the input and rate rows).
 
+``of which rate`` counts the fallbacks (any class) whose QP is feasible with every row but the
+rate rows (the input rows rebuilt without the acceleration limit): the rate box is what makes
+them infeasible.
+
 Also prints ``summary.json``'s ``qp_fallbacks_by_cause``, the agents at their goal by T, the
 minimum body clearance to an obstacle and the contacts.  docs/obstacles.md has the figures.
 """
@@ -32,6 +36,8 @@ import numpy as np
 import ftcbf_mj as fm
 from ftcbf_mj.control import controller as control
 from ftcbf_mj.control.solvers import make_solver
+from ftcbf_mj.control.params import N_INPUT_ROWS
+from ftcbf_mj.control.rows import input_rows
 from ftcbf_mj.control.solvers.problem import ROW_OBSTACLE, ROW_PAIR, STATUS_FALLBACK_INFEASIBLE, STATUS_SOLVED
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -60,6 +66,7 @@ def run(name: str, engine: str) -> tuple[Counter, dict]:
     solvers: dict = {}
 
     def step(self, obs):
+        u_prev, prev_heading = self._u_prev.copy(), self._prev_heading
         out = original(self, obs)
         bad = np.flatnonzero(out.status == STATUS_FALLBACK_INFEASIBLE)
         if len(bad):
@@ -67,6 +74,10 @@ def run(name: str, engine: str) -> tuple[Counter, dict]:
             key = (qp.n_agents, qp.n_slots)
             solver = solvers.setdefault(key, make_solver("batched", *key))
             counts.update(classify(qp, solver))
+            free = dataclasses.replace(self.p, accel_limit=np.zeros(self.p.n))  # the same limits, no rate rows
+            A_in, b_in = input_rows(free, obs.own_heading, u_prev, prev_heading)
+            qp.A[:, :N_INPUT_ROWS], qp.b[:, :N_INPUT_ROWS] = A_in[bad], b_in[bad]
+            counts["of which rate"] += int(np.count_nonzero(solver.solve(qp).status == STATUS_SOLVED))
         return out
 
     control.FleetController.step = step
@@ -84,7 +95,7 @@ def main() -> None:
     ap.add_argument("scenes", nargs="*", default=["doorway", "corridor"])
     ap.add_argument("--engine", default="ideal", choices=("ideal", "mujoco"))
     args = ap.parse_args()
-    kinds = ("pairs x walls", "pairs", "walls", "both", "other")
+    kinds = ("pairs x walls", "pairs", "walls", "both", "other", "of which rate")
     print("| scene | at goal by T | min obstacle clearance | contacts | fallbacks / solves | by cause (summary) | "
           + " | ".join(kinds) + " |")
     print("| --- | --- | --- | --- | --- | --- | " + " | ".join("---" for _ in kinds) + " |")
