@@ -141,6 +141,10 @@ BAD = [
     (("goal = [3.0, 0.0]", "goal = [3.0, 0.0]\nwaypoints = [[-1.0]]"), "agents[0].waypoints[0]", "2 finite numbers"),
     (("goal = [3.0, 0.0]", "goal = [3.0, 0.0]\nwaypoints = 3"), "agents[0].waypoints", "list of [x, y]"),
     (("goal = [3.0, 0.0]", 'goal = [3.0, 0.0]\nroute = "shortest"'), "agents[0].route", "auto"),
+    # a sensing radius (0.65 m, above d_s + eps) not above the inflation 0.2 + 0.5 m: rows would come too late
+    (("sensing_radius = 3.0\nmeasurement_error = 0.1\ninput_limit = 1.5\ntracking_margin = 0.03",
+      "sensing_radius = 0.65\nmeasurement_error = 0.1\ninput_limit = 1.5\ntracking_margin = 0.5"),
+     "controller.sensing_radius", "does not exceed the obstacle inflation"),
     # an auto route that cannot exist (the goal enclosed by the wall and the workspace)
     (("size = [0.4, 3.0]", "size = [0.4, 8.0]"), "agents[0].route", "no route"),
 ]

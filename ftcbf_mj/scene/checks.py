@@ -20,6 +20,8 @@ Errors (:class:`~ftcbf_mj.errors.SceneError`, one line ``src: key: problem``):
   - every start's controlled point in the obstacle rows' safe set, sd(q) >= R (the rows, like
     Theorem 2's safe set, must hold at the start);
   - every goal and waypoint with sd > R (the controlled point can rest there, its body clear);
+  - a sensing radius above R (an obstacle must enter the QP before the point is within R;
+    the obstacle speed cap brake(R_s - R) would be 0);
 
 Warnings (:class:`SceneWarning`, same one-line form), also from ``validate`` and the API:
 
@@ -390,9 +392,16 @@ def check_obstacles(scene: Scene) -> None:
     if len(S) == 0:
         return
     obs = scene.obstacles
+    same_rs = len({a.controller.sensing_radius for a in scene.agents}) == 1
     for a in scene.agents:
         path = agent_path(scene, a)
         R = obstacle_clearance_of(a)
+        rs = a.controller.sensing_radius
+        if rs <= R:
+            raise SceneError(src, "controller.sensing_radius" if same_rs else f"{path}.sensing_radius",
+                             f"{rs:g} m does not exceed the obstacle inflation of {path}, body radius + lookahead + "
+                             f"tracking_margin = {R:.3g} m: an obstacle would enter its QP only with the body already "
+                             f"within the margin, and its automatic speed cap would be 0; use sensing_radius > {R:.3g} m")
         p = np.array(a.start[:2])
         q = p + a.robot.lookahead * np.array([math.cos(a.start[2]), math.sin(a.start[2])])
         body, k = nearest_clearance(p[None], a.robot.radius, S)
