@@ -3,7 +3,7 @@
     PYTHONPATH=$PWD python benchmarks/liveness/far_goal_figure.py --out docs/figures/far_goal.png
 
 One agent alone, ideal engine, along +x, for both CLF normalisations ("capped", the default, and
-"paper"): (left) holonomic (box 10 m/s) and differential drive (automatic speed cap) with
+"paper"): (left) holonomic (box 10 m/s, 1-1000 m) and differential drive (automatic speed cap, 1-100 m) with
 T = 1.25 d / v_max + 2 s, arrival over the bound d / v_max against d; (right) holonomic at
 d = 50 m against T. Every run is a line of ``--jsonl`` (default: next to the PNG).
 """
@@ -18,6 +18,7 @@ import ftcbf_mj as fm
 from ftcbf_mj.inputs import acceleration_params
 
 DISTANCES = (1, 5, 20, 50, 100, 300, 1000)
+DIFFDRIVE_DISTANCES = (1, 5, 20, 50, 100)  # the automatic speed cap binds at every distance; 1000 m is 30 min
 T_SWEEP = (2, 5, 10, 20, 40, 80, 160)
 NORMS = ("capped", "paper")
 
@@ -32,8 +33,9 @@ def auto_T(d: float, robot: str) -> float:
 def sweep(jsonl: Path) -> list[dict]:
     rows = []
     jsonl.write_text("")
-    jobs = [(robot, d, auto_T(d, robot), n, "distance") for robot in ("holonomic", "diffdrive")
-            for d in DISTANCES for n in NORMS]
+    jobs = [(robot, d, auto_T(d, robot), n, "distance") for robot, ds in (("holonomic", DISTANCES),
+                                                                          ("diffdrive", DIFFDRIVE_DISTANCES))
+            for d in ds for n in NORMS]
     jobs += [("holonomic", 50.0, float(T), n, "T") for T in T_SWEEP for n in NORMS]
     for robot, d, T, norm, kind in jobs:
         r = far_goal.measure(float(d), T, robot, "ideal", max(1.3 * T, T + 5.0),

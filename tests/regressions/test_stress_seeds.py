@@ -35,19 +35,13 @@ FIXED = {
     673: "an avoider chased by an uncontrolled agent as fast as itself stays inside d_s after its fallbacks; "
          "it now holds the distance (inherited violation, stress.py) and recovers when the chaser turns",
     # Found in seeds 1000..4999 while the cone rows acted only against agents that do not avoid:
+    1567: "a blind agent (dropout of all) and a diffdrive robot, eps = 0.75 m against d_s = 0.49 m, "
+          "worst-case estimates: the printed row drove the robot into the blind agent after fallbacks",
     4819: "an avoider ratcheted into a robot whose command was saturated by a fault (0.654 m against "
           "0.664 m): its partner's row is the only one acting, so mutual pairs get the cone rows too",
 }
 
-OPEN: dict[int, tuple[str, str]] = {
-    1567: ("blind-partner", "a blind agent (dropout of all neighbours, still flagged as avoiding) parks on its goal "
-           "next to a differential-drive robot, eps = 0.75 m against d_s = 0.49 m, worst-case estimates; "
-           "after the pair recovers above d_s, the robot closes on the parked agent with solved QPs: its estimate "
-           "lies between D - eps and D, where an avoiding partner gets no cone rows (pair_rows.py), so row (11e) "
-           "holds the estimate's distance only. Main came as close (0.296 m) but was excused by fallbacks; "
-           "the far-goal direction cap (rows.py) changed the blind agent's approach so that it is not "
-           "(docs/liveness.md)"),
-}
+OPEN: dict[int, tuple[str, str]] = {}
 
 
 @pytest.mark.parametrize("seed", sorted(FIXED), ids=lambda s: f"seed{s}")
