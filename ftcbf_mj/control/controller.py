@@ -56,7 +56,7 @@ from .rows import (
     workspace_rows,
 )
 from .solvers import make_solver
-from .solvers.problem import STATUS_SOLVED, QPBatch, QPSolution
+from .solvers.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_SOLVED, QPBatch, QPSolution
 
 
 class FleetController:
@@ -190,8 +190,8 @@ class FleetController:
                     floor: FloorReport | None) -> tuple[np.ndarray | None, np.ndarray | None]:
         """Replace, in ``sol``, the fallback command of every failed agent with ``row_reachability =
         "floor"`` by the pair-first fallback (:func:`.reachability.pair_first_fallback`); agents
-        whose joint floor stays within the caps become solved (``sol.status``), their raises added
-        to ``floor``.  Returns (N,) bool "the fallback command is stage 2's" and (N,) m/s the
+        whose QP was infeasible and whose joint floor stays within the caps become solved
+        (``sol.status``), their raises added to ``floor`` (a solver failure keeps its status).  Returns (N,) bool "the fallback command is stage 2's" and (N,) m/s the
         fallbacks' pair-row excess (None if the floor is off)."""
         if not self.floor_on:
             return None, None
@@ -204,12 +204,13 @@ class FleetController:
             cap_left = floor.cap_left if floor is not None else np.zeros(qp.b.shape)
             res = pair_first_fallback(qp, fb, self._rescue.solve, cap_left)
             sol.v[fb], sol.s[fb] = res.v, res.s
-            ok = fb[res.within]
+            within = res.within & (sol.status[fb] == STATUS_FALLBACK_INFEASIBLE)  # a solver failure stays one
+            ok = fb[within]
             sol.status[ok] = STATUS_SOLVED
             if floor is not None:
-                floor.lifted[ok] += res.lifted[res.within]
-                floor.lift[ok] += res.lift[res.within]
-            still = ~res.within
+                floor.lifted[ok] += res.lifted[within]
+                floor.lift[ok] += res.lift[within]
+            still = ~within
             solved[fb[still]], excess[fb[still]] = res.solved[still], res.excess[still]
         return solved, excess
 

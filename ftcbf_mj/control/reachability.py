@@ -40,11 +40,12 @@ infeasible or failed), in three stages, pairs first, then the goal:
    subject to the input rows, ignoring the safe set, user barriers and the CLF row;
 2. every pair and obstacle row is raised by its violation at v1 (plus ``PAIR_FIRST_TOL`` |A|),
    and the agent's QP is solved again: the goal and the safe set are optimised subject to
-   minimally relaxed pair rows.  Its solution is the command.  If every raise was of a pair
-   row and within what the row's floor cap left (the *joint floor*: the pair rows were
-   unreachable together, not one by one), each row still allows at most s_brake(max(g + beta,
-   0)) and the agent counts as solved, its raises counted with the floor's; otherwise the
-   status stays a fallback;
+   minimally relaxed pair rows.  Its solution is the command.  If the QP was infeasible and
+   every raise was of a pair row and within what the row's floor cap left (the *joint floor*:
+   the pair rows were unreachable together, not one by one), each row still allows at most
+   s_brake(max(g + beta, 0)) and the agent counts as solved, its raises counted with the
+   floor's (the controller does this); otherwise the status stays a fallback (a solver failure
+   always does);
 3. if that QP fails too (a safe-set or barrier row conflicts), the command is the least
    violation of the remaining slack rows subject to the input rows and the raised pair and
    obstacle rows made hard (:func:`.solvers.fallback.fallback_velocity` on that QP).

@@ -93,7 +93,9 @@ def synthetic_run(
             n_pair_rows=(dist < 1.0).sum(axis=2), n_neighbors=(dist <= 1.5).sum(axis=2),
             tracking_error=np.zeros((S, n)), wheel_speed=np.zeros((S, n, 2)), deadlocked=np.zeros((S, n), bool),
             obstacle_clearance=np.full((S, n), np.inf), waypoint=np.zeros((S, n), np.int16),
-                stalled=np.zeros((S, n), bool),
+                stalled=np.zeros((S, n), bool), lifted_rows=np.zeros((S, n), np.int16),
+                row_lift=np.zeros((S, n), np.float32), pair_first=np.zeros((S, n), bool),
+                fallback_pair_excess=np.zeros((S, n), np.float32),
             link_step=sd, link_i=si, link_j=sj, link_constrained=(dist[sd, si, sj] < 1.0),
         ))
         for s_, a_ in zip(*np.nonzero(status)):
