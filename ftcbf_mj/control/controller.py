@@ -191,8 +191,9 @@ class FleetController:
         """Replace, in ``sol``, the fallback command of every failed agent with ``row_reachability =
         "floor"`` by the pair-first fallback (:func:`.reachability.pair_first_fallback`); agents
         whose QP was infeasible and whose joint floor stays within the caps become solved
-        (``sol.status``), their raises added to ``floor`` (a solver failure keeps its status).  Returns (N,) bool "the fallback command is stage 2's" and (N,) m/s the
-        fallbacks' pair-row excess (None if the floor is off)."""
+        (``sol.status``), their raises added to ``floor`` (a solver failure keeps its status).
+        Returns (N,) bool "the fallback command is stage 2's" and (N,) m/s the fallbacks'
+        pair-row excess (None if the floor is off)."""
         if not self.floor_on:
             return None, None
         n = self.p.n
