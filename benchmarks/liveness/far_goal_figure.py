@@ -4,7 +4,7 @@
 
 One agent alone, ideal engine, along +x, for both CLF normalisations ("capped", the default, and
 "paper"): (left) holonomic (box 10 m/s, 1-1000 m) and differential drive (automatic speed cap, 1-100 m) with
-T = 1.25 d / v_max + 2 s, arrival over the bound d / v_max against d; (right) holonomic at
+T = 1.25 d / v_max + 2 s, arrival minus the bound d / v_max against d; (right) holonomic at
 d = 50 m against T. Every run is a line of ``--jsonl`` (default: next to the PNG).
 """
 from __future__ import annotations
@@ -59,21 +59,22 @@ def plot(rows: list[dict], out: Path) -> None:
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2), dpi=90)
     style = {"capped": "-", "paper": "--"}
     color = {"holonomic": "tab:blue", "diffdrive": "tab:orange"}
+    top = max([r["arrival"] - r["bound"] for r in rows if r["sweep"] == "distance" and r["arrival"]] + [1.0]) * 1.3
     for robot in ("holonomic", "diffdrive"):
         for norm in NORMS:
             rs = [r for r in rows if r["sweep"] == "distance" and r["robot"] == robot and r["norm"] == norm]
             ok = [r for r in rs if r["arrival"] is not None]
-            a.plot([r["d"] for r in ok], [r["arrival"] / r["bound"] for r in ok], style[norm], marker="o",
+            a.plot([r["d"] for r in ok], [r["arrival"] - r["bound"] for r in ok], style[norm], marker="o",
                    color=color[robot], label=f"{robot}, {norm}")
             miss = [r for r in rs if r["arrival"] is None]
             if miss:
-                a.plot([r["d"] for r in miss], [1.9] * len(miss), "x", color=color[robot], ms=9)
-    a.axhline(1.0, color="k", lw=0.8)
+                a.plot([r["d"] for r in miss], [0.95 * top] * len(miss), "x", color=color[robot], ms=9)
+    a.axhline(0.0, color="k", lw=0.8, label="bound d / v_max")
     a.set_xscale("log")
-    a.set_ylim(0.9, 2.0)
+    a.set_ylim(-0.5, top)
     a.set_xlabel("goal distance d (m)")
-    a.set_ylabel("arrival time / (d / v_max)")
-    a.set_title("T = 1.25 d / v_max + 2 s  (x: never arrived, run 1.3 T)")
+    a.set_ylabel("arrival time - d / v_max (s)")
+    a.set_title("T = 1.25 d / v_max + 2 s  (x: never arrived within 1.3 T)")
     a.legend(fontsize=8)
     for norm in NORMS:
         rs = [r for r in rows if r["sweep"] == "T" and r["norm"] == norm and r["arrival"] is not None]
