@@ -198,13 +198,13 @@ def _fallbacks(**keys) -> dict:
 
 
 def test_scene_key_turns_the_floor_on_and_off_and_the_summary_counts_it():
-    none = _fallbacks(row_reachability="none")
-    floor = _fallbacks(row_reachability="floor")
+    none = _fallbacks(row_reachability="none", estimator="set_membership")
+    floor = _fallbacks(row_reachability="floor", estimator="set_membership")
     assert none["rows_lifted"] == 0 and none["fallbacks_pair_first_solved"] == 0
     assert floor["rows_lifted"] > 0 and floor["row_lift_closing_m"] > 0
     assert floor["qp_failures"] < none["qp_failures"]
     assert floor["min_pair_distance_m"] > floor["safety_distance_m"]
     zero = _fallbacks(row_reachability="floor", reach_budget=0.0, estimator="raw")  # rho = eps, no budget: cap 0
     assert zero["rows_lifted"] == 0
-    free = _fallbacks(row_reachability="floor", reach_budget=0.0)  # set-membership: eps - rho is free
+    free = _fallbacks(row_reachability="floor", reach_budget=0.0, estimator="set_membership")  # eps - rho is free
     assert free["rows_lifted"] > 0
