@@ -85,7 +85,6 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}"),
         ("fallbacks by cause", ", ".join(f"{k} {v}" for k, v in summary.get("qp_fallbacks_by_cause", {}).items()
                                          if k != "obstacle" or summary.get("n_obstacles")) or "none"),
-        ("reachable rows", _floor_row(summary)),
         ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"),
         ("tracking error", f"max {summary['tracking_error_max']:.3f} m/s, p99 {summary['tracking_error_p99']:.3f} m/s"),
         ("speed", f"{summary['real_time_factor']:.1f}x real time, controller "
@@ -93,6 +92,9 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
          if summary["real_time_factor"] else "n/a"),
         ("outputs", str(out)),
     ]
+    if summary.get("rows_lifted") or summary.get("fallbacks_pair_first_solved"):  # row_reachability = "floor" acted
+        at = next(k for k, (name, _) in enumerate(rows) if name == "fallbacks by cause") + 1
+        rows.insert(at, ("reachable rows", _floor_row(summary)))
     if summary.get("n_obstacles"):  # summaries of scenes without obstacles (or written before) have none
         at = next(k for k, (name, _) in enumerate(rows) if name == "collisions") + 1
         rows.insert(at, ("obstacle clearance", _obstacle_row(summary)))
