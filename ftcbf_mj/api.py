@@ -54,7 +54,7 @@ class Result:
 
     @property
     def ok(self) -> bool:
-        """Safe, every agent arrived, inputs within limits, not interrupted (what ``--check`` asks)."""
+        """Safe, every agent arrived by its T, inputs within limits, not interrupted (what ``--check`` asks)."""
         return not self.problems
 
     @property

@@ -112,7 +112,7 @@ def _add_run(sub: argparse._SubParsersAction) -> None:
                         "QP over all agents, ORCA (needs pyrvo: pip install 'ftcbf-mj[bench]'), or nominal "
                         "(straight at the goal, no avoidance: the physics-only floor)")
     p.add_argument("--check", action="store_true",
-                   help="exit 1 if safety broke (pair under d_s, collision, safe-set exit) or an agent did not arrive")
+                   help="exit 1 if safety broke (pair under d_s, collision, safe-set exit) or an agent did not arrive by its T")
     p.add_argument("--no-recording", action="store_true", help="do not write recording.rrd")
     p.add_argument("--quiet", action="store_true", help="no progress bar, no table")
     p.set_defaults(handler=cmd_run)

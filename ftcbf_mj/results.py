@@ -225,7 +225,7 @@ def name_list(names: list[str], shown: int = 8) -> str:
 
 
 def safety_verdict(summary: dict, run: RunData) -> list[str]:
-    """Reasons why ``--check`` fails (empty when safe and every agent arrived)."""
+    """Reasons why ``--check`` fails (empty when safe and every agent arrived by its T)."""
     problems = []
     ds_agents = np.array([a.controller.safety_distance for a in run.scene.agents])
     mp = summary["min_pair_distance_m"]
@@ -251,6 +251,11 @@ def safety_verdict(summary: dict, run: RunData) -> list[str]:
     missing = [run.scene.agents[i].name for i, t in enumerate(summary["arrival_time_s"]) if t is None]
     if missing:
         problems.append(f"{len(missing)} agent(s) never reached their goal: {name_list(missing)}")
+    late = [(a.name, t, a.controller.fixed_time) for a, t in zip(run.scene.agents, summary["arrival_time_s"])
+            if t is not None and t > a.controller.fixed_time + 1e-9]
+    if late:  # the paper's promise is arrival by T, not only arrival
+        problems.append(f"{len(late)} agent(s) arrived after their fixed time T: "
+                        + name_list([f"{n} at {t:.2f} s (T = {T:g} s)" for n, t, T in late]))
     if summary["input_limit_violations"]:
         problems.append(f"{summary['input_limit_violations']} agent-step(s) over the input limits")
     if summary["interrupted"]:

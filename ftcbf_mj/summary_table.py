@@ -109,7 +109,7 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
             lines.append("  check: FAILED")
             lines += [f"    - {p}" for p in problems]
         else:
-            lines.append("  check: passed (safe, every agent arrived, inputs within limits)")
+            lines.append("  check: passed (safe, every agent arrived by its T, inputs within limits)")
     return lines
 
 

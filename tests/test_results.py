@@ -108,3 +108,24 @@ def test_outputs_hold_every_step_array_and_the_summary_comes_last(crossing_data,
     assert json.loads((tmp_path / "summary.json").read_text()) == json.loads(json.dumps(s))
     logged = [json.loads(x) for x in (tmp_path / "events.jsonl").read_text().splitlines()]
     assert [(e["step"], e["kind"]) for e in logged] == [(e.step, e.kind) for e in run.events]
+
+
+def test_check_fails_an_agent_that_arrives_after_its_T():
+    """--check asks for arrival by T, the paper's promise: a goal 30 m away at 10 m/s cannot be
+    reached by T = 2 s; the agent arrives later, and the verdict names it with both times."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # validate's "unreachable before T" warning
+        sc = load_scene({"name": "late", "duration": 6.0, "engine": "ideal",
+                         "controller": {"fixed_time": 2.0, "input_limit": 10.0},
+                         "arena": {"lo": [-5.0, -5.0], "hi": [35.0, 5.0]},
+                         "agents": [{"start": [0.0, 0.0], "goal": [30.0, 0.0]}]})
+    run = simulate(sc, engine="ideal")
+    summary = summarize(run)
+    t = summary["arrival_time_s"][0]
+    assert t is not None and t > 2.0
+    problems = safety_verdict(summary, run)
+    assert problems == [f"1 agent(s) arrived after their fixed time T: agent_0 at {t:.2f} s (T = 2 s)"]
+    summary["arrival_time_s"][0] = 1.5  # the same run arriving by T passes
+    assert safety_verdict(summary, run) == []

@@ -73,7 +73,7 @@ def test_check_line_only_when_asked(problems: list[str]) -> None:
     if problems:
         assert tail == ["  check: FAILED"] + [f"    - {p}" for p in problems]
     else:
-        assert tail == ["  check: passed (safe, every agent arrived, inputs within limits)"]
+        assert tail == ["  check: passed (safe, every agent arrived by its T, inputs within limits)"]
 
 
 def test_name_list() -> None:
