@@ -104,7 +104,9 @@ class DeadlockMonitor:
         moving = progress > 4.0 * p.deadlock_speed
         self._slow = ((self._slow & ~moving & away) | (self.stall >= p.deadlock_time)) & away
         k = self._k  # this step's index (before _progress_stall advances it)
-        by_progress = self._progress_stall(p, V, gnorm)
+        togo = distance_to_go(V, gnorm)
+        fade = np.clip(togo / p.sensing_radius, 0.0, 1.0)  # f_i: 0 at the goal, 1 from R_s on
+        by_progress = self._progress_stall(p, V, togo)
         self.stalled = np.where(p.stall_progress, by_progress, self._slow)
         in_sight = np.zeros(p.n, dtype=bool)
         if obs is not None and len(obs.pair_i):
@@ -125,12 +127,11 @@ class DeadlockMonitor:
         if np.any(self.deadlocked):
             d = self.deadlocked
             b0 = p.deadlock_bias[d]
-            near = goal_fade(p, V, gnorm)[d]  # the ceiling falls back to b_dl within R_s of the goal
-            b = np.minimum(b0 * (1.0 + p.deadlock_growth[d] * self._episode_age[d]),
-                           np.maximum(b0 + near * (p.deadlock_bias_max[d] - b0), b0))
+            b = np.minimum(b0 * (1.0 + p.deadlock_growth[d] * self._episode_age[d]),  # ceiling: b_dl near the goal
+                           np.maximum(b0 + fade[d] * (p.deadlock_bias_max[d] - b0), b0))
             qp.v_f[d] -= (self.side[d] * b * self._pull(p, d, gnorm, coef))[:, None] * _right(to_goal[d])
         if obs is not None and len(obs.pair_i) and np.any(p.anticipation > 0):
-            w = anticipation_weight(p, obs, to_goal, V, gnorm)
+            w = anticipation_weight(p, obs, to_goal, fade)
             m = away & (w > 0) & (p.anticipation > 0) & p.avoids
             if np.any(m):
                 qp.v_f[m] -= (p.anticipation[m] * w[m] * self._pull(p, m, gnorm, coef))[:, None] * _right(to_goal[m])
@@ -140,9 +141,8 @@ class DeadlockMonitor:
         pull = (p.q[m] + p.w_clf[m] * np.maximum(self.last_delta1[m], 0.0)) * gnorm[m] / np.maximum(coef[m], 1e-12)
         return np.minimum(pull, MAX_PULL)
 
-    def _progress_stall(self, p: FleetParams, V: np.ndarray, gnorm: np.ndarray) -> np.ndarray:
+    def _progress_stall(self, p: FleetParams, V: np.ndarray, togo: np.ndarray) -> np.ndarray:
         """(N,) bool: stalled by progress over the window (module doc); pushes this step's togo."""
-        togo = np.where(gnorm > 1e-12, 2.0 * np.maximum(V, 0.0) / np.maximum(gnorm, 1e-12), 0.0)
         W, k, buf = self._win, self._k, self._togo
         old = buf[(k - W) % buf.shape[0], np.arange(p.n)]
         reach = np.where(np.isfinite(p.max_speed), p.max_speed, 1e3) * W * p.control_dt
@@ -163,9 +163,8 @@ def _right(t: np.ndarray) -> np.ndarray:
     return np.stack([t[:, 1], -t[:, 0]], axis=1)
 
 
-def anticipation_weight(p: FleetParams, obs: "Observations", to_goal: np.ndarray, V: np.ndarray,
-                        gnorm: np.ndarray) -> np.ndarray:
-    """(N,) min(1, sum_j prox_ij ahead_ij) clip(togo_i / R_s, 0, 1) over the sensed pairs (module doc)."""
+def anticipation_weight(p: FleetParams, obs: "Observations", to_goal: np.ndarray, fade: np.ndarray) -> np.ndarray:
+    """(N,) min(1, sum_j prox_ij ahead_ij) f_i over the sensed pairs, ``fade`` = f_i (module doc)."""
     pi, pj = obs.pair_i, obs.pair_j
     r = obs.est_position - obs.own_position[pi]  # from i to its neighbour's estimate
     dist = np.maximum(np.linalg.norm(r, axis=1), 1e-9)
@@ -174,10 +173,9 @@ def anticipation_weight(p: FleetParams, obs: "Observations", to_goal: np.ndarray
     ahead = np.maximum(np.sum(r * to_goal[pi], axis=1) / dist, 0.0)
     w = np.zeros(p.n)
     np.add.at(w, pi, prox * ahead)
-    return np.minimum(w, 1.0) * goal_fade(p, V, gnorm)
+    return np.minimum(w, 1.0) * fade
 
 
-def goal_fade(p: FleetParams, V: np.ndarray, gnorm: np.ndarray) -> np.ndarray:
-    """(N,) clip(togo / R_s, 0, 1), togo = 2 V / |grad V| the distance to go (module doc)."""
-    togo = np.where(gnorm > 1e-12, 2.0 * np.maximum(V, 0.0) / np.maximum(gnorm, 1e-12), 0.0)
-    return np.clip(togo / p.sensing_radius, 0.0, 1.0)
+def distance_to_go(V: np.ndarray, gnorm: np.ndarray) -> np.ndarray:
+    """(N,) togo = 2 V / |grad V|, the first-order distance to V = 0 (0 inside the goal set)."""
+    return np.where(gnorm > 1e-12, 2.0 * np.maximum(V, 0.0) / np.maximum(gnorm, 1e-12), 0.0)
