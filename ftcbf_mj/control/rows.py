@@ -59,11 +59,10 @@ Eliminating delta_1, the cost along the goal direction t is that of a preferred 
 
 and across t only w_u acts.  Far away v_FxT grows like d^2, so s* is far beyond the input box and
 the box's nearest point to s* t is a corner: an agent heads up to 45 degrees off its goal
-direction at 10 sqrt(2) m/s (measured on one circle of 1000: ring neighbours 1.05 m apart came
-within 0.85 m in 0.2 s).  Where s*(y) exceeds v_ref = max(``SPEED_MARGIN`` s_box, q / (2
+direction at 10 sqrt(2) m/s, sideways into its neighbours (docs/liveness.md, section 1).  Where s*(y) exceeds v_ref = max(``SPEED_MARGIN`` s_box, q / (2
 sqrt(w_u w_1))), s_box = u_max / max(|t_x|, |t_y|) the box's speed along t and the second term the
 capped row's peak preferred speed at L (15.8 m/s with the defaults: the pull is not weakened where
-it was already at that level, which a slow box's crowd needs to push through), c is raised to
+it was already at that level), c is raised to
 |grad V| / y_ref with s*(y_ref) = v_ref,
 
     y_ref = 2 w_u v_ref / (q + sqrt(q^2 + 4 w_1 w_u v_ref (v_FxT - v_ref))),

@@ -78,15 +78,14 @@ class ControllerParams:
     # "raw" (the paper's: the latest estimate and its eps-disc) or "set_membership" (the raw disc
     # intersected with the previous set grown by the neighbour's possible displacement; speed bound
     # = the neighbour's top speed times 1 + estimate_speed_margin).  Raw by default: with the jam
-    # resolution of control/deadlock.py, set_membership held 6 of 8 corridor robots short of their
-    # goals and made 2 of the circle of 1000 late (docs/estimation.md)
+    # resolution of control/deadlock.py, set_membership cost arrivals (docs/estimation.md, "Defaults")
     estimator: str = "raw"
     estimate_speed_margin: float = 0.1
     # row_reachability (control/reachability.py): "floor" raises a pair row the rate box cannot meet
     # to "brake as hard as the box allows" when that costs at most reach_budget x eps of the reach,
     # and a failed QP falls back pairs first (least pair-row violation, then the goal); "none": neither.
-    # "none" by default: with the jam resolution of control/deadlock.py the floor left one robot of
-    # diffdrive_100 and one of mixed_crossing short of its goal (docs/estimation.md, "Defaults")
+    # "none" by default: with the jam resolution of control/deadlock.py the floor cost arrivals
+    # (docs/estimation.md, "Defaults")
     row_reachability: str = "none"
     reach_budget: float = 0.5  # fraction of eps a floor-lifted row may give up (the kept guarantee: d_s' - budget eps)
     velocity_filter: float = 0.03  # s, time constant of the velocity estimate low-pass filter (0: raw)
