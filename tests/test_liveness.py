@@ -220,3 +220,26 @@ def test_far_goal_keeps_its_direction_in_the_input_box(angle_deg):
     assert np.all(np.abs(heading - angle_deg) < 9.0), (clipped, heading.min(), heading.max())
     box_speed = 10.0 / max(abs(np.cos(a)), abs(np.sin(a)))  # the box's speed along the goal direction
     assert np.all(np.linalg.norm(cmd, axis=1) > 0.97 * box_speed)
+
+
+def _waypoint_legs(goal_radius: float = 0.1) -> dict:
+    # one holonomic agent, nothing in the way: a 3 m leg to a waypoint, then 12 m to the goal
+    return {
+        "name": "legs", "duration": 8.0, "engine": "ideal", "seed": 0,
+        "controller": {"fixed_time": 6.0, "input_limit": 4.0, "goal_radius": goal_radius},
+        "agents": [{"robot": "holonomic", "start": [0.0, 0.0, 0.0], "goal": [3.0, 12.0],
+                    "waypoints": [[3.0, 0.0]]}],
+    }
+
+
+def test_a_waypoint_switch_is_not_a_stall():
+    # at the switch the distance to go jumps from ~0.4 m to ~12 m: over the next window that is
+    # negative progress, but the agent drives on at speed; the window restarts with the target
+    res = fm.run(_waypoint_legs(), recording=False)
+    tr = res.trajectory
+    switch = int(np.argmax(tr["waypoint"][:, 0] == 1))
+    assert switch > 0, "the agent never moved on to its goal"
+    speed = np.linalg.norm(np.diff(tr["point"][:, 0], axis=0), axis=1) / res.summary["control_dt_s"]
+    assert np.min(speed[switch:switch + 100]) > 1.0  # driving on after the switch (rebuilt from positions)
+    assert res.summary["stalls"] == 0 and not np.any(tr["stalled"]), np.flatnonzero(tr["stalled"][:, 0])[:5]
+    assert res.arrival_time_s[0] is not None and res.arrival_time_s[0] <= 6.0

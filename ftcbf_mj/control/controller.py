@@ -140,7 +140,8 @@ class FleetController:
         self.advance_targets(obs.own_position)
         obs, radius = self.estimate(obs)
         qp, diag = self.assemble(obs, radius)
-        self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V, obs)
+        self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V, obs,
+                            self.waypoint if self.p.has_waypoints else None)
         t1 = clock.now()
         sol = self.solver.solve(qp)
         pair_first, excess = self._pair_first(qp, sol, diag.floor)

@@ -18,7 +18,9 @@ is *stalled* while V > 0 and, over the last window W = ``stall_window``,
 (v_top its largest point speed).  Net progress over a window sees an agent that oscillates (the
 sensing-edge livelock of issue 13: its speed never drops) as well as one that stands still.  An
 agent that has reached its goal once is not stalled when a passing neighbour nudges it out of
-the disc.  The stalled agents are the deadlocked ones (bias on) when ``deadlock_bias`` > 0.
+the disc.  With waypoints togo is measured to the current target: when the target changes, the
+agent's window restarts (togo jumps by the next leg's length, which is not a stall), and only the
+final goal counts as reached.  The stalled agents are the deadlocked ones (bias on) when ``deadlock_bias`` > 0.
 
 Resolution runs in *episodes* (progress rule): an episode starts when an agent that avoids others
 is stalled with a neighbour in sight and none ended within the last window; it lasts while the
@@ -37,7 +39,7 @@ scaled to the CLF row's own pull on v, P = min((q + w_1 max(delta_1, 0)) |grad V
 
 s_i = +1 (right) or -1 (left) the episode's side, tau its age, b_dl = ``deadlock_bias`` (dimensionless: 1 turns the preferred direction by
 45 degrees), g = ``deadlock_growth``, b_max = ``deadlock_bias_max``, f_i = clip(togo_i / R_s, 0, 1)
-(togo = 2 V / |grad V|, the distance to go): within R_s of the goal the ceiling falls back toward
+(togo = 2 V / |grad V|, the distance to go; f_i = 1 while the target is a waypoint): within R_s of the goal the ceiling falls back toward
 b_dl, because a grown bias (72 degrees at 3) near the goal made differential-drive robots orbit
 their goals among neighbours parked there.
 
@@ -84,15 +86,19 @@ class DeadlockMonitor:
         self._togo = np.zeros((int(self._win.max(initial=1)), n))
         self._k = 0
         self._arrived = np.zeros(n, dtype=bool)  # reached the goal set at least once
+        self._target = np.zeros(n, dtype=np.int64)  # each agent's current target index (waypoints)
+        self._since = np.zeros(n, dtype=np.int64)  # step its window last restarted (target change)
         self._episode_age = np.zeros(n)  # s the current resolution episode has lasted
         self._episode_end = np.full(n, -(10 ** 9), dtype=np.int64)  # step the last episode ended
         self.side = np.ones(n)  # +1: the episode's bias pulls to the right of the goal direction, -1: left
 
     def apply(self, qp: QPBatch, p: FleetParams, own_velocity: np.ndarray, V: np.ndarray,
-              obs: "Observations | None" = None) -> None:
+              obs: "Observations | None" = None, target: np.ndarray | None = None) -> None:
         """Update the stall timers, flags and episodes from this step's QP (its CLF row), the
         measured velocities and the sensed neighbours ``obs`` (pairs, estimates), and add the
-        right-hand bias of deadlocked agents and the anticipation to ``qp.v_f`` (module doc)."""
+        right-hand bias of deadlocked agents and the anticipation to ``qp.v_f`` (module doc).
+        ``target``: (N,) index of each agent's current target (``len(waypoints)``: the goal);
+        None: every agent tracks its goal."""
         grad = qp.A[:, CLF_ROW]  # grad V (the CLF row's coefficients on v)
         gnorm = np.linalg.norm(grad, axis=1)
         to_goal = -grad / np.maximum(gnorm, 1e-12)[:, None]
@@ -105,8 +111,14 @@ class DeadlockMonitor:
         self._slow = ((self._slow & ~moving & away) | (self.stall >= p.deadlock_time)) & away
         k = self._k  # this step's index (before _progress_stall advances it)
         togo = distance_to_go(V, gnorm)
-        fade = np.clip(togo / p.sensing_radius, 0.0, 1.0)  # f_i: 0 at the goal, 1 from R_s on
-        by_progress = self._progress_stall(p, V, togo)
+        final = np.ones(p.n, dtype=bool) if target is None else target >= p.n_waypoints
+        if target is not None:
+            changed = target != self._target
+            self._since = np.where(changed, k, self._since)
+            self._target = np.array(target, dtype=np.int64, copy=True)
+        # f_i: 0 at the goal, 1 from R_s on, and 1 toward a waypoint
+        fade = np.where(final, np.clip(togo / p.sensing_radius, 0.0, 1.0), 1.0)
+        by_progress = self._progress_stall(p, V, togo, final)
         self.stalled = np.where(p.stall_progress, by_progress, self._slow)
         in_sight = np.zeros(p.n, dtype=bool)
         if obs is not None and len(obs.pair_i):
@@ -141,14 +153,15 @@ class DeadlockMonitor:
         pull = (p.q[m] + p.w_clf[m] * np.maximum(self.last_delta1[m], 0.0)) * gnorm[m] / np.maximum(coef[m], 1e-12)
         return np.minimum(pull, MAX_PULL)
 
-    def _progress_stall(self, p: FleetParams, V: np.ndarray, togo: np.ndarray) -> np.ndarray:
-        """(N,) bool: stalled by progress over the window (module doc); pushes this step's togo."""
+    def _progress_stall(self, p: FleetParams, V: np.ndarray, togo: np.ndarray, final: np.ndarray) -> np.ndarray:
+        """(N,) bool: stalled by progress over the window (module doc); pushes this step's togo.
+        ``final``: (N,) the agent's target is its goal (not a waypoint)."""
         W, k, buf = self._win, self._k, self._togo
         old = buf[(k - W) % buf.shape[0], np.arange(p.n)]
         reach = np.where(np.isfinite(p.max_speed), p.max_speed, 1e3) * W * p.control_dt
         need = p.stall_fraction * np.minimum(old, reach)
-        self._arrived |= V <= 0
-        stalled = (V > 0) & (k >= W) & (old - togo < need) & ~self._arrived
+        self._arrived |= (V <= 0) & final
+        stalled = (V > 0) & (k - self._since >= W) & (old - togo < need) & ~self._arrived
         buf[k % buf.shape[0]] = togo
         self._k += 1
         return stalled

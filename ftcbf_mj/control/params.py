@@ -163,6 +163,11 @@ class FleetParams:
         return any(len(w) for w in self.waypoints)
 
     @cached_property
+    def n_waypoints(self) -> np.ndarray:
+        """(N,) int, each agent's number of waypoints (a target index equal to it is the goal)."""
+        return np.array([len(w) for w in self.waypoints], dtype=np.int64)
+
+    @cached_property
     def n_slots(self) -> int:
         """Row slots per agent (computed once: the layout does not change during a run)."""
         return self.pair_base + int(np.max(self.max_neighbors))
