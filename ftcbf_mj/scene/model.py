@@ -77,16 +77,13 @@ class ControllerParams:
     # estimator: agent-side estimation of neighbours the pair rows read (control/estimation.py):
     # "raw" (the paper's: the latest estimate and its eps-disc) or "set_membership" (the raw disc
     # intersected with the previous set grown by the neighbour's possible displacement; speed bound
-    # = the neighbour's top speed times 1 + estimate_speed_margin).  Raw by default: with the jam
-    # resolution of control/deadlock.py, set_membership cost arrivals (docs/estimation.md, "Defaults")
-    estimator: str = "raw"
+    # = the neighbour's top speed times 1 + estimate_speed_margin)
+    estimator: str = "set_membership"
     estimate_speed_margin: float = 0.1
     # row_reachability (control/reachability.py): "floor" raises a pair row the rate box cannot meet
     # to "brake as hard as the box allows" when that costs at most reach_budget x eps of the reach,
-    # and a failed QP falls back pairs first (least pair-row violation, then the goal); "none": neither.
-    # "none" by default: with the jam resolution of control/deadlock.py the floor cost arrivals
-    # (docs/estimation.md, "Defaults")
-    row_reachability: str = "none"
+    # and a failed QP falls back pairs first (least pair-row violation, then the goal); "none": neither
+    row_reachability: str = "floor"
     reach_budget: float = 0.5  # fraction of eps a floor-lifted row may give up (the kept guarantee: d_s' - budget eps)
     velocity_filter: float = 0.03  # s, time constant of the velocity estimate low-pass filter (0: raw)
     # neighbor_velocity "worst": pair rows hold for both the filtered and the latest (unfiltered)
