@@ -243,3 +243,46 @@ def test_a_waypoint_switch_is_not_a_stall():
     assert np.min(speed[switch:switch + 100]) > 1.0  # driving on after the switch (rebuilt from positions)
     assert res.summary["stalls"] == 0 and not np.any(tr["stalled"]), np.flatnonzero(tr["stalled"][:, 0])[:5]
     assert res.arrival_time_s[0] is not None and res.arrival_time_s[0] <= 6.0
+
+
+@pytest.mark.parametrize("d", [0.15, 0.3, 1.0, 2.0])
+def test_rate_limited_preferred_speed_is_stoppable_near_the_goal(d):
+    """Within a few metres of the goal the CLF row's own preferred speed exceeds the speed from
+    which a rate-limited agent can stop there; its slack coefficient is raised so that the
+    preferred speed along the goal direction, with delta_1 eliminated, is the braking speed
+    a (sqrt(dt^2 + 2 d / a) - dt) (control/rows.py, "Stoppable near the goal"); where it is
+    already slower (0.15 m, V -> 0) the coefficient is the capped one, unchanged."""
+    from ftcbf_mj.control import FleetController
+    from ftcbf_mj.control.params import CLF_ROW
+    from ftcbf_mj.inputs import fleet_params
+    from ftcbf_mj.sensing import Observations
+
+    a, dt, r = 2.0, 0.01, 0.1
+    sc = build_scene({"name": "stop", "duration": 1.0, "control_dt": dt,
+                      "controller": {"holonomic_accel_limit": a, "goal_radius": r, "fixed_time": 5.0,
+                                     "sensing_radius": 8.0, "input_limit": 5.0},
+                      "agents": [{"robot": "holonomic", "start": [0.0, 0.0], "goal": [d, 0.0]}]})
+    p = fleet_params(sc)
+    obs = Observations(own_position=np.zeros((1, 2)), own_velocity=np.zeros((1, 2)), own_heading=np.zeros(1),
+                       pair_i=np.zeros(0, np.int64), pair_j=np.zeros(0, np.int64),
+                       est_position=np.zeros((0, 2)), est_velocity=np.zeros((0, 2)))
+    qp, _ = FleetController(p).assemble(obs)
+    coef = -qp.c[0, CLF_ROW]
+    c = sc.agents[0].controller
+    V = d * d - r * r
+    gnorm = 2.0 * d
+    a12 = c.mu * math.pi / (2.0 * c.fixed_time)
+    decay = a12 * V ** (1.0 + 1.0 / c.mu) + a12 * V ** (1.0 - 1.0 / c.mu)
+
+    def preferred(cf: float) -> float:  # argmin_s 1/2 w_u s^2 + q delta(s) + 1/2 w_1 delta(s)^2
+        k = gnorm / cf
+        return (c.clf_linear_cost * k + c.weight_clf * k * decay / cf) / (c.weight_input + c.weight_clf * k * k)
+
+    s_goal = a * (math.sqrt(dt * dt + 2.0 * d / a) - dt)
+    assert s_goal < p.speed_cap[0]
+    capped = min(V, 2.0 * math.sqrt(c.weight_clf / c.weight_input) * d)  # "Far goals"
+    if preferred(capped) <= s_goal:
+        assert d < 0.2 and coef == pytest.approx(capped, rel=1e-12)
+    else:
+        assert preferred(capped) > 1.5 * s_goal  # without the raise: too fast to stop
+        assert coef > capped and preferred(coef) == pytest.approx(s_goal, rel=1e-6)

@@ -113,7 +113,7 @@ class FleetController:
         cost_terms(qp, p, self._u_prev)
         goal_approach_cost(qp, p, x, self.target)
         set_input_rows(qp, *input_rows(p, obs.own_heading, self._u_prev, self._prev_heading))
-        V = clf_row(qp, p, x, self.target)
+        V = clf_row(qp, p, x, self.target, self.waypoint >= p.n_waypoints if p.has_waypoints else None)
         hS, safe_cols = safe_set_rows(qp, p, x)
         hS, ws_cols = workspace_rows(qp, p, x, hS)
         barrier_rows(qp, p, x)

@@ -71,6 +71,15 @@ so the preferred velocity is v_ref t: just outside a fast box along the goal dir
 about 8 degrees off it for the 10 m/s box (45 degrees before).  c stays a
 positive multiple of V: the same row, the same certificate.
 
+Stoppable near the goal (agents with the damped goal approach, either kind, either normalisation;
+:func:`clf_braking_cap`).  Within a few metres of the goal s* is several times the damped
+approach's speed (it peaks where y = sqrt(w_u / w_1) and falls to v_FxT only as V -> 0), so the
+row's pull outweighs the damping term: a rate-limited agent arrives too fast, overshoots and
+circles its goal.  Where s* exceeds the damped approach's own speed
+s_goal = min(s_brake(d, a_b), cap), c is raised by the same y_ref with v_ref = s_goal, so the row
+and the damping term prefer the same speed: one from which the agent stops at its goal.  Toward
+a waypoint (passed at speed, not stopped at) the coefficient is left as it is.
+
 Safe set (11d) (:func:`safe_set_rows`): an ellipse (1 row) or a box (4 face rows).  For the
 ellipse, h(x + dt v) = h + dt grad.v + dt^2 v' Q v, so with ``safe_set_tightening`` (the
 default) the row's right-hand side is the second-order term's bound -dt lambda_max(Q) s_max^2;
@@ -101,17 +110,27 @@ def cost_terms(qp: QPBatch, p: FleetParams, u_prev: np.ndarray) -> None:
 def goal_approach_cost(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None = None) -> None:
     """Damped goal approach of rate-limited agents (module doc): a cost term only, no row changes.
     ``goal``: the current targets (waypoints), default ``p.goal``."""
-    m = (p.accel_limit > 0) & (p.goal_damping > 0)
+    m = damped(p)
     if not np.any(m):
         return
     d_vec = (p.goal if goal is None else goal)[m] - x[m]
     d = np.linalg.norm(d_vec, axis=1)
-    s = braking_speed(d, p.brake_accel[m], p.control_dt)
-    s = np.minimum(s, p.speed_cap[m])
+    s = goal_approach_speed(p, m, d)
     u_goal = d_vec * (s / np.maximum(d, 1e-9))[:, None]
     w = (p.goal_damping[m] * p.w_input[m])[:, None]
     qp.v_w[m] += w
     qp.v_f[m] -= w * u_goal
+
+
+def damped(p: FleetParams) -> np.ndarray:
+    """(N,) bool: the agents with the damped goal approach (rate rows and ``goal_damping`` > 0)."""
+    return (p.accel_limit > 0) & (p.goal_damping > 0)
+
+
+def goal_approach_speed(p: FleetParams, m: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """s_goal = min(s_brake(d, a_b), cap) of the agents ``m`` at distances ``d`` from their targets:
+    the speed from which each stops at its target (module doc, damped goal approach)."""
+    return np.minimum(braking_speed(d, p.brake_accel[m], p.control_dt), p.speed_cap[m])
 
 
 def input_rows(p: FleetParams, heading: np.ndarray, u_prev: np.ndarray,
@@ -199,9 +218,31 @@ def clf_direction_cap(coef: np.ndarray, V: np.ndarray, gradV: np.ndarray, decay:
     if not np.any(on):
         return coef
     t = gradV[on] / g[on, None]
-    w_u, w_1, q = p.w_input[on], p.w_clf[on], p.q[on]
     v_box = SPEED_MARGIN * p.input_limit[on] / np.maximum(np.max(np.abs(t), axis=1), 1e-12)
-    v_ref = np.maximum(v_box, q / (2.0 * np.sqrt(w_u * w_1)))  # never below the capped row's own peak pull
+    v_ref = np.maximum(v_box, p.q[on] / (2.0 * np.sqrt(p.w_input[on] * p.w_clf[on])))  # never below the capped row's own peak pull
+    return _cap_preferred_speed(coef, on, v_ref, g, decay, p)
+
+
+def clf_braking_cap(coef: np.ndarray, V: np.ndarray, gradV: np.ndarray, decay: np.ndarray,
+                    p: FleetParams, x: np.ndarray, goal: np.ndarray, final: np.ndarray | None = None) -> np.ndarray:
+    """(N,) the slack coefficient raised where the preferred speed along the goal direction would
+    exceed the damped approach's s_goal (module doc, "Stoppable near the goal"); agents with the
+    damped goal approach heading for their goal (``final``, None: all) only, others unchanged."""
+    g = np.linalg.norm(gradV, axis=1)
+    on = (V > 0) & (g > 1e-12) & damped(p) & (coef > 0)
+    if final is not None:
+        on &= final
+    if not np.any(on):
+        return coef
+    d = np.linalg.norm(goal[on] - x[on], axis=1)
+    return _cap_preferred_speed(coef, on, goal_approach_speed(p, on, d), g, decay, p)
+
+
+def _cap_preferred_speed(coef: np.ndarray, on: np.ndarray, v_ref: np.ndarray, g: np.ndarray,
+                         decay: np.ndarray, p: FleetParams) -> np.ndarray:
+    """(N,) ``coef`` with c = |grad V| / y_ref for the agents ``on`` whose s*(|grad V| / c) exceeds
+    ``v_ref`` (M,) (module doc, "Keeping the goal direction": s* and y_ref)."""
+    w_u, w_1, q = p.w_input[on], p.w_clf[on], p.q[on]
     v_fxt = decay[on] / g[on]
     y = g[on] / coef[on]
     s_star = (q * y + w_1 * y ** 2 * v_fxt) / (w_u + w_1 * y ** 2)
@@ -214,9 +255,12 @@ def clf_direction_cap(coef: np.ndarray, V: np.ndarray, gradV: np.ndarray, decay:
     return out
 
 
-def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None = None) -> np.ndarray:
+def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None = None,
+            final: np.ndarray | None = None) -> np.ndarray:
     """Row (11c) in slot ``CLF_ROW`` toward ``goal`` (the current targets, default ``p.goal``), with the
-    slack coefficient of :func:`clf_slack_coefficient` (stored as ``-qp.c[:, CLF_ROW]``); returns V (N,)."""
+    slack coefficient of :func:`clf_slack_coefficient` (stored as ``-qp.c[:, CLF_ROW]``); returns V (N,).
+    ``final``: (N,) bool, the target is the agent's goal, not a waypoint it passes without stopping
+    (None: every target is a goal); only there the coefficient is raised to stop (:func:`clf_braking_cap`)."""
     goal = p.goal if goal is None else goal
     V = sets.goal_value(x, goal, p.goal_radius)
     gradV = sets.goal_gradient(x, goal)
@@ -225,6 +269,7 @@ def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None 
         gradV[i] = np.asarray(g.gradient(x[i : i + 1]), dtype=float).reshape(2)
     decay = sets.fixed_time_decay(V, p.gains)
     coef = clf_direction_cap(clf_slack_coefficient(V, gradV, p.clf_length), V, gradV, decay, p)
+    coef = clf_braking_cap(coef, V, gradV, decay, p, x, goal, final)
     qp.set_slack_rows((slice(None), CLF_ROW), A=gradV, c=-coef, b=-decay, kind=ROW_CLF,
                       lo=-np.inf, hi=np.inf, w=p.w_clf, f=p.q)
     return V
