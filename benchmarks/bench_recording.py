@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from ftcbf_mj import recording as R
+from ftcbf_mj.steps import StepArrays
 
 
 def make_static(n: int) -> R.RecordingStatic:
@@ -45,16 +46,14 @@ def make_chunk(rng, n: int, k0: int, steps: int, dt: float, pos: np.ndarray, lin
     li = rng.integers(0, n, L)
     lj = (li + rng.integers(1, max(n, 2), L)) % max(n, 1)
     f = lambda: rng.random((steps, n))  # noqa: E731
-    return R.StepChunk(
-        step=np.arange(k0, k0 + steps), t=np.arange(k0, k0 + steps) * dt, position=c,
-        heading=rng.uniform(-np.pi, np.pi, (steps, n)), point=c + 0.1, command=vel,
-        V=f(), hS=-f(), delta1=f() - 0.5, delta2=f(), margin=f(), min_distance=rng.random(steps),
-        solve_time_us=40 + 20 * f(), qp_status=(f() < 0.01).astype(int),
-        n_rows=rng.integers(3, 10, (steps, n)), n_pair_rows=np.zeros((steps, n)), n_neighbors=np.zeros((steps, n)),
-        tracking_error=np.zeros((steps, n)), wheel_speed=np.zeros((steps, n, 2)), deadlocked=np.zeros((steps, n), bool),
-        stalled=np.zeros((steps, n), bool),
-        link_step=ls, link_i=li, link_j=lj, link_constrained=rng.random(L) < 0.33,
+    rows = StepArrays.empty(steps, n).rows(0, steps)  # every per-step field at its initial value
+    rows.update(
+        t=np.arange(k0, k0 + steps) * dt, position=c, heading=rng.uniform(-np.pi, np.pi, (steps, n)), point=c + 0.1,
+        command=vel, V=f(), hS=-f(), delta1=f() - 0.5, delta2=f(), margin=f(), min_distance=rng.random(steps),
+        solve_time_us=40 + 20 * f(), qp_status=(f() < 0.01).astype(np.int8), n_rows=rng.integers(3, 10, (steps, n)),
     )
+    return R.StepChunk(**rows, step=np.arange(k0, k0 + steps),
+                       link_step=ls, link_i=li, link_j=lj, link_constrained=rng.random(L) < 0.33)
 
 
 def bench(n: int, steps: int, chunks: int, links: int, out: Path) -> dict:

@@ -157,6 +157,46 @@ def test_events_are_text_log_entries_with_levels(tmp_path):
         "deadlock": "WARN", "contact": "ERROR", "goal_reached": "INFO", "fault": "CRITICAL", "something_new": "INFO"}
 
 
+def _rows_by_step(path, entity, column):
+    rows = {}
+    for rb in _batches(path, entity):
+        for k, v in zip(rb.column("step").to_pylist(), rb.column(column).to_pylist()):
+            rows[k] = v
+    return rows
+
+
+def test_strips_and_annotation_context_read_back_as_rebuilt_here(tmp_path):
+    """Trails, links and headings (built in columns, not by the SDK's per-strip loop) hold the points
+    rebuilt here from the chunks; the annotation context equals the SDK's own from ClassDescriptions."""
+    p = tmp_path / "run.rrd"
+    static, chunks, _ = _record(p, n=5, steps=40, chunk=20)  # trail stride 1 at 5 agents
+    n = len(static.agent_names)
+    pos = np.concatenate([c.position for c in chunks]).astype(np.float32)
+    trails = _rows_by_step(p, "world/trails", "LineStrips2D:strips")
+    assert sorted(trails) == list(range(len(pos)))
+    for k, strips in trails.items():  # agent i's segment: its position one step before (itself at 0) -> now
+        np.testing.assert_array_equal(np.array(strips, np.float32), np.stack([pos[max(k - 1, 0)], pos[k]], axis=1))
+    for name, want in (("constrained", True), ("dropped", False)):
+        links = _rows_by_step(p, f"world/links/{name}", "LineStrips2D:strips")
+        for c in chunks:
+            for row, k in enumerate(c.step):
+                m = (c.link_step == row) & (c.link_constrained == want)
+                expect = np.stack([pos[k, c.link_i[m]], pos[k, c.link_j[m]]], axis=1)
+                np.testing.assert_array_equal(np.array(links[k], np.float32).reshape(-1, 2, 2), expect)
+    dd = [i for i, kind in enumerate(static.kinds) if kind == "diffdrive"]
+    heading = np.concatenate([c.heading for c in chunks]).astype(np.float32)
+    r = static.radii[dd].astype(np.float32)
+    for k, strips in _rows_by_step(p, "world/fleet/headings", "LineStrips2D:strips").items():
+        tip = pos[k, dd] + 1.6 * np.stack([np.cos(heading[k, dd]) * r, np.sin(heading[k, dd]) * r], axis=-1)
+        np.testing.assert_allclose(np.array(strips), np.stack([pos[k, dd], tip], axis=1), rtol=1e-6)
+    (ctx,) = [rb for rb in _batches(p, "world", is_static=True) if "AnnotationContext:context" in rb.schema.names]
+    colors = R.agent_colors(n)
+    sdk = rr.AnnotationContext([rr.ClassDescription(info=rr.AnnotationInfo(id=i, label=a, color=colors[i]))
+                                for i, a in enumerate(static.agent_names)])
+    (want,) = [b.as_arrow_array() for b in sdk.as_component_batches() if "context" in str(b.component_descriptor())]
+    assert ctx.column("AnnotationContext:context").to_pylist()[-1] == want.to_pylist()  # one batch of one context
+
+
 def test_blueprint_builds_for_all_sizes():
     for n in (1, 10, 300):
         static, _, _ = synthetic_run(n, 2, chunk=2)

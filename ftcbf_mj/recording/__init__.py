@@ -12,7 +12,10 @@ Names load on first use, so a run that records nothing never imports ``rerun``.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import importlib
+from collections.abc import Iterator
 from typing import TYPE_CHECKING, Any
 
 _EXPORTS = {
@@ -51,9 +54,27 @@ def __getattr__(name: str) -> Any:
     module = _EXPORTS.get(name)
     if module is None:
         raise AttributeError(f"module 'ftcbf_mj.recording' has no attribute {name!r}")
-    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    with _gc_paused():
+        value = getattr(importlib.import_module(f".{module}", __name__), name)
     globals()[name] = value
     return value
+
+
+@contextlib.contextmanager
+def _gc_paused() -> Iterator[None]:
+    """No garbage collection while the block runs (then as before).
+
+    Importing the Rerun SDK creates some 200 000 objects in 555 modules; every collection the
+    allocations trigger meanwhile walks the whole heap (MuJoCo, numba and the scene already
+    loaded): 0.07-0.15 s of the import's 0.3-0.4 s of CPU here. Nothing of that is garbage.
+    """
+    was_enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if was_enabled:
+            gc.enable()
 
 
 def __dir__() -> list[str]:

@@ -30,6 +30,7 @@ __all__ = [
     "RecordingStatic",
     "SceneObstacle",
     "StepChunk",
+    "input_norm",
     "RunRecorder",
     "NullRecorder",
 ]
@@ -108,8 +109,13 @@ class StepChunk(StepArrays):
 
     @property
     def input_norm(self) -> np.ndarray:
-        """(S, N) |command|, m/s."""
-        return np.linalg.norm(self.command, axis=2)
+        """(S, N) |command|, m/s (:func:`input_norm`)."""
+        return input_norm(self.command)
+
+
+def input_norm(command: np.ndarray) -> np.ndarray:
+    """(..., 2) velocity commands -> (...) their norms |u| = sqrt(u_x^2 + u_y^2), m/s."""
+    return np.linalg.norm(command, axis=-1)
 
 
 class RunRecorder(Protocol):
