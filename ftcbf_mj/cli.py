@@ -206,7 +206,10 @@ def cmd_view(args: argparse.Namespace) -> int:
         if args.port is not None:
             raise UsageError("--port", "only applies with --web")
         return open_native(args.path)
-    stops = [getattr(signal, name) for name in ("SIGTERM", "SIGHUP") if hasattr(signal, name)]  # no SIGHUP on Windows
+    # SIGINT too, explicitly (as `run`'s StopFlag does): a process started as a background job of a
+    # non-interactive shell (`cmd &` in a script) inherits SIGINT ignored, and Python then installs
+    # no KeyboardInterrupt handler, so Ctrl-C / SIGINT would leave the server running for ever.
+    stops = [getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name)]  # no SIGHUP on Windows
     previous = {sig: signal.signal(sig, _raise_interrupt) for sig in stops}
     server = None
     try:

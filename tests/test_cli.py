@@ -535,8 +535,13 @@ def test_view_without_a_display_says_so_in_one_line(run_dir: Path, monkeypatch: 
 
 def test_view_web_prints_the_address_serves_it_and_ctrl_c_exits_0(run_dir: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    # Started with SIGINT ignored, as a background job of a non-interactive shell is (and so is every
+    # child of a test run started that way: the cause of this test's failure in one suite run):
+    # Ctrl-C must stop the server all the same.
     proc = subprocess.Popen([sys.executable, "-m", "ftcbf_mj.cli", "view", str(run_dir), "--web", "--port", "0"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+    servers: list[int] = []  # the server's process group (its own session): killed below whatever happens
     try:
         assert proc.stdout is not None
         lines = []
@@ -544,6 +549,7 @@ def test_view_web_prints_the_address_serves_it_and_ctrl_c_exits_0(run_dir: Path)
             lines.append(line)
             if "ssh -N -L" in line:
                 break
+        servers = _child_pids(proc.pid)
         text = "".join(lines)
         url = re.search(r"http://127\.0\.0\.1:\d+/\?url=\S+", text)
         assert url, text
@@ -553,12 +559,23 @@ def test_view_web_prints_the_address_serves_it_and_ctrl_c_exits_0(run_dir: Path)
             assert page.status == 200
         proc.send_signal(signal.SIGINT)
         assert proc.wait(timeout=60) == 0
+        for port in ports:  # the server (a process group of its own) is gone too, stopped by the CLI
+            assert viewer._port_free(port), port
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    for port in ports:  # the server (a process group of its own) is gone too
-        assert viewer._port_free(port), port
+        for pgid in servers:  # a failed test leaves no server behind (the CLI's own stop did not run)
+            try:
+                os.killpg(pgid, signal.SIGKILL)
+            except (ProcessLookupError, PermissionError):
+                pass
+
+
+def _child_pids(pid: int) -> list[int]:
+    """The processes whose parent is ``pid`` (``pgrep -P``)."""
+    out = subprocess.run(["pgrep", "-P", str(pid)], capture_output=True, text=True).stdout
+    return [int(x) for x in out.split()]
 
 
 def test_stress_json_in_a_missing_folder_is_refused_before_any_seed_runs(cwd: Path,
