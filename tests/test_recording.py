@@ -157,6 +157,15 @@ def test_events_are_text_log_entries_with_levels(tmp_path):
         "deadlock": "WARN", "contact": "ERROR", "goal_reached": "INFO", "fault": "CRITICAL", "something_new": "INFO"}
 
 
+def test_line_strips_are_the_arrays_the_sdk_builds():
+    from ftcbf_mj.recording.arrow import line_strips
+    rng = np.random.default_rng(3)
+    for k, m in ((0, 2), (1, 2), (7, 2), (5, 4)):
+        pts = rng.normal(size=(k, m, 2))
+        sdk = rr.components.LineStrip2DBatch(pts.astype(np.float32)).as_arrow_array()
+        assert line_strips(pts).equals(sdk), (k, m)
+
+
 def _rows_by_step(path, entity, column):
     rows = {}
     for rb in _batches(path, entity):

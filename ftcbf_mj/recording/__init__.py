@@ -3,6 +3,7 @@
 * types.py: the data a recorder is given (:class:`RecordingStatic`, :class:`StepChunk`), the
   :class:`RunRecorder` protocol the loop calls and :class:`NullRecorder` (no ``rerun``);
 * blueprint.py: the viewer's default layout;
+* arrow.py: component arrays built in columns where the SDK would loop in Python;
 * recorder.py: :class:`Recorder`, the writer of ``.rrd`` files (entity layout there);
 * readback.py: reading files back, ``rerun rrd verify`` and the ``rerun`` executable (the viewer
   itself is opened by :mod:`ftcbf_mj.viewer`).

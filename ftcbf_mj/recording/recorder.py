@@ -60,11 +60,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow as pa
 import rerun as rr
 
 from ..scene import BoxSet, EllipseSet
 from ..steps import Event
+from .arrow import annotation_context, line_strips
 from .blueprint import make_blueprint
 from .types import APPLICATION_ID, SERIES_QUANTITIES, STEP_TIMELINE, TIMELINE, RecordingStatic, StepChunk, input_norm
 
@@ -131,50 +131,6 @@ def _scanline(poly: np.ndarray, y: float) -> tuple[float, float] | None:
 def _box_polyline(b: BoxSet) -> np.ndarray:
     (x0, y0), (x1, y1) = b.lo, b.hi
     return np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]], dtype=float)
-
-
-# --------------------------------------------------------------------------- arrow
-# The Arrow type of a LineStrip2D batch (list of fixed-size lists of 2 float32), as the SDK builds it.
-_STRIP_TYPE = rr.components.LineStrip2DBatch([[[0.0, 0.0], [1.0, 1.0]]]).as_arrow_array().type
-
-
-def _strips(points: np.ndarray) -> pa.Array:
-    """(K, M, 2) -> the Arrow array of K line strips of M points each.
-
-    The same array the SDK builds from the (K, M, 2) numpy array, without its Python loop
-    over the K strips (60 000 trail segments per chunk at N = 1000): offsets 0, M, 2M, ...
-    over the flat float32 points.
-    """
-    k, m = points.shape[0], points.shape[1]
-    flat = pa.array(np.ascontiguousarray(points, dtype=np.float32).reshape(-1), pa.float32())
-    inner = pa.FixedSizeListArray.from_arrays(flat, type=_STRIP_TYPE.value_type)
-    return pa.ListArray.from_arrays(pa.array(np.arange(0, k * m + 1, m, dtype=np.int32)), inner, type=_STRIP_TYPE)
-
-
-def _annotation_context(names: Sequence[str], colors: np.ndarray) -> pa.Array:
-    """The AnnotationContext component of class i = (id i, label names[i], opaque colour colors[i]).
-
-    The same Arrow array the SDK builds from ``ClassDescription`` objects (no keypoints), built
-    in columns: the SDK's route loops over the classes in Python and casts, and that cast's first
-    use imports ``pyarrow.compute`` (0.08 s of CPU, more than the paper scene's whole recording).
-    Colours are packed 0xRRGGBBAA, the Color component's own encoding.
-    """
-    t = rr.components.AnnotationContextBatch._ARROW_DATATYPE
-    elem_t = t.value_type  # struct<class_id, class_description>
-    desc_t = elem_t.field("class_description").type  # struct<info, keypoint_annotations, keypoint_connections>
-    n = len(names)
-    c = np.asarray(colors, dtype=np.uint32).reshape(n, 3)
-    rgba = (c[:, 0] << 24) | (c[:, 1] << 16) | (c[:, 2] << 8) | 0xFF
-    ids = pa.array(np.arange(n, dtype=np.uint16), pa.uint16())
-    info = pa.StructArray.from_arrays([ids, pa.array(list(names), pa.string()), pa.array(rgba, pa.uint32())],
-                                      fields=list(desc_t.field("info").type))
-    no_keypoints = [pa.ListArray.from_arrays(pa.array(np.zeros(n + 1, np.int32)), pa.array([], f.type.value_type),
-                                             type=f.type) for f in list(desc_t)[1:]]
-    desc = pa.StructArray.from_arrays([info, *no_keypoints], fields=list(desc_t))
-    elem = pa.StructArray.from_arrays([ids, desc], fields=list(elem_t))
-    return pa.ListArray.from_arrays(pa.array([0, n], pa.int32()), elem, type=t)
-
-
 
 
 # --------------------------------------------------------------------------- recorder
@@ -251,7 +207,7 @@ class Recorder:
         n, line = s.n, s.line
         # y-flip so that +y points up in the 2-D view (whose image convention has y down)
         rec.log("world", rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
-        rec.log("world", rr.AnnotationContext(_annotation_context(st.agent_names, s.colors)), static=True)
+        rec.log("world", rr.AnnotationContext(annotation_context(st.agent_names, s.colors)), static=True)
         xmin, xmax, ymin, ymax = st.arena
         rec.log(
             "world/arena",
@@ -435,7 +391,7 @@ class Recorder:
             h = np.asarray(chunk.heading, dtype=np.float32)[:, dd]
             r = np.asarray(self.static.radii, dtype=np.float32)[dd][None, :]
             tip = c + 1.6 * np.stack([np.cos(h) * r, np.sin(h) * r], axis=-1)  # pokes out of the body
-            strips = _strips(np.stack([c, tip], axis=2).reshape(S * len(dd), 2, 2))
+            strips = line_strips(np.stack([c, tip], axis=2).reshape(S * len(dd), 2, 2))
             send("world/fleet/headings", indexes=idx,
                  columns=rr.LineStrips2D.columns(strips=strips).partition([len(dd)] * S))
         if self.draw_sensing:
@@ -460,7 +416,7 @@ class Recorder:
         self.rec.send_columns(
             "world/trails",
             indexes=[rr.TimeColumn(TIMELINE, duration=t), rr.TimeColumn(STEP_TIMELINE, sequence=steps[sel])],
-            columns=rr.LineStrips2D.columns(strips=_strips(np.stack([prev, c], axis=2).reshape(k * n, 2, 2)))
+            columns=rr.LineStrips2D.columns(strips=line_strips(np.stack([prev, c], axis=2).reshape(k * n, 2, 2)))
             .partition([n] * k),
         )
 
@@ -475,7 +431,7 @@ class Recorder:
             counts = np.bincount(ls[m], minlength=S)[:S]
             strips = np.stack([centres[ls[m], li[m]], centres[ls[m], lj[m]]], axis=1)
             self.rec.send_columns(f"world/links/{name}", indexes=idx,
-                                  columns=rr.LineStrips2D.columns(strips=_strips(strips)).partition(counts))
+                                  columns=rr.LineStrips2D.columns(strips=line_strips(strips)).partition(counts))
             self.rec.send_columns(f"metrics/links_{name}", indexes=idx,
                                   columns=rr.Scalars.columns(scalars=counts.astype(np.float64)))
 
