@@ -51,7 +51,7 @@ def test_names_are_predictable():
     assert m.body("agent_1/chassis").id == f.chassis_body[1]
     for a in ("left", "right"):
         assert m.actuator(f"agent_1/{a}").trntype == mujoco.mjtTrn.mjTRN_JOINT
-    for j in ("root", "left_hinge", "right_hinge"):
+    for j in ("slide_x", "slide_y", "slide_z", "hinge_yaw", "left_hinge", "right_hinge"):
         m.joint(f"agent_1/{j}")
     m.geom("agent_1/chassis")
     m.geom("floor")
@@ -293,7 +293,7 @@ def test_robot_xml_is_a_real_model_matching_the_defaults(kind):
     np.testing.assert_allclose(fa.gainprm[:3], a.gainprm[:3])
     np.testing.assert_allclose(fa.biasprm[:3], a.biasprm[:3])
     np.testing.assert_allclose(fa.forcerange, a.forcerange)
-    for name in ("chassis", "left_wheel", "caster_rear") if kind == DIFFDRIVE else ("chassis",):
+    for name in ("chassis", "left_wheel") if kind == DIFFDRIVE else ("chassis",):
         g, fg = m.geom(name), f.model.geom("agent_0/" + name)
         for attr in ("size", "pos", "friction", "priority", "condim", "contype", "conaffinity", "solref"):
             np.testing.assert_allclose(getattr(fg, attr), getattr(g, attr), err_msg=f"{name}.{attr}")

@@ -5,11 +5,13 @@ and each agent is one attached copy of ``assets/<kind>/robot.xml`` (parameters
 overridden from its :class:`~ftcbf_mj.robots.RobotParams`) under the name prefix
 ``agent_<i>/``. Element names per agent:
 
-* both kinds: body ``agent_<i>/chassis``, chassis geom ``agent_<i>/chassis``;
-* diffdrive: free joint ``agent_<i>/root``, hinges ``agent_<i>/left_hinge``,
-  ``agent_<i>/right_hinge``, actuators ``agent_<i>/left``, ``agent_<i>/right``;
-* holonomic: joints ``agent_<i>/slide_x``, ``agent_<i>/slide_y``,
-  ``agent_<i>/hinge_yaw``, actuators ``agent_<i>/x``, ``agent_<i>/y``, ``agent_<i>/yaw``.
+* both kinds: body ``agent_<i>/chassis``, chassis geom ``agent_<i>/chassis``, world-axis
+  joints ``agent_<i>/slide_x``, ``agent_<i>/slide_y`` and ``agent_<i>/hinge_yaw`` (the
+  centre is the start plus the two slides, the heading is the hinge);
+* diffdrive: also ``agent_<i>/slide_z`` (the level chassis rides on its wheels), hinges
+  ``agent_<i>/left_hinge``, ``agent_<i>/right_hinge``, actuators ``agent_<i>/left``,
+  ``agent_<i>/right``;
+* holonomic: actuators ``agent_<i>/x``, ``agent_<i>/y``, ``agent_<i>/yaw``.
 
 Index arrays are gathered once at construction, so reading every pose and writing every
 actuator is a handful of numpy fancy-indexing operations, whatever N is.
@@ -41,9 +43,7 @@ __all__ = ["MujocoFleet", "SubstepLog", "agent_prefix"]
 # Fixed geometry not in RobotParams (m). Documented in assets/README.md.
 CHASSIS_HALF_HEIGHT = 0.05
 CHASSIS_CENTRE_HEIGHT = 0.08  # above the floor, both kinds: the chassis bands overlap
-CASTER_RADIUS = 0.02
 COM_BEHIND_AXLE = -0.005  # diffdrive centre of mass, x from the axle
-CASTER_GAP = 0.003  # casters clear the floor at rest: the wheels carry the load
 LARGE_FLEET = 2000  # robots from which the engine sizes MuJoCo's arena itself
 BASE_ARENA_BYTES = 64 << 20
 TYRE_HALF_WIDTH = 0.015
@@ -94,10 +94,6 @@ def _robot_spec(p: RobotParams) -> mujoco.MjSpec:
         chassis.ipos = [COM_BEHIND_AXLE, 0.0, dz]
         chassis.inertia = _cylinder_inertia(p.mass, p.radius, CHASSIS_HALF_HEIGHT)
         spec.geom("heading").pos = [0.6 * p.radius, 0.0, dz + CHASSIS_HALF_HEIGHT + 0.004]
-        for name, sign in (("caster_front", 1.0), ("caster_rear", -1.0)):
-            g = spec.geom(name)
-            g.size[0] = CASTER_RADIUS
-            g.pos = [sign * 0.75 * p.radius, 0.0, -(r - CASTER_RADIUS - CASTER_GAP)]
         for side, sign in (("left", 1.0), ("right", -1.0)):
             spec.body(f"{side}_wheel").pos = [0.0, sign * 0.5 * p.track_width, 0.0]
             spec.geom(f"{side}_wheel").size[0] = r
@@ -213,10 +209,8 @@ class MujocoFleet:
                 child = children.get(p)
                 if child is None:
                     child = children[p] = _robot_spec(p)
-                if p.kind == DIFFDRIVE:
-                    frame = group.worldbody.add_frame(pos=[x, y, 0.0], quat=_yaw_quat(yaw))
-                else:  # never pre-rotate: the slide axes must stay world-aligned
-                    frame = group.worldbody.add_frame(pos=[x, y, 0.0])
+                # never pre-rotate: the slide axes must stay world-aligned (the yaw goes in hinge_yaw)
+                frame = group.worldbody.add_frame(pos=[x, y, 0.0])
                 frame.attach_body(child.body("chassis"), prefix=f"{i}/")
             spec.attach(group, frame=spec.worldbody.add_frame(), prefix="agent_")
         if n >= LARGE_FLEET:  # MuJoCo's automatic arena size fails to allocate for such fleets
@@ -257,8 +251,7 @@ class MujocoFleet:
         act = lambda i, name: m.actuator(agent_prefix(i) + name).id  # noqa: E731
         self._px = np.empty(n, dtype=np.intp)  # qpos address of centre x
         self._vx = np.empty(n, dtype=np.intp)  # dof address of centre x velocity
-        self._yaw_adr = np.zeros(n, dtype=np.intp)  # hinge qpos address (holonomic)
-        self._quat_adr = np.zeros(n, dtype=np.intp)  # free-joint quaternion address (diffdrive)
+        self._yaw_adr = np.zeros(n, dtype=np.intp)  # hinge_yaw qpos address
         self.ctrl_index = np.empty((n, 2), dtype=np.intp)
         self._wheel_dof = np.zeros((n, 2), dtype=np.intp)
         self._yaw_ctrl = []
@@ -267,31 +260,25 @@ class MujocoFleet:
         for i, p in enumerate(self.robots):  # construction only, not the hot path
             self.chassis_body[i] = m.body(agent_prefix(i) + "chassis").id
             chassis_geom[i] = m.geom(agent_prefix(i) + "chassis").id
+            sx, sy = jnt(i, "slide_x"), jnt(i, "slide_y")
+            if sy.qposadr[0] != sx.qposadr[0] + 1:
+                raise RuntimeError("slide joints x and y are not adjacent in qpos")
+            self._px[i] = sx.qposadr[0]
+            self._vx[i] = sx.dofadr[0]
+            self._yaw_adr[i] = jnt(i, "hinge_yaw").qposadr[0]
             if p.kind == DIFFDRIVE:
-                root = jnt(i, "root")
-                self._px[i] = root.qposadr[0]
-                self._vx[i] = root.dofadr[0]
-                self._quat_adr[i] = root.qposadr[0] + 3
                 self.ctrl_index[i] = (act(i, "left"), act(i, "right"))
                 self._wheel_dof[i] = (jnt(i, "left_hinge").dofadr[0],
                                       jnt(i, "right_hinge").dofadr[0])
             else:
-                sx, sy = jnt(i, "slide_x"), jnt(i, "slide_y")
-                if sy.qposadr[0] != sx.qposadr[0] + 1:
-                    raise RuntimeError("holonomic slide joints are not adjacent in qpos")
-                self._px[i] = sx.qposadr[0]
-                self._vx[i] = sx.dofadr[0]
-                self._yaw_adr[i] = jnt(i, "hinge_yaw").qposadr[0]
                 self.ctrl_index[i] = (act(i, "x"), act(i, "y"))
                 self._yaw_ctrl.append(act(i, "yaw"))
-        # centre = qpos[[px, px+1]] + offset (holonomic slides are relative to the start)
+        # centre = qpos[[px, px+1]] + offset (the slides are relative to the start)
         self._pxy = np.stack((self._px, self._px + 1), axis=1)
         self._vxy = np.stack((self._vx, self._vx + 1), axis=1)
-        self._offset = np.where(self.is_diffdrive[:, None], 0.0, starts[:, :2])
+        self._offset = starts[:, :2].copy()
         self._dd = np.flatnonzero(self.is_diffdrive)
-        self._ho = np.flatnonzero(~self.is_diffdrive)
-        self._quat_idx = self._quat_adr[self._dd, None] + np.arange(4)  # (Nd, 4)
-        self._hinge_idx = self._yaw_adr[self._ho]
+        self._hinge_idx = self._yaw_adr
         self._wheel_dof_dd = self._wheel_dof[self._dd]
         self._yaw_ctrl = np.asarray(self._yaw_ctrl, dtype=np.intp)
         # geom -> agent (-1 for the floor), and which geoms are chassis collision bodies
@@ -315,7 +302,7 @@ class MujocoFleet:
     def reset(self) -> None:
         """Back to the start poses at rest, zero targets, no external forces, full gains."""
         mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[self._hinge_idx] = self._start_yaw[self._ho]
+        self.data.qpos[self._hinge_idx] = self._start_yaw
         self.set_actuator_gain(np.ones(self.n_agents))
         mujoco.mj_forward(self.model, self.data)
 
@@ -332,19 +319,13 @@ class MujocoFleet:
         return self._headings_of(self.data.qpos)
 
     def _headings_of(self, qpos: np.ndarray) -> np.ndarray:
-        """Yaw of every robot from ``qpos`` (nq,), or from a stack of them (S, nq) -> (S, N)."""
-        out = np.empty(qpos.shape[:-1] + (self.n_agents,))
-        if self._dd.size:
-            q = qpos[..., self._quat_idx]  # (..., Nd, 4) w, x, y, z
-            w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-            out[..., self._dd] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        if self._ho.size:
-            out[..., self._ho] = np.angle(np.exp(1j * qpos[..., self._hinge_idx]))
-        return out
+        """Yaw of every robot (its hinge_yaw wrapped into (-pi, pi]) from ``qpos`` (nq,), or from
+        a stack of them (S, nq) -> (S, N)."""
+        return np.angle(np.exp(1j * qpos[..., self._hinge_idx]))
 
     def centre_velocities(self) -> np.ndarray:
-        """(N, 2) world-frame linear velocity of each centre (free-joint linear qvel is
-        world-frame velocity of the body origin = axle centre; holonomic: slide qvel)."""
+        """(N, 2) world-frame linear velocity of each centre (the slide x, y velocities: the
+        body origin, the axle centre for diffdrive)."""
         return self.data.qvel[self._vxy].copy()
 
     def wheel_speeds(self) -> np.ndarray:
