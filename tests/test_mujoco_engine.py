@@ -295,8 +295,22 @@ def test_robot_xml_is_a_real_model_matching_the_defaults(kind):
     np.testing.assert_allclose(fa.forcerange, a.forcerange)
     for name in ("chassis", "left_wheel") if kind == DIFFDRIVE else ("chassis",):
         g, fg = m.geom(name), f.model.geom("agent_0/" + name)
-        for attr in ("size", "pos", "friction", "priority", "condim", "contype", "conaffinity", "solref"):
+        for attr in ("size", "pos", "friction", "priority", "condim", "solref"):
             np.testing.assert_allclose(getattr(fg, attr), getattr(g, attr), err_msg=f"{name}.{attr}")
+    if kind == DIFFDRIVE:  # wheel-floor contacts are explicit pairs carrying the wheel's contact values
+        assert f.model.npair == 2
+        for k, name in enumerate(("left_wheel", "right_wheel")):
+            g, fg = m.geom(name), f.model.geom("agent_0/" + name)
+            assert (fg.contype, fg.conaffinity) == (0, 0)
+            pr = f.model.pair(k)
+            assert {pr.geom1[0], pr.geom2[0]} == {f.model.geom("floor").id, fg.id}
+            assert pr.dim[0] == g.condim[0]
+            np.testing.assert_allclose(pr.friction, [g.friction[0], g.friction[0], g.friction[1],
+                                                     g.friction[2], g.friction[2]])
+            np.testing.assert_allclose(pr.solref, g.solref)
+            np.testing.assert_allclose(pr.solimp, g.solimp)
+    else:
+        np.testing.assert_array_equal([fg.contype, fg.conaffinity], [g.contype, g.conaffinity])
     np.testing.assert_allclose(f.model.dof_armature[-m.nv:], m.dof_armature)
     np.testing.assert_allclose(f.model.body_inertia[1:], m.body_inertia[1:], rtol=1e-4)  # XML rounds
     np.testing.assert_allclose(f.model.body_ipos[1:], m.body_ipos[1:], atol=1e-12)

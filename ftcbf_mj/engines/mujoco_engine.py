@@ -49,6 +49,7 @@ BASE_ARENA_BYTES = 64 << 20
 TYRE_HALF_WIDTH = 0.015
 OBSTACLE_HEIGHT = 0.4  # m: obstacles rise from the floor well above the chassis band (0.03-0.13 m)
 CHASSIS_BITS = 2  # contype = conaffinity of chassis geoms (robot-robot contacts); obstacles share it
+WHEELS = ("left_wheel", "right_wheel")  # diffdrive wheel geoms, each touching the floor through an explicit pair
 
 
 def agent_prefix(i: int) -> str:
@@ -104,6 +105,8 @@ def _robot_spec(p: RobotParams) -> mujoco.MjSpec:
             _set_velocity_gain(act, p.kv)
             act.ctrlrange = [-p.max_wheel_speed, p.max_wheel_speed]
             act.forcerange = [-p.max_wheel_torque, p.max_wheel_torque]
+        for name in WHEELS:  # the floor contact is an explicit pair (add_wheel_floor_pairs), not the bits
+            spec.geom(name).contype = spec.geom(name).conaffinity = 0
     else:
         chassis.pos = [0.0, 0.0, CHASSIS_CENTRE_HEIGHT]
         cgeom.mass = p.mass
@@ -117,6 +120,20 @@ def _robot_spec(p: RobotParams) -> mujoco.MjSpec:
 
 def _yaw_quat(yaw: float) -> list[float]:
     return [float(np.cos(0.5 * yaw)), 0.0, 0.0, float(np.sin(0.5 * yaw))]
+
+
+def add_wheel_floor_pairs(spec: mujoco.MjSpec, robot_xml_spec: mujoco.MjSpec, prefix: str) -> None:
+    """Add one explicit contact pair between the floor and each wheel of the robot named ``prefix``.
+
+    The pair carries what MuJoCo's priority rule gives the wheel's geom-pair contact in
+    ``robot.xml`` (the wheel has the higher priority, so its condim, friction, solref and solimp
+    win); an explicit pair skips the broadphase, which then only sees chassis and obstacles.
+    """
+    for name in WHEELS:
+        g = robot_xml_spec.geom(name)
+        slide, spin, roll = g.friction
+        spec.add_pair(geomname1="floor", geomname2=prefix + name, condim=g.condim,
+                      friction=[slide, slide, spin, roll, roll], solref=list(g.solref), solimp=list(g.solimp))
 
 
 def add_obstacles(spec: mujoco.MjSpec, obstacles: Sequence[Obstacle]) -> list[str]:
@@ -213,6 +230,11 @@ class MujocoFleet:
                 frame = group.worldbody.add_frame(pos=[x, y, 0.0])
                 frame.attach_body(child.body("chassis"), prefix=f"{i}/")
             spec.attach(group, frame=spec.worldbody.add_frame(), prefix="agent_")
+        wheel_source = None
+        for i, p in enumerate(robots):
+            if p.kind == DIFFDRIVE:
+                wheel_source = wheel_source or mujoco.MjSpec.from_file(str(robot_xml(DIFFDRIVE)))
+                add_wheel_floor_pairs(spec, wheel_source, agent_prefix(i))
         if n >= LARGE_FLEET:  # MuJoCo's automatic arena size fails to allocate for such fleets
             ngeom = len(spec.geoms)
             spec.memory = BASE_ARENA_BYTES + 2 * ngeom * ngeom  # the broadphase takes about ngeom^2 / 2 bytes
