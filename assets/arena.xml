@@ -14,7 +14,12 @@
 -->
 <mujoco model="ftcbf_arena">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic" gravity="0 0 -9.81"/>
+  <!-- solver CG, tolerance 1e-6, islands off: the cheapest solve of a fleet's many small, separate
+       contact problems (wheels on the floor), measured in assets/README.md "Physics cost" -->
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" gravity="0 0 -9.81"
+          solver="CG" tolerance="1e-6">
+    <flag island="disable"/>
+  </option>
 
   <visual>
     <global offwidth="1280" offheight="960"/>

@@ -245,6 +245,7 @@ class MujocoFleet:
         self.obstacle_geom = np.array([self.model.geom(nm).id for nm in obstacle_names], dtype=np.intp)
         self.geom_obstacle = np.full(self.model.ngeom, -1, dtype=np.intp)
         self.geom_obstacle[self.obstacle_geom] = np.arange(len(obstacle_names))
+        self._floor_geom = self.model.geom("floor").id
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -388,6 +389,11 @@ class MujocoFleet:
 
     # ------------------------------------------------------------------ stepping
 
+    def _any_off_floor(self) -> bool:
+        """Whether any current contact is not one with the floor (wheel-floor contacts are always there)."""
+        g = self.data.contact.geom[: self.data.ncon]
+        return bool(np.any((g[:, 0] != self._floor_geom) & (g[:, 1] != self._floor_geom)))
+
     def _contact_codes(self) -> np.ndarray:
         d = self.data
         if d.ncon == 0:
@@ -429,10 +435,11 @@ class MujocoFleet:
         for k in range(n_substeps):
             step(m, d)
             qpos[k] = d.qpos
-            if d.ncon:
-                c = self._contact_codes()
-                if c.size:
-                    codes.append(c)
+            if not (d.ncon and self._any_off_floor()):
+                continue  # no contacts, or only wheels on the floor: nothing to log
+            c = self._contact_codes()
+            if c.size:
+                codes.append(c)
             if with_obstacles:
                 oc = self._obstacle_contacts()
                 if len(oc):
