@@ -6,8 +6,9 @@
   with the name prefix "agent_<i>/".
 
   Collision bits (see assets/README.md):
-    floor   contype 1 conaffinity 0   (touches wheels and casters only)
-    wheels  contype 0 conaffinity 1   (touch the floor only)
+    floor   contype 1 conaffinity 0   (touches nothing through the bits; the engine adds one explicit
+                                       contact pair per wheel: wheels touch the floor only)
+    wheels  contype 0 conaffinity 1   (in robot.xml; the engine clears them for the explicit pairs)
     chassis contype 2 conaffinity 2   (robot-robot contact only)
     obstacles contype 2 conaffinity 2 (static world geoms "obstacle_<k>", added by the engine:
                                        they touch chassis only)

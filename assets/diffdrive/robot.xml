@@ -14,7 +14,7 @@
   Parameters the engine overrides per robot (ftcbf_mj.robots.RobotParams):
     radius           -> chassis geom radius            (0.2 m)
     mass             -> chassis body inertial mass     (4.0 kg; inertia of a solid cylinder)
-    wheel_radius     -> wheel sphere radius, body height, caster heights   (0.08 m)
+    wheel_radius     -> wheel sphere radius, body height                    (0.08 m)
     track_width      -> wheel bodies at y = +-track_width/2                 (0.30 m)
     max_wheel_speed  -> actuator ctrlrange             (25 rad/s: 2.0 m/s top speed)
     max_wheel_torque -> actuator forcerange            (0.6 N m per wheel)

@@ -20,8 +20,8 @@ Static obstacles (:mod:`ftcbf_mj.obstacles`, optional) are geoms of the world bo
 ``obstacle_<k>`` with the arena's ``obstacle`` material, ``OBSTACLE_HEIGHT`` tall from the
 floor: a circle is a cylinder, a box a box (rotated about z), a polygon a convex prism mesh
 (its corners at z = 0 and z = height).  They carry the chassis collision bits (2/2), so a
-robot's chassis touching one is a real contact; wheels and casters (floor bits) never touch
-them.  Each physics step's chassis-obstacle contacts are logged as (substep, agent,
+robot's chassis touching one is a real contact; wheels (explicit wheel-floor pairs, no collision
+bits) never touch them.  Each physics step's chassis-obstacle contacts are logged as (substep, agent,
 obstacle).  Without obstacles nothing is added: the model and every trajectory are those of
 a fleet without this feature.
 """
