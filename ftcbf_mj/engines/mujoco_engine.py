@@ -122,7 +122,7 @@ def _yaw_quat(yaw: float) -> list[float]:
     return [float(np.cos(0.5 * yaw)), 0.0, 0.0, float(np.sin(0.5 * yaw))]
 
 
-def add_wheel_floor_pairs(spec: mujoco.MjSpec, robot_xml_spec: mujoco.MjSpec, prefix: str) -> None:
+def add_wheel_floor_pairs(spec: mujoco.MjSpec, robot_spec: mujoco.MjSpec, prefix: str) -> None:
     """Add one explicit contact pair between the floor and each wheel of the robot named ``prefix``.
 
     The pair carries what MuJoCo's priority rule gives the wheel's geom-pair contact in
@@ -130,7 +130,7 @@ def add_wheel_floor_pairs(spec: mujoco.MjSpec, robot_xml_spec: mujoco.MjSpec, pr
     win); an explicit pair skips the broadphase, which then only sees chassis and obstacles.
     """
     for name in WHEELS:
-        g = robot_xml_spec.geom(name)
+        g = robot_spec.geom(name)
         slide, spin, roll = g.friction
         spec.add_pair(geomname1="floor", geomname2=prefix + name, condim=g.condim,
                       friction=[slide, slide, spin, roll, roll], solref=list(g.solref), solimp=list(g.solimp))
@@ -230,11 +230,9 @@ class MujocoFleet:
                 frame = group.worldbody.add_frame(pos=[x, y, 0.0])
                 frame.attach_body(child.body("chassis"), prefix=f"{i}/")
             spec.attach(group, frame=spec.worldbody.add_frame(), prefix="agent_")
-        wheel_source = None
         for i, p in enumerate(robots):
-            if p.kind == DIFFDRIVE:
-                wheel_source = wheel_source or mujoco.MjSpec.from_file(str(robot_xml(DIFFDRIVE)))
-                add_wheel_floor_pairs(spec, wheel_source, agent_prefix(i))
+            if p.kind == DIFFDRIVE:  # the robot's own spec holds the wheel contact values of robot.xml
+                add_wheel_floor_pairs(spec, children[p], agent_prefix(i))
         if n >= LARGE_FLEET:  # MuJoCo's automatic arena size fails to allocate for such fleets
             ngeom = len(spec.geoms)
             spec.memory = BASE_ARENA_BYTES + 2 * ngeom * ngeom  # the broadphase takes about ngeom^2 / 2 bytes
