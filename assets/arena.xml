@@ -6,15 +6,21 @@
   with the name prefix "agent_<i>/".
 
   Collision bits (see assets/README.md):
-    floor   contype 1 conaffinity 0   (touches wheels and casters only)
-    wheels  contype 0 conaffinity 1   (touch the floor only)
+    floor   contype 1 conaffinity 0   (touches nothing through the bits; the engine adds one explicit
+                                       contact pair per wheel: wheels touch the floor only)
+    wheels  contype 0 conaffinity 1   (in robot.xml; the engine clears them for the explicit pairs)
     chassis contype 2 conaffinity 2   (robot-robot contact only)
     obstacles contype 2 conaffinity 2 (static world geoms "obstacle_<k>", added by the engine:
                                        they touch chassis only)
 -->
 <mujoco model="ftcbf_arena">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="0.002" integrator="implicitfast" cone="elliptic" gravity="0 0 -9.81"/>
+  <!-- solver CG, tolerance 1e-6, islands off: the cheapest solve of a fleet's many small, separate
+       contact problems (wheels on the floor), measured in assets/README.md "Physics cost" -->
+  <option timestep="0.002" integrator="implicitfast" cone="elliptic" gravity="0 0 -9.81"
+          solver="CG" tolerance="1e-6">
+    <flag island="disable"/>
+  </option>
 
   <visual>
     <global offwidth="1280" offheight="960"/>

@@ -5,11 +5,13 @@ and each agent is one attached copy of ``assets/<kind>/robot.xml`` (parameters
 overridden from its :class:`~ftcbf_mj.robots.RobotParams`) under the name prefix
 ``agent_<i>/``. Element names per agent:
 
-* both kinds: body ``agent_<i>/chassis``, chassis geom ``agent_<i>/chassis``;
-* diffdrive: free joint ``agent_<i>/root``, hinges ``agent_<i>/left_hinge``,
-  ``agent_<i>/right_hinge``, actuators ``agent_<i>/left``, ``agent_<i>/right``;
-* holonomic: joints ``agent_<i>/slide_x``, ``agent_<i>/slide_y``,
-  ``agent_<i>/hinge_yaw``, actuators ``agent_<i>/x``, ``agent_<i>/y``, ``agent_<i>/yaw``.
+* both kinds: body ``agent_<i>/chassis``, chassis geom ``agent_<i>/chassis``, world-axis
+  joints ``agent_<i>/slide_x``, ``agent_<i>/slide_y`` and ``agent_<i>/hinge_yaw`` (the
+  centre is the start plus the two slides, the heading is the hinge);
+* diffdrive: also ``agent_<i>/slide_z`` (the level chassis rides on its wheels), hinges
+  ``agent_<i>/left_hinge``, ``agent_<i>/right_hinge``, actuators ``agent_<i>/left``,
+  ``agent_<i>/right``;
+* holonomic: actuators ``agent_<i>/x``, ``agent_<i>/y``, ``agent_<i>/yaw``.
 
 Index arrays are gathered once at construction, so reading every pose and writing every
 actuator is a handful of numpy fancy-indexing operations, whatever N is.
@@ -18,8 +20,8 @@ Static obstacles (:mod:`ftcbf_mj.obstacles`, optional) are geoms of the world bo
 ``obstacle_<k>`` with the arena's ``obstacle`` material, ``OBSTACLE_HEIGHT`` tall from the
 floor: a circle is a cylinder, a box a box (rotated about z), a polygon a convex prism mesh
 (its corners at z = 0 and z = height).  They carry the chassis collision bits (2/2), so a
-robot's chassis touching one is a real contact; wheels and casters (floor bits) never touch
-them.  Each physics step's chassis-obstacle contacts are logged as (substep, agent,
+robot's chassis touching one is a real contact; wheels (explicit wheel-floor pairs, no collision
+bits) never touch them.  Each physics step's chassis-obstacle contacts are logged as (substep, agent,
 obstacle).  Without obstacles nothing is added: the model and every trajectory are those of
 a fleet without this feature.
 """
@@ -41,14 +43,13 @@ __all__ = ["MujocoFleet", "SubstepLog", "agent_prefix"]
 # Fixed geometry not in RobotParams (m). Documented in assets/README.md.
 CHASSIS_HALF_HEIGHT = 0.05
 CHASSIS_CENTRE_HEIGHT = 0.08  # above the floor, both kinds: the chassis bands overlap
-CASTER_RADIUS = 0.02
 COM_BEHIND_AXLE = -0.005  # diffdrive centre of mass, x from the axle
-CASTER_GAP = 0.003  # casters clear the floor at rest: the wheels carry the load
 LARGE_FLEET = 2000  # robots from which the engine sizes MuJoCo's arena itself
 BASE_ARENA_BYTES = 64 << 20
 TYRE_HALF_WIDTH = 0.015
 OBSTACLE_HEIGHT = 0.4  # m: obstacles rise from the floor well above the chassis band (0.03-0.13 m)
 CHASSIS_BITS = 2  # contype = conaffinity of chassis geoms (robot-robot contacts); obstacles share it
+WHEELS = ("left_wheel", "right_wheel")  # diffdrive wheel geoms, each touching the floor through an explicit pair
 
 
 def agent_prefix(i: int) -> str:
@@ -94,10 +95,6 @@ def _robot_spec(p: RobotParams) -> mujoco.MjSpec:
         chassis.ipos = [COM_BEHIND_AXLE, 0.0, dz]
         chassis.inertia = _cylinder_inertia(p.mass, p.radius, CHASSIS_HALF_HEIGHT)
         spec.geom("heading").pos = [0.6 * p.radius, 0.0, dz + CHASSIS_HALF_HEIGHT + 0.004]
-        for name, sign in (("caster_front", 1.0), ("caster_rear", -1.0)):
-            g = spec.geom(name)
-            g.size[0] = CASTER_RADIUS
-            g.pos = [sign * 0.75 * p.radius, 0.0, -(r - CASTER_RADIUS - CASTER_GAP)]
         for side, sign in (("left", 1.0), ("right", -1.0)):
             spec.body(f"{side}_wheel").pos = [0.0, sign * 0.5 * p.track_width, 0.0]
             spec.geom(f"{side}_wheel").size[0] = r
@@ -108,6 +105,8 @@ def _robot_spec(p: RobotParams) -> mujoco.MjSpec:
             _set_velocity_gain(act, p.kv)
             act.ctrlrange = [-p.max_wheel_speed, p.max_wheel_speed]
             act.forcerange = [-p.max_wheel_torque, p.max_wheel_torque]
+        for name in WHEELS:  # the floor contact is an explicit pair (add_wheel_floor_pairs), not the bits
+            spec.geom(name).contype = spec.geom(name).conaffinity = 0
     else:
         chassis.pos = [0.0, 0.0, CHASSIS_CENTRE_HEIGHT]
         cgeom.mass = p.mass
@@ -121,6 +120,20 @@ def _robot_spec(p: RobotParams) -> mujoco.MjSpec:
 
 def _yaw_quat(yaw: float) -> list[float]:
     return [float(np.cos(0.5 * yaw)), 0.0, 0.0, float(np.sin(0.5 * yaw))]
+
+
+def add_wheel_floor_pairs(spec: mujoco.MjSpec, robot_spec: mujoco.MjSpec, prefix: str) -> None:
+    """Add one explicit contact pair between the floor and each wheel of the robot named ``prefix``.
+
+    The pair carries what MuJoCo's priority rule gives the wheel's geom-pair contact in
+    ``robot.xml`` (the wheel has the higher priority, so its condim, friction, solref and solimp
+    win); an explicit pair skips the broadphase, which then only sees chassis and obstacles.
+    """
+    for name in WHEELS:
+        g = robot_spec.geom(name)
+        slide, spin, roll = g.friction
+        spec.add_pair(geomname1="floor", geomname2=prefix + name, condim=g.condim,
+                      friction=[slide, slide, spin, roll, roll], solref=list(g.solref), solimp=list(g.solimp))
 
 
 def add_obstacles(spec: mujoco.MjSpec, obstacles: Sequence[Obstacle]) -> list[str]:
@@ -213,12 +226,13 @@ class MujocoFleet:
                 child = children.get(p)
                 if child is None:
                     child = children[p] = _robot_spec(p)
-                if p.kind == DIFFDRIVE:
-                    frame = group.worldbody.add_frame(pos=[x, y, 0.0], quat=_yaw_quat(yaw))
-                else:  # never pre-rotate: the slide axes must stay world-aligned
-                    frame = group.worldbody.add_frame(pos=[x, y, 0.0])
+                # never pre-rotate: the slide axes must stay world-aligned (the yaw goes in hinge_yaw)
+                frame = group.worldbody.add_frame(pos=[x, y, 0.0])
                 frame.attach_body(child.body("chassis"), prefix=f"{i}/")
             spec.attach(group, frame=spec.worldbody.add_frame(), prefix="agent_")
+        for i, p in enumerate(robots):
+            if p.kind == DIFFDRIVE:  # the robot's own spec holds the wheel contact values of robot.xml
+                add_wheel_floor_pairs(spec, children[p], agent_prefix(i))
         if n >= LARGE_FLEET:  # MuJoCo's automatic arena size fails to allocate for such fleets
             ngeom = len(spec.geoms)
             spec.memory = BASE_ARENA_BYTES + 2 * ngeom * ngeom  # the broadphase takes about ngeom^2 / 2 bytes
@@ -229,6 +243,7 @@ class MujocoFleet:
         self.obstacle_geom = np.array([self.model.geom(nm).id for nm in obstacle_names], dtype=np.intp)
         self.geom_obstacle = np.full(self.model.ngeom, -1, dtype=np.intp)
         self.geom_obstacle[self.obstacle_geom] = np.arange(len(obstacle_names))
+        self._floor_geom = self.model.geom("floor").id
         self.reset()
 
     # ------------------------------------------------------------------ construction
@@ -257,8 +272,7 @@ class MujocoFleet:
         act = lambda i, name: m.actuator(agent_prefix(i) + name).id  # noqa: E731
         self._px = np.empty(n, dtype=np.intp)  # qpos address of centre x
         self._vx = np.empty(n, dtype=np.intp)  # dof address of centre x velocity
-        self._yaw_adr = np.zeros(n, dtype=np.intp)  # hinge qpos address (holonomic)
-        self._quat_adr = np.zeros(n, dtype=np.intp)  # free-joint quaternion address (diffdrive)
+        self._yaw_adr = np.zeros(n, dtype=np.intp)  # hinge_yaw qpos address
         self.ctrl_index = np.empty((n, 2), dtype=np.intp)
         self._wheel_dof = np.zeros((n, 2), dtype=np.intp)
         self._yaw_ctrl = []
@@ -267,31 +281,25 @@ class MujocoFleet:
         for i, p in enumerate(self.robots):  # construction only, not the hot path
             self.chassis_body[i] = m.body(agent_prefix(i) + "chassis").id
             chassis_geom[i] = m.geom(agent_prefix(i) + "chassis").id
+            sx, sy = jnt(i, "slide_x"), jnt(i, "slide_y")
+            if sy.qposadr[0] != sx.qposadr[0] + 1:
+                raise RuntimeError("slide joints x and y are not adjacent in qpos")
+            self._px[i] = sx.qposadr[0]
+            self._vx[i] = sx.dofadr[0]
+            self._yaw_adr[i] = jnt(i, "hinge_yaw").qposadr[0]
             if p.kind == DIFFDRIVE:
-                root = jnt(i, "root")
-                self._px[i] = root.qposadr[0]
-                self._vx[i] = root.dofadr[0]
-                self._quat_adr[i] = root.qposadr[0] + 3
                 self.ctrl_index[i] = (act(i, "left"), act(i, "right"))
                 self._wheel_dof[i] = (jnt(i, "left_hinge").dofadr[0],
                                       jnt(i, "right_hinge").dofadr[0])
             else:
-                sx, sy = jnt(i, "slide_x"), jnt(i, "slide_y")
-                if sy.qposadr[0] != sx.qposadr[0] + 1:
-                    raise RuntimeError("holonomic slide joints are not adjacent in qpos")
-                self._px[i] = sx.qposadr[0]
-                self._vx[i] = sx.dofadr[0]
-                self._yaw_adr[i] = jnt(i, "hinge_yaw").qposadr[0]
                 self.ctrl_index[i] = (act(i, "x"), act(i, "y"))
                 self._yaw_ctrl.append(act(i, "yaw"))
-        # centre = qpos[[px, px+1]] + offset (holonomic slides are relative to the start)
+        # centre = qpos[[px, px+1]] + offset (the slides are relative to the start)
         self._pxy = np.stack((self._px, self._px + 1), axis=1)
         self._vxy = np.stack((self._vx, self._vx + 1), axis=1)
-        self._offset = np.where(self.is_diffdrive[:, None], 0.0, starts[:, :2])
+        self._offset = starts[:, :2].copy()
         self._dd = np.flatnonzero(self.is_diffdrive)
-        self._ho = np.flatnonzero(~self.is_diffdrive)
-        self._quat_idx = self._quat_adr[self._dd, None] + np.arange(4)  # (Nd, 4)
-        self._hinge_idx = self._yaw_adr[self._ho]
+        self._hinge_idx = self._yaw_adr
         self._wheel_dof_dd = self._wheel_dof[self._dd]
         self._yaw_ctrl = np.asarray(self._yaw_ctrl, dtype=np.intp)
         # geom -> agent (-1 for the floor), and which geoms are chassis collision bodies
@@ -315,7 +323,7 @@ class MujocoFleet:
     def reset(self) -> None:
         """Back to the start poses at rest, zero targets, no external forces, full gains."""
         mujoco.mj_resetData(self.model, self.data)
-        self.data.qpos[self._hinge_idx] = self._start_yaw[self._ho]
+        self.data.qpos[self._hinge_idx] = self._start_yaw
         self.set_actuator_gain(np.ones(self.n_agents))
         mujoco.mj_forward(self.model, self.data)
 
@@ -332,19 +340,13 @@ class MujocoFleet:
         return self._headings_of(self.data.qpos)
 
     def _headings_of(self, qpos: np.ndarray) -> np.ndarray:
-        """Yaw of every robot from ``qpos`` (nq,), or from a stack of them (S, nq) -> (S, N)."""
-        out = np.empty(qpos.shape[:-1] + (self.n_agents,))
-        if self._dd.size:
-            q = qpos[..., self._quat_idx]  # (..., Nd, 4) w, x, y, z
-            w, x, y, z = q[..., 0], q[..., 1], q[..., 2], q[..., 3]
-            out[..., self._dd] = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
-        if self._ho.size:
-            out[..., self._ho] = np.angle(np.exp(1j * qpos[..., self._hinge_idx]))
-        return out
+        """Yaw of every robot (its hinge_yaw wrapped into (-pi, pi]) from ``qpos`` (nq,), or from
+        a stack of them (S, nq) -> (S, N)."""
+        return np.angle(np.exp(1j * qpos[..., self._hinge_idx]))
 
     def centre_velocities(self) -> np.ndarray:
-        """(N, 2) world-frame linear velocity of each centre (free-joint linear qvel is
-        world-frame velocity of the body origin = axle centre; holonomic: slide qvel)."""
+        """(N, 2) world-frame linear velocity of each centre (the slide x, y velocities: the
+        body origin, the axle centre for diffdrive)."""
         return self.data.qvel[self._vxy].copy()
 
     def wheel_speeds(self) -> np.ndarray:
@@ -384,6 +386,11 @@ class MujocoFleet:
         m.actuator_forcerange[:] = self._forcerange0 * sa[:, None]
 
     # ------------------------------------------------------------------ stepping
+
+    def _any_off_floor(self) -> bool:
+        """Whether any current contact is not one with the floor (wheel-floor contacts are always there)."""
+        g = self.data.contact.geom[: self.data.ncon]
+        return bool(np.any((g[:, 0] != self._floor_geom) & (g[:, 1] != self._floor_geom)))
 
     def _contact_codes(self) -> np.ndarray:
         d = self.data
@@ -426,10 +433,11 @@ class MujocoFleet:
         for k in range(n_substeps):
             step(m, d)
             qpos[k] = d.qpos
-            if d.ncon:
-                c = self._contact_codes()
-                if c.size:
-                    codes.append(c)
+            if not (d.ncon and self._any_off_floor()):
+                continue  # no contacts, or only wheels on the floor: nothing to log
+            c = self._contact_codes()
+            if c.size:
+                codes.append(c)
             if with_obstacles:
                 oc = self._obstacle_contacts()
                 if len(oc):
