@@ -78,6 +78,7 @@ class FleetController:
         self._prev_heading: np.ndarray | None = None  # headings the last command was mapped at
         self.waypoint = np.zeros(params.n, dtype=np.int64)  # each agent's current target (len(waypoints): goal)
         self.target = params.goal  # the current targets (N, 2)
+        self.gap_radius: np.ndarray | None = None  # (P,) r_eff of the last estimate (estimate)
         # set-membership estimation for the observers that asked for it (one state per ordered pair)
         self.estimator = make_estimator("set_membership", EstimateBounds(
             params.measurement_error, params.velocity_error, params.estimate_speed, np.full(params.n, np.inf))) \
@@ -95,18 +96,26 @@ class FleetController:
     def estimate(self, obs: Observations) -> tuple[Observations, np.ndarray | None]:
         """Advance the estimator by one period and return the observations the pair rows read:
         for observers with ``set_membership``, the set's centre replaces the raw estimate, and
-        the (P,) radius of a disc containing the neighbour (None: every observer is raw, eps)."""
+        the (P,) radius of a disc containing the neighbour (None: every observer is raw, eps).
+        Sets ``gap_radius`` (P,): r_eff = |x_i - c| - gap <= radius, with gap the set's lower bound
+        on the true distance (:mod:`.estimation`), for the floor's cap (None: as ``radius``)."""
+        self.gap_radius = None
         if self.estimator is None or not len(obs.pair_i):
             return obs, None
         e = self.estimator.update(obs, self.p.control_dt)
         use = self.p.set_membership[obs.pair_i]
         pos = np.where(use[:, None], e.position, obs.est_position)
         radius = np.where(use, e.radius, self.p.measurement_error[obs.pair_i])
+        # |x_i - c| - r_eff is the set's lower bound on the true distance (<= radius): the floor's cap reads it
+        self.gap_radius = np.where(use, e.effective_radius, radius)
         return dataclasses.replace(obs, est_position=pos), radius
 
-    def assemble(self, obs: Observations, radius: np.ndarray | None = None) -> tuple[QPBatch, AssemblyDiagnostics]:
+    def assemble(self, obs: Observations, radius: np.ndarray | None = None,
+                 gap_radius: np.ndarray | None = None) -> tuple[QPBatch, AssemblyDiagnostics]:
         """QP (11) for every agent from its observations (no solving); ``radius``: (P,) radius of
-        the disc around each estimate that contains the neighbour (None: eps, the raw disc)."""
+        the disc around each estimate that contains the neighbour (None: eps, the raw disc);
+        ``gap_radius``: (P,) r_eff <= radius with |x_i - x^_j| - r_eff a lower bound on the true
+        distance, for the floor's cap (None: ``radius``)."""
         p = self.p
         x = obs.own_position
         qp = QPBatch.empty(p.n, p.n_slots)
@@ -124,7 +133,7 @@ class FleetController:
         if len(obs.pair_i):
             geo = select_pairs(p, obs)
             cap = np.zeros((p.n, qp.n_slots)) if self.floor_on else None
-            n_pair, overflow = pair_rows(qp, p, obs, geo, radius, cap)
+            n_pair, overflow = pair_rows(qp, p, obs, geo, radius, cap, gap_radius)
             constrained = geo.constrained
             if cap is not None:
                 cap[~p.row_floor] = 0.0
@@ -139,7 +148,7 @@ class FleetController:
         t0 = clock.now()
         self.advance_targets(obs.own_position)
         obs, radius = self.estimate(obs)
-        qp, diag = self.assemble(obs, radius)
+        qp, diag = self.assemble(obs, radius, self.gap_radius)
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V, obs,
                             self.waypoint if self.p.has_waypoints else None)
         t1 = clock.now()

@@ -90,7 +90,8 @@ def _closing(direction: np.ndarray, vhat: np.ndarray, vrec: np.ndarray, worst: n
 
 
 def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
-              radius: np.ndarray | None = None, lift_cap_out: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+              radius: np.ndarray | None = None, lift_cap_out: np.ndarray | None = None,
+              gap_radius: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Rows (11e) and cone rows of the constrained pairs into each agent's pair slots (module doc).
 
     ``radius``: (P,) radius of a disc around ``obs.est_position`` that contains the neighbour
@@ -98,8 +99,10 @@ def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
     half-width), the reach keeps eps (docs/estimation.md: the eps reach keeps every arrival).
 
     ``lift_cap_out``: (N, K), filled at every pair slot with the row's reachable-floor cap in m/s
-    (:func:`.reach.lift_cap` with beta = (eps - rho) + ``reach_budget`` x eps, rho the radius of
-    the disc that contains the neighbour, eps for a raw estimate; :mod:`.reachability`).
+    (:func:`.reach.lift_cap` with beta = (eps - rho) + ``reach_budget`` x eps; rho = ``gap_radius``,
+    r_eff <= radius with |x_i - x^_j| - r_eff a lower bound on the true distance (the
+    set-membership gap), or, where None, the radius of the disc that contains the neighbour
+    (eps for a raw estimate); :mod:`.reachability`).
 
     Marks pairs dropped for want of slots in ``geo.constrained``; returns (constrained
     neighbours per agent, overflow).
@@ -137,7 +140,8 @@ def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
     nb = pj[order]
     if lift_cap_out is not None:  # beta = (eps - rho) + reach_budget eps: the set's unused margin is free
         eps = p.measurement_error[gi]
-        cap = lift_cap(dd - D, np.maximum(eps - rad, 0.0) + p.reach_budget[gi] * eps,
+        rho = rad if gap_radius is None else np.minimum(gap_radius[order], rad)
+        cap = lift_cap(dd - D, np.maximum(eps - rho, 0.0) + p.reach_budget[gi] * eps,
                        pair_brake_accel(p.brake_accel[gi], p.brake_accel[nb]), p.control_dt)
         lift_cap_out[gi, cols] = cap
         lift_cap_out[gi[inside], cols[inside] + 1] = cap[inside]

@@ -35,9 +35,11 @@ Rows of agents without a finite braking capability (no rate rows) have cap 0: no
 The pair-first fallback (:func:`pair_first_fallback`, for the agents whose QP is still
 infeasible or failed), in three stages, pairs first, then the goal:
 
-1. v1 = the least normalised violation of the agent's pair and obstacle rows (each at its most
-   relaxed bound; obstacle rows weighted ``OBSTACLE_FALLBACK_WEIGHT`` as in :mod:`.solvers.fallback`)
-   subject to the input rows, ignoring the safe set, user barriers and the CLF row;
+1. v1 = the least normalised violation of the agent's pair rows (each at its most relaxed bound)
+   subject to the input rows and its obstacle rows made hard, where the box can meet those
+   (:func:`stage_one`); elsewhere the least violation of pair and obstacle rows (obstacle rows
+   weighted ``OBSTACLE_FALLBACK_WEIGHT`` as in :mod:`.solvers.fallback`); the safe set, user
+   barriers and the CLF row are ignored;
 2. every pair and obstacle row is raised by its violation at v1 (plus ``PAIR_FIRST_TOL`` |A|),
    and the agent's QP is solved again: the goal and the safe set are optimised subject to
    minimally relaxed pair rows.  Its solution is the command.  If the QP was infeasible and
@@ -138,6 +140,36 @@ class PairFirstResult:
     lift: np.ndarray  # (M,) m/s, sum of those lifts along the rows' normals
 
 
+def stage_one(sub: QPBatch, protected: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """(M, 2) v1 of stage 1: the least normalised violation of the pair rows subject to the input
+    rows and, where they can be met together, the obstacle rows at their most relaxed bound B made
+    hard; elsewhere the least violation of pair and obstacle rows (obstacle rows weighted
+    ``OBSTACLE_FALLBACK_WEIGHT``).  Obstacles are static and the agent's position exact, so an
+    obstacle row that the box can meet is never traded for a pair row: with the weights alone v1
+    violated such rows by 1e-8..1e-5 m/s, which made the joint floor reject agents whose raises
+    were all of pair rows (docs/estimation.md, "The fallbacks that remain")."""
+    m = sub.n_agents
+    inputs = sub.kind == ROW_INPUT
+    weighted = QPBatch(**{k: np.array(v, copy=True) for k, v in vars(sub).items()})
+    weighted.active &= protected | inputs
+    v1 = fallback_velocity(weighted, np.arange(m))
+    obst = protected & (sub.kind == ROW_OBSTACLE) & np.isfinite(B)
+    try_hard = np.flatnonzero(np.any(obst, axis=1))
+    if try_hard.size:
+        hard = weighted.take(try_hard)
+        hard = QPBatch(**{k: np.array(v, copy=True) for k, v in vars(hard).items()})
+        o = obst[try_hard]
+        hard.b = np.where(o, B[try_hard], hard.b)
+        hard.c = np.where(o, 0.0, hard.c)
+        hard.has_slack = np.where(o, False, hard.has_slack)
+        vh = fallback_velocity(hard, np.arange(try_hard.size))
+        with np.errstate(invalid="ignore"):
+            over = np.einsum("nkd,nd->nk", hard.A, vh) - hard.b
+        met = np.all(~(o | inputs[try_hard]) | (over <= FLOOR_TOL * (1.0 + np.abs(hard.b))), axis=1)
+        v1[try_hard[met]] = vh[met]
+    return v1
+
+
 def pair_first_fallback(qp: QPBatch, agents: np.ndarray, solve, cap_left: np.ndarray) -> PairFirstResult:
     """Commands of ``agents`` (their QP in ``qp`` failed) by the three stages of the module doc;
     ``solve(batch) -> QPSolution`` solves a sub-batch (a solver without state between calls);
@@ -148,15 +180,14 @@ def pair_first_fallback(qp: QPBatch, agents: np.ndarray, solve, cap_left: np.nda
     sub = qp.take(agents)
     sub = QPBatch(**{k: np.array(v, copy=True) for k, v in vars(sub).items()})
     protected = sub.active & ((sub.kind == ROW_PAIR) | (sub.kind == ROW_OBSTACLE))
-    stage1 = QPBatch(**{k: np.array(v, copy=True) for k, v in vars(sub).items()})
-    stage1.active &= protected | (sub.kind == ROW_INPUT)
     m = len(agents)
-    v1 = fallback_velocity(stage1, np.arange(m))
     B = relaxed_bound(sub)
+    v1 = stage_one(sub, protected, B)
     norm = np.linalg.norm(sub.A, axis=2)
     with np.errstate(invalid="ignore"):
         viol = np.einsum("nkd,nd->nk", sub.A, v1) - B
     viol = np.where(protected & np.isfinite(B) & np.isfinite(viol), viol, -np.inf)
+    viol = np.where(viol <= FLOOR_TOL * (1.0 + np.abs(B)), -np.inf, viol)  # met to rounding: not raised
     lift = np.where(viol > 0, viol + PAIR_FIRST_TOL * norm, 0.0)
     pair = protected & (sub.kind == ROW_PAIR)
     excess = np.max(np.where(pair & (viol > 0), viol / np.maximum(norm, 1e-300), 0.0), axis=1, initial=0.0)
