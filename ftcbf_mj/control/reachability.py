@@ -42,7 +42,10 @@ infeasible or failed), in three stages, pairs first, then the goal:
    barriers and the CLF row are ignored;
 2. every pair and obstacle row is raised by its violation at v1 (plus ``PAIR_FIRST_TOL`` |A|),
    and the agent's QP is solved again: the goal and the safe set are optimised subject to
-   minimally relaxed pair rows.  Its solution is the command.  If the QP was infeasible and
+   minimally relaxed pair rows.  If that QP is infeasible and the agent has obstacle rows, it
+   is solved once more with them hard at their most relaxed bound: an agent at an obstacle's
+   inflated boundary has a row with h ~ 0 (c ~ -1e-5) whose relaxation c x slack_max (~1e-4 m/s)
+   the solvers do not reach, though v1 meets it (doorway: 10 of 47 fallbacks).  Its solution is the command.  If the QP was infeasible and
    every raise was of a pair row and within what the row's floor cap left (the *joint floor*:
    the pair rows were unreachable together, not one by one), each row still allows at most
    s_brake(max(g + beta, 0)) and the agent counts as solved, its raises counted with the
@@ -170,6 +173,16 @@ def stage_one(sub: QPBatch, protected: np.ndarray, B: np.ndarray) -> np.ndarray:
     return v1
 
 
+def _hard_copy(qp: QPBatch, rows: np.ndarray, bound: np.ndarray) -> QPBatch:
+    """A copy of ``qp`` whose ``rows`` (with finite ``bound``) are hard rows ``A v <= bound``."""
+    out = QPBatch(**{k: np.array(x, copy=True) for k, x in vars(qp).items()})
+    keep = rows & np.isfinite(bound)
+    out.b = np.where(keep, bound, out.b)
+    out.c = np.where(keep, 0.0, out.c)
+    out.has_slack = np.where(keep, False, out.has_slack)
+    return out
+
+
 def pair_first_fallback(qp: QPBatch, agents: np.ndarray, solve, cap_left: np.ndarray) -> PairFirstResult:
     """Commands of ``agents`` (their QP in ``qp`` failed) by the three stages of the module doc;
     ``solve(batch) -> QPSolution`` solves a sub-batch (a solver without state between calls);
@@ -198,14 +211,19 @@ def pair_first_fallback(qp: QPBatch, agents: np.ndarray, solve, cap_left: np.nda
     solved = sol.status == STATUS_SOLVED
     v = np.array(sol.v, copy=True)
     s = np.array(sol.s, copy=True)
+    rest = np.flatnonzero(~solved & np.any(protected & (sub.kind == ROW_OBSTACLE) & np.isfinite(B), axis=1))
+    if rest.size:  # again with the obstacle rows hard at their most relaxed bound (module doc, stage 2)
+        again = _hard_copy(sub.take(rest), protected[rest] & (sub.kind[rest] == ROW_OBSTACLE), B[rest] + lift[rest])
+        sol2: QPSolution = solve(again)
+        ok = sol2.status == STATUS_SOLVED
+        if np.any(ok):
+            done = rest[ok]
+            v[done] = sol2.v[ok]
+            s[done] = best_slacks(sub.take(done), v[done])
+            solved[done] = True
     rest = np.flatnonzero(~solved)
     if rest.size:
-        hard = sub.take(rest)
-        hard = QPBatch(**{k: np.array(x, copy=True) for k, x in vars(hard).items()})
-        keep = protected[rest] & np.isfinite(B[rest] + lift[rest])
-        hard.b = np.where(keep, B[rest] + lift[rest], hard.b)
-        hard.c = np.where(keep, 0.0, hard.c)
-        hard.has_slack = np.where(keep, False, hard.has_slack)
+        hard = _hard_copy(sub.take(rest), protected[rest], B[rest] + lift[rest])
         v[rest] = fallback_velocity(hard, np.arange(rest.size))
         s[rest] = best_slacks(sub.take(rest), v[rest])
     return PairFirstResult(v=v, s=s, solved=solved, within=solved & fits, excess=excess,
