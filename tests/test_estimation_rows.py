@@ -25,13 +25,13 @@ def _obs(x, est):
                         est_velocity=np.zeros((2, 2)))
 
 
-def test_raw_is_the_default_and_builds_no_estimator():
+def test_set_membership_is_the_default_and_raw_builds_no_estimator():
     p = fleet_params(two_agent_scene())
-    assert not p.set_membership.any()
-    assert FleetController(p).estimator is None
-    p = fleet_params(two_agent_scene(estimator="set_membership"))
     assert p.set_membership.all()
     assert FleetController(p).estimator is not None
+    p = fleet_params(two_agent_scene(estimator="raw"))
+    assert not p.set_membership.any()
+    assert FleetController(p).estimator is None
 
 
 def test_unknown_estimator_is_a_scene_error():

@@ -12,8 +12,12 @@ from ftcbf_mj.api import run
 from ftcbf_mj.control.reach import braking_speed, lift_cap
 from ftcbf_mj.control.reachability import box_corners, floor_pair_rows, pair_first_fallback, relaxed_bound
 from ftcbf_mj.control.solvers import CompiledSolver, OsqpSolver
-from ftcbf_mj.control.solvers.problem import (ROW_CLF, ROW_INPUT, ROW_PAIR, ROW_SAFE_SET, STATUS_SOLVED, QPBatch,
-                                              row_violation)
+from ftcbf_mj.control import FleetController
+from ftcbf_mj.control.solvers.problem import (ROW_CLF, ROW_INPUT, ROW_OBSTACLE, ROW_PAIR, ROW_SAFE_SET, STATUS_SOLVED,
+                                              QPBatch, row_violation)
+from ftcbf_mj.inputs import fleet_params
+from ftcbf_mj.sensing import Observations, disc_samples
+from scene_texts import two_agent_scene
 from ftcbf_mj.robots import wheel_limit_rows
 
 
@@ -208,3 +212,109 @@ def test_scene_key_turns_the_floor_on_and_off_and_the_summary_counts_it():
     assert zero["rows_lifted"] == 0
     free = _fallbacks(row_reachability="floor", reach_budget=0.0, estimator="set_membership")  # eps - rho is free
     assert free["rows_lifted"] > 0
+
+
+# --- the fallbacks that remain (docs/estimation.md): each case below failed before its fix ---------------------
+
+
+def _s_brake(g: float, a: float, dt: float) -> float:
+    """Closing speed from which braking at a after one period dt stops within g (rebuilt: s dt + s^2/(2a) = g)."""
+    return float(np.roots([1.0 / (2.0 * a), dt, -max(g, 0.0)]).real.max()) if g > 0 else 0.0
+
+
+def _obstacle(qp: QPBatch, i: int, k: int, a, b: float, c: float, hi: float) -> None:
+    _pair(qp, i, k, a, b=b, c=c, lo=0.0, hi=hi, kind=ROW_OBSTACLE)
+
+
+def test_joint_floor_keeps_an_obstacle_row_the_box_meets_and_accepts_pair_only_raises():
+    """Box |v - (0.5, 0.5)| <= 0.1; pair rows v_x <= 0.3 and v_y <= 0.35 (each reachable alone, not
+    together with the wall); an obstacle row v_x + v_y >= 0.85 through the box.  The least pair
+    violation with the wall met exactly exists (brute force); before, stage 1 traded ~1e-5 m/s of the
+    wall for the pairs, the wall got raised and the joint floor gave up although every needed raise
+    was of a pair row and within its cap."""
+    qp = QPBatch.empty(1, 8)
+    _rate_box(qp, 0, [0.5, 0.5], 0.1, False)
+    _pair(qp, 0, 5, [1.0, 0.0], b=0.3, c=1.0, lo=0.0, hi=1.0)
+    _pair(qp, 0, 6, [0.0, 1.0], b=0.35, c=1.0, lo=0.0, hi=1.0)
+    _obstacle(qp, 0, 7, [-1.0, -1.0], b=-0.85, c=1.0, hi=0.0)
+    assert CompiledSolver().solve(qp).status[0] != STATUS_SOLVED
+    cap = np.zeros(qp.b.shape)
+    cap[0, 5:7] = 1.0
+    res = pair_first_fallback(qp, np.array([0]), CompiledSolver(warm_start=False).solve, cap)
+    v = res.v[0]
+    assert -v.sum() <= -0.85 + 1e-9  # the wall is met (rebuilt from the row, not from the code's B)
+    assert np.all(qp.A[0, :4] @ v <= qp.b[0, :4] + 1e-9)
+    assert res.solved[0] and res.within[0]  # every raise was of a pair row, within its cap
+    # the pair violation is the least any command in the box that meets the wall allows: brute force
+    g = np.stack(np.meshgrid(np.linspace(0.4, 0.6, 801), np.linspace(0.4, 0.6, 801)), -1).reshape(-1, 2)
+    g = g[g.sum(axis=1) >= 0.85]
+    least = np.min(np.maximum(g[:, 0] - 0.3, 0) ** 2 + np.maximum(g[:, 1] - 0.35, 0) ** 2)
+    assert np.maximum(v[0] - 0.3, 0) ** 2 + np.maximum(v[1] - 0.35, 0) ** 2 <= least + 1e-6
+
+
+def test_stage_two_solves_beside_an_obstacle_row_with_a_vanishing_slack_coefficient():
+    """An agent on an obstacle's inflated boundary (doorway seed 2, step 522, agent 3, rounded): the
+    row -v_y + c s <= 0 with c = -8.39e-6, s <= 50 allows v_y >= -4.2e-4; the rate box is
+    v_x in [-0.124, -0.064], |v_y| <= 0.03, and a pair row 0.811 v_x + 0.893 v_y <= -0.1093 needs a
+    raise.  A command meeting the box, the wall at its relaxed bound and the raised pair row exists
+    (linprog); before, both solvers called that stage-2 QP infeasible (the slack's relaxation is
+    below their tolerance) and the agent stayed a fallback."""
+    qp = QPBatch.empty(1, 8)
+    _rate_box(qp, 0, [-0.0936, 0.0], 0.03, False)
+    _obstacle(qp, 0, 5, [0.0, -1.0], b=0.0, c=-8.39e-6, hi=50.0)
+    _pair(qp, 0, 6, [0.811, 0.893], b=-0.1093, c=0.033, lo=0.0, hi=50.0)
+    cap = np.zeros(qp.b.shape)
+    cap[0, 6] = 1.0
+    res = pair_first_fallback(qp, np.array([0]), CompiledSolver(warm_start=False).solve, cap)
+    v = res.v[0]
+    wall = 8.39e-6 * 50.0
+    raise_ = max(float(qp.A[0, 6] @ v + 0.1093), 0.0)
+    lp = linprog(qp.A[0, 6], A_ub=np.vstack([qp.A[0, :4], [[0.0, -1.0]]]), b_ub=np.r_[qp.b[0, :4], wall],
+                 bounds=[(None, None)] * 2, method="highs")
+    assert lp.status == 0 and lp.fun > -0.1093  # the pair row needs a raise, by lp.fun + 0.1093 at least
+    assert raise_ <= lp.fun + 0.1093 + 1e-5  # stage 2's raise is the least any command needs
+    assert res.solved[0] and res.within[0]
+    assert -v[1] <= wall + 1e-9 and np.all(qp.A[0, :4] @ v <= qp.b[0, :4] + 1e-9)
+
+
+def test_floor_cap_reads_the_set_membership_lower_bound_on_the_true_distance():
+    """Two holonomic rate-limited agents 0.03 m inside the reach, the neighbour still, fresh uniform
+    estimates every period.  The cap of agent 0's row must be s_brake(max(lb - (d_s' - budget eps), 0))
+    - s_brake(max(g, 0)) with lb = |x_0 - c| - r_eff the set's lower bound on the true distance
+    (checked <= the truth): never more than the truth allows, and above the cap from the enclosing
+    radius rho (the cap before) at some steps."""
+    rng = np.random.default_rng(3)
+    sc = two_agent_scene(estimator="set_membership", holonomic_accel_limit=3.0, input_limit=1.0)
+    p = fleet_params(sc)
+    ctrl = FleetController(p)
+    D = float(p.pair_reach(np.array([0]), np.array([1]))[0])
+    eps, dt, budget = 0.1, p.control_dt, float(p.reach_budget[0])
+    ds_ = D - eps  # d_s' = d_s + l_i + l_j + m
+    a_p = 2.0 * float(p.brake_accel[0])
+    x = np.array([[0.0, 0.0], [D - 0.03, 0.0]])
+    truth = x[[1, 0]]
+    better = 0
+    for step in range(40):
+        est = truth + disc_samples(rng, 2, p.measurement_error[[0, 1]])
+        obs, radius = ctrl.estimate(_obs2(x, est))
+        qp, diag = ctrl.assemble(obs, radius, ctrl.gap_radius)
+        k = int(np.flatnonzero(qp.active[0] & (qp.kind[0] == ROW_PAIR))[0])
+        assert diag.floor.lifted[0] == 0  # at rest the row is reachable: cap_left is the cap
+        cap = diag.floor.cap_left[0, k]
+        dist = float(np.linalg.norm(x[0] - obs.est_position[0]))
+        lb = dist - float(ctrl.gap_radius[0])
+        assert lb <= float(np.linalg.norm(x[0] - truth[0])) + 1e-9  # a lower bound on the true distance
+        g = dist - D
+        expect = _s_brake(lb - (ds_ - budget * eps), a_p, dt) - _s_brake(g, a_p, dt)
+        assert cap == pytest.approx(max(expect, 0.0), abs=1e-9)
+        truth_cap = _s_brake(float(np.linalg.norm(x[0] - truth[0])) - (ds_ - budget * eps), a_p, dt) - _s_brake(g, a_p, dt)
+        assert cap <= truth_cap + 1e-9
+        rho_cap = _s_brake(dist - float(radius[0]) - (ds_ - budget * eps), a_p, dt) - _s_brake(g, a_p, dt)
+        better += cap > rho_cap + 1e-6
+    assert better >= 5
+
+
+def _obs2(x, est):
+    return Observations(own_position=x, own_velocity=np.zeros((2, 2)), own_heading=np.zeros(2),
+                        pair_i=np.array([0, 1]), pair_j=np.array([1, 0]), est_position=est,
+                        est_velocity=np.zeros((2, 2)))
