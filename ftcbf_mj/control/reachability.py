@@ -20,27 +20,33 @@ pair's braking capability and
 
     beta = (eps_i - rho) + reach_budget x eps_i,
 
-rho the radius of a disc around x^_j that contains the neighbour (a set-membership estimate's
-radius, eps_i for a raw one).  A row outside the reach allows a closing speed of at most
-s_brake(g) (its braking slack bound), a row inside it none (row (11e) with delta >= 0, or the
-cone rows' hard part), so a lifted row still allows at most s_brake(max(g + beta, 0)): it is
-the braking row of the same pair with the reach D - beta.  Lemma 5 with that reach and the disc
-D(x^_j, rho): |x_i - x^_j| >= D - beta keeps the true distance >= D - beta - rho =
-d_s' - reach_budget x eps_i (d_s' = d_s + l_i + l_j + m, the controlled points' safety distance,
-which D = d_s' + eps keeps).  So what a lift gives up is at most ``reach_budget`` x eps of d_s';
-the part eps - rho of the reach that the set-membership estimate shows unused is free.  A row
-whose lift would exceed its cap is left as it is (the QP may then be infeasible: a fallback).
-Rows of agents without a finite braking capability (no rate rows) have cap 0: no floor.
+rho = |x_i - x^_j| - gap with gap a lower bound on the true distance (a set-membership
+estimate's gap, so rho <= the set's radius; eps_i for a raw one).  A row outside the reach
+allows a closing speed of at most s_brake(g) (its braking slack bound), a row inside it none
+(row (11e) with delta >= 0, or the cone rows' hard part), so a lifted row still allows at most
+s_brake(max(g + beta, 0)): it is the braking row of the same pair with the reach D - beta.
+Lemma 5 with that reach and the lower bound |x_i - x_j| >= |x_i - x^_j| - rho: |x_i - x^_j| >= D - beta
+keeps the true distance >= D - beta - rho = d_s' - reach_budget x eps_i (d_s' = d_s + l_i + l_j + m,
+the controlled points' safety distance, which D = d_s' + eps keeps).  So what a lift
+gives up is at most ``reach_budget`` x eps of d_s'; the part eps - rho of the reach that the
+set-membership estimate shows unused is free.  A row whose lift would exceed its cap is left as
+it is (the QP may then be infeasible: a fallback). Rows of agents without a finite braking
+capability (no rate rows) have cap 0: no floor.
 
 The pair-first fallback (:func:`pair_first_fallback`, for the agents whose QP is still
 infeasible or failed), in three stages, pairs first, then the goal:
 
-1. v1 = the least normalised violation of the agent's pair and obstacle rows (each at its most
-   relaxed bound; obstacle rows weighted ``OBSTACLE_FALLBACK_WEIGHT`` as in :mod:`.solvers.fallback`)
-   subject to the input rows, ignoring the safe set, user barriers and the CLF row;
+1. v1 = the least normalised violation of the agent's pair rows (each at its most relaxed bound)
+   subject to the input rows and its obstacle rows made hard, where the box can meet those
+   (:func:`stage_one`); elsewhere the least violation of pair and obstacle rows (obstacle rows
+   weighted ``OBSTACLE_FALLBACK_WEIGHT`` as in :mod:`.solvers.fallback`); the safe set, user
+   barriers and the CLF row are ignored;
 2. every pair and obstacle row is raised by its violation at v1 (plus ``PAIR_FIRST_TOL`` |A|),
    and the agent's QP is solved again: the goal and the safe set are optimised subject to
-   minimally relaxed pair rows.  Its solution is the command.  If the QP was infeasible and
+   minimally relaxed pair rows.  If that QP is infeasible and the agent has obstacle rows, it
+   is solved once more with them hard at their most relaxed bound: an agent at an obstacle's
+   inflated boundary has a row with h ~ 0 (c ~ -1e-5) whose relaxation c x slack_max (~1e-4 m/s)
+   the solvers do not reach, though v1 meets it (doorway: 10 of 47 fallbacks).  Its solution is the command.  If the QP was infeasible and
    every raise was of a pair row and within what the row's floor cap left (the *joint floor*:
    the pair rows were unreachable together, not one by one), each row still allows at most
    s_brake(max(g + beta, 0)) and the agent counts as solved, its raises counted with the
@@ -138,6 +144,46 @@ class PairFirstResult:
     lift: np.ndarray  # (M,) m/s, sum of those lifts along the rows' normals
 
 
+def stage_one(sub: QPBatch, protected: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """(M, 2) v1 of stage 1: the least normalised violation of the pair rows subject to the input
+    rows and, where they can be met together, the obstacle rows at their most relaxed bound B made
+    hard; elsewhere the least violation of pair and obstacle rows (obstacle rows weighted
+    ``OBSTACLE_FALLBACK_WEIGHT``).  Obstacles are static and the agent's position exact, so an
+    obstacle row that the box can meet is never traded for a pair row: with the weights alone v1
+    violated such rows by 1e-8..1e-5 m/s, which made the joint floor reject agents whose raises
+    were all of pair rows (docs/estimation.md, "The fallbacks that remain")."""
+    m = sub.n_agents
+    inputs = sub.kind == ROW_INPUT
+    weighted = QPBatch(**{k: np.array(v, copy=True) for k, v in vars(sub).items()})
+    weighted.active &= protected | inputs
+    v1 = fallback_velocity(weighted, np.arange(m))
+    obst = protected & (sub.kind == ROW_OBSTACLE) & np.isfinite(B)
+    try_hard = np.flatnonzero(np.any(obst, axis=1))
+    if try_hard.size:
+        hard = weighted.take(try_hard)
+        hard = QPBatch(**{k: np.array(v, copy=True) for k, v in vars(hard).items()})
+        o = obst[try_hard]
+        hard.b = np.where(o, B[try_hard], hard.b)
+        hard.c = np.where(o, 0.0, hard.c)
+        hard.has_slack = np.where(o, False, hard.has_slack)
+        vh = fallback_velocity(hard, np.arange(try_hard.size))
+        with np.errstate(invalid="ignore"):
+            over = np.einsum("nkd,nd->nk", hard.A, vh) - hard.b
+        met = np.all(~(o | inputs[try_hard]) | (over <= FLOOR_TOL * (1.0 + np.abs(hard.b))), axis=1)
+        v1[try_hard[met]] = vh[met]
+    return v1
+
+
+def _hard_copy(qp: QPBatch, rows: np.ndarray, bound: np.ndarray) -> QPBatch:
+    """A copy of ``qp`` whose ``rows`` (with finite ``bound``) are hard rows ``A v <= bound``."""
+    out = QPBatch(**{k: np.array(x, copy=True) for k, x in vars(qp).items()})
+    keep = rows & np.isfinite(bound)
+    out.b = np.where(keep, bound, out.b)
+    out.c = np.where(keep, 0.0, out.c)
+    out.has_slack = np.where(keep, False, out.has_slack)
+    return out
+
+
 def pair_first_fallback(qp: QPBatch, agents: np.ndarray, solve, cap_left: np.ndarray) -> PairFirstResult:
     """Commands of ``agents`` (their QP in ``qp`` failed) by the three stages of the module doc;
     ``solve(batch) -> QPSolution`` solves a sub-batch (a solver without state between calls);
@@ -148,15 +194,14 @@ def pair_first_fallback(qp: QPBatch, agents: np.ndarray, solve, cap_left: np.nda
     sub = qp.take(agents)
     sub = QPBatch(**{k: np.array(v, copy=True) for k, v in vars(sub).items()})
     protected = sub.active & ((sub.kind == ROW_PAIR) | (sub.kind == ROW_OBSTACLE))
-    stage1 = QPBatch(**{k: np.array(v, copy=True) for k, v in vars(sub).items()})
-    stage1.active &= protected | (sub.kind == ROW_INPUT)
     m = len(agents)
-    v1 = fallback_velocity(stage1, np.arange(m))
     B = relaxed_bound(sub)
+    v1 = stage_one(sub, protected, B)
     norm = np.linalg.norm(sub.A, axis=2)
     with np.errstate(invalid="ignore"):
         viol = np.einsum("nkd,nd->nk", sub.A, v1) - B
     viol = np.where(protected & np.isfinite(B) & np.isfinite(viol), viol, -np.inf)
+    viol = np.where(viol <= FLOOR_TOL * (1.0 + np.abs(B)), -np.inf, viol)  # met to rounding: not raised
     lift = np.where(viol > 0, viol + PAIR_FIRST_TOL * norm, 0.0)
     pair = protected & (sub.kind == ROW_PAIR)
     excess = np.max(np.where(pair & (viol > 0), viol / np.maximum(norm, 1e-300), 0.0), axis=1, initial=0.0)
@@ -167,14 +212,19 @@ def pair_first_fallback(qp: QPBatch, agents: np.ndarray, solve, cap_left: np.nda
     solved = sol.status == STATUS_SOLVED
     v = np.array(sol.v, copy=True)
     s = np.array(sol.s, copy=True)
+    rest = np.flatnonzero(~solved & np.any(protected & (sub.kind == ROW_OBSTACLE) & np.isfinite(B), axis=1))
+    if rest.size:  # again with the obstacle rows hard at their most relaxed bound (module doc, stage 2)
+        again = _hard_copy(sub.take(rest), protected[rest] & (sub.kind[rest] == ROW_OBSTACLE), B[rest] + lift[rest])
+        sol2: QPSolution = solve(again)
+        ok = sol2.status == STATUS_SOLVED
+        if np.any(ok):
+            done = rest[ok]
+            v[done] = sol2.v[ok]
+            s[done] = best_slacks(sub.take(done), v[done])
+            solved[done] = True
     rest = np.flatnonzero(~solved)
     if rest.size:
-        hard = sub.take(rest)
-        hard = QPBatch(**{k: np.array(x, copy=True) for k, x in vars(hard).items()})
-        keep = protected[rest] & np.isfinite(B[rest] + lift[rest])
-        hard.b = np.where(keep, B[rest] + lift[rest], hard.b)
-        hard.c = np.where(keep, 0.0, hard.c)
-        hard.has_slack = np.where(keep, False, hard.has_slack)
+        hard = _hard_copy(sub.take(rest), protected[rest], B[rest] + lift[rest])
         v[rest] = fallback_velocity(hard, np.arange(rest.size))
         s[rest] = best_slacks(sub.take(rest), v[rest])
     return PairFirstResult(v=v, s=s, solved=solved, within=solved & fits, excess=excess,
