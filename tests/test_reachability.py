@@ -197,7 +197,7 @@ def test_pair_first_keeps_the_pair_rows_hard_when_the_safe_set_conflicts():
 
 
 def _fallbacks(**keys) -> dict:
-    over = {"duration": 8.0, "controller.measurement_error": 0.2, **{f"controller.{k}": v for k, v in keys.items()}}
+    over = {"duration": 16.0, "controller.measurement_error": 0.2, **{f"controller.{k}": v for k, v in keys.items()}}
     return run("scenes/paper_antipodal_diffdrive.toml", engine="ideal", recording=False, overrides=over).summary
 
 
