@@ -42,6 +42,7 @@ from .diagnostics import AssemblyDiagnostics, ControlOutput, fallback_causes
 from .reachability import FloorReport
 from .estimation import EstimateBounds, make_estimator
 from .obstacle_rows import set_obstacle_rows
+from .stop_plan import guard_commands
 from .pair_rows import pair_rows, select_pairs
 from .reachability import floor_pair_rows, pair_first_fallback
 from .params import CLF_ROW, FleetParams
@@ -144,6 +145,7 @@ class FleetController:
         t1 = clock.now()
         sol = self.solver.solve(qp)
         pair_first, excess = self._pair_first(qp, sol, diag.floor)
+        stopped = self._stop_guard(obs, sol, diag.n_obstacle)
         t2 = clock.now()
         v = sol.v
         self._u_prev = np.array(v, dtype=float, copy=True)
@@ -185,6 +187,23 @@ class FleetController:
             pair_first=pair_first,
             fallback_pair_excess=excess,
         )
+
+    def _stop_guard(self, obs: Observations, sol: QPSolution, n_obstacle: np.ndarray | None) -> np.ndarray | None:
+        """Replace, in ``sol.v``, the command of every rate-limited differential drive with an obstacle row
+        whose stop plan would enter an inflated obstacle by the stop plan's next step
+        (:mod:`.stop_plan`); returns (N,) bool "replaced" (None without obstacle rows)."""
+        p = self.p
+        if n_obstacle is None:
+            return None
+        on = np.flatnonzero(p.is_diffdrive & (p.accel_limit > 0) & (n_obstacle > 0))
+        stopped = np.zeros(p.n, dtype=bool)
+        if on.size:
+            ph = None if self._prev_heading is None else self._prev_heading[on]
+            u, stopped[on] = guard_commands(obs.own_position[on], obs.own_heading[on], sol.v[on], self._u_prev[on], ph,
+                                            p.lookahead[on], p.track_width[on], p.accel_limit[on], p.control_dt,
+                                            p.obstacle_inflation[on], p.obstacles)
+            sol.v[on] = u
+        return stopped
 
     def _pair_first(self, qp: QPBatch, sol: QPSolution,
                     floor: FloorReport | None) -> tuple[np.ndarray | None, np.ndarray | None]:
