@@ -73,6 +73,7 @@ class StepArrays:
     row_lift: np.ndarray = _per_step("S", "N", dtype=np.float32)  # m/s, sum of those lifts along the rows' normals
     pair_first: np.ndarray = _per_step("S", "N", dtype=bool)  # the fallback command is the pair-first QP's
     fallback_pair_excess: np.ndarray = _per_step("S", "N", dtype=np.float32)  # m/s, pair-row violation of a fallback
+    stop_step: np.ndarray = _per_step("S", "N", dtype=bool)  # the command is the stop plan's step (control/stop_plan.py)
 
     @classmethod
     def empty(cls, n_steps: int, n_agents: int) -> StepArrays:

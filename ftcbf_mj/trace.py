@@ -115,6 +115,8 @@ class Trace:
             a.lifted_rows[k], a.row_lift[k] = out.lifted_rows, out.row_lift
         if out.pair_first is not None:
             a.pair_first[k], a.fallback_pair_excess[k] = out.pair_first, out.fallback_pair_excess
+        if out.stop_step is not None:
+            a.stop_step[k] = out.stop_step
         self._links.append((out.pair_i, out.pair_j, out.pair_constrained))
 
     def record_wheel_speed(self, k: int, agents: np.ndarray, targets: np.ndarray) -> None:

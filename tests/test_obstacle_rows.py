@@ -13,6 +13,7 @@ from ftcbf_mj.control.obstacle_rows import (
     obstacle_rows,
     obstacle_speed_cap,
 )
+from ftcbf_mj.control.stop_plan import STOP_TOLERANCE
 from ftcbf_mj.engines.ideal import IdealEngine
 from ftcbf_mj.obstacles import Box, Circle, ObstacleSet, Polygon, body_clearance, signed_distance
 from ftcbf_mj.robots import DIFFDRIVE, default_params
@@ -257,15 +258,12 @@ def test_differential_drive_body_stays_out_on_the_ideal_engine(target):
     assert h_max > -0.02  # the controlled point did press against the inflated corner
 
 
-@pytest.mark.xfail(strict=True, reason="known gap (docs/obstacles.md, 'Turning differential drives'): the obstacle "
-                                       "row's braking bound ignores the turning of a rate-limited differential "
-                                       "drive's point velocity; its QPs go infeasible and the fallback keeps the "
-                                       "rate rows")
 def test_reversing_turning_robot_beside_a_shelf_stays_out():
     """The reproduction of the warehouse overlap: a rate-limited differential drive whose auto route starts
-    behind it reverses at 1.4 m/s and turns beside a shelf.  Its QPs are infeasible for 0.6 s, the point
-    goes 0.18 m into the inflated shelf and the body 0.133 m into the shelf (benchmarks/turning_scan.py
-    finds such cases in about 5 % of random starts)."""
+    behind it reverses at 1.4 m/s and turns beside a shelf.  Without the stop-plan guard its QPs were
+    infeasible for 0.6 s, the point went 0.18 m into the inflated shelf and the body 0.133 m into the shelf
+    (docs/obstacles.md, "Turning differential drives"); with it (control/stop_plan.py) the point stays out
+    of its inflated shelf at every step (up to the guard's 1 mm), and the guard is what acted (stop-plan steps were taken)."""
     import warnings
 
     import ftcbf_mj as fm
@@ -283,5 +281,7 @@ def test_reversing_turning_robot_beside_a_shelf_stays_out():
     assert tr["point"][:, 0, 0].min() < -1.3  # it did reverse along the shelf
     R = obstacle_inflation(np.array([0.2]), np.array([0.1]), np.array([0.03]))[0]
     h = R - signed_distance(tr["point"][:, 0], res.scene.obstacles)[:, 0]
-    assert h.max() <= 1e-6
+    assert h.max() <= STOP_TOLERANCE  # out of its inflated shelf up to the guard's 1 mm (control/stop_plan.py)
+    assert h.max() > -0.01  # it did come to its inflated shelf
     assert res.summary["min_obstacle_clearance_m"] >= 0.0 and res.summary["obstacle_collisions"] == 0
+    assert res.summary["stop_plan_steps"] > 0 and np.count_nonzero(tr["stop_step"]) == res.summary["stop_plan_steps"]

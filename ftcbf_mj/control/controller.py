@@ -54,6 +54,7 @@ from .rows import (
     input_rows,
     safe_set_rows,
     set_input_rows,
+    wheel_speed_cap,
     workspace_rows,
 )
 from .solvers import make_solver
@@ -77,6 +78,7 @@ class FleetController:
         self.deadlock = DeadlockMonitor(params.n, params.control_dt, params.stall_window)
         self._u_prev = np.zeros((params.n, 2))  # each agent's own last command
         self._prev_heading: np.ndarray | None = None  # headings the last command was mapped at
+        self._stop_plan = np.zeros(params.n, dtype=np.int64)  # the stop plan recorded for it (.stop_plan)
         self.waypoint = np.zeros(params.n, dtype=np.int64)  # each agent's current target (len(waypoints): goal)
         self.target = params.goal  # the current targets (N, 2)
         # set-membership estimation for the observers that asked for it (one state per ordered pair)
@@ -186,12 +188,13 @@ class FleetController:
             row_lift=None if diag.floor is None else diag.floor.lift,
             pair_first=pair_first,
             fallback_pair_excess=excess,
+            stop_step=stopped,
         )
 
     def _stop_guard(self, obs: Observations, sol: QPSolution, n_obstacle: np.ndarray | None) -> np.ndarray | None:
         """Replace, in ``sol.v``, the command of every rate-limited differential drive with an obstacle row
-        whose stop plan would enter an inflated obstacle by the stop plan's next step
-        (:mod:`.stop_plan`); returns (N,) bool "replaced" (None without obstacle rows)."""
+        whose stop plans would all enter an inflated obstacle by the nearest rate-box command with a clear stop
+        plan (:mod:`.stop_plan`); returns (N,) bool "replaced" (None without obstacle rows)."""
         p = self.p
         if n_obstacle is None:
             return None
@@ -199,9 +202,11 @@ class FleetController:
         stopped = np.zeros(p.n, dtype=bool)
         if on.size:
             ph = None if self._prev_heading is None else self._prev_heading[on]
-            u, stopped[on] = guard_commands(obs.own_position[on], obs.own_heading[on], sol.v[on], self._u_prev[on], ph,
-                                            p.lookahead[on], p.track_width[on], p.accel_limit[on], p.control_dt,
-                                            p.obstacle_inflation[on], p.obstacles)
+            rim_cap = wheel_speed_cap(p, on) * p.wheel_radius[on]
+            u, stopped[on], self._stop_plan[on] = guard_commands(
+                obs.own_position[on], obs.own_heading[on], sol.v[on], self._u_prev[on], ph, self._stop_plan[on],
+                p.lookahead[on], p.track_width[on], p.accel_limit[on], rim_cap, p.control_dt,
+                p.obstacle_inflation[on], p.obstacles)
             sol.v[on] = u
         return stopped
 

@@ -114,6 +114,13 @@ def goal_approach_cost(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndar
     qp.v_f[m] -= w * u_goal
 
 
+def wheel_speed_cap(p: FleetParams, dd: np.ndarray) -> np.ndarray:
+    """The wheel speed limit (rad/s) of the differential drives ``dd`` (mask or indices): the actuator limit, and the
+    rim speed cap / max(1, 2 l / b) that keeps the point's speed under the speed cap."""
+    rim = p.speed_cap[dd] / np.maximum(1.0, 2.0 * p.lookahead[dd] / p.track_width[dd])
+    return np.minimum(p.max_wheel_speed[dd], rim / p.wheel_radius[dd])
+
+
 def input_rows(p: FleetParams, heading: np.ndarray, u_prev: np.ndarray,
                prev_heading: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """Rows (11b) ``A_u v <= b_u``, (N, 4, 2) and (N, 4): limits, speed cap and rate rows (module doc).
@@ -139,8 +146,7 @@ def input_rows(p: FleetParams, heading: np.ndarray, u_prev: np.ndarray,
     if np.any(p.is_diffdrive):
         dd = p.is_diffdrive
         l, rw, tw = p.lookahead[dd], p.wheel_radius[dd], p.track_width[dd]
-        rim = p.speed_cap[dd] / np.maximum(1.0, 2.0 * l / tw)  # rim speed giving point speed <= cap
-        wcap = np.minimum(p.max_wheel_speed[dd], rim / rw)
+        wcap = wheel_speed_cap(p, dd)
         A_w, _ = wheel_limit_rows(heading[dd], l, rw, tw, wcap)
         hi = np.repeat(wcap[:, None], 2, axis=1)  # [left, right]
         lo = -hi

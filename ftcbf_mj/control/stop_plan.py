@@ -7,33 +7,48 @@ acceleration, which the obstacle row's braking bound brake(g) (an isotropic capa
 cover; the QP becomes infeasible against the rate rows and the least-violation fallback lets the
 point into its inflated obstacle.
 
-The stop plan.  From wheel rim speeds (s_L, s_R) = (v -+ w b/2), W = max(|s_L|, |s_R|), the plan
-scales both wheel targets toward 0 together, the faster one by a dt per period (a: the rim
-acceleration limit of the rate rows), so period k (k = 1, 2, ...) holds
+The stop plans.  Write the wheel rim speeds of a command as s_L,R = m -+ d (m = v, d = w b / 2).
+Two plans bring them to 0, each changing each wheel by at most a dt per period (a: the rim
+acceleration limit of the rate rows), so every step is inside the rate box:
 
-    (v_k, w_k) = f_k (v, w),      f_k = max(0, 1 - k a dt / W).
+* ``brake`` (plan 0): scale both toward 0 together, the faster one by a dt per period:
+  (m_k, d_k) = f_k (m, d), f_k = max(0, 1 - k a dt / (|m| + |d|)).  The curvature stays fixed, so
+  the axle runs along one circular arc (a segment if w = 0) and the point along a concentric one.
+* ``straighten`` (plan 1): take |d| down by a dt per period at constant m, then |m| (the period
+  where d reaches 0 gives its remainder to m): |d_k| = max(|d| - k a dt, 0),
+  |m_k| = max(|m| - max(k a dt - |d|, 0), 0).  It stops turning first, within |d| / (a dt)
+  periods, then brakes straight: the plan of a robot turning toward a wall it can straighten from.
 
-Every step is inside the rate box (the faster wheel changes by a dt, the other by less), and the
-curvature w_k / v_k = w / v stays fixed: the axle centre runs along one circular arc (a segment if
-w = 0) and the point, rigid with the body, along a concentric one.  So the plan's positions are
-closed-form, whatever the turn:
+Both take (|m| + |d|) / (a dt) periods, k = 0 being the command's own period (f_0 = 1).  Each
+period holds (v_k, w_k) = (m_k, 2 d_k / b), the ideal engine's exact arc, so the plan's positions
+are closed-form:
 
-    theta_k = theta_0 + w dt F_k,   p_k = p_0 + v dt F_k sinc(phi_k / 2) e(theta_0 + phi_k / 2),
-    x_k = p_k + l e(theta_k),       F_k = sum_{j <= k} f_j,  phi_k = w dt F_k,
+    theta_k = theta_0 + dt sum_{j <= k} w_j,
+    p_k = p_0 + sum_{j <= k} v_j dt sinc(w_j dt / 2) e(theta_{j-1} + w_j dt / 2),   x_k = p_k + l e(theta_k).
 
-with f_0 = 1 for the period of the command itself (the ideal engine integrates exactly these
-arcs).  The plan is Markov: one of its steps, taken from a state, leaves the rest of the same plan.
+Both plans are Markov: the step a plan takes from a state is a function of that state, and the
+rest of the plan from the next state is the tail of the same plan.
 
 The guard (:func:`guard_commands`), for every rate-limited differential drive with an obstacle
-row.  Invariant (I): the stop plan from the command in force keeps the controlled point out of
-every inflated obstacle, h = R - sd(x_k) <= max(h(x_0), 0) at the end of every period
-(R = rho + l + m, the obstacle rows' inflation: then the body clears every obstacle by m).
+row.  Invariant (I): one of the stop plans from the command in force (the one recorded for it)
+keeps the controlled point out of every inflated obstacle up to eps, h = R - sd(x_k) <=
+max(h(x_0), eps) at the end of every period (R = rho + l + m, the obstacle rows' inflation: the
+body then clears every obstacle by m - eps; eps = ``STOP_TOLERANCE`` = 0.1 mm).  The eps is
+needed: the obstacle row is linear in u while the point moves on an arc, so a point held on its
+inflated boundary (h = 0) and turning goes O(|u| |w| dt^2) inside in a period; with eps = 0 every
+command but the stop would be refused there and a robot at rest against a wall would stay so.
+It does not accumulate: the bound is max(h_0, eps), not h_0 + eps.
 
-* The QP's (or fallback's) command u is kept if the stop plan that starts with u satisfies (I).
-* Otherwise the agent takes the next step of the stop plan of the command in force (the last
-  command's wheel targets scaled by f_1), which satisfies (I) whenever the last command did: its
-  plan is the tail of that one.  If (I) has been lost anyway (a push, MuJoCo's tracking error),
-  the one of the two whose plan goes less deep is taken.
+* The QP's (or fallback's) command u is kept if a stop plan that starts with u satisfies (I);
+  the plan that goes least deep is recorded for it.
+* Otherwise the agent takes, among a few rate-box commands whose stop plans satisfy (I), the one
+  nearest u (point velocity): the next step of the recorded plan of the command in force, which
+  satisfies (I) whenever that command did (its plan is the tail of that one), blends of it with
+  u, and a ``GRID`` x ``GRID`` grid of wheel targets across the rate box.  The first alone would
+  do for safety, but a robot held against a wall by a QP that slides it along with an O(dt^2)
+  inward drift would then stop for good; the nearest clear option slides it a little outward
+  instead.  If no option is clear ((I) lost: a push, MuJoCo's tracking error), the least deep
+  one is taken, or u if it is no deeper.
 
 Robots start at rest (the plan from rest is to stay), so on the ideal engine (I) holds at every
 step and the point never enters its inflated obstacle at a period's end.  The guard overrides
@@ -46,96 +61,149 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..obstacles import ObstacleSet, signed_distance
+from ..obstacles import ObstacleSet, proximity_pairs, signed_distance
 from ..robots import point_velocity_to_unicycle, unicycle_to_point_velocity
 
-STOP_TOLERANCE = 1e-9  # m: how much deeper than max(h_0, 0) a plan may go and still count as clear
-
-
-def stop_factors(v: np.ndarray, w: np.ndarray, track_width: np.ndarray, accel: np.ndarray, dt: float,
-                 n_steps: int) -> np.ndarray:
-    """(M, n_steps + 1) f_0 = 1, f_k = max(0, 1 - k a dt / W) (module doc), W the larger rim speed."""
-    half_b = 0.5 * track_width
-    W = np.maximum(np.abs(v - w * half_b), np.abs(v + w * half_b))
-    k = np.arange(n_steps + 1, dtype=float)
-    f = 1.0 - k[None, :] * (accel * dt / np.maximum(W, 1e-300))[:, None]
-    f = np.clip(f, 0.0, 1.0)
-    f[:, 0] = 1.0
-    return f
+STOP_TOLERANCE = 1e-4  # m: eps of (I), h <= max(h_0, eps) (module doc): a part of the tracking margin
+BRAKE, STRAIGHTEN = 0, 1  # the stop plans (module doc)
+N_PLANS = 2
 
 
 def plan_length(v: np.ndarray, w: np.ndarray, track_width: np.ndarray, accel: np.ndarray, dt: float) -> int:
-    """Periods the longest stop plan needs after the command's own: max ceil(W / (a dt))."""
-    half_b = 0.5 * track_width
-    W = np.maximum(np.abs(v - w * half_b), np.abs(v + w * half_b))
+    """Periods the longest stop plan needs after the command's own: max ceil((|m| + |d|) / (a dt))."""
+    W = np.abs(v) + np.abs(w) * (0.5 * track_width)
     return int(np.max(np.ceil(W / (accel * dt)), initial=0.0))
 
 
-def plan_points(point: np.ndarray, heading: np.ndarray, v: np.ndarray, w: np.ndarray, lookahead: np.ndarray,
-                track_width: np.ndarray, accel: np.ndarray, dt: float) -> np.ndarray:
+def plan_speeds(v: np.ndarray, w: np.ndarray, plan: np.ndarray | int, track_width: np.ndarray, accel: np.ndarray,
+                dt: float, n_steps: int) -> tuple[np.ndarray, np.ndarray]:
+    """(v_k, w_k), each (M, n_steps + 1): the command (k = 0) then the stop plan ``plan`` (M,) (module doc)."""
+    half_b = 0.5 * track_width
+    m, d = np.asarray(v, dtype=float), np.asarray(w, dtype=float) * half_b
+    am, ad = np.abs(m)[:, None], np.abs(d)[:, None]
+    step = (accel * dt)[:, None] * np.arange(n_steps + 1, dtype=float)[None, :]  # k a dt
+    f = np.clip(1.0 - step / np.maximum(am + ad, 1e-300), 0.0, 1.0)
+    straight = np.broadcast_to(np.asarray(plan) == STRAIGHTEN, m.shape)[:, None]
+    mk = np.where(straight, np.maximum(am - np.maximum(step - ad, 0.0), 0.0), f * am)
+    dk = np.where(straight, np.maximum(ad - step, 0.0), f * ad)
+    return np.sign(m)[:, None] * mk, np.sign(d)[:, None] * dk / half_b[:, None]
+
+
+def plan_points(point: np.ndarray, heading: np.ndarray, v: np.ndarray, w: np.ndarray, plan: np.ndarray | int,
+                lookahead: np.ndarray, track_width: np.ndarray, accel: np.ndarray, dt: float) -> np.ndarray:
     """(M, n + 1, 2) the controlled point at the end of the command's period (k = 0) and of every
-    stop period (module doc: closed-form arcs), from the points ``point`` (M, 2) at ``heading`` (M,)
-    with the command's (v, w) (M,)."""
+    period of the stop plan ``plan`` (module doc: closed-form arcs), from the points ``point``
+    (M, 2) at ``heading`` (M,) with the command's (v, w) (M,)."""
     n = plan_length(v, w, track_width, accel, dt)
-    F = np.cumsum(stop_factors(v, w, track_width, accel, dt, n), axis=1)  # (M, n + 1)
-    th0 = heading[:, None]
-    phi = (w * dt)[:, None] * F
-    s = (v * dt)[:, None] * F  # arc length of the axle centre
-    chord = s * np.sinc(phi / (2.0 * np.pi))  # np.sinc(x) = sin(pi x) / (pi x)
-    mid = th0 + 0.5 * phi
+    vk, wk = plan_speeds(v, w, plan, track_width, accel, dt, n)
+    turn = wk * dt
+    th = heading[:, None] + np.cumsum(turn, axis=1)  # heading after period k
+    mid = th - 0.5 * turn
+    chord = vk * dt * np.sinc(turn / (2.0 * np.pi))  # np.sinc(x) = sin(pi x) / (pi x)
     l = lookahead[:, None]
     axle = point - lookahead[:, None] * np.stack([np.cos(heading), np.sin(heading)], axis=1)
-    px = axle[:, None, 0] + chord * np.cos(mid) + l * np.cos(th0 + phi)
-    py = axle[:, None, 1] + chord * np.sin(mid) + l * np.sin(th0 + phi)
+    px = axle[:, None, 0] + np.cumsum(chord * np.cos(mid), axis=1) + l * np.cos(th)
+    py = axle[:, None, 1] + np.cumsum(chord * np.sin(mid), axis=1) + l * np.sin(th)
     return np.stack([px, py], axis=-1)
 
 
-def plan_depth(point: np.ndarray, heading: np.ndarray, v: np.ndarray, w: np.ndarray, lookahead: np.ndarray,
-               track_width: np.ndarray, accel: np.ndarray, dt: float, inflation: np.ndarray,
+def plan_depth(point: np.ndarray, heading: np.ndarray, v: np.ndarray, w: np.ndarray, plan: np.ndarray | int,
+               lookahead: np.ndarray, track_width: np.ndarray, accel: np.ndarray, dt: float, inflation: np.ndarray,
                obstacles: ObstacleSet) -> np.ndarray:
-    """(M,) the deepest h = R - sd over the stop plan's period ends (every obstacle)."""
-    pts = plan_points(point, heading, v, w, lookahead, track_width, accel, dt)
+    """(M,) the deepest h = R - sd over the stop plan's period ends (every obstacle; -inf if none is near).
+
+    Only obstacles with sd(x_0) - max_k |x_k - x_0| <= R are measured: sd is 1-Lipschitz, so the
+    others cannot reach h > 0 along the plan (their h stays below 0 and below max(h_0, eps))."""
+    pts = plan_points(point, heading, v, w, plan, lookahead, track_width, accel, dt)
     m, k1 = pts.shape[:2]
-    sd = signed_distance(pts.reshape(-1, 2), obstacles).min(axis=1).reshape(m, k1)
-    return np.max(inflation[:, None] - sd, axis=1)
+    reach = np.max(np.linalg.norm(pts - point[:, None, :], axis=2), axis=1)
+    sd0 = signed_distance(point, obstacles)  # (M, K)
+    i, k = np.nonzero(sd0 - reach[:, None] <= inflation[:, None])
+    depth = np.full(m, -np.inf)
+    if len(i):
+        j = np.repeat(np.arange(k1)[None, :], len(i), axis=0).reshape(-1)
+        ii, kk = np.repeat(i, k1), np.repeat(k, k1)
+        sd = proximity_pairs(pts[ii, j], kk, obstacles).distance
+        np.maximum.at(depth, ii, inflation[ii] - sd)
+    return depth
 
 
-def stop_step(v: np.ndarray, w: np.ndarray, track_width: np.ndarray, accel: np.ndarray,
+def stop_step(v: np.ndarray, w: np.ndarray, plan: np.ndarray | int, track_width: np.ndarray, accel: np.ndarray,
               dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """(v, w) scaled by f_1 = max(0, 1 - a dt / W): the stop plan's next step from (v, w)."""
-    f1 = stop_factors(v, w, track_width, accel, dt, 1)[:, 1]
-    return f1 * v, f1 * w
+    """(v, w) of the stop plan ``plan``'s next step from the command (v, w)."""
+    vk, wk = plan_speeds(v, w, plan, track_width, accel, dt, 1)
+    return vk[:, 1], wk[:, 1]
+
+
+GRID = 5  # wheel targets per wheel across the rate box among the guard's options (module doc)
+BLEND = (0.25, 0.5, 0.75)  # and blends of the stop step with the QP's command
 
 
 def guard_commands(point: np.ndarray, heading: np.ndarray, command: np.ndarray, u_prev: np.ndarray,
-                   prev_heading: np.ndarray | None, lookahead: np.ndarray, track_width: np.ndarray,
-                   accel: np.ndarray, dt: float, inflation: np.ndarray,
-                   obstacles: ObstacleSet) -> tuple[np.ndarray, np.ndarray]:
+                   prev_heading: np.ndarray | None, prev_plan: np.ndarray, lookahead: np.ndarray,
+                   track_width: np.ndarray, accel: np.ndarray, rim_cap: np.ndarray, dt: float,
+                   inflation: np.ndarray, obstacles: ObstacleSet) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The guard of the module doc for M agents (all rate-limited differential drives with obstacle
-    rows): (commands (M, 2), (M,) bool "replaced by the stop step").
+    rows): (commands (M, 2), (M,) bool "replaced", (M,) the plan recorded for the command).
 
     ``point``, ``heading``: now; ``command``: the QP's (or fallback's) point velocity; ``u_prev``,
-    ``prev_heading``: the command in force and the headings it was mapped at (None: at rest).
+    ``prev_heading``, ``prev_plan``: the command in force, the headings it was mapped at (None: at
+    rest) and its recorded plan; ``rim_cap`` (M,) the wheel rim speed limit, m/s.
     """
+    m = len(point)
     v_c, w_c = point_velocity_to_unicycle(command, heading, lookahead)
     h0 = inflation - signed_distance(point, obstacles).min(axis=1)
-    bound = np.maximum(h0, 0.0) + STOP_TOLERANCE
-    depth_c = plan_depth(point, heading, v_c, w_c, lookahead, track_width, accel, dt, inflation, obstacles)
+    bound = np.maximum(h0, STOP_TOLERANCE)
+    plan, depth_c = best_plan(point, heading, v_c, w_c, lookahead, track_width, accel, dt, inflation, obstacles)
     bad = depth_c > bound
     out = np.array(command, dtype=float, copy=True)
+    replaced = np.zeros(m, dtype=bool)
     if not np.any(bad):
-        return out, bad
+        return out, replaced, plan
     b = np.flatnonzero(bad)
+    nb = len(b)
+    half_b = 0.5 * track_width[b]
     if prev_heading is None:
-        v_p, w_p = np.zeros(len(b)), np.zeros(len(b))
+        v_p, w_p = np.zeros(nb), np.zeros(nb)
     else:
         v_p, w_p = point_velocity_to_unicycle(u_prev[b], prev_heading[b], lookahead[b])
-    v_s, w_s = stop_step(v_p, w_p, track_width[b], accel[b], dt)
-    depth_s = plan_depth(point[b], heading[b], v_s, w_s, lookahead[b], track_width[b], accel[b], dt, inflation[b],
-                         obstacles)
-    take = depth_s <= depth_c[b]
-    u_s = unicycle_to_point_velocity(v_s, w_s, heading[b], lookahead[b])
-    out[b[take]] = u_s[take]
-    replaced = np.zeros(len(out), dtype=bool)
-    replaced[b[take]] = True
-    return out, replaced
+    v_s, w_s = stop_step(v_p, w_p, prev_plan[b], track_width[b], accel[b], dt)
+    # the options, as rim speeds (nb, O, 2): the stop step, blends toward the command, a grid of the rate box
+    rim = lambda v, w: np.stack([v - w * half_b, v + w * half_b], axis=-1)  # noqa: E731
+    r_s, r_c, r_p = rim(v_s, w_s), rim(v_c[b], w_c[b]), rim(v_p, w_p)
+    lam = np.asarray(BLEND)[None, :, None]
+    blends = (1.0 - lam) * r_s[:, None, :] + lam * r_c[:, None, :]
+    g = np.linspace(-1.0, 1.0, GRID)
+    offs = np.stack(np.meshgrid(g, g, indexing="ij"), axis=-1).reshape(-1, 2)  # (G^2, 2)
+    cap = rim_cap[b][:, None, None]
+    grid = np.clip(r_p[:, None, :] + (accel[b] * dt)[:, None, None] * offs[None], -cap, cap)
+    opts = np.concatenate([r_s[:, None, :], blends, grid], axis=1)  # (nb, O, 2)
+    n_opt = opts.shape[1]
+    ov = 0.5 * (opts[..., 0] + opts[..., 1])
+    ow = (opts[..., 1] - opts[..., 0]) / (2.0 * half_b[:, None])
+    rep = lambda x: np.repeat(x, n_opt, axis=0)  # noqa: E731
+    o_plan, o_depth = best_plan(rep(point[b]), rep(heading[b]), ov.reshape(-1), ow.reshape(-1), rep(lookahead[b]),
+                                rep(track_width[b]), rep(accel[b]), dt, rep(inflation[b]), obstacles)
+    o_plan, o_depth = o_plan.reshape(nb, n_opt), o_depth.reshape(nb, n_opt)
+    u_o = unicycle_to_point_velocity(ov.reshape(-1), ow.reshape(-1), rep(heading[b]), rep(lookahead[b]))
+    dist = np.linalg.norm(u_o.reshape(nb, n_opt, 2) - command[b][:, None, :], axis=2)
+    clear = o_depth <= bound[b][:, None]
+    score = np.where(clear, dist, np.inf)
+    pick = np.where(np.any(clear, axis=1), np.argmin(score, axis=1), np.argmin(o_depth, axis=1))
+    keep = ~np.any(clear, axis=1) & (depth_c[b] <= o_depth[np.arange(nb), pick])  # nothing clear and no better
+    rows = np.arange(nb)
+    u_pick = u_o.reshape(nb, n_opt, 2)[rows, pick]
+    out[b[~keep]] = u_pick[~keep]
+    replaced[b[~keep]] = True
+    plan[b[~keep]] = o_plan[rows, pick][~keep]
+    return out, replaced, plan
+
+
+def best_plan(point: np.ndarray, heading: np.ndarray, v: np.ndarray, w: np.ndarray, lookahead: np.ndarray,
+              track_width: np.ndarray, accel: np.ndarray, dt: float, inflation: np.ndarray,
+              obstacles: ObstacleSet) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) the stop plan that goes least deep from the command (v, w) (ties: ``BRAKE``), and its depth."""
+    depths = np.stack([plan_depth(point, heading, v, w, q, lookahead, track_width, accel, dt, inflation, obstacles)
+                       for q in range(N_PLANS)], axis=1)
+    plan = np.argmin(depths, axis=1)
+    return plan, depths[np.arange(len(plan)), plan]

@@ -95,7 +95,7 @@ def synthetic_run(
             obstacle_clearance=np.full((S, n), np.inf), waypoint=np.zeros((S, n), np.int16),
                 stalled=np.zeros((S, n), bool), lifted_rows=np.zeros((S, n), np.int16),
                 row_lift=np.zeros((S, n), np.float32), pair_first=np.zeros((S, n), bool),
-                fallback_pair_excess=np.zeros((S, n), np.float32),
+                fallback_pair_excess=np.zeros((S, n), np.float32), stop_step=np.zeros((S, n), bool),
             link_step=sd, link_i=si, link_j=sj, link_constrained=(dist[sd, si, sj] < 1.0),
         ))
         for s_, a_ in zip(*np.nonzero(status)):
