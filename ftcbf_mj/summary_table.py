@@ -97,8 +97,8 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         rows.insert(at, ("reachable rows", _floor_row(summary)))
     if summary.get("stop_plan_steps"):  # the stop-plan guard replaced commands (control/stop_plan.py)
         at = next(k for k, (name, _) in enumerate(rows) if name == "fallbacks by cause") + 1
-        rows.insert(at, ("stop-plan steps", f"{summary['stop_plan_steps']} agent-steps took a certified stop's "
-                                            "option (docs/obstacles.md)"))
+        rows.insert(at, ("stop-plan steps", f"{summary['stop_plan_steps']} commands replaced by the stop-plan "
+                                            "guard (docs/obstacles.md)"))
     if summary.get("n_obstacles"):  # summaries of scenes without obstacles (or written before) have none
         at = next(k for k, (name, _) in enumerate(rows) if name == "collisions") + 1
         rows.insert(at, ("obstacle clearance", _obstacle_row(summary)))

@@ -104,3 +104,15 @@ def test_obstacle_fallbacks_only_shown_for_scenes_with_obstacles() -> None:
     s.update(n_obstacles=1, min_obstacle_clearance_m=0.1, obstacle_collisions=0, min_obstacle_clearance_at=None)
     s["qp_fallbacks_by_cause"]["obstacle"] = 3
     assert row(format_table(s, [], "o"), "fallbacks by cause") == "pair 2, safe_set 0, obstacle 3, input 0, solver 1"
+
+
+def test_stop_plan_steps_show_only_when_the_guard_acted() -> None:
+    s = summary([1.0])
+    assert not [line for line in format_table(s, [], "o") if "stop-plan" in line]
+    s["stop_plan_steps"] = 0
+    assert not [line for line in format_table(s, [], "o") if "stop-plan" in line]
+    s["stop_plan_steps"] = 17
+    lines = format_table(s, [], "o")
+    assert row(lines, "stop-plan steps").startswith("17 commands replaced")
+    keys = [line.strip().split("  ")[0] for line in lines]
+    assert keys.index("stop-plan steps") == keys.index("fallbacks by cause") + 1

@@ -109,15 +109,17 @@ def plan_points(point: np.ndarray, heading: np.ndarray, v: np.ndarray, w: np.nda
 
 def plan_depth(point: np.ndarray, heading: np.ndarray, v: np.ndarray, w: np.ndarray, plan: np.ndarray | int,
                lookahead: np.ndarray, track_width: np.ndarray, accel: np.ndarray, dt: float, inflation: np.ndarray,
-               obstacles: ObstacleSet) -> np.ndarray:
+               obstacles: ObstacleSet, sd0: np.ndarray | None = None) -> np.ndarray:
     """(M,) the deepest h = R - sd over the stop plan's period ends (every obstacle; -inf if none is near).
 
     Only obstacles with sd(x_0) - max_k |x_k - x_0| <= R are measured: sd is 1-Lipschitz, so the
-    others cannot reach h > 0 along the plan (their h stays below 0 and below max(h_0, eps))."""
+    others cannot reach h > 0 along the plan (their h stays below 0 and below max(h_0, eps)).
+    ``sd0``: (M, K) sd(x_0) to every obstacle if already known."""
     pts = plan_points(point, heading, v, w, plan, lookahead, track_width, accel, dt)
     m, k1 = pts.shape[:2]
     reach = np.max(np.linalg.norm(pts - point[:, None, :], axis=2), axis=1)
-    sd0 = signed_distance(point, obstacles)  # (M, K)
+    if sd0 is None:
+        sd0 = signed_distance(point, obstacles)  # (M, K)
     i, k = np.nonzero(sd0 - reach[:, None] <= inflation[:, None])
     depth = np.full(m, -np.inf)
     if len(i):
@@ -152,9 +154,9 @@ def guard_commands(point: np.ndarray, heading: np.ndarray, command: np.ndarray, 
     """
     m = len(point)
     v_c, w_c = point_velocity_to_unicycle(command, heading, lookahead)
-    h0 = inflation - signed_distance(point, obstacles).min(axis=1)
-    bound = np.maximum(h0, STOP_TOLERANCE)
-    plan, depth_c = best_plan(point, heading, v_c, w_c, lookahead, track_width, accel, dt, inflation, obstacles)
+    sd0 = signed_distance(point, obstacles)  # (M, K)
+    bound = np.maximum(inflation - sd0.min(axis=1), STOP_TOLERANCE)
+    plan, depth_c = best_plan(point, heading, v_c, w_c, lookahead, track_width, accel, dt, inflation, obstacles, sd0)
     bad = depth_c > bound
     out = np.array(command, dtype=float, copy=True)
     replaced = np.zeros(m, dtype=bool)
@@ -183,7 +185,7 @@ def guard_commands(point: np.ndarray, heading: np.ndarray, command: np.ndarray, 
     ow = (opts[..., 1] - opts[..., 0]) / (2.0 * half_b[:, None])
     rep = lambda x: np.repeat(x, n_opt, axis=0)  # noqa: E731
     o_plan, o_depth = best_plan(rep(point[b]), rep(heading[b]), ov.reshape(-1), ow.reshape(-1), rep(lookahead[b]),
-                                rep(track_width[b]), rep(accel[b]), dt, rep(inflation[b]), obstacles)
+                                rep(track_width[b]), rep(accel[b]), dt, rep(inflation[b]), obstacles, rep(sd0[b]))
     o_plan, o_depth = o_plan.reshape(nb, n_opt), o_depth.reshape(nb, n_opt)
     u_o = unicycle_to_point_velocity(ov.reshape(-1), ow.reshape(-1), rep(heading[b]), rep(lookahead[b]))
     dist = np.linalg.norm(u_o.reshape(nb, n_opt, 2) - command[b][:, None, :], axis=2)
@@ -201,9 +203,13 @@ def guard_commands(point: np.ndarray, heading: np.ndarray, command: np.ndarray, 
 
 def best_plan(point: np.ndarray, heading: np.ndarray, v: np.ndarray, w: np.ndarray, lookahead: np.ndarray,
               track_width: np.ndarray, accel: np.ndarray, dt: float, inflation: np.ndarray,
-              obstacles: ObstacleSet) -> tuple[np.ndarray, np.ndarray]:
-    """(M,) the stop plan that goes least deep from the command (v, w) (ties: ``BRAKE``), and its depth."""
-    depths = np.stack([plan_depth(point, heading, v, w, q, lookahead, track_width, accel, dt, inflation, obstacles)
-                       for q in range(N_PLANS)], axis=1)
+              obstacles: ObstacleSet, sd0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(M,) the stop plan that goes least deep from the command (v, w) (ties: ``BRAKE``), and its depth;
+    ``sd0`` (M, K) sd(x_0).  Both plans in one rollout (rows stacked plan by plan)."""
+    m = len(point)
+    tile = lambda x: np.concatenate([x] * N_PLANS, axis=0)  # noqa: E731
+    plans = np.repeat(np.arange(N_PLANS), m)
+    depths = plan_depth(tile(point), tile(heading), tile(v), tile(w), plans, tile(lookahead), tile(track_width),
+                        tile(accel), dt, tile(inflation), obstacles, tile(sd0)).reshape(N_PLANS, m).T
     plan = np.argmin(depths, axis=1)
-    return plan, depths[np.arange(len(plan)), plan]
+    return plan, depths[np.arange(m), plan]
