@@ -33,11 +33,10 @@ The guard (:func:`guard_commands`), for every rate-limited differential drive wi
 row.  Invariant (I): one of the stop plans from the command in force (the one recorded for it)
 keeps the controlled point out of every inflated obstacle up to eps, h = R - sd(x_k) <=
 max(h(x_0), eps) at the end of every period (R = rho + l + m, the obstacle rows' inflation: the
-body then clears every obstacle by m - eps; eps = ``STOP_TOLERANCE`` = 0.1 mm).  The eps is
-needed: the obstacle row is linear in u while the point moves on an arc, so a point held on its
-inflated boundary (h = 0) and turning goes O(|u| |w| dt^2) inside in a period; with eps = 0 every
-command but the stop would be refused there and a robot at rest against a wall would stay so.
-It does not accumulate: the bound is max(h_0, eps), not h_0 + eps.
+body then clears every obstacle by m - eps; eps = ``STOP_TOLERANCE`` = 0.1 mm).  The eps spares
+refusing drifts too small to matter: the obstacle row is linear in u while the point moves on an
+arc, so a point held on its inflated boundary (h = 0) and turning goes O(|u| |w| dt^2) inside in
+a period.  It does not accumulate: the bound is max(h_0, eps), not h_0 + eps.
 
 * The QP's (or fallback's) command u is kept if a stop plan that starts with u satisfies (I);
   the plan that goes least deep is recorded for it.
@@ -51,7 +50,10 @@ It does not accumulate: the bound is max(h_0, eps), not h_0 + eps.
   one is taken, or u if it is no deeper.
 
 Robots start at rest (the plan from rest is to stay), so on the ideal engine (I) holds at every
-step and the point never enters its inflated obstacle at a period's end.  The guard overrides
+step and the point is never more than eps inside its inflated obstacle at a period's end.  (I)
+is checked from the step an obstacle comes within R_s; a command in force then that was never
+checked is certified too when R_s - R exceeds the plan's reach (about 0.8 m at 2 m/s and
+2.5 m/s^2).  The guard overrides
 the pair rows for that step (walls come first, as in the fallback's weights: obstacles are
 static and an agent's own position exact).  Holonomic agents, agents without a rate limit and
 agents without obstacle rows are untouched (bitwise), as is every scene without obstacles.
