@@ -245,13 +245,14 @@ def test_a_waypoint_switch_is_not_a_stall():
     assert res.arrival_time_s[0] is not None and res.arrival_time_s[0] <= 6.0
 
 
-@pytest.mark.parametrize("d", [0.15, 0.3, 1.0, 2.0])
+@pytest.mark.parametrize("d", [0.15, 0.3, 1.0, 2.0, 30.0])
 def test_rate_limited_preferred_speed_is_stoppable_near_the_goal(d):
     """Within a few metres of the goal the CLF row's own preferred speed exceeds the speed from
     which a rate-limited agent can stop there; its slack coefficient is raised so that the
     preferred speed along the goal direction, with delta_1 eliminated, is the braking speed
     a (sqrt(dt^2 + 2 d / a) - dt) (control/rows.py, "Stoppable near the goal"); where it is
-    already slower (0.15 m, V -> 0) the coefficient is the capped one, unchanged."""
+    already slower (0.15 m, V -> 0), and beyond braking distance (30 m: the speed cap binds), the
+    coefficient is the capped one, unchanged."""
     from ftcbf_mj.control import FleetController
     from ftcbf_mj.control.params import CLF_ROW
     from ftcbf_mj.inputs import fleet_params
@@ -279,9 +280,12 @@ def test_rate_limited_preferred_speed_is_stoppable_near_the_goal(d):
         return (c.clf_linear_cost * k + c.weight_clf * k * decay / cf) / (c.weight_input + c.weight_clf * k * k)
 
     s_goal = a * (math.sqrt(dt * dt + 2.0 * d / a) - dt)
-    assert s_goal < p.speed_cap[0]
     capped = min(V, 2.0 * math.sqrt(c.weight_clf / c.weight_input) * d)  # "Far goals"
-    if preferred(capped) <= s_goal:
+    if s_goal >= p.speed_cap[0]:  # beyond braking distance the speed cap's rows bind: no stopping raise,
+        # only the direction cap's (holonomic): preferred speed max(1.1 u_max, q / (2 sqrt(w_u w_1))) along +x
+        v_dir = max(1.1 * c.input_limit, c.clf_linear_cost / (2.0 * math.sqrt(c.weight_input * c.weight_clf)))
+        assert d > 2.0 and v_dir > s_goal and preferred(coef) == pytest.approx(v_dir, rel=1e-6)
+    elif preferred(capped) <= s_goal:
         assert d < 0.2 and coef == pytest.approx(capped, rel=1e-12)
     else:
         assert preferred(capped) > 1.5 * s_goal  # without the raise: too fast to stop

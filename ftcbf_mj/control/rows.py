@@ -77,8 +77,11 @@ approach's speed (it peaks where y = sqrt(w_u / w_1) and falls to v_FxT only as 
 row's pull outweighs the damping term: a rate-limited agent arrives too fast, overshoots and
 circles its goal.  Where s* exceeds the damped approach's own speed
 s_goal = min(s_brake(d, a_b), cap), c is raised by the same y_ref with v_ref = s_goal, so the row
-and the damping term prefer the same speed: one from which the agent stops at its goal.  Toward
-a waypoint (passed at speed, not stopped at) the coefficient is left as it is.
+and the damping term prefer the same speed: one from which the agent stops at its goal.  Only
+within braking distance of the goal (s_brake(d, a_b) < cap): farther out the speed cap's rows
+already bind, and a raised c there would weaken the row's pull, and with it the deadlock bias
+scaled to that pull, everywhere.  Toward a waypoint (passed at speed, not stopped at) the
+coefficient is left as it is.
 
 Safe set (11d) (:func:`safe_set_rows`): an ellipse (1 row) or a box (4 face rows).  For the
 ellipse, h(x + dt v) = h + dt grad.v + dt^2 v' Q v, so with ``safe_set_tightening`` (the
@@ -241,7 +244,12 @@ def clf_braking_cap(coef: np.ndarray, V: np.ndarray, gradV: np.ndarray, decay: n
     if not np.any(on):
         return coef
     d = np.linalg.norm(goal[on] - x[on], axis=1)
-    return _cap_preferred_speed(coef, on, goal_approach_speed(p, on, d), g, decay, p)
+    brake = braking_speed(d, p.brake_accel[on], p.control_dt)
+    near = brake < p.speed_cap[on]  # within braking distance: beyond it the speed cap's rows bind
+    on[np.flatnonzero(on)[~near]] = False
+    if not np.any(on):
+        return coef
+    return _cap_preferred_speed(coef, on, brake[near], g, decay, p)
 
 
 def _cap_preferred_speed(coef: np.ndarray, on: np.ndarray, v_ref: np.ndarray, g: np.ndarray,
