@@ -96,6 +96,10 @@ class FleetController:
                                           p.obstacle_inflation, p.obstacles)
         self.target = current_targets(p.waypoints, self.waypoint, p.goal)
 
+    def heading_for_goal(self) -> np.ndarray | None:
+        """(N,) bool: each agent's current target is its goal, every waypoint passed (None: no waypoints)."""
+        return self.waypoint >= self.p.n_waypoints if self.p.has_waypoints else None
+
     def estimate(self, obs: Observations) -> tuple[Observations, np.ndarray | None]:
         """Advance the estimator by one period and return the observations the pair rows read:
         for observers with ``set_membership``, the set's centre replaces the raw estimate, and
@@ -125,7 +129,7 @@ class FleetController:
         cost_terms(qp, p, self._u_prev)
         goal_approach_cost(qp, p, x, self.target)
         set_input_rows(qp, *input_rows(p, obs.own_heading, self._u_prev, self._prev_heading))
-        V = clf_row(qp, p, x, self.target, self.waypoint >= p.n_waypoints if p.has_waypoints else None)
+        V = clf_row(qp, p, x, self.target, self.heading_for_goal())
         hS, safe_cols = safe_set_rows(qp, p, x)
         hS, ws_cols = workspace_rows(qp, p, x, hS)
         barrier_rows(qp, p, x)
@@ -153,7 +157,7 @@ class FleetController:
         obs, radius = self.estimate(obs)
         qp, diag = self.assemble(obs, radius, self.gap_radius)
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V, obs,
-                            self.waypoint if self.p.has_waypoints else None)
+                            self.waypoint if self.p.has_waypoints else None, self.heading_for_goal())
         t1 = clock.now()
         sol = self.solver.solve(qp)
         pair_first, excess = self._pair_first(qp, sol, diag.floor)

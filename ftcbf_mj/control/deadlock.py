@@ -93,12 +93,13 @@ class DeadlockMonitor:
         self.side = np.ones(n)  # +1: the episode's bias pulls to the right of the goal direction, -1: left
 
     def apply(self, qp: QPBatch, p: FleetParams, own_velocity: np.ndarray, V: np.ndarray,
-              obs: "Observations | None" = None, target: np.ndarray | None = None) -> None:
+              obs: "Observations | None" = None, target: np.ndarray | None = None,
+              final: np.ndarray | None = None) -> None:
         """Update the stall timers, flags and episodes from this step's QP (its CLF row), the
         measured velocities and the sensed neighbours ``obs`` (pairs, estimates), and add the
         right-hand bias of deadlocked agents and the anticipation to ``qp.v_f`` (module doc).
-        ``target``: (N,) index of each agent's current target (``len(waypoints)``: the goal);
-        None: every agent tracks its goal."""
+        ``target``: (N,) index of each agent's current target, and ``final`` (N,) bool: that target
+        is the goal (both None: every agent tracks its goal)."""
         grad = qp.A[:, CLF_ROW]  # grad V (the CLF row's coefficients on v)
         gnorm = np.linalg.norm(grad, axis=1)
         to_goal = -grad / np.maximum(gnorm, 1e-12)[:, None]
@@ -111,7 +112,7 @@ class DeadlockMonitor:
         self._slow = ((self._slow & ~moving & away) | (self.stall >= p.deadlock_time)) & away
         k = self._k  # this step's index (before _progress_stall advances it)
         togo = distance_to_go(V, gnorm)
-        final = np.ones(p.n, dtype=bool) if target is None else target >= p.n_waypoints
+        final = np.ones(p.n, dtype=bool) if final is None else final
         if target is not None:
             changed = target != self._target
             self._since = np.where(changed, k, self._since)
