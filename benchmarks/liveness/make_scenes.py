@@ -102,17 +102,19 @@ if __name__ == "__main__":
           timing(20.0),
           CROSSING_HOLONOMIC,
           crossing(["holonomic"]))
+    # the single files' last robots travel 24 m (the 8 x 8 crossings: 16 m), so T scales with the distance
+    # by the crossings' own factors: 1.5 x 24 m / 2 m/s = 18 s, and 1.25 x 24 m / 1 m/s = 30 s
     write("crossing_columns_holonomic",
           ["Issue 13 variant: each group of 8 holonomic robots in single file (1 m apart) in its own lane;",
-           "the lanes cross at the origin. 2 m/s box, T = 12 s, eps = 0.1."],
-          timing(20.0),
-          CROSSING_HOLONOMIC,
+           "the lanes cross at the origin. 2 m/s box, eps = 0.1; the last robot travels 24 m (12 s at the limit), T = 18 s."],
+          timing(28.0),
+          CROSSING_HOLONOMIC | {"fixed_time": 18.0},
           columns(["holonomic"]))
     write("crossing_columns_mixed",
           ["Issue 13 variant: the single-file crossing with every other robot differential drive (box 1 m/s),",
-           "T = 20 s, R_s = 3 m."],
-          timing(30.0),
-          CROSSING_MIXED,
+           "R_s = 3 m; the last robot travels 24 m (24 s at the limit), T = 30 s."],
+          timing(40.0),
+          CROSSING_MIXED | {"fixed_time": 30.0},
           columns(["holonomic", "diffdrive"]))
     write("crossing_8x8_mixed",
           ["Issue 13: the same crossing with every other robot differential drive (holonomic box 1 m/s).",
