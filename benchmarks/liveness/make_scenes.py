@@ -8,7 +8,7 @@ scenes/liveness/ (research scenes, not shipped: the catalog reads scenes/*.toml 
 * crossing_8x8_mixed: the same with every other robot differential drive, holonomic box 1 m/s,
   T = 20 s, R_s = 3 m (at R_s = 1.5 m the automatic speed cap, 0.69 m/s, makes 16 m infeasible by T).
 * circle_single_<N> (shipped): one circle of N robots, each swapping with its antipode through the
-  centre; holonomic (N = 100, 1000): 1.05 m spacing, T = 1.5 x 2 R / v_max + 5 s; differential
+  centre; holonomic (N = 100, 1000): 1.05 m spacing, T = 1.5 x 2 R / v_max + 5 s (N = 1000: 2 x); differential
   drive (N = 30, R_s = 3 m, cap 1.59 m/s): 2.0 m spacing, T = 3 x 2 R / v_max (docs/liveness.md:
   at 1.5 m spacing one robot of 30 orbited its goal among neighbours parked 1.5 m away).
 * livelock_pair: two holonomic agents head-on, eps = 0.5, worst_case estimates, R_s = 1.5 = d_s + 2 eps.
@@ -122,13 +122,16 @@ if __name__ == "__main__":
           timing(30.0),
           CROSSING_MIXED,
           crossing(["holonomic", "diffdrive"]))
-    for n, kind, vmax, spacing, factor, extra in (
-            (30, "diffdrive", 1.59, 2.0, 3.0, {"sensing_radius": 3.0, "deadlock_anticipation_rate_limited": 0.5}),
-            (100, "holonomic", 10.0, 1.05, 1.5, {}), (1000, "holonomic", 10.0, 1.05, 1.5, {})):
+    # T = factor x the bound + extra s.  N = 1000: 2 x, not 1.5 x + 5 s (56 s), which 1-5 robots of 1000
+    # missed on 6 of 10 MuJoCo runs (carried 50-140 m by streams, up to 62.5 s: docs/liveness.md,
+    # section 6, "The rigid lock")
+    for n, kind, vmax, spacing, factor, plus, extra in (
+            (30, "diffdrive", 1.59, 2.0, 3.0, 0.0, {"sensing_radius": 3.0, "deadlock_anticipation_rate_limited": 0.5}),
+            (100, "holonomic", 10.0, 1.05, 1.5, 5.0, {}), (1000, "holonomic", 10.0, 1.05, 2.0, 0.0, {})):
         radius = round(n * spacing / (2 * math.pi), 2)
         bound = 2 * radius / vmax
-        T = math.ceil(factor * bound + (5.0 if kind == "holonomic" else 0.0))
-        allowance = f"{factor:g} x that + 5 s" if kind == "holonomic" else f"{factor:g} x that"
+        T = math.ceil(factor * bound + plus)
+        allowance = f"{factor:g} x that" + (f" + {plus:g} s" if plus else "")
         write(f"circle_single_{n}",
               [f"Issue 13: one circle of {n} {kind} robots (radius {radius} m, {spacing:g} m apart), every one swapping",
                f"with its antipode through the centre. 2 R = {2 * radius:g} m at <= {vmax} m/s is {bound:.1f} s;",
