@@ -194,6 +194,9 @@ def summarize(run: RunData) -> dict:
         "fallbacks_pair_first_solved": int(np.count_nonzero(run.pair_first)),
         "fallback_pair_excess_max_m_s": float(run.fallback_pair_excess.max(initial=0.0)),
         "stop_plan_steps": int(np.count_nonzero(run.stop_step)),  # control/stop_plan.py replaced the command
+        # obstacle rows of guarded differential drives the floor lifted, and lifted steps the guard replaced
+        "obstacle_rows_lifted": int(run.obstacle_rows_lifted),
+        "obstacle_lifts_guarded": int(run.obstacle_lifts_guarded),
         "qp_rows_mean": float(run.n_rows.mean()) if S else 0.0,
         "qp_pair_rows_mean": float(run.n_pair_rows.mean()) if S else 0.0,
         "neighbors_mean": float(run.n_neighbors.mean()) if S else 0.0,

@@ -99,6 +99,10 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         at = next(k for k, (name, _) in enumerate(rows) if name == "fallbacks by cause") + 1
         rows.insert(at, ("stop-plan steps", f"{summary['stop_plan_steps']} commands replaced by the stop-plan "
                                             "guard (docs/obstacles.md)"))
+    if summary.get("obstacle_rows_lifted"):  # the floor lifted obstacle rows of guarded robots (control/reachability.py)
+        at = next(k for k, (name, _) in enumerate(rows) if name == "fallbacks by cause") + 1
+        rows.insert(at, ("lifted obstacle rows", f"{summary['obstacle_rows_lifted']} (the stop-plan guard replaced "
+                                                 f"{summary['obstacle_lifts_guarded']} of their commands)"))
     if summary.get("n_obstacles"):  # summaries of scenes without obstacles (or written before) have none
         at = next(k for k, (name, _) in enumerate(rows) if name == "collisions") + 1
         rows.insert(at, ("obstacle clearance", _obstacle_row(summary)))

@@ -60,6 +60,8 @@ class RunData(StepArrays):
     obstacle_worst: dict = field(default_factory=dict)  # where the clearance was smallest: agent, obstacle, t, margin
     obstacle_overflow: int = 0  # obstacle rows dropped for lack of slots
     fallback_causes: dict = field(default_factory=dict)  # cause name -> fallbacks (control/diagnostics.py)
+    obstacle_rows_lifted: int = 0  # obstacle row-steps the floor lifted (control/reachability.py)
+    obstacle_lifts_guarded: int = 0  # agent-steps with a lifted obstacle row whose command the stop-plan guard replaced
 
 
 class Trace:
@@ -76,6 +78,8 @@ class Trace:
         self.events: list[Event] = []
         self.steps_done = 0
         self.fallback_causes = np.zeros(max(CAUSE_NAMES) + 1, dtype=np.int64)  # agent-steps per CAUSE_*
+        self.obstacle_rows_lifted = 0  # obstacle row-steps the floor lifted
+        self.obstacle_lifts_guarded = 0  # ... and agent-steps of those whose command the stop-plan guard replaced
         self._links: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []  # per step since the last chunk
         self._chunk_start = 0
         self._events_taken = 0
@@ -117,6 +121,10 @@ class Trace:
             a.pair_first[k], a.fallback_pair_excess[k] = out.pair_first, out.fallback_pair_excess
         if out.stop_step is not None:
             a.stop_step[k] = out.stop_step
+        if out.obstacle_lifted_rows is not None:
+            self.obstacle_rows_lifted += int(out.obstacle_lifted_rows.sum())
+            if out.stop_step is not None:
+                self.obstacle_lifts_guarded += int(np.count_nonzero((out.obstacle_lifted_rows > 0) & out.stop_step))
         self._links.append((out.pair_i, out.pair_j, out.pair_constrained))
 
     def record_wheel_speed(self, k: int, agents: np.ndarray, targets: np.ndarray) -> None:
@@ -215,7 +223,8 @@ class Trace:
         """The :class:`RunData` of the steps done; ``totals`` are its other fields (scene, engine, ...)."""
         causes = {name: int(self.fallback_causes[code]) for code, name in CAUSE_NAMES.items()}
         return RunData(**self.arrays.rows(0, self.steps_done), events=self.events, steps_done=self.steps_done,
-                       fallback_causes=causes, **totals)
+                       fallback_causes=causes, obstacle_rows_lifted=self.obstacle_rows_lifted,
+                       obstacle_lifts_guarded=self.obstacle_lifts_guarded, **totals)
 
 
 def _cat(parts: list[np.ndarray], dtype: type) -> np.ndarray:

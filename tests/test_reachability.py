@@ -10,7 +10,7 @@ from scipy.optimize import linprog
 
 from ftcbf_mj.api import run
 from ftcbf_mj.control.reach import braking_speed, lift_cap
-from ftcbf_mj.control.reachability import box_corners, floor_pair_rows, pair_first_fallback, relaxed_bound
+from ftcbf_mj.control.reachability import box_corners, floor_rows, pair_first_fallback, relaxed_bound
 from ftcbf_mj.control.solvers import CompiledSolver, OsqpSolver
 from ftcbf_mj.control import FleetController
 from ftcbf_mj.control.solvers.problem import (ROW_CLF, ROW_INPUT, ROW_OBSTACLE, ROW_PAIR, ROW_SAFE_SET, STATUS_SOLVED,
@@ -105,7 +105,7 @@ def test_floor_lifts_an_unreachable_row_to_the_box_within_its_cap_only():
     qp, cap = _floor_case()
     b0 = qp.b.copy()
     B0 = relaxed_bound(qp)
-    rep = floor_pair_rows(qp, cap)
+    rep = floor_rows(qp, cap)
     box_min = [_box_min_lp(qp, 0, qp.A[0, k]) for k in range(8)]
     # row 4: needed 0.95 * 2 - 1.5 = 0.4 in row units = 0.2 m/s along the normal <= cap: lifted to the box
     assert qp.b[0, 4] - b0[0, 4] == pytest.approx(box_min[4] - B0[0, 4], abs=1e-8)

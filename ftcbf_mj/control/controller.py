@@ -44,7 +44,7 @@ from .estimation import EstimateBounds, make_estimator
 from .obstacle_rows import set_obstacle_rows
 from .stop_plan import guard_commands
 from .pair_rows import pair_rows, select_pairs
-from .reachability import floor_pair_rows, pair_first_fallback
+from .reachability import floor_rows, obstacle_caps, pair_first_fallback
 from .params import CLF_ROW, FleetParams
 from .rows import (
     barrier_rows,
@@ -137,14 +137,16 @@ class FleetController:
         constrained = np.zeros(len(obs.pair_i), dtype=bool)
         n_pair, overflow = np.zeros(p.n, dtype=np.int64), 0
         floor = None
+        cap = np.zeros((p.n, qp.n_slots)) if self.floor_on else None
         if len(obs.pair_i):
             geo = select_pairs(p, obs)
-            cap = np.zeros((p.n, qp.n_slots)) if self.floor_on else None
             n_pair, overflow = pair_rows(qp, p, obs, geo, radius, cap, gap_radius)
             constrained = geo.constrained
-            if cap is not None:
-                cap[~p.row_floor] = 0.0
-                floor = floor_pair_rows(qp, cap)
+        if cap is not None and (len(obs.pair_i) or np.any(n_obst)):
+            if np.any(n_obst):
+                obstacle_caps(qp, cap, self.guarded())
+            cap[~p.row_floor] = 0.0
+            floor = floor_rows(qp, cap)
         return qp, AssemblyDiagnostics(V=V, hS=hS, constrained=constrained, overflow=overflow, n_pair=n_pair,
                                        safe_cols=safe_cols + ws_cols,
                                        n_obstacle=n_obst if p.n_obstacle_slots else None,
@@ -203,7 +205,13 @@ class FleetController:
             pair_first=pair_first,
             fallback_pair_excess=excess,
             stop_step=stopped,
+            obstacle_lifted_rows=None if diag.floor is None else diag.floor.obstacle_lifted,
         )
+
+    def guarded(self) -> np.ndarray:
+        """(N,) bool: the agents whose every command the stop-plan guard checks beside obstacles (rate-limited
+        differential drives, :mod:`.stop_plan`)."""
+        return self.p.is_diffdrive & (self.p.accel_limit > 0)
 
     def _stop_guard(self, obs: Observations, sol: QPSolution, n_obstacle: np.ndarray | None) -> np.ndarray | None:
         """Replace, in ``sol.v``, the command of every rate-limited differential drive with an obstacle row
@@ -212,7 +220,7 @@ class FleetController:
         p = self.p
         if n_obstacle is None:
             return None
-        on = np.flatnonzero(p.is_diffdrive & (p.accel_limit > 0) & (n_obstacle > 0))
+        on = np.flatnonzero(self.guarded() & (n_obstacle > 0))
         stopped = np.zeros(p.n, dtype=bool)
         if on.size:
             ph = None if self._prev_heading is None else self._prev_heading[on]

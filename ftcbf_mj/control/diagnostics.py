@@ -65,6 +65,7 @@ class ControlOutput:
     pair_first: np.ndarray | None = None  # (N,) bool: the fallback command is the pair-first QP's solution
     fallback_pair_excess: np.ndarray | None = None  # (N,) m/s, largest pair-row violation the fallback needed
     stop_step: np.ndarray | None = None  # (N,) bool: the command is the stop plan's step (control/stop_plan.py)
+    obstacle_lifted_rows: np.ndarray | None = None  # (N,) obstacle rows the floor lifted (control/reachability.py)
 
 
 CAUSE_NONE = 0  # solved

@@ -84,6 +84,7 @@ class FloorReport:
     lift: np.ndarray  # (N,) m/s, sum over the agent's lifted rows of the lift along the row normal
     capped: np.ndarray  # (N,) int, unreachable rows whose lift exceeded the cap (left as they were)
     cap_left: np.ndarray  # (N, K) m/s, what each row's cap leaves after the floor's lift (0 off the pair rows)
+    obstacle_lifted: np.ndarray  # (N,) int, obstacle rows lifted (not in ``lifted``, ``lift``, ``capped``)
 
 
 def relaxed_bound(qp: QPBatch) -> np.ndarray:
@@ -108,13 +109,16 @@ def box_corners(qp: QPBatch) -> np.ndarray:
     return out
 
 
-def floor_pair_rows(qp: QPBatch, cap: np.ndarray) -> FloorReport:
-    """Raise every unreachable pair row whose lift is within ``cap`` (N, K) m/s (module doc), in place."""
+def floor_rows(qp: QPBatch, cap: np.ndarray) -> FloorReport:
+    """Raise every unreachable pair or obstacle row whose lift is within ``cap`` (N, K) m/s (module doc), in
+    place.  Obstacle rows get a cap only where the stop-plan guard certifies the command (:func:`obstacle_caps`)."""
     n = qp.n_agents
-    rows = qp.active & (qp.kind == ROW_PAIR) & (cap > 0)
+    kinds = (qp.kind == ROW_PAIR) | (qp.kind == ROW_OBSTACLE)
+    rows = qp.active & kinds & (cap > 0)
     if not np.any(rows):
         z = np.zeros(n, dtype=np.int64)
-        return FloorReport(lifted=z, lift=np.zeros(n), capped=z.copy(), cap_left=np.where(rows, cap, 0.0))
+        return FloorReport(lifted=z, lift=np.zeros(n), capped=z.copy(), cap_left=np.where(rows, cap, 0.0),
+                           obstacle_lifted=z.copy())
     assert np.all(qp.kind[:, :N_INPUT_ROWS] == ROW_INPUT), "the input rows must be slots 0..3"
     B = relaxed_bound(qp)
     best = np.min(np.einsum("nkd,ncd->nkc", qp.A, box_corners(qp)), axis=2)  # min over the box of A v
@@ -125,10 +129,18 @@ def floor_pair_rows(qp: QPBatch, cap: np.ndarray) -> FloorReport:
     ok = unreachable & (need <= cap * norm)
     lift = np.where(ok, need, 0.0)
     qp.b += lift
-    lift_v = np.where(ok, lift / np.maximum(norm, 1e-300), 0.0)
-    return FloorReport(lifted=np.count_nonzero(ok, axis=1), lift=np.sum(lift_v, axis=1),
-                       capped=np.count_nonzero(unreachable & ~ok, axis=1),
-                       cap_left=np.where(rows, np.maximum(cap - lift_v, 0.0), 0.0))
+    pair = qp.kind == ROW_PAIR
+    lift_v = np.where(ok & pair, lift / np.maximum(norm, 1e-300), 0.0)
+    return FloorReport(lifted=np.count_nonzero(ok & pair, axis=1), lift=np.sum(lift_v, axis=1),
+                       capped=np.count_nonzero(unreachable & ~ok & pair, axis=1),
+                       cap_left=np.where(rows & pair, np.maximum(cap - lift_v, 0.0), 0.0),
+                       obstacle_lifted=np.count_nonzero(ok & ~pair, axis=1))
+
+
+def obstacle_caps(qp: QPBatch, cap: np.ndarray, guarded: np.ndarray) -> None:
+    """Give the obstacle rows of the ``guarded`` agents (N,) bool an unbounded floor cap in ``cap`` (N, K), in
+    place (module doc, "Obstacle rows"): the stop-plan guard checks every command of those agents."""
+    cap[(qp.kind == ROW_OBSTACLE) & qp.active & guarded[:, None]] = np.inf
 
 
 @dataclass
