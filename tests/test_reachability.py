@@ -318,3 +318,85 @@ def _obs2(x, est):
     return Observations(own_position=x, own_velocity=np.zeros((2, 2)), own_heading=np.zeros(2),
                         pair_i=np.array([0, 1]), pair_j=np.array([1, 0]), est_position=est,
                         est_velocity=np.zeros((2, 2)))
+
+
+# --- obstacle rows of guarded differential drives (docs/estimation.md, "The fallbacks that remain") -------------
+
+
+def _wall_scene(row_reachability: str = "floor"):
+    """Two differential drives below a wall whose face is y = 1 (box centre (0, 1.5), 40 x 1 m)."""
+    from ftcbf_mj.scene import load_scene
+    return load_scene({
+        "duration": 1.0,
+        "controller": {"sensing_radius": 3.0, "tracking_margin": 0.03, "row_reachability": row_reachability},
+        "obstacles": [{"box": {"center": [0.0, 1.5], "size": [40.0, 1.0]}}],
+        "agents": [{"robot": "diffdrive", "start": [0.0, 0.0, 0.7], "goal": [0.0, -5.0]},
+                   {"robot": "diffdrive", "start": [10.0, 0.0, 0.0], "goal": [10.0, -5.0]}],
+    })
+
+
+def _turning_toward_the_wall(p, gap: float):
+    """Agent 0: controlled point ``gap`` below its inflated wall, driving at 1.4 m/s and turning toward it at 1.6
+    rad/s (warehouse seed 23, agent_8 at 12.4 s, rounded); agent 1: at rest, far from the wall's inflation."""
+    from ftcbf_mj.robots import unicycle_to_point_velocity
+    R = float(p.obstacle_inflation[0])
+    th0, w0, v0, dt = 0.66, 1.6, 1.4, p.control_dt
+    th = np.array([th0 + w0 * dt, 0.0])  # the heading now: one period of the turn after the command in force
+    x = np.array([[0.0, 1.0 - R - gap], [10.0, -0.8]])
+    u_prev = np.zeros((2, 2))
+    u_prev[0] = unicycle_to_point_velocity(np.array([v0]), np.array([w0]), np.array([th0]), p.lookahead[:1])[0]
+    obs = Observations(own_position=x, own_velocity=u_prev.copy(), own_heading=th, pair_i=np.zeros(0, np.int64),
+                       pair_j=np.zeros(0, np.int64), est_position=np.zeros((0, 2)), est_velocity=np.zeros((0, 2)))
+    return obs, u_prev, np.array([th0, 0.0]), (v0, w0)
+
+
+def _wheel_box_min_vy(p, heading: float, v0: float, w0: float) -> float:
+    """min of the point's v_y over the rate box, rebuilt in wheel space: each wheel's rim speed within a dt of the
+    command in force's (clipped into the limit: the wheel limit, and the speed cap over max(1, 2 l / b)), and
+    within the limit; v_y = sin(th) v + cos(th) l w is linear, so its least is at a corner of the box."""
+    r, b, l = float(p.wheel_radius[0]), float(p.track_width[0]), float(p.lookahead[0])
+    a, dt = float(p.accel_limit[0]), p.control_dt
+    lim = min(float(p.max_wheel_speed[0]) * r, float(p.speed_cap[0]) / max(1.0, 2.0 * l / b))
+    rims = [min(max(s, -lim), lim) for s in (v0 - w0 * b / 2, v0 + w0 * b / 2)]  # left, right rim speeds
+    best = np.inf
+    for sl in (max(rims[0] - a * dt, -lim), min(rims[0] + a * dt, lim)):
+        for sr in (max(rims[1] - a * dt, -lim), min(rims[1] + a * dt, lim)):
+            v, w = 0.5 * (sl + sr), (sr - sl) / b
+            best = min(best, np.sin(heading) * v + np.cos(heading) * l * w)
+    return best
+
+
+def test_floor_lifts_a_turning_robots_unreachable_obstacle_row_to_the_rate_box_and_the_qp_solves():
+    """A differential drive 0.3 m below its inflated wall, closing at ~1 m/s and turning toward it: its row
+    v_y <= s_brake(0.3) (rebuilt) is beyond the rate box (rebuilt in wheel space), so the QP was infeasible.
+    The floor lifts it to exactly the box's least v_y and the QP solves, braking along the normal as hard as
+    the box allows; the robot at rest beside it keeps its row as it was, and with ``row_reachability = "none"``
+    nothing is lifted."""
+    gap = 0.3
+    for mode in ("floor", "none"):
+        p = fleet_params(_wall_scene(mode))
+        ctrl = FleetController(p)
+        obs, u_prev, th_prev, (v0, w0) = _turning_toward_the_wall(p, gap)
+        ctrl._u_prev, ctrl._prev_heading = u_prev, th_prev
+        qp, diag = ctrl.assemble(obs)
+        rows = np.flatnonzero(qp.active[0] & (qp.kind[0] == ROW_OBSTACLE))
+        assert len(rows) == 1
+        k = int(rows[0])
+        np.testing.assert_allclose(qp.A[0, k], [0.0, 1.0], atol=1e-12)  # grad h = -n, n = (0, -1) below the face
+        B = float(relaxed_bound(qp)[0, k])
+        allowed = _s_brake(gap, float(p.brake_accel[0]), p.control_dt)  # the row as built: v_y <= s_brake(g)
+        least = _wheel_box_min_vy(p, float(obs.own_heading[0]), v0, w0)
+        assert least > allowed + 0.01  # the box cannot meet the row as built
+        sol = CompiledSolver(warm_start=False).solve(qp)
+        if mode == "none":
+            assert B == pytest.approx(allowed, abs=1e-9)
+            assert diag.floor is None or diag.floor.obstacle_lifted[0] == 0
+            assert sol.status[0] != STATUS_SOLVED
+            continue
+        assert sol.status[0] == STATUS_SOLVED
+        assert sol.v[0, 1] == pytest.approx(least, abs=1e-6)  # brakes along the normal as hard as the box allows
+        assert least <= B <= least + 1e-8 * (1.0 + abs(least)) + 1e-12  # lifted to the box's least, no further
+        assert diag.floor.obstacle_lifted.tolist() == [1, 0]
+        assert diag.floor.lifted[0] == 0 and diag.floor.lift[0] == 0.0  # the pair-row counts stay the pair rows'
+        k1 = np.flatnonzero(qp.active[1] & (qp.kind[1] == ROW_OBSTACLE))
+        assert all(qp.b[1, j] == 0.0 for j in k1)  # agent 1's rows (reachable at rest) as built
