@@ -33,6 +33,23 @@ set-membership estimate shows unused is free.  A row whose lift would exceed its
 it is (the QP may then be infeasible: a fallback). Rows of agents without a finite braking
 capability (no rate rows) have cap 0: no floor.
 
+Obstacle rows (:func:`obstacle_caps`).  A rate-limited differential drive's point velocity turns with
+its heading: at a turn rate w, holding the wheels adds up to |u| |w| dt of closing speed per period,
+which the row's braking bound brake(g) (the isotropic capability, :mod:`.obstacle_rows`) does not
+leave room for, so a robot turning toward a wall at its braking bound soon has an obstacle row that
+no rate-box command meets (corridor, warehouse: every obstacle-caused fallback had exactly one such
+row, beyond the box by up to 0.12 m/s).  For the agents the stop-plan guard covers (rate-limited
+differential drives, :mod:`.stop_plan`) such a row gets an unbounded cap: the floor lifts it to
+the box's least ``m``, so the row asks "brake along -n as hard as the box allows", the QP solves,
+and every other row (pairs, goal, smoothing) still shapes the command.  The guarantee is not the
+row's first-order one but the guard's invariant (I), which is checked on every command of those
+agents after the solve whatever the QP's rows were: one of two certified stop plans (exact arcs
+inside the rate box) keeps the point out of every inflated obstacle, and a command without a
+clear plan is replaced by one with (counted as ``stop_plan_steps``).  No margin is given up, and
+the fallback command the QP had before (the pair-first stage 2, which raised the same row by the
+same amount) was guarded the same way.  Holonomic robots keep cap 0 (no guard covers them, and their
+point velocity does not turn with a heading).
+
 The pair-first fallback (:func:`pair_first_fallback`, for the agents whose QP is still
 infeasible or failed), in three stages, pairs first, then the goal:
 
