@@ -37,8 +37,8 @@ Obstacle rows (:func:`obstacle_caps`).  A rate-limited differential drive's poin
 its heading: at a turn rate w, holding the wheels adds up to |u| |w| dt of closing speed per period,
 which the row's braking bound brake(g) (the isotropic capability, :mod:`.obstacle_rows`) does not
 leave room for, so a robot turning toward a wall at its braking bound soon has an obstacle row that
-no rate-box command meets (corridor, warehouse: every obstacle-caused fallback had exactly one such
-row, beyond the box by up to 0.12 m/s).  For the agents the stop-plan guard covers (rate-limited
+no rate-box command meets (docs/estimation.md, "Obstacle rows of turning differential drives").
+For the agents the stop-plan guard covers (rate-limited
 differential drives, :mod:`.stop_plan`) such a row gets an unbounded cap: the floor lifts it to
 the box's least ``m``, so the row asks "brake along -n as hard as the box allows", the QP solves,
 and every other row (pairs, goal, smoothing) still shapes the command.  The guarantee is not the
@@ -128,7 +128,7 @@ def box_corners(qp: QPBatch) -> np.ndarray:
 
 def floor_rows(qp: QPBatch, cap: np.ndarray) -> FloorReport:
     """Raise every unreachable pair or obstacle row whose lift is within ``cap`` (N, K) m/s (module doc), in
-    place.  Obstacle rows get a cap only where the stop-plan guard certifies the command (:func:`obstacle_caps`)."""
+    place.  Obstacle rows have a cap only for the agents the stop-plan guard covers (:func:`obstacle_caps`)."""
     n = qp.n_agents
     kinds = (qp.kind == ROW_PAIR) | (qp.kind == ROW_OBSTACLE)
     rows = qp.active & kinds & (cap > 0)
