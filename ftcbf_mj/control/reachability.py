@@ -33,6 +33,23 @@ set-membership estimate shows unused is free.  A row whose lift would exceed its
 it is (the QP may then be infeasible: a fallback). Rows of agents without a finite braking
 capability (no rate rows) have cap 0: no floor.
 
+Obstacle rows (:func:`obstacle_caps`).  A rate-limited differential drive's point velocity turns with
+its heading: at a turn rate w, holding the wheels adds up to |u| |w| dt of closing speed per period,
+which the row's braking bound brake(g) (the isotropic capability, :mod:`.obstacle_rows`) does not
+leave room for, so a robot turning toward a wall at its braking bound soon has an obstacle row that
+no rate-box command meets (docs/estimation.md, "Obstacle rows of turning differential drives").
+For the agents the stop-plan guard covers (rate-limited
+differential drives, :mod:`.stop_plan`) such a row gets an unbounded cap: the floor lifts it to
+the box's least ``m``, so the row asks "brake along -n as hard as the box allows", the QP solves,
+and every other row (pairs, goal, smoothing) still shapes the command.  The guarantee is not the
+row's first-order one but the guard's invariant (I), which is checked on every command of those
+agents after the solve whatever the QP's rows were: one of two certified stop plans (exact arcs
+inside the rate box) keeps the point out of every inflated obstacle, and a command without a
+clear plan is replaced by one with (counted as ``stop_plan_steps``).  No margin is given up, and
+the fallback command the QP had before (the pair-first stage 2, which raised the same row by the
+same amount) was guarded the same way.  Holonomic robots keep cap 0 (no guard covers them, and their
+point velocity does not turn with a heading).
+
 The pair-first fallback (:func:`pair_first_fallback`, for the agents whose QP is still
 infeasible or failed), in three stages, pairs first, then the goal:
 
@@ -84,6 +101,7 @@ class FloorReport:
     lift: np.ndarray  # (N,) m/s, sum over the agent's lifted rows of the lift along the row normal
     capped: np.ndarray  # (N,) int, unreachable rows whose lift exceeded the cap (left as they were)
     cap_left: np.ndarray  # (N, K) m/s, what each row's cap leaves after the floor's lift (0 off the pair rows)
+    obstacle_lifted: np.ndarray  # (N,) int, obstacle rows lifted (not in ``lifted``, ``lift``, ``capped``)
 
 
 def relaxed_bound(qp: QPBatch) -> np.ndarray:
@@ -108,13 +126,16 @@ def box_corners(qp: QPBatch) -> np.ndarray:
     return out
 
 
-def floor_pair_rows(qp: QPBatch, cap: np.ndarray) -> FloorReport:
-    """Raise every unreachable pair row whose lift is within ``cap`` (N, K) m/s (module doc), in place."""
+def floor_rows(qp: QPBatch, cap: np.ndarray) -> FloorReport:
+    """Raise every unreachable pair or obstacle row whose lift is within ``cap`` (N, K) m/s (module doc), in
+    place.  Obstacle rows have a cap only for the agents the stop-plan guard covers (:func:`obstacle_caps`)."""
     n = qp.n_agents
-    rows = qp.active & (qp.kind == ROW_PAIR) & (cap > 0)
+    kinds = (qp.kind == ROW_PAIR) | (qp.kind == ROW_OBSTACLE)
+    rows = qp.active & kinds & (cap > 0)
     if not np.any(rows):
         z = np.zeros(n, dtype=np.int64)
-        return FloorReport(lifted=z, lift=np.zeros(n), capped=z.copy(), cap_left=np.where(rows, cap, 0.0))
+        return FloorReport(lifted=z, lift=np.zeros(n), capped=z.copy(), cap_left=np.where(rows, cap, 0.0),
+                           obstacle_lifted=z.copy())
     assert np.all(qp.kind[:, :N_INPUT_ROWS] == ROW_INPUT), "the input rows must be slots 0..3"
     B = relaxed_bound(qp)
     best = np.min(np.einsum("nkd,ncd->nkc", qp.A, box_corners(qp)), axis=2)  # min over the box of A v
@@ -125,10 +146,18 @@ def floor_pair_rows(qp: QPBatch, cap: np.ndarray) -> FloorReport:
     ok = unreachable & (need <= cap * norm)
     lift = np.where(ok, need, 0.0)
     qp.b += lift
-    lift_v = np.where(ok, lift / np.maximum(norm, 1e-300), 0.0)
-    return FloorReport(lifted=np.count_nonzero(ok, axis=1), lift=np.sum(lift_v, axis=1),
-                       capped=np.count_nonzero(unreachable & ~ok, axis=1),
-                       cap_left=np.where(rows, np.maximum(cap - lift_v, 0.0), 0.0))
+    pair = qp.kind == ROW_PAIR
+    lift_v = np.where(ok & pair, lift / np.maximum(norm, 1e-300), 0.0)
+    return FloorReport(lifted=np.count_nonzero(ok & pair, axis=1), lift=np.sum(lift_v, axis=1),
+                       capped=np.count_nonzero(unreachable & ~ok & pair, axis=1),
+                       cap_left=np.where(rows & pair, np.maximum(cap - lift_v, 0.0), 0.0),
+                       obstacle_lifted=np.count_nonzero(ok & ~pair, axis=1))
+
+
+def obstacle_caps(qp: QPBatch, cap: np.ndarray, guarded: np.ndarray) -> None:
+    """Give the obstacle rows of the ``guarded`` agents (N,) bool an unbounded floor cap in ``cap`` (N, K), in
+    place (module doc, "Obstacle rows"): the stop-plan guard checks every command of those agents."""
+    cap[(qp.kind == ROW_OBSTACLE) & qp.active & guarded[:, None]] = np.inf
 
 
 @dataclass
