@@ -13,6 +13,18 @@ polygon with ``sides`` normals (default 8), or a disc (``sides = 0``), see
 :mod:`ftcbf_mj.control.membership`.  Output per pair: the centre c and radius r of a disc
 that contains X_k (r <= eps always), to replace x^_j and eps in the pair rows.
 
+Displacement (``displacement = True``, the default).  The sensor's latest velocity estimate w_k
+of j is j's displacement over the last control period dt divided by dt, within the observer's
+velocity bound eps_v (:mod:`ftcbf_mj.sensing`: the loop's velocities are (x(t_k) - x(t_k - dt)) / dt),
+so for a pair measured t_k - t_{k-1} >= dt after its previous measurement
+
+    x_j(t_k) - x_j(t_{k-1}) ∈ {w_k dt} ⊕ D(0, eps_v dt + s_j (t_k - t_{k-1} - dt)),
+
+and the recursion moves the old set by w_k dt before growing it by that radius instead of
+s_j (t_k - t_{k-1}) (where the speed bound alone is not smaller).  The sets then shrink to a
+small fraction of eps and move with the neighbour; the gap's propagation uses the same
+displacement.
+
 If X_k is empty, the measurement contradicts the bounds (the sensor's or the speed bound was
 violated): the pair restarts from D(z_k, eps) and the reset is counted.
 
@@ -25,7 +37,8 @@ Robust gap.  ``gap`` is a lower bound on the true distance |x_i - x_j|:
 
     gap_k = max(|x_i - c_k| - r_k,  max_k (u_k . x_i - h_k),  gap_{k-1} - |x_i(t_k) - x_i(t_{k-1})| - s_j (t_k - t_{k-1}))
 
-(the second term: the polygon's half-planes; the third: the triangle inequality).  Between
+(the second term: the polygon's half-planes; the third: the triangle inequality; with the
+displacement, gap_{k-1} - |x_i(t_k) - x_i(t_{k-1}) - w_k dt| - the growth radius).  Between
 measurements it decreases by at most the two agents' possible displacements.
 ``effective_radius`` = clip(|x_i - c| - gap, 0, r) is the radius to use in place of eps in
 row (11e): (d_s' + r_eff)^2 - |x_i - c|^2 <= 0 implies gap >= d_s', hence |x_i - x_j| >= d_s'.
@@ -166,9 +179,12 @@ class SetMembershipEstimator:
 
     name = "set_membership"
 
-    def __init__(self, bounds: EstimateBounds, sides: int = DEFAULT_SIDES, forget: float = DEFAULT_FORGET):
+    def __init__(self, bounds: EstimateBounds, sides: int = DEFAULT_SIDES, forget: float = DEFAULT_FORGET,
+                 displacement: bool = True):
         """``sides``: template normals of every set (even, >= 4), or 0 for discs.
         ``forget``: a pair's state is dropped once its neighbour may have moved ``forget`` eps.
+        ``displacement``: propagate the position sets by the latest velocity estimate (module doc,
+        "Displacement"); False: by the speed bound alone (the construction before).
         Velocity sets are kept only if some observer has eps_v > 0 and some agent an
         acceleration bound (otherwise every velocity estimate is its raw disc)."""
         if sides != 0 and (sides < 4 or sides % 2):
@@ -178,6 +194,7 @@ class SetMembershipEstimator:
         self.bounds = bounds
         self.sides = int(sides)
         self.forget = float(forget)
+        self.displacement = bool(displacement)
         self.template = make_template(sides) if sides else None
         self.track_velocity = bool(np.any(bounds.velocity_error > 0) and np.any(np.isfinite(bounds.max_accel)))
         self.quantities = ("p", "v", "w") if self.track_velocity else ("p",)  # position, filtered, latest velocity
@@ -207,6 +224,30 @@ class SetMembershipEstimator:
         values[q + "c"], values[q + "r"] = c, r
         return c, r, reset, h
 
+    def _displacement(self, obs: Observations, hist: np.ndarray, age: np.ndarray, growth: np.ndarray,
+                      speed: np.ndarray, dt: float, old: dict) -> tuple[np.ndarray, np.ndarray]:
+        """Move the remembered position sets by the neighbours' displacement over the last period
+        (module doc, "Displacement"), in place in ``old``: returns (shift (2, P) m, growth (P,) m),
+        shift 0 and ``growth`` unchanged where the speed bound alone is tighter or there is no
+        latest velocity estimate."""
+        shift = np.zeros((2, age.size))
+        if not self.displacement or obs.est_velocity_recent is None:
+            return shift, growth
+        last = np.minimum(age, dt)  # the period the latest velocity spans (the earlier ones: the speed bound)
+        with np.errstate(invalid="ignore", over="ignore"):
+            moved = np.where(hist, speed * np.maximum(age - dt, 0.0) + self.bounds.velocity_error[obs.pair_i] * last,
+                             np.inf)
+        moved[np.isnan(moved)] = np.inf
+        use = hist & (moved < growth)
+        if not np.any(use):
+            return shift, growth
+        shift[:, use] = (np.asarray(obs.est_velocity_recent, dtype=float)[use] * last[use, None]).T
+        old["pc"] = old["pc"] + shift
+        if self.template is not None:
+            U = self.template.normals
+            old["ph"] = old["ph"] + U[:, 0:1] * shift[0] + U[:, 1:2] * shift[1]
+        return shift, np.where(use, moved, growth)
+
     def update(self, obs: Observations, dt: float) -> PairEstimates:
         """Fold this step's measurements (taken ``dt`` after the previous call's) into the pair sets."""
         if self._calls:
@@ -227,6 +268,7 @@ class SetMembershipEstimator:
         hist = np.isfinite(growth)
         xi = np.ascontiguousarray(obs.own_position[pi].T)
         values = {"t": np.full(pi.size, self.time), "xi": xi, "speed": speed, "eps": eps}
+        shift, growth = self._displacement(obs, hist, age, growth, speed, dt, old)
 
         # position set, and the robust gap from the observer's exact own position
         c, r, reset, h = self._track("p", old, growth, z, eps, values)
@@ -235,7 +277,7 @@ class SetMembershipEstimator:
         gap = dist - r
         if h is not None:
             gap = np.maximum(gap, halfplane_gap(xi, h, self.template))
-        mx, my = xi[0] - old["xi"][0], xi[1] - old["xi"][1]
+        mx, my = xi[0] - old["xi"][0] - shift[0], xi[1] - old["xi"][1] - shift[1]
         prop = old["gap"] - np.sqrt(mx * mx + my * my) - growth  # -inf without history
         if np.any(reset):
             prop[reset] = -np.inf
