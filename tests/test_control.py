@@ -614,3 +614,35 @@ goal = [3.0, -1.2]
         from ftcbf_mj.recording import list_entities
 
         assert any("obstacle" in e for e in list_entities(tmp_path / engine / "recording.rrd"))
+
+
+def test_estimator_clock_runs_through_steps_without_pairs():
+    """The set-membership estimator is told every control period, also when no agent senses
+    anyone: a pair seen, then unseen for 30 periods while the neighbour drives 3 m at 10 m/s,
+    then seen again is consistent with the speed bound over 31 periods (forgotten or grown, no
+    reset).  Before, the controller skipped the estimator on pair-less steps, its clock stood
+    still, and the pair's set was grown by one period only: an empty intersection (a reset), or,
+    moved by the last period's displacement only, a set that missed the neighbour by 0.17 m
+    (paper_antipodal, MuJoCo, step 2)."""
+    p = fleet_params(load_scene("scenes/paper_antipodal.toml"))
+    ctrl = FleetController(p, "batched")
+    assert ctrl.estimator is not None
+    n = p.n
+    x = np.zeros((n, 2))
+    x[:, 0] = 100.0 * np.arange(n)  # far apart
+    x[1] = [1.0, 0.0]
+    v = np.zeros((n, 2))
+
+    def obs(pairs: bool) -> Observations:
+        i, j = (np.array([0]), np.array([1])) if pairs else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+        return Observations(own_position=x.copy(), own_velocity=v.copy(), own_heading=np.zeros(n), pair_i=i,
+                            pair_j=j, est_position=x[j] + 0.1, est_velocity=v[j], est_velocity_recent=v[j])
+
+    ctrl.estimate(obs(True))
+    for _ in range(30):
+        v[1] = [0.0, 10.0]
+        x[1] += v[1] * p.control_dt
+        ctrl.estimate(obs(False))
+    seen, radius = ctrl.estimate(obs(True))
+    assert ctrl.estimator.position_resets == 0
+    assert np.linalg.norm(seen.est_position[0] - x[1]) <= radius[0] + 1e-9

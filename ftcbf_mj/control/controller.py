@@ -107,9 +107,11 @@ class FleetController:
         Sets ``gap_radius`` (P,): r_eff = |x_i - c| - gap <= radius, with gap the set's lower bound
         on the true distance (:mod:`.estimation`), for the floor's cap (None: as ``radius``)."""
         self.gap_radius = None
-        if self.estimator is None or not len(obs.pair_i):
+        if self.estimator is None:
             return obs, None
-        e = self.estimator.update(obs, self.p.control_dt)
+        e = self.estimator.update(obs, self.p.control_dt)  # every step, pairs or none: its clock is the loop's
+        if not len(obs.pair_i):
+            return obs, None
         use = self.p.set_membership[obs.pair_i]
         pos = np.where(use[:, None], e.position, obs.est_position)
         radius = np.where(use, e.radius, self.p.measurement_error[obs.pair_i])
