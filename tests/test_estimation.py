@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ftcbf_mj.api import run
 from ftcbf_mj.control.estimation import (
     ESTIMATOR_CLASSES,
     EstimateBounds,
@@ -174,6 +175,76 @@ def test_set_shrinks_and_moves_smoothly():
         assert ratio < (0.12 if s else 0.3), (s, ratio)
     assert np.mean(np.concatenate(radius[8])) / eps < 0.5
     assert np.mean(np.concatenate(radius[0])) / eps < 0.85
+
+
+@pytest.mark.parametrize("sides", [8, 0])
+def test_displacement_sets_contain_the_truth_with_velocity_errors_on_the_rim(sides):
+    """The displacement propagation (module doc): position errors on the eps-circle, latest
+    velocities off by exactly eps_v in a random direction, a third of the pairs missing at random
+    steps (so some pairs are measured several periods apart and the speed bound covers the
+    earlier periods); the truth is inside every set and under every gap, with no reset."""
+    n, eps, eps_v, v_max = 12, 0.2, 0.3, 1.6
+    world = World(n, v_max, accel=5.0, seed=21)
+    est = SetMembershipEstimator(bounds(n, eps, v_max, eps_v=eps_v), sides=sides)
+    rng = np.random.default_rng(22)
+    late = 0
+    for _ in range(800):
+        world.step()
+        pairs = neighbour_pairs(world.x, np.full(n, 1.5))
+        pairs = pairs[rng.uniform(size=len(pairs)) > 0.33]
+        i, j = pairs[:, 0], pairs[:, 1]
+        a, b = rng.uniform(0, 2 * np.pi, (2, len(i)))
+        err = eps * np.stack([np.cos(a), np.sin(a)], axis=1)
+        verr = eps_v * np.stack([np.cos(b), np.sin(b)], axis=1)
+        obs = Observations(own_position=world.x.copy(), own_velocity=world.v.copy(), own_heading=world.heading,
+                           pair_i=i, pair_j=j, est_position=world.x[j] + err, est_velocity=world.v[j] + verr,
+                           est_velocity_recent=world.v[j] + verr)
+        age = est.time + DT - est.table.gather(est.table.match(pair_keys(i, j))[1])["t"]
+        late += int(np.count_nonzero(est.table.match(pair_keys(i, j))[0] & (age > 1.5 * DT)))
+        check_guarantee(est, est.update(obs, DT), world.x, eps)
+    assert est.position_resets == 0
+    assert late > 500  # pairs measured again after a gap: the speed bound's part of the growth was used
+
+
+def test_displacement_shrinks_the_sets_of_rate_limited_neighbours():
+    """At the differential drives' top speed (1.6 m/s, eps 0.2: v_max dt = 0.08 eps) the speed
+    bound alone leaves the polygon at about 0.6 eps; moved by the measured displacement it
+    shrinks to about 0.1 eps (pairs come and go here: a new pair starts at eps), and its centre moves much less against the truth."""
+    n, eps, v_max = 14, 0.2, 1.6
+    world = World(n, v_max, accel=5.0, seed=31)
+    sensor = make_sensor(n, "uniform", eps, seed=32)
+    est = {on: SetMembershipEstimator(bounds(n, eps, v_max), displacement=on) for on in (True, False)}
+    radius: dict = {True: [], False: []}
+    miss: dict = {True: [], False: []}
+    for k in range(400):
+        world.step()
+        obs = sensor.observe(world.x, world.v, world.heading)
+        for on, e in est.items():
+            r = e.update(obs, DT)
+            check_guarantee(e, r, world.x, eps)
+            if k > 50:
+                radius[on].append(r.radius / eps)
+                miss[on].append(np.linalg.norm(r.position - world.x[obs.pair_j], axis=1) / eps)
+    assert np.mean(np.concatenate(radius[False])) > 0.4
+    assert np.mean(np.concatenate(radius[True])) < 0.2
+    assert np.mean(np.concatenate(miss[True])) < 0.25 * np.mean(np.concatenate(miss[False]))
+
+
+def test_crowd_of_differential_drives_keeps_its_qp_solutions(monkeypatch):
+    """circle_single_30 (30 differential drives swapping through one centre, eps 0.2), its first
+    6 s on the ideal engine, where the ring closes in on itself: with the sets moved by the
+    measured displacement at most 0.1 % of the QPs fall back and no pair comes under d_s; grown by
+    the speed bound alone they jitter by several cm a period and about 1 % fall back
+    (docs/estimation.md, "The fallbacks that remain")."""
+    over = {"duration": 6.0}
+    s = run("scenes/circle_single_30.toml", engine="ideal", recording=False, overrides=over).summary
+    assert s["qp_failures"] <= 0.001 * s["qp_solves"], s["qp_failures"]
+    assert s["min_pair_distance_m"] > s["safety_distance_m"] and s["collisions"] == 0
+    init = SetMembershipEstimator.__init__
+    monkeypatch.setattr(SetMembershipEstimator, "__init__",
+                        lambda self, *a, **k: init(self, *a, **{**k, "displacement": False}))
+    old = run("scenes/circle_single_30.toml", engine="ideal", recording=False, overrides=over).summary
+    assert old["qp_failures"] > 5 * max(s["qp_failures"], 20)
 
 
 # ----------------------------------------------------------------------------- broken bounds
