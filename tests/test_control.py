@@ -646,3 +646,36 @@ def test_estimator_clock_runs_through_steps_without_pairs():
     seen, radius = ctrl.estimate(obs(True))
     assert ctrl.estimator.position_resets == 0
     assert np.linalg.norm(seen.est_position[0] - x[1]) <= radius[0] + 1e-9
+
+
+@pytest.mark.parametrize("direction", [0.0, 1.0, 2.3])
+def test_safe_set_row_of_a_rate_limited_robot_lets_it_brake_before_the_boundary(direction):
+    """A differential drive 2 % inside its ellipse (paper_antipodal_diffdrive): the safe-set row
+    at its most relaxed slack allows an outward speed along grad h of at most s_brake(d, a_b), d
+    the true distance to the ellipse (rebuilt here by sampling the boundary), so the robot can
+    stop before it.  Before, the row allowed slack_max |h| / |grad h| (12.5 m/s at 0.25 m from the
+    boundary, against s_brake = 0.81 m/s), and a robot pushed toward its boundary at the speed cap left its safe
+    set (agent 4, 15 s, once the estimates stopped jittering)."""
+    sc = load_scene("scenes/paper_antipodal_diffdrive.toml")
+    p = fleet_params(sc)
+    ctrl = FleetController(p, "batched")
+    i = 0
+    c, Q = p.ellipse_center[i], p.ellipse_Q[i]
+    u = np.array([np.cos(direction), np.sin(direction)])
+    x = np.zeros((p.n, 2))
+    x[:, 0] = 100.0 * np.arange(p.n)  # the others far away
+    x[i] = c + 0.98 * u / np.sqrt(u @ Q @ u)
+    obs = Observations(own_position=x, own_velocity=np.zeros((p.n, 2)), own_heading=np.zeros(p.n),
+                       pair_i=np.zeros(0, np.int64), pair_j=np.zeros(0, np.int64), est_position=np.zeros((0, 2)),
+                       est_velocity=np.zeros((0, 2)), est_velocity_recent=np.zeros((0, 2)))
+    qp, _ = ctrl.assemble(obs)
+    k = p.safe_base
+    assert qp.kind[i, k] == ROW_SAFE_SET and qp.c[i, k] < 0
+    outward = (qp.b[i, k] - qp.c[i, k] * qp.slack_hi[i, k]) / np.linalg.norm(qp.A[i, k])
+    w, R = np.linalg.eigh(Q)
+    th = np.linspace(0, 2 * np.pi, 200001)
+    boundary = c + (R @ (np.stack([np.cos(th), np.sin(th)]) / np.sqrt(w)[:, None])).T
+    d = np.min(np.linalg.norm(boundary - x[i], axis=1))
+    a, dt = p.brake_accel[i], p.control_dt
+    s_brake = float(np.roots([1.0 / (2.0 * a), dt, -d]).real.max())  # s dt + s^2 / (2 a) = d
+    assert 0 < outward <= s_brake + 1e-9, (outward, s_brake, d)

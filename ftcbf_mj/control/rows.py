@@ -88,6 +88,16 @@ ellipse, h(x + dt v) = h + dt grad.v + dt^2 v' Q v, so with ``safe_set_tightenin
 default) the row's right-hand side is the second-order term's bound -dt lambda_max(Q) s_max^2;
 then h_{k+1} <= (1 - delta dt) h_k <= 0 exactly for a single integrator (0 as printed, without).  The workspace box (:func:`workspace_rows`) and user barriers
 (:func:`barrier_rows`) are rows of the same form.
+
+Braking at the safe set (:func:`brake_safe_rows`, agents with a finite braking capability a_b,
+inside their set).  With delta up to slack_max the row lets the agent move out along
+n = grad h / |grad h| at (b + |h| delta) / |grad h|, about slack_max times its distance to the
+boundary per second: a rate-limited robot at its speed cap reaches the boundary before it can
+stop.  So delta <= (s_brake(d, a_b) |grad h| - b) / |h|, which makes the row read
+"n . v <= s_brake(d, a_b)" (:func:`.reach.braking_speed`), with d a lower bound on the distance
+to h = 0: for h = x'Qx - 1 (Hessian 2Q), h(x + e) <= h + grad h . e + lambda_max |e|^2, so the
+boundary is at least d = 2 |h| / (|grad h| + sqrt(|grad h|^2 + 4 lambda_max |h|)) away
+(d = |h| for a box face).  This only tightens the row.  User barriers keep slack_max.
 """
 
 from __future__ import annotations
@@ -296,6 +306,25 @@ def _barrier_row(qp: QPBatch, p: FleetParams, mask: np.ndarray, col: int, grad: 
                       w=weight)
 
 
+def brake_safe_rows(qp: QPBatch, p: FleetParams, mask: np.ndarray, col: int, h: np.ndarray, grad: np.ndarray,
+                    curvature: np.ndarray | float) -> None:
+    """Bound the slack of the safe-set or workspace rows in slot ``col`` of the agents ``mask`` with a
+    finite braking capability a_b so that the row reads "speed out along grad h <= s_brake(d, a_b)"
+    (module doc, "Braking at the safe set"); ``h`` (M,) the barrier values, ``grad`` (M, 2) their
+    gradients, ``curvature`` the largest eigenvalue of half the Hessian (0 for a box face)."""
+    a = p.brake_accel[mask]
+    g = np.linalg.norm(grad, axis=1)
+    on = np.isfinite(a) & (h < 0) & (g > 1e-12)
+    if not np.any(on):
+        return
+    idx = np.flatnonzero(mask)[on]
+    hh, gg = -h[on], g[on]
+    lam = np.broadcast_to(np.asarray(curvature, dtype=float), h.shape)[on]
+    d = 2.0 * hh / (gg + np.sqrt(gg * gg + 4.0 * lam * hh))  # lower bound on the distance to h = 0
+    bound = (braking_speed(d, a[on], p.control_dt) * gg - qp.b[idx, col]) / hh
+    qp.slack_hi[idx, col] = np.minimum(qp.slack_hi[idx, col], bound)
+
+
 def safe_set_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> tuple[np.ndarray, list[int]]:
     """Rows (11d) from slot ``p.safe_base``; returns (largest safe-set value h_S per agent, -inf
     without a safe set; the slots used)."""
@@ -311,6 +340,7 @@ def safe_set_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> tuple[np.ndarra
                      ROW_SAFE_SET, p.w_safe[e])
         tight = e & p.safe_set_tightening
         qp.b[tight, k] = -p.control_dt * p.ellipse_lambda_max[tight] * p.max_speed[tight] ** 2  # discrete time
+        brake_safe_rows(qp, p, e, k, h, qp.A[e, k], p.ellipse_lambda_max[e])
         hS[e] = h
     if np.any(p.has_box):
         bx = p.has_box
@@ -318,6 +348,7 @@ def safe_set_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> tuple[np.ndarra
         for f in range(4):
             grad = np.broadcast_to(sets.BOX_GRADIENTS[f], (int(bx.sum()), 2))
             _barrier_row(qp, p, bx, k + f, grad, hb[:, f], ROW_SAFE_SET, p.w_safe[bx])
+            brake_safe_rows(qp, p, bx, k + f, hb[:, f], grad, 0.0)
         hS[bx] = np.max(hb, axis=1)
     return hS, list(range(k, k + p.n_safe_slots))
 
@@ -333,8 +364,9 @@ def workspace_rows(qp: QPBatch, p: FleetParams, x: np.ndarray, hS: np.ndarray) -
     hw = sets.box_values(x, np.broadcast_to(lo, x.shape), np.broadcast_to(hi, x.shape))
     allm = np.ones(n, dtype=bool)
     for f in range(4):
-        _barrier_row(qp, p, allm, k + f, np.broadcast_to(sets.BOX_GRADIENTS[f], (n, 2)), hw[:, f], ROW_SAFE_SET,
-                     p.w_safe)
+        grad = np.broadcast_to(sets.BOX_GRADIENTS[f], (n, 2))
+        _barrier_row(qp, p, allm, k + f, grad, hw[:, f], ROW_SAFE_SET, p.w_safe)
+        brake_safe_rows(qp, p, allm, k + f, hw[:, f], grad, 0.0)
     return np.maximum(hS, np.max(hw, axis=1)), list(range(k, k + 4))
 
 
