@@ -233,9 +233,9 @@ def test_displacement_shrinks_the_sets_of_rate_limited_neighbours():
 def test_crowd_of_differential_drives_keeps_its_qp_solutions(monkeypatch):
     """circle_single_30 (30 differential drives swapping through one centre, eps 0.2), its first
     6 s on the ideal engine, where the ring closes in on itself: with the sets moved by the
-    measured displacement at most 0.1 % of the QPs fall back and no pair comes under d_s; grown by
-    the speed bound alone they jitter by several cm a period and about 1 % fall back
-    (docs/estimation.md, "The fallbacks that remain")."""
+    measured displacement at most 0.1 % of the QPs fall back (measured: 0 of 18 000) and no pair
+    comes under d_s; grown by the speed bound alone the sets jitter by about a centimetre a period
+    and 125 fall back (0.7 %, docs/estimation.md, "The fallbacks that remain")."""
     over = {"duration": 6.0}
     s = run("scenes/circle_single_30.toml", engine="ideal", recording=False, overrides=over).summary
     assert s["qp_failures"] <= 0.001 * s["qp_solves"], s["qp_failures"]
