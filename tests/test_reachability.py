@@ -13,6 +13,7 @@ from ftcbf_mj.control.reach import braking_speed, lift_cap
 from ftcbf_mj.control.reachability import box_corners, floor_pair_rows, pair_first_fallback, relaxed_bound
 from ftcbf_mj.control.solvers import CompiledSolver, OsqpSolver
 from ftcbf_mj.control import FleetController
+from ftcbf_mj.control.estimation import SetMembershipEstimator
 from ftcbf_mj.control.solvers.problem import (ROW_CLF, ROW_INPUT, ROW_OBSTACLE, ROW_PAIR, ROW_SAFE_SET, STATUS_SOLVED,
                                               QPBatch, row_violation)
 from ftcbf_mj.inputs import fleet_params
@@ -201,15 +202,22 @@ def _fallbacks(**keys) -> dict:
     return run("scenes/paper_antipodal_diffdrive.toml", engine="ideal", recording=False, overrides=over).summary
 
 
-def test_scene_key_turns_the_floor_on_and_off_and_the_summary_counts_it():
-    none = _fallbacks(row_reachability="none", estimator="set_membership")
-    floor = _fallbacks(row_reachability="floor", estimator="set_membership")
+def test_scene_key_turns_the_floor_on_and_off_and_the_summary_counts_it(monkeypatch):
+    """Raw estimates (their rows jump by up to 2 eps a period): the floor lifts rows and removes
+    most fallbacks.  Set-membership sets moved by the measured displacement need no lift on this
+    scene (0 fallbacks with the floor off or on), so the zero-budget case that shows eps - rho is
+    free uses the sets grown by the speed bound alone (rho about 0.6 eps)."""
+    none = _fallbacks(row_reachability="none", estimator="raw")
+    floor = _fallbacks(row_reachability="floor", estimator="raw")
     assert none["rows_lifted"] == 0 and none["fallbacks_pair_first_solved"] == 0
     assert floor["rows_lifted"] > 0 and floor["row_lift_closing_m"] > 0
     assert floor["qp_failures"] < none["qp_failures"]
     assert floor["min_pair_distance_m"] > floor["safety_distance_m"]
     zero = _fallbacks(row_reachability="floor", reach_budget=0.0, estimator="raw")  # rho = eps, no budget: cap 0
     assert zero["rows_lifted"] == 0
+    init = SetMembershipEstimator.__init__
+    monkeypatch.setattr(SetMembershipEstimator, "__init__",
+                        lambda self, *a, **k: init(self, *a, **{**k, "displacement": False}))
     free = _fallbacks(row_reachability="floor", reach_budget=0.0, estimator="set_membership")  # eps - rho is free
     assert free["rows_lifted"] > 0
 
