@@ -13,7 +13,8 @@ with the real Sensor, and every estimator sees the same observations:
 * resets: empty intersections (0 while the bounds hold).
 
 Cost: CPU microseconds per pair-step of ``update`` (best of 3) on ~2900 and ~90 pairs per step
-(raw: the identity plus one norm).  Usage: ``python benchmarks/bench_estimation.py [--quick]``.
+(raw: the identity plus one norm).  Every set-membership estimator moves its sets by the measured
+displacement (the default) except ``poly8-speed``, grown by the speed bound alone.  Usage: ``python benchmarks/bench_estimation.py [--quick]``.
 """
 
 from __future__ import annotations
@@ -60,7 +61,8 @@ def estimators(n: int, eps: float, v_max: float) -> dict:
     b = EstimateBounds(np.full(n, eps), np.zeros(n), np.full(n, v_max), np.full(n, np.inf))
     return {"raw": RawEstimator(b), "disc": SetMembershipEstimator(b, sides=0),
             "poly4": SetMembershipEstimator(b, sides=4), "poly8": SetMembershipEstimator(b, sides=8),
-            "poly12": SetMembershipEstimator(b, sides=12)}
+            "poly12": SetMembershipEstimator(b, sides=12),
+            "poly8-speed": SetMembershipEstimator(b, sides=8, displacement=False)}
 
 
 def tightness(model: str, eps: float, v_max: float, steps: int, seed: int = 0) -> dict:
