@@ -668,3 +668,67 @@ def test_an_agent_moving_toward_its_goal_keeps_the_right_hand_bias():
     assert ctrl.deadlock.deadlocked[0] and not ctrl.deadlock.carried[0]
     dv = qp0.v_f[0] - qp1.v_f[0]
     assert dv[0] < 0 and abs(dv[1]) < 1e-9 * abs(dv[0])
+
+def test_estimator_clock_runs_through_steps_without_pairs():
+    """The set-membership estimator is told every control period, also when no agent senses
+    anyone: a pair seen, then unseen for 30 periods while the neighbour drives 3 m at 10 m/s,
+    then seen again is consistent with the speed bound over 31 periods (forgotten or grown, no
+    reset).  Before, the controller skipped the estimator on pair-less steps, its clock stood
+    still, and the pair's set was grown by one period only: an empty intersection (a reset), or,
+    moved by the last period's displacement only, a set that missed the neighbour by 0.17 m
+    (paper_antipodal, MuJoCo, step 2)."""
+    p = fleet_params(load_scene("scenes/paper_antipodal.toml"))
+    ctrl = FleetController(p, "batched")
+    assert ctrl.estimator is not None
+    n = p.n
+    x = np.zeros((n, 2))
+    x[:, 0] = 100.0 * np.arange(n)  # far apart
+    x[1] = [1.0, 0.0]
+    v = np.zeros((n, 2))
+
+    def obs(pairs: bool) -> Observations:
+        i, j = (np.array([0]), np.array([1])) if pairs else (np.zeros(0, np.int64), np.zeros(0, np.int64))
+        return Observations(own_position=x.copy(), own_velocity=v.copy(), own_heading=np.zeros(n), pair_i=i,
+                            pair_j=j, est_position=x[j] + 0.1, est_velocity=v[j], est_velocity_recent=v[j])
+
+    ctrl.estimate(obs(True))
+    for _ in range(30):
+        v[1] = [0.0, 10.0]
+        x[1] += v[1] * p.control_dt
+        ctrl.estimate(obs(False))
+    seen, radius = ctrl.estimate(obs(True))
+    assert ctrl.estimator.position_resets == 0
+    assert np.linalg.norm(seen.est_position[0] - x[1]) <= radius[0] + 1e-9
+
+
+@pytest.mark.parametrize("direction", [0.0, 1.0, 2.3])
+def test_safe_set_row_of_a_rate_limited_robot_lets_it_brake_before_the_boundary(direction):
+    """A differential drive 2 % inside its ellipse (paper_antipodal_diffdrive): the safe-set row
+    at its most relaxed slack allows an outward speed along grad h of at most s_brake(d, a_b), d
+    the true distance to the ellipse (rebuilt here by sampling the boundary), so the robot can
+    stop before it.  Before, the row allowed slack_max |h| / |grad h| (12.5 m/s at 0.25 m from the
+    boundary, against s_brake = 0.81 m/s), and a robot pushed toward its boundary at the speed cap left its safe
+    set (agent 4, 15 s, once the estimates stopped jittering)."""
+    sc = load_scene("scenes/paper_antipodal_diffdrive.toml")
+    p = fleet_params(sc)
+    ctrl = FleetController(p, "batched")
+    i = 0
+    c, Q = p.ellipse_center[i], p.ellipse_Q[i]
+    u = np.array([np.cos(direction), np.sin(direction)])
+    x = np.zeros((p.n, 2))
+    x[:, 0] = 100.0 * np.arange(p.n)  # the others far away
+    x[i] = c + 0.98 * u / np.sqrt(u @ Q @ u)
+    obs = Observations(own_position=x, own_velocity=np.zeros((p.n, 2)), own_heading=np.zeros(p.n),
+                       pair_i=np.zeros(0, np.int64), pair_j=np.zeros(0, np.int64), est_position=np.zeros((0, 2)),
+                       est_velocity=np.zeros((0, 2)), est_velocity_recent=np.zeros((0, 2)))
+    qp, _ = ctrl.assemble(obs)
+    k = p.safe_base
+    assert qp.kind[i, k] == ROW_SAFE_SET and qp.c[i, k] < 0
+    outward = (qp.b[i, k] - qp.c[i, k] * qp.slack_hi[i, k]) / np.linalg.norm(qp.A[i, k])
+    w, R = np.linalg.eigh(Q)
+    th = np.linspace(0, 2 * np.pi, 200001)
+    boundary = c + (R @ (np.stack([np.cos(th), np.sin(th)]) / np.sqrt(w)[:, None])).T
+    d = np.min(np.linalg.norm(boundary - x[i], axis=1))
+    a, dt = p.brake_accel[i], p.control_dt
+    s_brake = float(np.roots([1.0 / (2.0 * a), dt, -d]).real.max())  # s dt + s^2 / (2 a) = d
+    assert 0 < outward <= s_brake + 1e-9, (outward, s_brake, d)
