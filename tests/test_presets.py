@@ -46,7 +46,8 @@ def test_the_table_names_only_controller_keys_with_their_types():
     for name, table in PRESETS.items():
         for key, value in table.items():
             assert key in fields and key != "preset", (name, key)
-            assert type(value) is type(getattr(defaults, key)), (name, key)
+            default = getattr(defaults, key)  # "auto" stands for a number resolved by the reader
+            assert type(value) is (float if default == "auto" else type(default)), (name, key)
     assert PRESETS["default"] == {}
 
 
@@ -68,7 +69,8 @@ def test_default_preset_is_todays_controller():
     assert _load("controller.preset=default").agents[0].controller == c and c.preset == "default"
     d = ControllerParams()
     for key in PRINTED:
-        assert getattr(c, key) == getattr(d, key), key
+        # "auto" resolves to 0 in the paper scene (no differential drives): test_scene_reader checks it
+        assert getattr(c, key) == (0.0 if getattr(d, key) == "auto" else getattr(d, key)), key
 
 
 def test_keys_beside_the_preset_win_wherever_they_are_set():

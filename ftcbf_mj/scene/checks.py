@@ -95,7 +95,7 @@ def check_controller(c: ControllerParams, src: str, path: str) -> None:
                  "diffdrive_accel_limit", "holonomic_accel_limit", "speed_limit", "goal_damping", "recovery_gain",
                  "estimate_speed_margin", "deadlock_growth", "deadlock_anticipation", "deadlock_episode_max",
                  "deadlock_anticipation_rate_limited"):
-        if getattr(c, name) < 0:
+        if getattr(c, name) != "auto" and getattr(c, name) < 0:  # holonomic_accel_limit may be "auto"
             raise bad(name, f"must be >= 0, got {getattr(c, name):g}")
     for name in ("input_limit", "goal_radius", "cooperation_gain", "guard_factor", "weight_input", "weight_clf",
                  "weight_safe_set", "weight_pair", "clf_linear_cost", "deadlock_time", "deadlock_speed",

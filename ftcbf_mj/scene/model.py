@@ -52,6 +52,13 @@ class BoxSet:
     hi: tuple[float, float]
 
 
+# The automatic holonomic acceleration limit in a fleet that has rate-limited differential drives:
+# without one, a holonomic robot first sensed at R_s closes at up to its top speed, faster than the
+# differential drive's braking row allows, and the differential drive's QP falls back (docs/estimation.md,
+# "Mixed fleets: the automatic holonomic acceleration limit").
+MIXED_FLEET_HOLONOMIC_ACCEL = 3.0  # m/s^2
+
+
 @dataclass(frozen=True)
 class ControllerParams:
     """Controller parameters of one agent (scene ``[controller]`` defaults, per-agent overrides).
@@ -122,7 +129,9 @@ class ControllerParams:
     tracking_margin: float = 0.0  # m, added to d_s between controlled points (MuJoCo tracking error)
     # Acceleration-aware input rows (see control/, "Acceleration-aware rows"):
     diffdrive_accel_limit: float = 2.5  # m/s^2, per-wheel rim acceleration per control step (0: off)
-    holonomic_accel_limit: float = 0.0  # m/s^2, per-component change of u per control step (0: off)
+    # m/s^2, per-component change of u per control step (0: off); "auto": MIXED_FLEET_HOLONOMIC_ACCEL in
+    # a fleet with rate-limited differential drives, else 0 (resolved by the reader: resolve_auto_accel)
+    holonomic_accel_limit: float | str = "auto"
     speed_limit: float = 0.0  # m/s, cap on the controlled point's speed; 0: automatic (stop within R_s)
     goal_damping: float = 30.0  # weight (x weight_input) pulling rate-limited agents to a stoppable goal velocity
     max_neighbors: int = 24  # pair-row slots per agent

@@ -38,7 +38,7 @@ from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
 from ..routing import plan_routes
 from .checks import agent_path, check_controller, check_obstacles, check_physical_sense, obstacle_clearance_of
 from .fleet import generate_fleet
-from .model import (MAX_AGENTS, MAX_CONTROL_STEPS, MAX_PUSH_N, AgentSpec, BoxSet, ControllerParams, EllipseSet, FaultSpec,
+from .model import (MAX_AGENTS, MAX_CONTROL_STEPS, MAX_PUSH_N, MIXED_FLEET_HOLONOMIC_ACCEL, AgentSpec, BoxSet, ControllerParams, EllipseSet, FaultSpec,
                     Scene)
 from .presets import preset_values
 from .table import TableReader, show_value
@@ -173,6 +173,7 @@ _CONTROLLER_CHOICES = {"preset": CONTROLLER_PRESETS, "neighbor_policy": NEIGHBOR
                        "slack_bounds": SLACK_BOUNDS, "clf_normalization": CLF_NORMALIZATIONS,
                        "stall_detector": STALL_DETECTORS, "estimator": ESTIMATORS,
                        "row_reachability": ROW_REACHABILITY}
+_AUTO_NUMBERS = ("holonomic_accel_limit",)  # numbers that also take "auto" (resolve_auto_accel)
 _ROBOT_FIELDS = tuple(f.name for f in fields(RobotParams) if f.name != "kind")
 _FAULT_KEYS = {"dropout": ("neighbor",), "worst_case": (), "delay": ("steps",), "saturate": ("limit",),
                "dead": ("gain",), "push": ("force",)}  # each kind's own keys, beside kind, agent, start, end
@@ -257,8 +258,8 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     obstacles = obstacles_from_toml(top.raw("obstacles"), src)
     top.finish()
 
-    agents = [_read_agent(TableReader(a, path, src), idx, scene_keys, robot_defaults)
-              for idx, (path, a) in enumerate(agent_tables)]
+    agents = resolve_auto_accel([_read_agent(TableReader(a, path, src), idx, scene_keys, robot_defaults)
+                                 for idx, (path, a) in enumerate(agent_tables)])
 
     names = [a.name for a in agents]
     if len(set(names)) != len(names):
@@ -274,6 +275,15 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
         check_obstacles(scene)
         scene = _planned_routes(scene)
     return scene
+
+
+def resolve_auto_accel(agents: list[AgentSpec]) -> list[AgentSpec]:
+    """The agents with ``holonomic_accel_limit = "auto"`` resolved: MIXED_FLEET_HOLONOMIC_ACCEL
+    when some agent is a rate-limited differential drive (``diffdrive_accel_limit`` > 0), else 0."""
+    mixed = any(a.robot.kind == DIFFDRIVE and a.controller.diffdrive_accel_limit > 0 for a in agents)
+    value = MIXED_FLEET_HOLONOMIC_ACCEL if mixed else 0.0
+    return [replace(a, controller=replace(a.controller, holonomic_accel_limit=value))
+            if a.controller.holonomic_accel_limit == "auto" else a for a in agents]
 
 
 ROUTE_MARGIN = 0.1  # m: a planned route keeps the obstacle rows' inflation R plus this (shortcut to R + half)
@@ -374,6 +384,8 @@ def _controller_keys(t: TableReader) -> dict[str, Any]:
         default = getattr(defaults, name)
         if name in _CONTROLLER_CHOICES:
             values[name] = t.string(name, choices=_CONTROLLER_CHOICES[name])
+        elif name in _AUTO_NUMBERS and t.raw(name) == "auto":
+            values[name] = "auto"
         elif isinstance(default, bool):
             values[name] = t.boolean(name, default)
         elif isinstance(default, int):
