@@ -38,6 +38,7 @@ from .. import clock
 from ..routing import advance_waypoints, current_targets
 from ..sensing import Observations
 from .deadlock import DeadlockMonitor
+from .yielding import yield_targets
 from .diagnostics import AssemblyDiagnostics, ControlOutput, fallback_causes
 from .reachability import FloorReport
 from .estimation import EstimateBounds, make_estimator
@@ -95,6 +96,14 @@ class FleetController:
         self.waypoint = advance_waypoints(x, p.waypoints, self.waypoint, p.goal, p.waypoint_switch,
                                           p.obstacle_inflation, p.obstacles)
         self.target = current_targets(p.waypoints, self.waypoint, p.goal)
+
+    def make_way(self, obs: Observations) -> None:
+        """Set ``target`` of every agent parked at its goal (reached once, every waypoint passed)
+        off its sensed neighbours' paths (:mod:`.yielding`); the others keep theirs."""
+        final = self.heading_for_goal()
+        parked = self.deadlock.arrived & (True if final is None else final) & (self.p.yield_margin > 0)
+        if np.any(parked):  # a parked agent's target is its goal, moved (or not) every step
+            self.target = np.where(parked[:, None], yield_targets(self.p, obs, self.p.goal, parked), self.target)
 
     def heading_for_goal(self) -> np.ndarray | None:
         """(N,) bool: each agent's current target is its goal, every waypoint passed (None: no waypoints)."""
@@ -155,6 +164,7 @@ class FleetController:
         t0 = clock.now()
         self.advance_targets(obs.own_position)
         obs, radius = self.estimate(obs)
+        self.make_way(obs)
         qp, diag = self.assemble(obs, radius, self.gap_radius)
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V, obs,
                             self.waypoint if self.p.has_waypoints else None, self.heading_for_goal())

@@ -149,6 +149,11 @@ class DeadlockMonitor:
             if np.any(m):
                 qp.v_f[m] -= (p.anticipation[m] * w[m] * self._pull(p, m, gnorm, coef))[:, None] * _right(to_goal[m])
 
+    @property
+    def arrived(self) -> np.ndarray:
+        """(N,) bool: the agent has reached its goal (every waypoint passed) at least once."""
+        return self._arrived
+
     def _pull(self, p: FleetParams, m: np.ndarray, gnorm: np.ndarray, coef: np.ndarray) -> np.ndarray:
         """P of the agents ``m``: the CLF row's pull on v, (q + w_1 max(delta_1, 0)) |grad V| / c, capped."""
         pull = (p.q[m] + p.w_clf[m] * np.maximum(self.last_delta1[m], 0.0)) * gnorm[m] / np.maximum(coef[m], 1e-12)

@@ -127,6 +127,7 @@ class FleetParams:
     deadlock_bias_max: np.ndarray  # dimensionless, the grown bias's ceiling
     deadlock_episode_max: np.ndarray  # s, longest resolution episode (0: no limit)
     anticipation: np.ndarray  # right-hand pull per unit proximity of the neighbours ahead (0: off)
+    yield_margin: np.ndarray  # m beyond the robust reach that a parked agent clears for a neighbour (0: off)
 
     # -- row layout ------------------------------------------------------------------
     @property

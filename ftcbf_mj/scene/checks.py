@@ -94,7 +94,7 @@ def check_controller(c: ControllerParams, src: str, path: str) -> None:
     for name in ("velocity_error", "velocity_filter", "tracking_margin", "slack_max", "deadlock_bias", "weight_smoothing",
                  "diffdrive_accel_limit", "holonomic_accel_limit", "speed_limit", "goal_damping", "recovery_gain",
                  "estimate_speed_margin", "deadlock_growth", "deadlock_anticipation", "deadlock_episode_max",
-                 "deadlock_anticipation_rate_limited"):
+                 "deadlock_anticipation_rate_limited", "yield_margin"):
         if getattr(c, name) < 0:
             raise bad(name, f"must be >= 0, got {getattr(c, name):g}")
     for name in ("input_limit", "goal_radius", "cooperation_gain", "guard_factor", "weight_input", "weight_clf",

@@ -153,6 +153,9 @@ class ControllerParams:
     # rate-limited agents (differential drive, or holonomic_accel_limit > 0): their speed cap and
     # braking rows already slow them near others, and the pull delayed mixed fleets (docs/liveness.md)
     deadlock_anticipation_rate_limited: float = 0.0
+    # Yielding (control/yielding.py): an agent parked at its goal moves its target off a sensed
+    # neighbour's path, to yield_margin (m) beyond the pair's robust reach from that neighbour (0: off)
+    yield_margin: float = 0.4
 
 
 @dataclass(frozen=True)

@@ -51,6 +51,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "deadlock_bias": 0.0,  # Remark 4 leaves deadlock open: no right-hand bias ...
         "deadlock_anticipation": 0.0,  # ... and none before a stall either
         "deadlock_anticipation_rate_limited": 0.0,
+        "yield_margin": 0.0,  # an agent at its goal holds it (no yielding to a neighbour)
         "safe_set_tightening": False,  # (11d) with right-hand side 0, no discrete-time second-order term
         "surprise_margin": False,  # the reach is d_s + eps (+ lookaheads) against every neighbour
         "row_reachability": "none",  # no reachable floor, and the fallback as before (least violation of every row)
