@@ -201,6 +201,30 @@ def test_liveness_suite_seeds():
     assert not figs["late_seeds"], figs
 
 
+# Seeds of the liveness suite (MuJoCo) that had an agent late on main e1a4958 (docs/liveness.md, section 7):
+# 16 and 27 arrive by T since parked agents make way (control/yielding.py); the others do not yet.
+LATE_SEEDS = [
+    16, 27,
+    pytest.param(21, marks=pytest.mark.xfail(strict=True, reason=(
+        "a differential drive (agent 3) stalls 2.4 s against a holonomic robot parking on a goal beside its path "
+        "and arrives about 0.2 s after T: docs/liveness.md, section 7"))),
+    pytest.param(26, marks=pytest.mark.xfail(strict=True, reason=(
+        "a holonomic robot (agent 8) detours round the crowd of a mixed fleet and arrives after T: "
+        "docs/liveness.md, section 7"))),
+    pytest.param(34, marks=pytest.mark.xfail(strict=True, reason=(
+        "in by T on main (0.93 T) and late with yielding: docs/liveness.md, section 7"))),
+]
+
+
+@pytest.mark.liveness
+@pytest.mark.parametrize("seed", LATE_SEEDS)
+def test_liveness_seed_that_was_late_arrives_by_T(seed):
+    """Every seed of the suite that failed becomes a regression test: safe, and every agent in by its T."""
+    r = liveness.run_seed(seed, engine="mujoco")
+    assert r["safe"], r
+    assert r["arrived_by_T"] == r["n_agents"], r
+
+
 @pytest.mark.parametrize("angle_deg", [0.0, 30.0, 60.0])
 def test_far_goal_keeps_its_direction_in_the_input_box(angle_deg):
     """Far from its goal a holonomic agent's preferred velocity is 15.8 m/s along the goal direction
