@@ -206,13 +206,15 @@ def test_liveness_suite_seeds():
 LATE_SEEDS = [
     16, 27,
     pytest.param(21, marks=pytest.mark.xfail(strict=True, reason=(
-        "a differential drive (agent 3) stalls 2.4 s against a holonomic robot parking on a goal beside its path "
-        "and arrives about 0.2 s after T: docs/liveness.md, section 7"))),
+        "a differential drive (agent 3) stands 0.3 m from a holonomic robot's goal as that robot comes in; it is "
+        "pushed back before the other has arrived (yielding starts at arrival), then crossed by a third robot: "
+        "10.01 s against T = 9.4 s (docs/liveness.md, section 7)"))),
     pytest.param(26, marks=pytest.mark.xfail(strict=True, reason=(
-        "a holonomic robot (agent 8) detours round the crowd of a mixed fleet and arrives after T: "
-        "docs/liveness.md, section 7"))),
+        "a holonomic robot (agent 8) is turned round the crowd of a mixed fleet (path 2.7 x its straight line): "
+        "6.30 s against T = 5.5 s (docs/liveness.md, section 7)"))),
     pytest.param(34, marks=pytest.mark.xfail(strict=True, reason=(
-        "in by T on main (0.93 T) and late with yielding: docs/liveness.md, section 7"))),
+        "in by T on main (0.93 T); with yielding a differential drive starting 0.66 m from its goal circles it "
+        "among passing robots: 4.96 s against T = 4.9 s (docs/liveness.md, section 7)"))),
 ]
 
 
