@@ -12,6 +12,8 @@ One step (:meth:`FleetController.step`):
    centre c and radius r <= eps of a set that contains the neighbour (:mod:`.estimation`) in
    place of the raw estimate and eps; the rows stay sound because D(c, r) lies inside
    D(c, eps), the disc the reach and (11e) assume, and the cone rows take sin beta = r / |x_i - c|;
+   then every agent parked at its goal moves its target off a neighbour's path (:meth:`FleetController.make_way`,
+   :mod:`.yielding`; no barrier row changes, the CLF row tracks the moved target);
 1. assemble (:meth:`FleetController.assemble`, testable without solving): the cost on v
    (smoothing, nominal velocity, damped goal approach), input rows (11b) with the rate rows and
    the speed cap, the fixed-time CLF row (11c), the safe set (11d), the workspace, the user

@@ -5,7 +5,7 @@ with the CLF row, and a neighbour that needs to pass within its robust reach D_i
 stalls against it: the barrier rows of the pair are satisfied with both standing still, so
 nothing moves the parked agent (its rows only make it back off a neighbour that presses on).
 
-Yielding (cost and target only, no row is touched): for an agent i that has reached its goal g_i
+Yielding (the target only: no barrier row is touched): for an agent i that has reached its goal g_i
 (and steers to it, every waypoint passed), each sensed neighbour j whose estimate x^_j lies
 within the zone Z_ij = D_ij + m_i of g_i (m_i = ``yield_margin``) moves i's target by the
 shortfall, away from x^_j:
