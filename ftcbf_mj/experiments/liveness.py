@@ -65,6 +65,8 @@ def _layout(family: str, fleet: str, rng: np.random.Generator) -> list[dict]:
         m = int(rng.integers(2, 7))
         s = float(rng.uniform(1.0, 1.5))
         r = float(rng.uniform(4.0, 8.0))
+        # the two groups' outermost starts, (-r, -e) and (-e, -r), at least 1 m apart (seed 259 had 0.61 m)
+        r = max(r, s * (m - 1) / 2 + 1.0 / math.sqrt(2.0))
         lanes = s * (np.arange(m) - (m - 1) / 2)
         for k, y in enumerate(lanes):
             out.append(_agent(_kind(fleet, k), np.array([-r, y]), np.array([r, y])))
