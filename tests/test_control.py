@@ -616,59 +616,6 @@ goal = [3.0, -1.2]
         assert any("obstacle" in e for e in list_entities(tmp_path / engine / "recording.rrd"))
 
 
-def _carried_setup(neighbour_x: float, velocity: tuple[float, float]):
-    """Agent 0 at the origin moving at ``velocity`` with its goal 5 m behind it (-y); agent 1 beside
-    it at (neighbour_x, 0); stalled for more than a window (progress rule), so in a bias episode."""
-    sc = load_scene(stress.symmetric_swap(2, radius=3.0, duration=1.0))
-    params = fleet_params(sc)
-    params.anticipation[:] = 0.0
-    params.goal[:] = np.array([[0.0, -5.0], [neighbour_x, 5.0]])
-    from ftcbf_mj.sensing import Sensor, neighbour_pairs
-
-    sensor = Sensor(params.sensing_radius, np.zeros(2), params.velocity_error, params.estimate_model,
-                    params.velocity_filter, sc.control_dt, np.random.default_rng(0))
-    pts = np.array([[0.0, 0.0], [neighbour_x, 0.0]])
-    vel = np.array([velocity, velocity])
-    obs = sensor.observe(pts, vel, np.zeros(2), neighbour_pairs(pts, params.sensing_radius))
-    ctrl = FleetController(params)
-    win = int(round(params.stall_window[0] / params.control_dt))
-    for _ in range(win + 2):
-        qp, diag = ctrl.assemble(obs)
-        ctrl.deadlock.apply(qp, params, obs.own_velocity, diag.V, obs)
-    qp0, diag = ctrl.assemble(obs)
-    qp1, _ = ctrl.assemble(obs)
-    ctrl.deadlock.apply(qp1, params, obs.own_velocity, diag.V, obs)
-    return params, ctrl, qp0, qp1
-
-
-@pytest.mark.parametrize("neighbour_x", [1.2, -1.2])
-def test_a_carried_agent_is_biased_across_its_motion_away_from_the_crowd(neighbour_x):
-    """A deadlocked agent pushed away from its goal (moving +y, goal at -y) is biased sideways to its
-    own motion, to the side without the neighbour, with the episode's strength b P; rebuilt here
-    from the module's formula."""
-    from ftcbf_mj.control.params import CLF_ROW
-
-    params, ctrl, qp0, qp1 = _carried_setup(neighbour_x, (0.0, 1.0))
-    dl = ctrl.deadlock
-    assert dl.deadlocked[0] and dl.carried[0]
-    dv = qp0.v_f[0] - qp1.v_f[0]  # the pull added to agent 0's preferred velocity
-    g = qp0.A[0, CLF_ROW]
-    pull = min(params.q[0] * np.linalg.norm(g) / -qp0.c[0, CLF_ROW], 1e6)
-    b0 = params.deadlock_bias[0]
-    age = dl._episode_age[0]
-    b = min(b0 * (1 + params.deadlock_growth[0] * age), b0 + (params.deadlock_bias_max[0] - b0))
-    away = np.array([-np.sign(neighbour_x), 0.0])  # across the motion, away from the neighbour
-    assert np.allclose(dv, b * pull * away, rtol=1e-9, atol=0)
-
-
-def test_an_agent_moving_toward_its_goal_keeps_the_right_hand_bias():
-    """The same stalled agent moving toward its goal (-y) is not carried: its bias is to the right of
-    the goal direction (-x for a goal at -y), whatever side the neighbour is on."""
-    params, ctrl, qp0, qp1 = _carried_setup(-1.2, (0.0, -0.02))
-    assert ctrl.deadlock.deadlocked[0] and not ctrl.deadlock.carried[0]
-    dv = qp0.v_f[0] - qp1.v_f[0]
-    assert dv[0] < 0 and abs(dv[1]) < 1e-9 * abs(dv[0])
-
 def test_estimator_clock_runs_through_steps_without_pairs():
     """The set-membership estimator is told every control period, also when no agent senses
     anyone: a pair seen, then unseen for 30 periods while the neighbour drives 3 m at 10 m/s,

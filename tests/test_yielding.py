@@ -85,7 +85,7 @@ def _gate(margin: float | None) -> dict:
 def test_parked_agents_open_a_gate_and_return(engine):
     """With yielding the two wall agents beside the gap step aside and the crosser arrives by T
     (5.3-5.4 s); with yield_margin = 0 it stalls at the wall to the end (12 s, docs/liveness.md)."""
-    res = fm.run(_gate(None), engine=engine, recording=False)
+    res = fm.run(_gate(MARGIN), engine=engine, recording=False)  # yielding is off by default
     s, tr = res.summary, res.trajectory
     assert s["min_pair_distance_m"] >= D_S and s["collisions"] == 0
     arr = res.arrival_time_s[0]

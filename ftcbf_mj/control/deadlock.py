@@ -43,17 +43,6 @@ s_i = +1 (right) or -1 (left) the episode's side, tau its age, b_dl = ``deadlock
 b_dl, because a grown bias (72 degrees at 3) near the goal made differential-drive robots orbit
 their goals among neighbours parked there.
 
-Carried agents.  A deadlocked agent without rate rows whose velocity points away from its goal
-(progress under -4 ``deadlock_speed``) is *carried*: it is being pushed along by neighbours, typically inside a
-stream of robots heading the other way.  Every pair row feeds the neighbour's velocity forward
-(11e), so two agents locked at their reach, one behind the other, each keep the other's speed and
-neither can brake first: the agent in front travels with the stream for as long as the stream
-lasts.  Its way out is sideways, across the stream, so for a carried agent the bias direction is
-R(-90 deg) u (u its own velocity's direction) times e_i, the escape side chosen when it becomes
-carried and kept while it stays carried: the side with fewer near neighbours,
-e_i = -sign(sum_j prox_ij sign(r_ij . R(-90 deg) u)), on a tie the side its goal is on.  A
-carried agent gets no anticipation term (its "ahead" neighbours are the ones pushing it).
-
 Anticipation (every step, before any stall), for agents that avoid others:
 
     v_f -= a_i min(1, sum_j prox_ij ahead_ij) f_i P R(-90 deg) t,
@@ -102,8 +91,6 @@ class DeadlockMonitor:
         self._episode_age = np.zeros(n)  # s the current resolution episode has lasted
         self._episode_end = np.full(n, -(10 ** 9), dtype=np.int64)  # step the last episode ended
         self.side = np.ones(n)  # +1: the episode's bias pulls to the right of the goal direction, -1: left
-        self.carried = np.zeros(n, dtype=bool)  # deadlocked and moving away from the goal (module doc)
-        self._escape = np.ones(n)  # carried agents' side: +1 right of their velocity, -1 left
 
     def apply(self, qp: QPBatch, p: FleetParams, own_velocity: np.ndarray, V: np.ndarray,
               obs: "Observations | None" = None, target: np.ndarray | None = None,
@@ -150,36 +137,17 @@ class DeadlockMonitor:
         self.deadlocked = np.where(p.stall_progress, keep | start, self._slow & (p.deadlock_bias > 0) & away)
         self._episode_age = np.where(self.deadlocked, self._episode_age + p.control_dt, 0.0)
         coef = -qp.c[:, CLF_ROW]  # the row's slack coefficient (V, or its capped form)
-        carried = self._update_carried(p, own_velocity, speed, progress, to_goal, obs)
         if np.any(self.deadlocked):
             d = self.deadlocked
             b0 = p.deadlock_bias[d]
             b = np.minimum(b0 * (1.0 + p.deadlock_growth[d] * self._episode_age[d]),  # ceiling: b_dl near the goal
                            np.maximum(b0 + fade[d] * (p.deadlock_bias_max[d] - b0), b0))
-            direction = np.where(carried[d, None], self._escape[d, None] * _right(_unit(own_velocity[d])),
-                                 self.side[d, None] * _right(to_goal[d]))
-            qp.v_f[d] -= (b * self._pull(p, d, gnorm, coef))[:, None] * direction
+            qp.v_f[d] -= (self.side[d] * b * self._pull(p, d, gnorm, coef))[:, None] * _right(to_goal[d])
         if obs is not None and len(obs.pair_i) and np.any(p.anticipation > 0):
             w = anticipation_weight(p, obs, to_goal, fade)
-            m = away & (w > 0) & (p.anticipation > 0) & p.avoids & ~carried
+            m = away & (w > 0) & (p.anticipation > 0) & p.avoids
             if np.any(m):
                 qp.v_f[m] -= (p.anticipation[m] * w[m] * self._pull(p, m, gnorm, coef))[:, None] * _right(to_goal[m])
-
-    def _update_carried(self, p: FleetParams, own_velocity: np.ndarray, speed: np.ndarray, progress: np.ndarray,
-                        to_goal: np.ndarray, obs: "Observations | None") -> np.ndarray:
-        """(N,) bool: deadlocked agents carried away from their goals (module doc, "Carried agents");
-        picks the escape side of those newly carried and keeps it while they stay carried."""
-        carried = self.deadlocked & (progress < -4.0 * p.deadlock_speed) & ~(p.accel_limit > 0)
-        new = carried & ~self.carried
-        if np.any(new):
-            right = _right(_unit(own_velocity))
-            crowd = crowd_side(p, obs, right) if obs is not None else np.zeros(p.n)
-            goal_side = np.sum(to_goal * right, axis=1)
-            # to the side with fewer (nearer) neighbours; on a tie, the side the goal is on; else right
-            side = np.where(crowd != 0.0, -np.sign(crowd), np.where(goal_side != 0.0, np.sign(goal_side), 1.0))
-            self._escape = np.where(new, side, self._escape)
-        self.carried = carried
-        return carried
 
     @property
     def arrived(self) -> np.ndarray:
@@ -214,40 +182,17 @@ def _right(t: np.ndarray) -> np.ndarray:
     return np.stack([t[:, 1], -t[:, 0]], axis=1)
 
 
-def _unit(v: np.ndarray) -> np.ndarray:
-    """(M, 2) the rows of ``v`` scaled to unit length (zero rows stay zero)."""
-    n = np.linalg.norm(v, axis=1)
-    return v / np.where(n > 1e-12, n, 1.0)[:, None]
-
-
-def _proximity(p: FleetParams, obs: "Observations") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Over the sensed pairs: r (from i to its neighbour's estimate), |r| and
-    prox_ij = clip(1 - (|r| - D_ij) / (R_s - D_ij), 0, 1) (module doc)."""
+def anticipation_weight(p: FleetParams, obs: "Observations", to_goal: np.ndarray, fade: np.ndarray) -> np.ndarray:
+    """(N,) min(1, sum_j prox_ij ahead_ij) f_i over the sensed pairs, ``fade`` = f_i (module doc)."""
     pi, pj = obs.pair_i, obs.pair_j
-    r = obs.est_position - obs.own_position[pi]
+    r = obs.est_position - obs.own_position[pi]  # from i to its neighbour's estimate
     dist = np.maximum(np.linalg.norm(r, axis=1), 1e-9)
     D = p.pair_reach(pi, pj)
     prox = np.clip(1.0 - (dist - D) / np.maximum(p.sensing_radius[pi] - D, 1e-9), 0.0, 1.0)
-    return r, dist, prox
-
-
-def anticipation_weight(p: FleetParams, obs: "Observations", to_goal: np.ndarray, fade: np.ndarray) -> np.ndarray:
-    """(N,) min(1, sum_j prox_ij ahead_ij) f_i over the sensed pairs, ``fade`` = f_i (module doc)."""
-    r, dist, prox = _proximity(p, obs)
-    ahead = np.maximum(np.sum(r * to_goal[obs.pair_i], axis=1) / dist, 0.0)
+    ahead = np.maximum(np.sum(r * to_goal[pi], axis=1) / dist, 0.0)
     w = np.zeros(p.n)
-    np.add.at(w, obs.pair_i, prox * ahead)
+    np.add.at(w, pi, prox * ahead)
     return np.minimum(w, 1.0) * fade
-
-
-def crowd_side(p: FleetParams, obs: "Observations", right: np.ndarray) -> np.ndarray:
-    """(N,) sum_j prox_ij sign(r_ij . n_i) over the sensed pairs, n_i = ``right`` (N, 2): positive
-    when the nearer neighbours are on the n_i side (module doc, "Carried agents")."""
-    w = np.zeros(p.n)
-    if len(obs.pair_i):
-        r, _, prox = _proximity(p, obs)
-        np.add.at(w, obs.pair_i, prox * np.sign(np.sum(r * right[obs.pair_i], axis=1)))
-    return w
 
 
 def distance_to_go(V: np.ndarray, gnorm: np.ndarray) -> np.ndarray:

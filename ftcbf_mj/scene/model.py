@@ -164,7 +164,7 @@ class ControllerParams:
     deadlock_anticipation_rate_limited: float = 0.0
     # Yielding (control/yielding.py): an agent parked at its goal moves its target off a sensed
     # neighbour's path, to yield_margin (m) beyond the pair's robust reach from that neighbour (0: off)
-    yield_margin: float = 0.4
+    yield_margin: float = 0.0  # off by default: docs/liveness.md, section 7 (parked neighbours closer than the zone dance)
 
 
 @dataclass(frozen=True)
