@@ -152,6 +152,7 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         dropout_probability=np.array([x.dropout_probability for x in c]),
         dropout_duration=np.array([x.dropout_duration for x in c]),
         set_membership=np.array([x.estimator == "set_membership" for x in c]),
+        estimate_displacement=any(x.estimate_displacement for x in c),
         estimate_speed=vmax * (1.0 + np.array([x.estimate_speed_margin for x in c])),
         tracking_margin=np.array([x.tracking_margin for x in c]),
         row_floor=np.array([x.row_reachability == "floor" for x in c], dtype=bool),

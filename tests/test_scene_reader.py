@@ -137,9 +137,9 @@ def test_obstacle_and_route_keys_are_known() -> None:
 
 
 def test_holonomic_accel_limit_auto_is_set_in_mixed_fleets_only():
-    """holonomic_accel_limit = "auto" (the default) gives holonomic robots MIXED_FLEET_HOLONOMIC_ACCEL
-    in a fleet with a rate-limited differential drive, 0 in an all-holonomic one, or with the
-    differential drives' rate rows off; a number set anywhere wins."""
+    """holonomic_accel_limit = "auto" gives holonomic robots MIXED_FLEET_HOLONOMIC_ACCEL in a fleet
+    with a rate-limited differential drive, 0 in an all-holonomic one, or with the differential
+    drives' rate rows off; the default is 0 (docs/estimation.md, "Mixed fleets")."""
     from ftcbf_mj.scene import build_scene
     from ftcbf_mj.scene.model import MIXED_FLEET_HOLONOMIC_ACCEL
 
@@ -150,9 +150,9 @@ def test_holonomic_accel_limit_auto_is_set_in_mixed_fleets_only():
 
     holo = [{"robot": "holonomic", "start": [0, 0], "goal": [3, 0]}, {"robot": "holonomic", "start": [0, 2], "goal": [3, 2]}]
     mixed = [holo[0], {"robot": "diffdrive", "start": [0, 2, 0], "goal": [3, 2]}]
-    assert limits(holo) == [0.0, 0.0]
-    assert MIXED_FLEET_HOLONOMIC_ACCEL > 0 and limits(mixed)[0] == MIXED_FLEET_HOLONOMIC_ACCEL
-    assert limits(mixed, diffdrive_accel_limit=0.0)[0] == 0.0
-    assert limits(mixed, holonomic_accel_limit=0.0)[0] == 0.0
+    auto = {"holonomic_accel_limit": "auto"}
+    assert limits(holo, **auto) == [0.0, 0.0]
+    assert MIXED_FLEET_HOLONOMIC_ACCEL > 0 and limits(mixed, **auto)[0] == MIXED_FLEET_HOLONOMIC_ACCEL
+    assert limits(mixed, diffdrive_accel_limit=0.0, **auto)[0] == 0.0
+    assert limits(mixed)[0] == 0.0  # the default
     assert limits(mixed, holonomic_accel_limit=1.5)[0] == 1.5
-    assert limits(mixed, holonomic_accel_limit="auto")[0] == MIXED_FLEET_HOLONOMIC_ACCEL

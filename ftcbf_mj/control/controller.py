@@ -87,8 +87,8 @@ class FleetController:
         self.gap_radius: np.ndarray | None = None  # (P,) r_eff of the last estimate (estimate)
         # set-membership estimation for the observers that asked for it (one state per ordered pair)
         self.estimator = make_estimator("set_membership", EstimateBounds(
-            params.measurement_error, params.velocity_error, params.estimate_speed, np.full(params.n, np.inf))) \
-            if np.any(params.set_membership) else None
+            params.measurement_error, params.velocity_error, params.estimate_speed, np.full(params.n, np.inf)),
+            displacement=params.estimate_displacement) if np.any(params.set_membership) else None
 
     def advance_targets(self, x: np.ndarray) -> None:
         """Move every agent on along its waypoints (class doc); no-op without waypoints."""

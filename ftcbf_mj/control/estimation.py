@@ -13,7 +13,7 @@ polygon with ``sides`` normals (default 8), or a disc (``sides = 0``), see
 :mod:`ftcbf_mj.control.membership`.  Output per pair: the centre c and radius r of a disc
 that contains X_k (r <= eps always), to replace x^_j and eps in the pair rows.
 
-Displacement (``displacement = True``, the default).  The sensor's latest velocity estimate w_k
+Displacement (``displacement = True``, scene key ``estimate_displacement``, off by default).  The sensor's latest velocity estimate w_k
 of j is j's displacement over the last control period dt divided by dt, within the observer's
 velocity bound eps_v (:mod:`ftcbf_mj.sensing`: the loop's velocities are (x(t_k) - x(t_k - dt)) / dt),
 so for a pair measured t_k - t_{k-1} >= dt after its previous measurement
@@ -180,7 +180,7 @@ class SetMembershipEstimator:
     name = "set_membership"
 
     def __init__(self, bounds: EstimateBounds, sides: int = DEFAULT_SIDES, forget: float = DEFAULT_FORGET,
-                 displacement: bool = True):
+                 displacement: bool = False):
         """``sides``: template normals of every set (even, >= 4), or 0 for discs.
         ``forget``: a pair's state is dropped once its neighbour may have moved ``forget`` eps.
         ``displacement``: propagate the position sets by the latest velocity estimate (module doc,

@@ -82,6 +82,7 @@ class FleetParams:
     dropout_probability: np.ndarray  # per period and sensed pair, the dropout model's start rate
     dropout_duration: np.ndarray  # s, the dropout model's mean dropout length
     set_membership: np.ndarray  # bool: the agent's pair rows read set-membership estimates (control/estimation.py)
+    estimate_displacement: bool  # the set-membership estimator moves sets by the measured displacement
     estimate_speed: np.ndarray  # m/s, speed bound the estimators assume for this agent as a neighbour
     tracking_margin: np.ndarray  # m
     row_floor: np.ndarray  # bool: row_reachability = "floor" (control/reachability.py)

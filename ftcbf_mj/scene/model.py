@@ -52,7 +52,7 @@ class BoxSet:
     hi: tuple[float, float]
 
 
-# The automatic holonomic acceleration limit in a fleet that has rate-limited differential drives:
+# holonomic_accel_limit = "auto" in a fleet that has rate-limited differential drives:
 # without one, a holonomic robot first sensed at R_s closes at up to its top speed, faster than the
 # differential drive's braking row allows, and the differential drive's QP falls back (docs/estimation.md,
 # "Mixed fleets: the automatic holonomic acceleration limit").
@@ -86,6 +86,10 @@ class ControllerParams:
     # intersected with the previous set grown by the neighbour's possible displacement; speed bound
     # = the neighbour's top speed times 1 + estimate_speed_margin)
     estimator: str = "set_membership"
+    # move each set by the neighbour's measured displacement (its latest velocity estimate times dt,
+    # assumption 5 of docs/estimation.md) instead of growing it by the speed bound: much smaller sets,
+    # but no slack left for a neighbour pushed beyond its limits (docs/estimation.md, "Displacement")
+    estimate_displacement: bool = False
     estimate_speed_margin: float = 0.1
     # row_reachability (control/reachability.py): "floor" raises a pair row the rate box cannot meet
     # to "brake as hard as the box allows" when that costs at most reach_budget x eps of the reach,
@@ -129,9 +133,9 @@ class ControllerParams:
     tracking_margin: float = 0.0  # m, added to d_s between controlled points (MuJoCo tracking error)
     # Acceleration-aware input rows (see control/, "Acceleration-aware rows"):
     diffdrive_accel_limit: float = 2.5  # m/s^2, per-wheel rim acceleration per control step (0: off)
-    # m/s^2, per-component change of u per control step (0: off); "auto": MIXED_FLEET_HOLONOMIC_ACCEL in
-    # a fleet with rate-limited differential drives, else 0 (resolved by the reader: resolve_auto_accel)
-    holonomic_accel_limit: float | str = "auto"
+    # m/s^2, per-component change of u per control step (0: off, the default); "auto": MIXED_FLEET_HOLONOMIC_ACCEL
+    # in a fleet with rate-limited differential drives, else 0 (resolved by the reader: resolve_auto_accel)
+    holonomic_accel_limit: float | str = 0.0
     speed_limit: float = 0.0  # m/s, cap on the controlled point's speed; 0: automatic (stop within R_s)
     goal_damping: float = 30.0  # weight (x weight_input) pulling rate-limited agents to a stoppable goal velocity
     max_neighbors: int = 24  # pair-row slots per agent
