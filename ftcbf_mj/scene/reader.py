@@ -384,8 +384,8 @@ def _controller_keys(t: TableReader) -> dict[str, Any]:
         default = getattr(defaults, name)
         if name in _CONTROLLER_CHOICES:
             values[name] = t.string(name, choices=_CONTROLLER_CHOICES[name])
-        elif name in _AUTO_NUMBERS and t.raw(name) == "auto":
-            values[name] = "auto"
+        elif name in _AUTO_NUMBERS:
+            values[name] = "auto" if t.raw(name) == "auto" else t.number(name, what='a number or "auto"')
         elif isinstance(default, bool):
             values[name] = t.boolean(name, default)
         elif isinstance(default, int):
