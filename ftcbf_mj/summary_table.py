@@ -69,6 +69,11 @@ def _floor_row(summary: dict) -> str:
             f"fallbacks solved pair-first, pair-row excess at most {summary['fallback_pair_excess_max_m_s']:.3f} m/s")
 
 
+def _insert_after(rows: list[tuple[str, str]], name: str, row: tuple[str, str]) -> None:
+    """Insert ``row`` into ``rows`` just after the row called ``name``."""
+    rows.insert(next(k for k, (n, _) in enumerate(rows) if n == name) + 1, row)
+
+
 def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, agent_names: Sequence[str] = (),
                  check: bool = False) -> list[str]:
     """The table's lines (no newlines); ``check`` adds the ``check:`` verdict of ``problems``."""
@@ -93,23 +98,20 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         ("outputs", str(out)),
     ]
     if summary.get("rows_lifted") or summary.get("fallbacks_pair_first_solved"):  # row_reachability = "floor" acted
-        at = next(k for k, (name, _) in enumerate(rows) if name == "fallbacks by cause") + 1
-        rows.insert(at, ("reachable rows", _floor_row(summary)))
+        _insert_after(rows, "fallbacks by cause", ("reachable rows", _floor_row(summary)))
     if summary.get("stop_plan_steps"):  # the stop-plan guard replaced commands (control/stop_plan.py)
-        at = next(k for k, (name, _) in enumerate(rows) if name == "fallbacks by cause") + 1
-        rows.insert(at, ("stop-plan steps", f"{summary['stop_plan_steps']} commands replaced by the stop-plan "
-                                            "guard (docs/obstacles.md)"))
+        _insert_after(rows, "fallbacks by cause", ("stop-plan steps", f"{summary['stop_plan_steps']} commands replaced "
+                                                   "by the stop-plan guard (docs/obstacles.md)"))
     if summary.get("obstacle_rows_lifted"):  # the floor lifted obstacle rows of guarded robots (control/reachability.py)
-        at = next(k for k, (name, _) in enumerate(rows) if name == "fallbacks by cause") + 1
-        rows.insert(at, ("lifted obstacle rows", f"{summary['obstacle_rows_lifted']} (the stop-plan guard replaced "
-                                                 f"{summary['obstacle_lifts_guarded']} of their commands)"))
+        _insert_after(rows, "fallbacks by cause", ("lifted obstacle rows", f"{summary['obstacle_rows_lifted']} (the "
+                                                   f"stop-plan guard replaced {summary['obstacle_lifts_guarded']} "
+                                                   "of their commands)"))
     if summary.get("n_obstacles"):  # summaries of scenes without obstacles (or written before) have none
-        at = next(k for k, (name, _) in enumerate(rows) if name == "collisions") + 1
-        rows.insert(at, ("obstacle clearance", _obstacle_row(summary)))
+        _insert_after(rows, "collisions", ("obstacle clearance", _obstacle_row(summary)))
     if "stalls" in summary:  # summaries written before stalls were counted have no such fields
-        at = next(k for k, (name, _) in enumerate(rows) if name == "deadlocks resolved") + 1
-        rows.insert(at, ("stalls (progress)", f"{summary['stalls']} detected, {summary['stalled_at_end']} still stalled "
-                                              f"at end; {summary['arrived_by_fixed_time']}/{summary['n_agents']} arrived by T"))
+        _insert_after(rows, "deadlocks resolved", ("stalls (progress)", f"{summary['stalls']} detected, "
+                                                   f"{summary['stalled_at_end']} still stalled at end; "
+                                                   f"{summary['arrived_by_fixed_time']}/{summary['n_agents']} arrived by T"))
     width = max(len(k) for k, _ in rows)
     lines = [f"  {k:<{width}}  {v}" for k, v in rows]
     if check:
