@@ -203,20 +203,21 @@ def test_liveness_suite_seeds():
 
 # Seeds of the liveness suite (MuJoCo) that had an agent late on some code of sessions 13-14 (docs/liveness.md,
 # sections 7 and 8): 5, 25 and 34 arrive by T on the final code; 16, 21, 26 and 27 do not yet.
+def _late(seed: int, reason: str):
+    """A seed that is still late: a strict xfail (it must start passing to be moved up)."""
+    return pytest.param(seed, marks=pytest.mark.xfail(strict=True, reason=reason + " (docs/liveness.md, section 7)"))
+
+
 LATE_SEEDS = [
     5, 25, 34,
-    pytest.param(16, marks=pytest.mark.xfail(strict=True, reason=(
-        "a dense holonomic fleet: agent 2 is pushed 2.5 m the wrong way and goes round the crowd; "
-        "in by T with yield_margin = 0.4, which is off by default (docs/liveness.md, section 7)"))),
-    pytest.param(21, marks=pytest.mark.xfail(strict=True, reason=(
-        "a dense mixed fleet: a holonomic robot parks 0.5-0.7 m beside a differential drive's path and the "
-        "differential drive stalls against it for 2.4 s (docs/liveness.md, section 7)"))),
-    pytest.param(26, marks=pytest.mark.xfail(strict=True, reason=(
-        "a dense mixed fleet: a holonomic robot (agent 8) is turned round the crowd (path 2.5 x its "
-        "straight line; docs/liveness.md, section 7)"))),
-    pytest.param(27, marks=pytest.mark.xfail(strict=True, reason=(
-        "a dense holonomic fleet: two robots meet head-on in the 1.8 m gap between two parked robots; "
-        "in by T with yield_margin = 0.4, off by default (docs/liveness.md, section 7)"))),
+    _late(16, "a dense holonomic fleet: agent 2 is pushed 2.5 m the wrong way and goes round the crowd; "
+              "in by T with yield_margin = 0.4, which is off by default"),
+    _late(21, "a dense mixed fleet: a holonomic robot parks 0.5-0.7 m beside a differential drive's path and "
+              "the differential drive stalls against it for 2.4 s"),
+    _late(26, "a dense mixed fleet: a holonomic robot (agent 8) is turned round the crowd (path 2.5 x its "
+              "straight line)"),
+    _late(27, "a dense holonomic fleet: two robots meet head-on in the 1.8 m gap between two parked robots; "
+              "in by T with yield_margin = 0.4, off by default"),
 ]
 
 
