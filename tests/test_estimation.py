@@ -236,12 +236,11 @@ def test_crowd_of_differential_drives_keeps_its_qp_solutions(monkeypatch):
     measured displacement at most 0.1 % of the QPs fall back (measured: 0 of 18 000) and no pair
     comes under d_s; grown by the speed bound alone the sets jitter by about a centimetre a period
     and 125 fall back (0.7 %, docs/estimation.md, "The fallbacks that remain")."""
-    over = {"duration": 6.0, "controller.estimate_displacement": True}  # off by default
-    s = run("scenes/circle_single_30.toml", engine="ideal", recording=False, overrides=over).summary
-    assert s["qp_failures"] <= 0.001 * s["qp_solves"], s["qp_failures"]
+    s = run("scenes/circle_single_30.toml", engine="ideal", recording=False, overrides={"duration": 6.0}).summary
+    assert s["qp_failures"] <= 0.001 * s["qp_solves"], s["qp_failures"]  # the default: displacement on
     assert s["min_pair_distance_m"] > s["safety_distance_m"] and s["collisions"] == 0
     old = run("scenes/circle_single_30.toml", engine="ideal", recording=False,
-              overrides={"duration": 6.0}).summary
+              overrides={"duration": 6.0, "controller.estimate_displacement": False}).summary
     assert old["qp_failures"] > 5 * max(s["qp_failures"], 20)
 
 

@@ -204,9 +204,9 @@ def _fallbacks(**keys) -> dict:
 
 def test_scene_key_turns_the_floor_on_and_off_and_the_summary_counts_it(monkeypatch):
     """Raw estimates (their rows jump by up to 2 eps a period): the floor lifts rows and removes
-    most fallbacks.  Set-membership sets moved by the measured displacement need no lift on this
-    scene (0 fallbacks with the floor off or on), so the zero-budget case that shows eps - rho is
-    free uses the sets grown by the speed bound alone (rho about 0.6 eps)."""
+    most fallbacks.  With a zero budget nothing is lifted, with raw estimates or with set-membership
+    sets (grown by the speed bound alone here, rho about 0.6 eps): a set's unused margin eps - rho is
+    kept as slack, not spent on the lift (control/reachability.py)."""
     none = _fallbacks(row_reachability="none", estimator="raw")
     floor = _fallbacks(row_reachability="floor", estimator="raw")
     assert none["rows_lifted"] == 0 and none["fallbacks_pair_first_solved"] == 0
@@ -218,8 +218,9 @@ def test_scene_key_turns_the_floor_on_and_off_and_the_summary_counts_it(monkeypa
     init = SetMembershipEstimator.__init__
     monkeypatch.setattr(SetMembershipEstimator, "__init__",
                         lambda self, *a, **k: init(self, *a, **{**k, "displacement": False}))
-    free = _fallbacks(row_reachability="floor", reach_budget=0.0, estimator="set_membership")  # eps - rho is free
-    assert free["rows_lifted"] > 0
+    kept = _fallbacks(row_reachability="floor", reach_budget=0.0, estimator="set_membership")  # eps - rho is kept
+    assert kept["rows_lifted"] == 0
+    assert kept["qp_failures"] > 0  # rows the box could not meet were there to lift
 
 
 # --- the fallbacks that remain (docs/estimation.md): each case below failed before its fix ---------------------
@@ -285,41 +286,36 @@ def test_stage_two_solves_beside_an_obstacle_row_with_a_vanishing_slack_coeffici
     assert -v[1] <= wall + 1e-9 and np.all(qp.A[0, :4] @ v <= qp.b[0, :4] + 1e-9)
 
 
-def test_floor_cap_reads_the_set_membership_lower_bound_on_the_true_distance():
+def test_floor_cap_spends_the_budget_only_not_the_sets_unused_margin():
     """Two holonomic rate-limited agents 0.03 m inside the reach, the neighbour still, fresh uniform
-    estimates every period.  The cap of agent 0's row must be s_brake(max(lb - (d_s' - budget eps), 0))
-    - s_brake(max(g, 0)) with lb = |x_0 - c| - r_eff the set's lower bound on the true distance
-    (checked <= the truth): never more than the truth allows, and above the cap from the enclosing
-    radius rho (the cap before) at some steps."""
+    estimates every period.  The cap of agent 0's row must be s_brake(max(g + budget eps, 0))
+    - s_brake(max(g, 0)) (rebuilt here from s dt + s^2 / (2 a) = g) whatever the set's radius:
+    a lifted row then keeps the true distance >= d_s' + (eps - rho) - budget eps, so the part
+    eps - rho of the reach the set shows unused stays as slack for a neighbour that does not brake
+    its share (stress seed 1490).  Before, the cap read the set's lower bound on the true
+    distance and spent that margin (larger than this cap at most steps)."""
     rng = np.random.default_rng(3)
     sc = two_agent_scene(estimator="set_membership", holonomic_accel_limit=3.0, input_limit=1.0)
     p = fleet_params(sc)
     ctrl = FleetController(p)
     D = float(p.pair_reach(np.array([0]), np.array([1]))[0])
     eps, dt, budget = 0.1, p.control_dt, float(p.reach_budget[0])
-    ds_ = D - eps  # d_s' = d_s + l_i + l_j + m
     a_p = 2.0 * float(p.brake_accel[0])
     x = np.array([[0.0, 0.0], [D - 0.03, 0.0]])
     truth = x[[1, 0]]
-    better = 0
+    radii = []
     for step in range(40):
         est = truth + disc_samples(rng, 2, p.measurement_error[[0, 1]])
         obs, radius = ctrl.estimate(_obs2(x, est))
-        qp, diag = ctrl.assemble(obs, radius, ctrl.gap_radius)
+        qp, diag = ctrl.assemble(obs, radius)
         k = int(np.flatnonzero(qp.active[0] & (qp.kind[0] == ROW_PAIR))[0])
         assert diag.floor.lifted[0] == 0  # at rest the row is reachable: cap_left is the cap
         cap = diag.floor.cap_left[0, k]
-        dist = float(np.linalg.norm(x[0] - obs.est_position[0]))
-        lb = dist - float(ctrl.gap_radius[0])
-        assert lb <= float(np.linalg.norm(x[0] - truth[0])) + 1e-9  # a lower bound on the true distance
-        g = dist - D
-        expect = _s_brake(lb - (ds_ - budget * eps), a_p, dt) - _s_brake(g, a_p, dt)
+        g = float(np.linalg.norm(x[0] - obs.est_position[0])) - D
+        expect = _s_brake(g + budget * eps, a_p, dt) - _s_brake(g, a_p, dt)
         assert cap == pytest.approx(max(expect, 0.0), abs=1e-9)
-        truth_cap = _s_brake(float(np.linalg.norm(x[0] - truth[0])) - (ds_ - budget * eps), a_p, dt) - _s_brake(g, a_p, dt)
-        assert cap <= truth_cap + 1e-9
-        rho_cap = _s_brake(dist - float(radius[0]) - (ds_ - budget * eps), a_p, dt) - _s_brake(g, a_p, dt)
-        better += cap > rho_cap + 1e-6
-    assert better >= 5
+        radii.append(float(radius[0]))
+    assert min(radii) < 0.8 * eps  # the sets were smaller than eps at some steps: a margin was there
 
 
 def _obs2(x, est):

@@ -84,7 +84,6 @@ class FleetController:
         self._stop_plan = np.zeros(params.n, dtype=np.int64)  # the stop plan recorded for it (.stop_plan)
         self.waypoint = np.zeros(params.n, dtype=np.int64)  # each agent's current target (len(waypoints): goal)
         self.target = params.goal  # the current targets (N, 2)
-        self.gap_radius: np.ndarray | None = None  # (P,) r_eff of the last estimate (estimate)
         # set-membership estimation for the observers that asked for it (one state per ordered pair)
         self.estimator = make_estimator("set_membership", EstimateBounds(
             params.measurement_error, params.velocity_error, params.estimate_speed, np.full(params.n, np.inf)),
@@ -114,10 +113,7 @@ class FleetController:
     def estimate(self, obs: Observations) -> tuple[Observations, np.ndarray | None]:
         """Advance the estimator by one period and return the observations the pair rows read:
         for observers with ``set_membership``, the set's centre replaces the raw estimate, and
-        the (P,) radius of a disc containing the neighbour (None: every observer is raw, eps).
-        Sets ``gap_radius`` (P,): r_eff = |x_i - c| - gap <= radius, with gap the set's lower bound
-        on the true distance (:mod:`.estimation`), for the floor's cap (None: as ``radius``)."""
-        self.gap_radius = None
+        the (P,) radius of a disc containing the neighbour (None: every observer is raw, eps)."""
         if self.estimator is None:
             return obs, None
         e = self.estimator.update(obs, self.p.control_dt)  # every step, pairs or none: its clock is the loop's
@@ -126,16 +122,11 @@ class FleetController:
         use = self.p.set_membership[obs.pair_i]
         pos = np.where(use[:, None], e.position, obs.est_position)
         radius = np.where(use, e.radius, self.p.measurement_error[obs.pair_i])
-        # |x_i - c| - r_eff is the set's lower bound on the true distance (<= radius): the floor's cap reads it
-        self.gap_radius = np.where(use, e.effective_radius, radius)
         return dataclasses.replace(obs, est_position=pos), radius
 
-    def assemble(self, obs: Observations, radius: np.ndarray | None = None,
-                 gap_radius: np.ndarray | None = None) -> tuple[QPBatch, AssemblyDiagnostics]:
+    def assemble(self, obs: Observations, radius: np.ndarray | None = None) -> tuple[QPBatch, AssemblyDiagnostics]:
         """QP (11) for every agent from its observations (no solving); ``radius``: (P,) radius of
-        the disc around each estimate that contains the neighbour (None: eps, the raw disc);
-        ``gap_radius``: (P,) r_eff <= radius with |x_i - x^_j| - r_eff a lower bound on the true
-        distance, for the floor's cap (None: ``radius``)."""
+        the disc around each estimate that contains the neighbour (None: eps, the raw disc)."""
         p = self.p
         x = obs.own_position
         qp = QPBatch.empty(p.n, p.n_slots)
@@ -153,7 +144,7 @@ class FleetController:
         cap = np.zeros((p.n, qp.n_slots)) if self.floor_on else None
         if len(obs.pair_i):
             geo = select_pairs(p, obs)
-            n_pair, overflow = pair_rows(qp, p, obs, geo, radius, cap, gap_radius)
+            n_pair, overflow = pair_rows(qp, p, obs, geo, radius, cap)
             constrained = geo.constrained
         if cap is not None and (len(obs.pair_i) or np.any(n_obst)):
             if np.any(n_obst):
@@ -171,7 +162,7 @@ class FleetController:
         self.advance_targets(obs.own_position)
         obs, radius = self.estimate(obs)
         self.make_way(obs)
-        qp, diag = self.assemble(obs, radius, self.gap_radius)
+        qp, diag = self.assemble(obs, radius)
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V, obs,
                             self.waypoint if self.p.has_waypoints else None, self.heading_for_goal())
         t1 = clock.now()

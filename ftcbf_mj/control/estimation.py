@@ -13,7 +13,7 @@ polygon with ``sides`` normals (default 8), or a disc (``sides = 0``), see
 :mod:`ftcbf_mj.control.membership`.  Output per pair: the centre c and radius r of a disc
 that contains X_k (r <= eps always), to replace x^_j and eps in the pair rows.
 
-Displacement (``displacement = True``, scene key ``estimate_displacement``, off by default).  The sensor's latest velocity estimate w_k
+Displacement (``displacement = True``, scene key ``estimate_displacement``, on by default).  The sensor's latest velocity estimate w_k
 of j is j's displacement over the last control period dt divided by dt, within the observer's
 velocity bound eps_v (:mod:`ftcbf_mj.sensing`: the loop's velocities are (x(t_k) - x(t_k - dt)) / dt),
 so for a pair measured t_k - t_{k-1} >= dt after its previous measurement
@@ -40,8 +40,10 @@ Robust gap.  ``gap`` is a lower bound on the true distance |x_i - x_j|:
 (the second term: the polygon's half-planes; the third: the triangle inequality; with the
 displacement, gap_{k-1} - |x_i(t_k) - x_i(t_{k-1}) - w_k dt| - the growth radius).  Between
 measurements it decreases by at most the two agents' possible displacements.
-``effective_radius`` = clip(|x_i - c| - gap, 0, r) is the radius to use in place of eps in
-row (11e): (d_s' + r_eff)^2 - |x_i - c|^2 <= 0 implies gap >= d_s', hence |x_i - x_j| >= d_s'.
+``effective_radius`` = clip(|x_i - c| - gap, 0, r) is the tightest radius the estimate supports in
+place of eps in row (11e): (d_s' + r_eff)^2 - |x_i - c|^2 <= 0 implies gap >= d_s', hence
+|x_i - x_j| >= d_s'.  The controller reads the centre c and the radius r only; the reachable floor
+no longer spends the margin r_eff shows (control/reachability.py, docs/estimation.md).
 
 Pair states are forgotten once s_j times the time since the pair's last measurement exceeds
 ``forget`` eps (the next measurement then starts afresh, which is always sound).

@@ -90,8 +90,7 @@ def _closing(direction: np.ndarray, vhat: np.ndarray, vrec: np.ndarray, worst: n
 
 
 def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
-              radius: np.ndarray | None = None, lift_cap_out: np.ndarray | None = None,
-              gap_radius: np.ndarray | None = None) -> tuple[np.ndarray, int]:
+              radius: np.ndarray | None = None, lift_cap_out: np.ndarray | None = None) -> tuple[np.ndarray, int]:
     """Rows (11e) and cone rows of the constrained pairs into each agent's pair slots (module doc).
 
     ``radius``: (P,) radius of a disc around ``obs.est_position`` that contains the neighbour
@@ -99,10 +98,7 @@ def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
     half-width), the reach keeps eps (docs/estimation.md: the eps reach keeps every arrival).
 
     ``lift_cap_out``: (N, K), filled at every pair slot with the row's reachable-floor cap in m/s
-    (:func:`.reach.lift_cap` with beta = (eps - rho) + ``reach_budget`` x eps; rho = ``gap_radius``,
-    r_eff <= radius with |x_i - x^_j| - r_eff a lower bound on the true distance (the
-    set-membership gap), or, where None, the radius of the disc that contains the neighbour
-    (eps for a raw estimate); :mod:`.reachability`).
+    (:func:`.reach.lift_cap` with beta = ``reach_budget`` x eps, :mod:`.reachability`).
 
     Marks pairs dropped for want of slots in ``geo.constrained``; returns (constrained
     neighbours per agent, overflow).
@@ -138,10 +134,8 @@ def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
     vhat = obs.est_velocity[order]
     vrec = obs.est_velocity_recent[order] if obs.est_velocity_recent is not None else vhat
     nb = pj[order]
-    if lift_cap_out is not None:  # beta = (eps - rho) + reach_budget eps: the set's unused margin is free
-        eps = p.measurement_error[gi]
-        rho = rad if gap_radius is None else np.minimum(gap_radius[order], rad)
-        cap = lift_cap(dd - D, np.maximum(eps - rho, 0.0) + p.reach_budget[gi] * eps,
+    if lift_cap_out is not None:  # beta = reach_budget eps (a set's unused margin eps - rho is kept as slack)
+        cap = lift_cap(dd - D, p.reach_budget[gi] * p.measurement_error[gi],
                        pair_brake_accel(p.brake_accel[gi], p.brake_accel[nb]), p.control_dt)
         lift_cap_out[gi, cols] = cap
         lift_cap_out[gi[inside], cols[inside] + 1] = cap[inside]

@@ -18,18 +18,20 @@ allows") only if the lift, as a speed along the row's normal, is within the row'
 with g = |x_i - x^_j| - D_ij the pair's estimated gap (negative inside the reach), a_p the
 pair's braking capability and
 
-    beta = (eps_i - rho) + reach_budget x eps_i,
+    beta = reach_budget x eps_i.
 
-rho = |x_i - x^_j| - gap with gap a lower bound on the true distance (a set-membership
-estimate's gap, so rho <= the set's radius; eps_i for a raw one).  A row outside the reach
+A row outside the reach
 allows a closing speed of at most s_brake(g) (its braking slack bound), a row inside it none
 (row (11e) with delta >= 0, or the cone rows' hard part), so a lifted row still allows at most
 s_brake(max(g + beta, 0)): it is the braking row of the same pair with the reach D - beta.
-Lemma 5 with that reach and the lower bound |x_i - x_j| >= |x_i - x^_j| - rho: |x_i - x^_j| >= D - beta
-keeps the true distance >= D - beta - rho = d_s' - reach_budget x eps_i (d_s' = d_s + l_i + l_j + m,
+Lemma 5 with that reach and the lower bound |x_i - x_j| >= |x_i - x^_j| - rho (rho <= eps_i the
+radius of a disc around x^_j that contains the neighbour): |x_i - x^_j| >= D - beta keeps the true
+distance >= D - beta - rho = d_s' + (eps_i - rho) - reach_budget x eps_i (d_s' = d_s + l_i + l_j + m,
 the controlled points' safety distance, which D = d_s' + eps keeps).  So what a lift
-gives up is at most ``reach_budget`` x eps of d_s'; the part eps - rho of the reach that the
-set-membership estimate shows unused is free.  A row whose lift would exceed its cap is left as
+gives up is at most ``reach_budget`` x eps of d_s'.  The part eps - rho of the reach that a
+set-membership estimate shows unused is not spent on the lift: it stays as slack for a neighbour
+that does not brake its share of a_p = a_i + min(a_i, a_j) (one pushed by an external force, or
+one that does not avoid), which the braking model of the lifted row counts on.  A row whose lift would exceed its cap is left as
 it is (the QP may then be infeasible: a fallback). Rows of agents without a finite braking
 capability (no rate rows) have cap 0: no floor.
 

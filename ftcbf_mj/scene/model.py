@@ -87,9 +87,9 @@ class ControllerParams:
     # = the neighbour's top speed times 1 + estimate_speed_margin)
     estimator: str = "set_membership"
     # move each set by the neighbour's measured displacement (its latest velocity estimate times dt,
-    # assumption 5 of docs/estimation.md) instead of growing it by the speed bound: much smaller sets,
-    # but no slack left for a neighbour pushed beyond its limits (docs/estimation.md, "Displacement")
-    estimate_displacement: bool = False
+    # assumption 5 of docs/estimation.md) instead of growing it by the speed bound alone: sets of a few
+    # per cent of eps that move smoothly with the neighbour (docs/estimation.md, "Displacement")
+    estimate_displacement: bool = True
     estimate_speed_margin: float = 0.1
     # row_reachability (control/reachability.py): "floor" raises a pair row the rate box cannot meet
     # to "brake as hard as the box allows" when that costs at most reach_budget x eps of the reach,

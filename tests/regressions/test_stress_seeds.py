@@ -39,6 +39,12 @@ FIXED = {
           "worst-case estimates: the printed row drove the robot into the blind agent after fallbacks",
     4819: "an avoider ratcheted into a robot whose command was saturated by a fault (0.654 m against "
           "0.664 m): its partner's row is the only one acting, so mutual pairs get the cone rows too",
+    # Failed with the displacement estimate on (session 14) while the floor's lift spent the set's unused
+    # margin eps - rho: with sets of 0.035 eps the lifted rows counted on the full reach and on the
+    # neighbour braking its share of a_p, and a pushed neighbour does not (docs/estimation.md)
+    1490: "a pushed diffdrive closed on its reliable observer after the push (-0.012 m): the lift kept no slack",
+    1181: "mixed fleet, three uncontrolled robots (failed with displacement and the automatic accel limit)",
+    3099: "mixed fleet, delay and saturate faults (failed with displacement and the automatic accel limit)",
 }
 
 OPEN: dict[int, tuple[str, str]] = {}
