@@ -101,3 +101,18 @@ def test_inherited_violations_are_held_not_excused_forever():
     under[3, 0] = False
     inh, _ = stress.checks._inherited(under, strict, dq)
     assert inh[2, 0] and not inh[4:, 0].any()
+
+
+def test_excused_pair_steps_are_split_by_whether_both_agents_are_reliable():
+    """Seed 1995: every excused pair-step has an uncontrolled robot in the pair, closing faster than
+    the avoider can leave (classified independently in docs/reliability.md), so none is between two
+    reliable agents.  Seed 2170: an uncontrolled robot hits a differential drive and launches it at
+    about 15 m/s into another one; that pair's agents are both reliable observers, so its excused
+    pair-steps are counted in the split too."""
+    unc = stress.run_seed(1995)
+    assert unc.excused_pair_steps > 0 and unc.excused_reliable_pair_steps == 0
+    assert unc.worst_excused_reliable_margin >= 0.0  # its reliable pairs stayed above d_s
+    hit = stress.run_seed(2170)
+    assert 0 < hit.excused_reliable_pair_steps <= hit.excused_pair_steps
+    assert hit.worst_excused_reliable_margin >= hit.worst_excused_margin
+    assert hit.worst_excused_reliable_margin < -0.3

@@ -20,7 +20,8 @@ under d_s (or a contact) is a failure unless one of the two agents' QPs fell bac
 (infeasible or solver failure, counted in the summary) within the ``GRACE_S`` before:
 Theorem 2's feasibility does not hold with bounded inputs against a neighbour that
 closes faster than the agent can leave, and such violations are reported separately
-as "excused".  A violation that began excused (or uncovered) and outlasts the excuse is
+as "excused"; of them, those where both agents are reliable observers (neither uncontrolled nor
+under a breaking fault) are counted apart as well ("excused, both reliable").  A violation that began excused (or uncovered) and outlasts the excuse is
 *inherited*: nothing in the theory makes the pair leave, and an agent chased by a
 neighbour as fast as itself cannot, so it is no failure as long as the pair's controlled
 points come no closer (by more than ``HOLD_TOL_M``) than when the excuse ended; the
@@ -119,6 +120,10 @@ class RunCheck:
     worst_excused_margin: float = math.inf
     worst_uncovered_margin: float = math.inf
     excused_pair_steps: int = 0
+    # of those, the pair-steps where both agents are reliable observers (neither uncontrolled nor under
+    # a breaking fault): what is left once the uncontrolled robots and the faults are set aside
+    excused_reliable_pair_steps: int = 0
+    worst_excused_reliable_margin: float = math.inf
     inherited_pair_steps: int = 0  # covered pair-steps under d_s held from an excused/uncovered stretch
     worst_inherited_margin: float = math.inf
     uncovered_violations: int = 0
@@ -218,6 +223,10 @@ def check_result(result: Result, seed: int | None = None) -> RunCheck:
         if np.any(excused):
             chk.worst_excused_margin = float(margin[excused].min())
             chk.excused_pair_steps = int(np.count_nonzero(excused & (margin < 0)))
+            both = excused & rel[:, ii, jj] & rel[:, jj, ii]
+            chk.excused_reliable_pair_steps = int(np.count_nonzero(both & (margin < 0)))
+            if np.any(both):
+                chk.worst_excused_reliable_margin = float(margin[both].min())
         if np.any(~covered):
             chk.worst_uncovered_margin = float(margin[~covered].min())
             chk.uncovered_violations = int(np.count_nonzero(~covered & (margin < 0)))
