@@ -13,6 +13,7 @@ Contract:
 
 * ``match(keys)`` -> ``(hit, row)``: ``hit[p]`` is True when pair ``p`` has a stored row;
   ``gather(row)[name][..., p]`` is then its state (meaningless where ``hit`` is False).
+* ``retain(keep)`` drops the stored rows where ``keep`` is False (a step without pairs).
 * ``store(keys, values, keep)`` replaces the table by the rows of this step's pairs (their new
   ``values``, each ``(*shape, P)``) plus the old rows that are *not* among ``keys`` and for
   which ``keep`` is True.  Keys given to ``store`` must be unique.
@@ -79,6 +80,11 @@ class PairTable:
         if self.keys.size == 0:
             return self._views(np.zeros((self._width, row.size)))
         return self._views(self._data[:, row])
+
+    def retain(self, keep: np.ndarray) -> None:
+        """Keep only the stored rows where ``keep`` is True (what ``store`` does for a step without pairs)."""
+        if not bool(np.all(keep)):
+            self.keys, self._data = self.keys[keep], self._data[:, keep]
 
     def store(self, keys: np.ndarray, values: Mapping[str, np.ndarray], keep: np.ndarray | None = None,
               replaced: np.ndarray | None = None) -> None:

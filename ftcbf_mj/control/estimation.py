@@ -255,6 +255,8 @@ class SetMembershipEstimator:
         self._calls += 1
         b, T = self.bounds, self.table
         pi, pj = obs.pair_i, obs.pair_j
+        if not pi.size:  # no pair measured: only forget (the same as the general path on empty arrays)
+            return self._forget_only(obs)
         keys = pair_keys(pi, pj)
         hit, row = T.match(keys)
         old = T.gather(row)
@@ -312,6 +314,20 @@ class SetMembershipEstimator:
             pair_i=pi, pair_j=pj, position=np.ascontiguousarray(c.T), radius=r, gap=gap, effective_radius=r_eff,
             velocity=cv, velocity_radius=rv, velocity_recent=cr, velocity_recent_radius=rr,
             reset=reset, fresh=~hist | reset)
+
+    def _forget_only(self, obs: Observations) -> PairEstimates:
+        """The update of a step without measured pairs: drop the forgotten states, return empty estimates."""
+        T = self.table
+        if len(T):
+            with np.errstate(invalid="ignore", over="ignore"):
+                T.retain(T["speed"] * (self.time - T["t"]) <= self.forget * T["eps"])
+        none, flag = np.zeros(0), np.zeros(0, dtype=bool)
+        rec = obs.est_velocity_recent
+        return PairEstimates(
+            pair_i=obs.pair_i, pair_j=obs.pair_j, position=np.zeros((0, 2)), radius=none, gap=none,
+            effective_radius=none, velocity=np.zeros((0, 2)), velocity_radius=none,
+            velocity_recent=None if rec is None else np.zeros((0, 2)), velocity_recent_radius=None if rec is None else none,
+            reset=flag, fresh=flag)
 
     def coasting(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Remembered pairs not measured at the latest update: (pair_i, pair_j, centre (Q, 2), radius) of
