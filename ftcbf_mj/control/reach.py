@@ -25,6 +25,7 @@ controller's rows are bitwise reproducible.
 from __future__ import annotations
 
 import numpy as np
+from numba import vectorize
 
 from ..robots import DIFFDRIVE, RobotParams
 
@@ -44,8 +45,10 @@ def like_pair_reach(safety_distance: float, measurement_error: float, lookahead:
     return safety_distance + measurement_error + 2.0 * lookahead + tracking_margin
 
 
-def braking_speed(gap: np.ndarray | float, accel: np.ndarray | float, dt: float) -> np.ndarray | float:
-    """s_brake = a (sqrt(dt^2 + 2 g / a) - dt), elementwise (module doc); needs g >= 0, 0 < a < inf."""
+@vectorize(["float64(float64, float64, float64)"], cache=True)
+def braking_speed(gap, accel, dt):  # (np.ndarray | float, np.ndarray | float, float) -> np.ndarray | float
+    """s_brake = a (sqrt(dt^2 + 2 g / a) - dt), elementwise (module doc); needs g >= 0, 0 < a < inf.
+    A compiled ufunc: callable on arrays and scalars from numpy code and inside numba kernels."""
     return accel * (np.sqrt(dt * dt + 2.0 * gap / accel) - dt)
 
 

@@ -43,7 +43,7 @@ settles at peaks at d = L = 2 sqrt(w_1 / w_u) and falls beyond it toward 2 w_1 a
 is inversely proportional to T (a far goal is never reached by T).  ``"capped"`` (the default)
 uses
 
-    c = min(V, L |grad V| / 2),   L = 2 sqrt(w_1 / w_u)     (:func:`clf_slack_coefficient`)
+    c = min(V, L |grad V| / 2),   L = 2 sqrt(w_1 / w_u)     (:func:`.clf_kernel.clf_coefficients`, step 1)
 
 which is V within L of the goal (the printed row) and L d beyond it, where the reward for speed
 stays at its peak value instead of fading.  c is a positive multiple of V wherever V > 0, so the
@@ -52,7 +52,7 @@ hence Theorem 2 (iii)'s certificate (the sign of delta_1 is all it uses) is unch
 cost of delta_1 > 0 changes.  The controller reports delta_1 in the paper's units (the row's
 slack times c / V).  ``"paper"`` (L = inf) restores c = V.  Measurements: docs/liveness.md.
 
-Keeping the goal direction (capped normalisation, holonomic robots; :func:`clf_direction_cap`).
+Keeping the goal direction (capped normalisation, holonomic robots; :func:`.clf_kernel.clf_coefficients`, step 2).
 Eliminating delta_1, the cost along the goal direction t is that of a preferred speed
 
     s*(y) = (q y + w_1 y^2 v_FxT) / (w_u + w_1 y^2),   y = |grad V| / c,  v_FxT = decay / |grad V|,
@@ -72,7 +72,7 @@ about 8 degrees off it for the 10 m/s box (45 degrees before).  c stays a
 positive multiple of V: the same row, the same certificate.
 
 Stoppable near the goal (agents with the damped goal approach, either kind, either normalisation;
-:func:`clf_braking_cap`).  Within a few metres of the goal s* is several times the damped
+:func:`.clf_kernel.clf_coefficients`, step 3).  Within a few metres of the goal s* is several times the damped
 approach's speed (it peaks where y = sqrt(w_u / w_1) and falls to v_FxT only as V -> 0), so the
 row's pull outweighs the damping term: a rate-limited agent arrives too fast, overshoots and
 circles its goal.  Where s* exceeds the damped approach's own speed
@@ -107,6 +107,8 @@ import numpy as np
 from ..options import CLF_NORMALIZATIONS
 from ..robots import box_rows, point_velocity_to_unicycle, unicycle_to_wheels, wheel_limit_rows
 from . import sets
+from .clf_kernel import clf_coefficients
+from .input_kernel import holonomic_input_bounds
 from .params import CLF_ROW, N_INPUT_ROWS, FleetParams
 from .reach import braking_speed
 from .solvers.problem import ROW_CLF, ROW_INPUT, ROW_SAFE_SET, ROW_USER, QPBatch
@@ -155,7 +157,8 @@ def wheel_speed_cap(p: FleetParams, dd: np.ndarray) -> np.ndarray:
 
 def input_rows(p: FleetParams, heading: np.ndarray, u_prev: np.ndarray,
                prev_heading: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """Rows (11b) ``A_u v <= b_u``, (N, 4, 2) and (N, 4): limits, speed cap and rate rows (module doc).
+    """Rows (11b) ``A_u v <= b_u``, (N, 4, 2) and (N, 4): limits, speed cap and rate rows (module doc;
+    holonomic agents' bounds: :func:`.input_kernel.holonomic_input_bounds`).
 
     ``heading``: the robots' headings now; ``u_prev`` and ``prev_heading``: the last command and
     the headings it was mapped at (None on the first step: robots start at rest).
@@ -163,18 +166,10 @@ def input_rows(p: FleetParams, heading: np.ndarray, u_prev: np.ndarray,
     n, dt = p.n, p.control_dt
     A_in, b_in = box_rows(p.input_limit, n)  # new arrays, written below
     rate = p.accel_limit > 0
-    hol = ~p.is_diffdrive
-    if np.any(hol):
-        lim = np.minimum(p.input_limit[hol], p.speed_cap[hol] / np.sqrt(2.0))[:, None]
-        hi = np.broadcast_to(lim, (int(hol.sum()), 2))
-        lo = -hi
-        r = rate[hol]
-        if np.any(r):
-            step = (p.accel_limit[hol] * dt)[:, None]
-            centre = np.clip(u_prev[hol], lo, hi)
-            hi = np.where(r[:, None], np.minimum(hi, centre + step), hi)
-            lo = np.where(r[:, None], np.maximum(lo, centre - step), lo)
-        b_in[hol] = np.stack([hi[:, 0], -lo[:, 0], hi[:, 1], -lo[:, 1]], axis=1)
+    hol = np.flatnonzero(~p.is_diffdrive)
+    if hol.size:
+        holonomic_input_bounds(hol, p.input_limit, p.speed_cap, p.accel_limit, u_prev, dt,
+                               bool(np.any(rate[hol])), b_in)
     if np.any(p.is_diffdrive):
         dd = p.is_diffdrive
         l, rw, tw = p.lookahead[dd], p.wheel_radius[dd], p.track_width[dd]
@@ -214,77 +209,12 @@ def clf_length(normalization: str, weight_clf: float, weight_input: float) -> fl
     return float(2.0 * np.sqrt(weight_clf / weight_input))
 
 
-def clf_slack_coefficient(V: np.ndarray, gradV: np.ndarray, length: np.ndarray) -> np.ndarray:
-    """(N,) coefficient c of delta_1 in row (11c): min(V, L |grad V| / 2) (V where L = inf or V <= 0).
-
-    A positive multiple of V wherever V > 0 (module doc, "Far goals")."""
-    g = np.linalg.norm(gradV, axis=1)
-    finite = np.isfinite(length)
-    capped = np.where(finite, 0.5 * np.where(finite, length, 0.0) * g, np.inf)
-    return np.where(V > 0, np.minimum(V, capped), V)
-
-
-SPEED_MARGIN = 1.1  # v_ref / s_box of :func:`clf_direction_cap`: the box binds along the goal direction
-
-
-def clf_direction_cap(coef: np.ndarray, V: np.ndarray, gradV: np.ndarray, decay: np.ndarray,
-                      p: FleetParams) -> np.ndarray:
-    """(N,) the slack coefficient raised where the preferred speed along the goal direction would
-    exceed ``SPEED_MARGIN`` times the input box's speed along it (module doc, "Keeping the goal
-    direction"); holonomic agents with the capped normalisation only, others unchanged."""
-    g = np.linalg.norm(gradV, axis=1)
-    on = (V > 0) & (g > 1e-12) & np.isfinite(p.clf_length) & ~p.is_diffdrive & (coef > 0)
-    if not np.any(on):
-        return coef
-    t = gradV[on] / g[on, None]
-    v_box = SPEED_MARGIN * p.input_limit[on] / np.maximum(np.max(np.abs(t), axis=1), 1e-12)
-    v_ref = np.maximum(v_box, p.q[on] / (2.0 * np.sqrt(p.w_input[on] * p.w_clf[on])))  # never below the capped row's own peak pull
-    return _cap_preferred_speed(coef, on, v_ref, g, decay, p)
-
-
-def clf_braking_cap(coef: np.ndarray, V: np.ndarray, gradV: np.ndarray, decay: np.ndarray,
-                    p: FleetParams, x: np.ndarray, goal: np.ndarray, final: np.ndarray | None = None) -> np.ndarray:
-    """(N,) the slack coefficient raised where the preferred speed along the goal direction would
-    exceed the damped approach's s_goal (module doc, "Stoppable near the goal"); agents with the
-    damped goal approach heading for their goal (``final``, None: all) only, others unchanged."""
-    g = np.linalg.norm(gradV, axis=1)
-    on = (V > 0) & (g > 1e-12) & damped(p) & (coef > 0)
-    if final is not None:
-        on &= final
-    if not np.any(on):
-        return coef
-    d = np.linalg.norm(goal[on] - x[on], axis=1)
-    brake = braking_speed(d, p.brake_accel[on], p.control_dt)
-    near = brake < p.speed_cap[on]  # within braking distance: beyond it the speed cap's rows bind
-    on[np.flatnonzero(on)[~near]] = False
-    if not np.any(on):
-        return coef
-    return _cap_preferred_speed(coef, on, brake[near], g, decay, p)
-
-
-def _cap_preferred_speed(coef: np.ndarray, on: np.ndarray, v_ref: np.ndarray, g: np.ndarray,
-                         decay: np.ndarray, p: FleetParams) -> np.ndarray:
-    """(N,) ``coef`` with c = |grad V| / y_ref for the agents ``on`` whose s*(|grad V| / c) exceeds
-    ``v_ref`` (M,) (module doc, "Keeping the goal direction": s* and y_ref)."""
-    w_u, w_1, q = p.w_input[on], p.w_clf[on], p.q[on]
-    v_fxt = decay[on] / g[on]
-    y = g[on] / coef[on]
-    s_star = (q * y + w_1 * y ** 2 * v_fxt) / (w_u + w_1 * y ** 2)
-    disc = q ** 2 + 4.0 * w_1 * w_u * v_ref * (v_fxt - v_ref)
-    raise_ = (s_star > v_ref) & (disc >= 0)
-    y_ref = 2.0 * w_u * v_ref / (q + np.sqrt(np.maximum(disc, 0.0)))
-    out = coef.copy()
-    idx = np.flatnonzero(on)[raise_]
-    out[idx] = g[idx] / y_ref[raise_]
-    return out
-
-
 def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None = None,
             final: np.ndarray | None = None) -> np.ndarray:
     """Row (11c) in slot ``CLF_ROW`` toward ``goal`` (the current targets, default ``p.goal``), with the
-    slack coefficient of :func:`clf_slack_coefficient` (stored as ``-qp.c[:, CLF_ROW]``); returns V (N,).
+    slack coefficient of :func:`.clf_kernel.clf_coefficients` (stored as ``-qp.c[:, CLF_ROW]``); returns V (N,).
     ``final``: (N,) bool, the target is the agent's goal, not a waypoint it passes without stopping
-    (None: every target is a goal); only there the coefficient is raised to stop (:func:`clf_braking_cap`)."""
+    (None: every target is a goal); only there the coefficient is raised to stop (the braking cap)."""
     goal = p.goal if goal is None else goal
     V = sets.goal_value(x, goal, p.goal_radius)
     gradV = sets.goal_gradient(x, goal)
@@ -292,11 +222,17 @@ def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None 
         V[i] = float(np.asarray(g.value(x[i : i + 1])).reshape(-1)[0])
         gradV[i] = np.asarray(g.gradient(x[i : i + 1]), dtype=float).reshape(2)
     decay = sets.fixed_time_decay(V, p.gains)
-    coef = clf_direction_cap(clf_slack_coefficient(V, gradV, p.clf_length), V, gradV, decay, p)
-    coef = clf_braking_cap(coef, V, gradV, decay, p, x, goal, final)
+    coef = clf_coefficients(V, gradV, decay, x, goal, _all_true(p.n) if final is None else final, p.clf_length,
+                            p.is_diffdrive, p.input_limit, p.q, p.w_input, p.w_clf, damped(p), p.brake_accel,
+                            p.speed_cap, p.control_dt)
     qp.set_slack_rows((slice(None), CLF_ROW), A=gradV, c=-coef, b=-decay, kind=ROW_CLF,
                       lo=-np.inf, hi=np.inf, w=p.w_clf, f=p.q)
     return V
+
+
+def _all_true(n: int) -> np.ndarray:
+    """(n,) True (every target is a goal)."""
+    return np.ones(n, dtype=bool)
 
 
 def _barrier_row(qp: QPBatch, p: FleetParams, mask: np.ndarray, col: int, grad: np.ndarray, h: np.ndarray,
