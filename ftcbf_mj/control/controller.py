@@ -102,6 +102,8 @@ class FleetController:
     def make_way(self, obs: Observations) -> None:
         """Set ``target`` of every agent parked at its goal (reached once, every waypoint passed)
         off its sensed neighbours' paths (:mod:`.yielding`); the others keep theirs."""
+        if not self.p.any_yields:
+            return
         final = self.heading_for_goal()
         parked = self.deadlock.arrived & (True if final is None else final) & (self.p.yield_margin > 0)
         if np.any(parked):  # a parked agent's target is its goal, moved (or not) every step

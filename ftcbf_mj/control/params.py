@@ -130,8 +130,8 @@ class FleetParams:
     anticipation: np.ndarray  # right-hand pull per unit proximity of the neighbours ahead (0: off)
     yield_margin: np.ndarray  # m beyond the robust reach that a parked agent clears for a neighbour (0: off)
 
-    # -- row layout ------------------------------------------------------------------
-    @property
+    # -- row layout (computed once: the layout does not change during a run) ---------------
+    @cached_property
     def n_safe_slots(self) -> int:
         return 4 if np.any(self.has_box) else (1 if np.any(self.has_ellipse) else 0)
 
@@ -144,20 +144,49 @@ class FleetParams:
         """First safe-set slot."""
         return CLF_ROW + 1
 
-    @property
+    @cached_property
     def barrier_base(self) -> int:
         """First user-barrier slot."""
         return self.safe_base + self.n_safe_slots + self.n_workspace_slots
 
-    @property
+    @cached_property
     def obstacle_base(self) -> int:
         """First obstacle-row slot (after the user barriers)."""
         return self.barrier_base + len(self.barriers)
 
-    @property
+    @cached_property
     def pair_base(self) -> int:
         """First pair slot."""
         return N_INPUT_ROWS + 1 + self.n_safe_slots + self.n_workspace_slots + len(self.barriers) + self.n_obstacle_slots
+
+    # -- per-run constants of the row builders (computed once; the parameters do not change) ------
+    @cached_property
+    def holonomic_agents(self) -> np.ndarray:
+        """(H,) indices of the holonomic agents."""
+        return np.flatnonzero(~self.is_diffdrive)
+
+    @cached_property
+    def any_diffdrive(self) -> bool:
+        return bool(np.any(self.is_diffdrive))
+
+    @cached_property
+    def holonomic_rate_rows(self) -> bool:
+        """Some holonomic agent has rate rows (an acceleration limit)."""
+        return bool(np.any(self.accel_limit[self.holonomic_agents] > 0))
+
+    @cached_property
+    def damped_goal_approach(self) -> np.ndarray:
+        """(N,) bool: the agents with the damped goal approach (rate rows and ``goal_damping`` > 0, :mod:`.rows`)."""
+        return (self.accel_limit > 0) & (self.goal_damping > 0)
+
+    @cached_property
+    def any_damped(self) -> bool:
+        return bool(np.any(self.damped_goal_approach))
+
+    @cached_property
+    def any_yields(self) -> bool:
+        """Some agent parked at its goal makes way (``yield_margin`` > 0, :mod:`.yielding`)."""
+        return bool(np.any(self.yield_margin > 0))
 
     @cached_property
     def has_waypoints(self) -> bool:

@@ -125,9 +125,9 @@ def cost_terms(qp: QPBatch, p: FleetParams, u_prev: np.ndarray) -> None:
 def goal_approach_cost(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None = None) -> None:
     """Damped goal approach of rate-limited agents (module doc): a cost term only, no row changes.
     ``goal``: the current targets (waypoints), default ``p.goal``."""
-    m = damped(p)
-    if not np.any(m):
+    if not p.any_damped:
         return
+    m = damped(p)
     d_vec = (p.goal if goal is None else goal)[m] - x[m]
     d = np.linalg.norm(d_vec, axis=1)
     s = goal_approach_speed(p, m, d)
@@ -139,7 +139,7 @@ def goal_approach_cost(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndar
 
 def damped(p: FleetParams) -> np.ndarray:
     """(N,) bool: the agents with the damped goal approach (rate rows and ``goal_damping`` > 0)."""
-    return (p.accel_limit > 0) & (p.goal_damping > 0)
+    return p.damped_goal_approach
 
 
 def goal_approach_speed(p: FleetParams, m: np.ndarray, d: np.ndarray) -> np.ndarray:
@@ -166,11 +166,10 @@ def input_rows(p: FleetParams, heading: np.ndarray, u_prev: np.ndarray,
     n, dt = p.n, p.control_dt
     A_in, b_in = box_rows(p.input_limit, n)  # new arrays, written below
     rate = p.accel_limit > 0
-    hol = np.flatnonzero(~p.is_diffdrive)
+    hol = p.holonomic_agents
     if hol.size:
-        holonomic_input_bounds(hol, p.input_limit, p.speed_cap, p.accel_limit, u_prev, dt,
-                               bool(np.any(rate[hol])), b_in)
-    if np.any(p.is_diffdrive):
+        holonomic_input_bounds(hol, p.input_limit, p.speed_cap, p.accel_limit, u_prev, dt, p.holonomic_rate_rows, b_in)
+    if p.any_diffdrive:
         dd = p.is_diffdrive
         l, rw, tw = p.lookahead[dd], p.wheel_radius[dd], p.track_width[dd]
         wcap = wheel_speed_cap(p, dd)
@@ -308,6 +307,8 @@ def workspace_rows(qp: QPBatch, p: FleetParams, x: np.ndarray, hS: np.ndarray) -
 
 def barrier_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> None:
     """One row per user barrier (of the agents it applies to), from slot ``p.barrier_base``."""
+    if not p.barriers:
+        return
     n = p.n
     k = p.barrier_base
     for b in p.barriers:
