@@ -48,10 +48,11 @@ import numpy as np
 from ..sensing import Observations
 from .cooperation import constrained_mask, guard_distance, robustly_cooperative
 from .params import FleetParams
-from .reach import braking_slack_bound, lift_cap, pair_brake_accel
+from .pair_kernel import write_pair_rows
 from .solvers.problem import ROW_PAIR, QPBatch
 
 BETA_MAX = np.deg2rad(75.0)  # cone half-width cap when the estimate is within ~eps of the agent
+SIN_BETA_MAX = float(np.sin(BETA_MAX))
 RECOVERY_SPEED_FRACTION = 0.5  # recovery asks at most this fraction of the agent's top speed
 
 
@@ -81,14 +82,6 @@ def select_pairs(p: FleetParams, obs: Observations) -> PairGeometry:
     return PairGeometry(r=r, dist=dist, reach=reach, constrained=constrained)
 
 
-def _closing(direction: np.ndarray, vhat: np.ndarray, vrec: np.ndarray, worst: np.ndarray) -> np.ndarray:
-    """Largest speed of the neighbour along ``direction`` the rows must allow for (filtered
-    estimate, and the latest one where ``worst``)."""
-    a = np.sum(direction * vhat, axis=1)
-    b = np.where(worst, np.sum(direction * vrec, axis=1), a)
-    return np.maximum(a, b)
-
-
 def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
               radius: np.ndarray | None = None, lift_cap_out: np.ndarray | None = None,
               gap_radius: np.ndarray | None = None) -> tuple[np.ndarray, int]:
@@ -105,7 +98,7 @@ def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
     (eps for a raw estimate); :mod:`.reachability`).
 
     Marks pairs dropped for want of slots in ``geo.constrained``; returns (constrained
-    neighbours per agent, overflow).
+    neighbours per agent, overflow).  The rows are written by :func:`.pair_kernel.write_pair_rows`.
     """
     n = p.n
     n_pair = np.zeros(n, dtype=np.int64)
@@ -113,74 +106,17 @@ def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
     if not sel.size:
         return n_pair, 0
     pi, pj = obs.pair_i, obs.pair_j
-    order = sel[np.lexsort((geo.dist[sel], pi[sel]))]
-    gi = pi[order]
-    rr = geo.r[order]
-    D = geo.reach[order]
-    dd = geo.dist[order]
-    h = D ** 2 - dd ** 2
-    worst_v = p.worst_velocity[gi]
-    # against a neighbour that avoids, only once the estimate is inside D - eps (module doc)
-    deep = ~p.avoids[pj[order]] | (dd < D - p.measurement_error[gi])
-    inside = (h > 0) & deep & p.inside_robust[gi] & (dd > 1e-9)
-    width = 1 + inside.astype(np.int64)  # slots each pair takes
-    csum = np.cumsum(width)
-    first = np.searchsorted(gi, gi, side="left")
-    offset = csum - width - (csum[first] - width[first])  # slots used by nearer pairs of the same agent
-    fits = offset + width <= p.max_neighbors[gi]
-    overflow = int(np.count_nonzero(~fits))
-    if overflow:
-        geo.constrained[order[~fits]] = False
-    order, gi, rr, D, dd, h, inside, offset, worst_v = (
-        a[fits] for a in (order, gi, rr, D, dd, h, inside, offset, worst_v))
-    rad = p.measurement_error[gi] if radius is None else radius[order]
-    cols = p.pair_base + offset
-    vhat = obs.est_velocity[order]
-    vrec = obs.est_velocity_recent[order] if obs.est_velocity_recent is not None else vhat
-    nb = pj[order]
-    if lift_cap_out is not None:  # beta = (eps - rho) + reach_budget eps: the set's unused margin is free
-        eps = p.measurement_error[gi]
-        rho = rad if gap_radius is None else np.minimum(gap_radius[order], rad)
-        cap = lift_cap(dd - D, np.maximum(eps - rho, 0.0) + p.reach_budget[gi] * eps,
-                       pair_brake_accel(p.brake_accel[gi], p.brake_accel[nb]), p.control_dt)
-        lift_cap_out[gi, cols] = cap
-        lift_cap_out[gi[inside], cols[inside] + 1] = cap[inside]
-    out = ~inside
-    if np.any(out):
-        robust_pair_rows(qp, p, gi[out], cols[out], nb[out], rr[out], dd[out], D[out], h[out], vhat[out], vrec[out],
-                         worst_v[out])
-    if np.any(inside):
-        cone_rows(qp, p, gi[inside], cols[inside], nb[inside], rr[inside], dd[inside], D[inside], vhat[inside],
-                  vrec[inside], worst_v[inside], rad[inside])
-    np.add.at(n_pair, gi, 1)
-    return n_pair, overflow
-
-
-def robust_pair_rows(qp: QPBatch, p: FleetParams, g: np.ndarray, cols: np.ndarray, nb: np.ndarray, r: np.ndarray,
-                     dist: np.ndarray, reach: np.ndarray, h: np.ndarray, vhat: np.ndarray, vrec: np.ndarray,
-                     worst: np.ndarray) -> None:
-    """Row (11e) of pairs (g observes nb) in slots ``cols`` (module doc)."""
-    e_v = p.velocity_error[g]
-    hi = np.minimum(p.slack_max[g], braking_slack_bound(dist, reach, pair_brake_accel(p.brake_accel[g],
-                                                                                      p.brake_accel[nb]),
-                                                        p.control_dt))
-    qp.set_slack_rows((g, cols), A=-2.0 * r, c=h, b=-2.0 * _closing(r, vhat, vrec, worst) - 2.0 * dist * e_v,
-                      kind=ROW_PAIR, lo=p.slack_min[g], hi=hi, w=p.w_pair[g], neighbor=nb)
-
-
-def cone_rows(qp: QPBatch, p: FleetParams, g: np.ndarray, cols: np.ndarray, nb: np.ndarray, r: np.ndarray,
-              dist: np.ndarray, reach: np.ndarray, vhat: np.ndarray, vrec: np.ndarray, worst: np.ndarray,
-              radius: np.ndarray) -> None:
-    """The two cone rows of pairs (g observes nb) inside the reach, in slots ``cols`` and ``cols + 1``;
-    ``radius``: of the disc around the estimate that contains the neighbour (eps, or smaller)."""
-    e_v = p.velocity_error[g]
-    unit = r / dist[:, None]
-    sin_b = np.minimum(radius / dist, np.sin(BETA_MAX))
-    cos_b = np.sqrt(1.0 - sin_b ** 2)
-    s_rec = np.minimum(p.recovery_gain[g] * (reach - dist), RECOVERY_SPEED_FRACTION * p.max_speed[g])
-    for side, col in ((1.0, cols), (-1.0, cols + 1)):
-        u = np.stack([unit[:, 0] * cos_b - side * unit[:, 1] * sin_b,
-                      side * unit[:, 0] * sin_b + unit[:, 1] * cos_b], axis=1)
-        # u.v_i >= max u.v_j + eps_v + s_rec - sigma,  sigma in [0, s_rec]
-        qp.set_slack_rows((g, col), A=-u, c=-1.0, b=-_closing(u, vhat, vrec, worst) - e_v - s_rec,
-                          kind=ROW_PAIR, lo=0.0, hi=s_rec, w=p.recovery_weight[g], neighbor=nb)
+    order = sel[np.lexsort((geo.dist[sel], pi[sel]))]  # by observer, nearest first
+    vhat = obs.est_velocity
+    vrec = obs.est_velocity_recent if obs.est_velocity_recent is not None else vhat
+    none = np.zeros(0)
+    cap_out = lift_cap_out if lift_cap_out is not None else np.zeros((0, 0))
+    overflow = write_pair_rows(
+        order, pi, pj, geo.r, geo.dist, geo.reach, vhat, vrec, none if radius is None else radius, radius is not None,
+        none if gap_radius is None else gap_radius, gap_radius is not None, lift_cap_out is not None, cap_out,
+        geo.constrained, p.pair_base, p.max_neighbors, p.measurement_error, p.avoids, p.inside_robust,
+        p.worst_velocity, p.velocity_error, p.slack_min, p.slack_max, p.brake_accel, p.w_pair, p.recovery_gain,
+        p.max_speed, p.recovery_weight, p.reach_budget, SIN_BETA_MAX, RECOVERY_SPEED_FRACTION, p.control_dt, ROW_PAIR,
+        qp.A, qp.b, qp.c, qp.has_slack, qp.active, qp.kind, qp.slack_lo, qp.slack_hi, qp.slack_w, qp.slack_f,
+        qp.neighbor, n_pair)
+    return n_pair, int(overflow)

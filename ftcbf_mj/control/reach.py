@@ -25,7 +25,7 @@ controller's rows are bitwise reproducible.
 from __future__ import annotations
 
 import numpy as np
-from numba import vectorize
+from numba import njit, vectorize
 
 from ..robots import DIFFDRIVE, RobotParams
 
@@ -122,12 +122,24 @@ def surprise_margin(avoids: bool, accel_limit: float, max_speed: float, robot: R
     return dv * dt if np.isfinite(dv) else 0.0
 
 
-def pair_brake_accel(brake_i: np.ndarray, brake_j: np.ndarray) -> np.ndarray:
-    """Braking capability of a pair, a_p = a_i + min(a_i, a_j): i brakes fully, j at most as hard."""
-    return brake_i + np.minimum(brake_i, brake_j)
+@vectorize(["float64(float64, float64)"], cache=True)
+def pair_brake_accel(brake_i, brake_j):  # (np.ndarray, np.ndarray) -> np.ndarray
+    """Braking capability of a pair, a_p = a_i + min(a_i, a_j): i brakes fully, j at most as hard.
+    A compiled ufunc: elementwise on arrays, and callable inside numba kernels."""
+    return brake_i + (brake_i if brake_i <= brake_j else brake_j)
 
 
-def braking_slack_bound(dist: np.ndarray, reach: np.ndarray, a_pair: np.ndarray, dt: float) -> np.ndarray:
+@njit(cache=True)
+def braking_slack_bound_one(dist, reach, a_pair, dt):
+    """The bound of :func:`braking_slack_bound` for one pair (scalars; for numba kernels)."""
+    gap = dist - reach
+    if np.isfinite(a_pair) and gap > 0:
+        return 2.0 * dist * braking_speed(gap, a_pair, dt) / (dist * dist - reach * reach)
+    return np.inf
+
+
+@njit(cache=True)
+def braking_slack_bound(dist, reach, a_pair, dt):  # (np.ndarray, np.ndarray, np.ndarray, float) -> np.ndarray
     """(P,) upper slack bound that makes pair row (11e) read "closing speed <= s_brake(gap)".
 
     With g = |r| - D the estimated gap, the row -2 r.v + h~ delta <= ... allows a closing speed of
@@ -135,25 +147,29 @@ def braking_slack_bound(dist: np.ndarray, reach: np.ndarray, a_pair: np.ndarray,
     that the speed from which the pair still stops within g.  inf where a_p is not finite or
     g <= 0 (the row then keeps ``slack_max``, the paper's form).
     """
-    gap = dist - reach
-    out = np.full(len(dist), np.inf)
-    ok = np.isfinite(a_pair) & (gap > 0)
-    if np.any(ok):
-        a, g = a_pair[ok], gap[ok]
-        s_brake = braking_speed(g, a, dt)
-        out[ok] = 2.0 * dist[ok] * s_brake / (dist[ok] ** 2 - reach[ok] ** 2)
+    out = np.empty(dist.shape[0])
+    for k in range(dist.shape[0]):
+        out[k] = braking_slack_bound_one(dist[k], reach[k], a_pair[k], dt)
     return out
 
 
-def lift_cap(gap: np.ndarray, budget: np.ndarray, a_pair: np.ndarray, dt: float) -> np.ndarray:
+@njit(cache=True)
+def lift_cap_one(gap, budget, a_pair, dt):
+    """The cap of :func:`lift_cap` for one pair (scalars; for numba kernels)."""
+    if np.isfinite(a_pair) and a_pair > 0 and budget > 0:
+        gb = gap + budget
+        return braking_speed(gb if gb >= 0.0 else 0.0, a_pair, dt) - braking_speed(gap if gap >= 0.0 else 0.0, a_pair, dt)
+    return 0.0
+
+
+@njit(cache=True)
+def lift_cap(gap, budget, a_pair, dt):  # (np.ndarray, np.ndarray, np.ndarray, float) -> np.ndarray
     """(P,) m/s: the most the reachable floor may raise a pair row's allowed closing speed
     (:mod:`.reachability`), s_brake(max(g + beta, 0), a_p) - s_brake(max(g, 0), a_p) with g the
     estimated gap |r| - D (negative inside the reach) and beta = ``budget`` (m); 0 where a_p is
     not finite or beta <= 0.  The row then allows at most s_brake(max(g + beta, 0)): the braking
     row of the same pair with the reach D - beta."""
-    out = np.zeros(len(gap))
-    ok = np.isfinite(a_pair) & (a_pair > 0) & (budget > 0)
-    if np.any(ok):
-        a, g, b = a_pair[ok], gap[ok], budget[ok]
-        out[ok] = braking_speed(np.maximum(g + b, 0.0), a, dt) - braking_speed(np.maximum(g, 0.0), a, dt)
+    out = np.empty(gap.shape[0])
+    for k in range(gap.shape[0]):
+        out[k] = lift_cap_one(gap[k], budget[k], a_pair[k], dt)
     return out

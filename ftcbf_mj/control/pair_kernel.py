@@ -1,0 +1,124 @@
+"""The pair rows of QP (11) written into the batch, compiled (numba): the only copy of their formulas.
+
+For the constrained pairs in ``order`` (sorted by observer, nearest first: :func:`.pair_rows.pair_rows`),
+with r = x_i - x^_j, d = |r|, D the reach and h~ = D^2 - d^2 (module doc of :mod:`.pair_rows`):
+
+* slots: each pair takes 1 slot, or 2 for cone rows (h~ > 0, inside_robust, d > 1e-9, and the
+  neighbour ignores others or d < D - eps); a pair whose slots end beyond ``max_neighbors`` is
+  dropped (overflow) and its ``constrained`` flag cleared;
+* row (11e): A = -2 r, c = h~, b = -2 max(r . v^_j, r . v^_j,latest) - 2 d eps_v, slack in
+  [slack_min, min(slack_max, braking_slack_bound)], weight w_n;
+* cone rows, for both edge directions u = R(+-beta) r / d, sin beta = min(rho / d, sin BETA_MAX):
+  A = -u, c = -1, b = -max(u . v^_j, u . v^_j,latest) - eps_v - s_rec, slack in [0, s_rec],
+  s_rec = min(recovery_gain (D - d), RECOVERY_SPEED_FRACTION v_max), weight ``recovery_weight``;
+* the reachable floor's cap of every slot (:func:`.reach.lift_cap_one`, beta = max(eps - rho', 0) +
+  reach_budget eps, rho' = min(gap radius, rho)) when ``cap_on``.
+
+"latest" counts only for observers with ``worst_velocity``.  The operations are those of the
+numpy code they replaced, in the same order (IEEE double, no fast-math), so every row is the
+same to the bit.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .reach import braking_slack_bound_one, lift_cap_one, pair_brake_accel
+
+
+@njit(cache=True, inline="always")
+def _closing(dx, dy, vh, vr, p, worst):
+    """Largest speed of the neighbour along (dx, dy) the rows allow for (filtered, and latest where ``worst``)."""
+    a = dx * vh[p, 0] + dy * vh[p, 1]
+    b = dx * vr[p, 0] + dy * vr[p, 1] if worst else a
+    return a if a >= b else b
+
+
+@njit(cache=True)
+def write_pair_rows(order, pair_i, pair_j, r, dist, reach, vhat, vrec, radius, use_radius, gap_radius, use_gap,
+                    cap_on, cap_out, constrained, pair_base, max_neighbors, measurement_error, avoids, inside_robust,
+                    worst_velocity, velocity_error, slack_min, slack_max, brake_accel, w_pair, recovery_gain,
+                    max_speed, recovery_weight, reach_budget, sin_beta_max, recovery_fraction, dt, row_kind,
+                    A, b, c, has_slack, active, kind, slack_lo, slack_hi, slack_w, slack_f, neighbor, n_pair):
+    """Rows of the pairs ``order`` into the batch arrays (module doc); ``radius`` (P,) the disc radius
+    around each estimate where ``use_radius`` (else eps), ``gap_radius`` (P,) where ``use_gap``.
+    Counts the rows per observer into ``n_pair``; returns the overflow."""
+    overflow = 0
+    used = 0
+    prev = -1
+    for k in range(order.shape[0]):
+        p = order[k]
+        i = pair_i[p]
+        j = pair_j[p]
+        if i != prev:
+            used = 0
+            prev = i
+        D = reach[p]
+        d = dist[p]
+        h = D * D - d * d
+        eps = measurement_error[i]
+        deep = (not avoids[j]) or (d < D - eps)
+        inside = (h > 0) and deep and inside_robust[i] and (d > 1e-9)
+        width = 2 if inside else 1
+        offset = used
+        used += width
+        if offset + width > max_neighbors[i]:
+            overflow += 1
+            constrained[p] = False
+            continue
+        col = pair_base + offset
+        rad = radius[p] if use_radius else eps
+        worst = worst_velocity[i]
+        a_pair = pair_brake_accel(brake_accel[i], brake_accel[j])
+        if cap_on:
+            rho = rad
+            if use_gap:
+                rho = gap_radius[p] if gap_radius[p] <= rad else rad
+            spare = eps - rho
+            cap = lift_cap_one(d - D, (spare if spare >= 0.0 else 0.0) + reach_budget[i] * eps, a_pair, dt)
+            cap_out[i, col] = cap
+            if inside:
+                cap_out[i, col + 1] = cap
+        rx, ry = r[p, 0], r[p, 1]
+        e_v = velocity_error[i]
+        if not inside:
+            bound = braking_slack_bound_one(d, D, a_pair, dt)
+            hi = slack_max[i] if slack_max[i] <= bound else bound
+            A[i, col, 0] = -2.0 * rx
+            A[i, col, 1] = -2.0 * ry
+            c[i, col] = h
+            b[i, col] = -2.0 * _closing(rx, ry, vhat, vrec, p, worst) - 2.0 * d * e_v
+            slack_lo[i, col] = slack_min[i]
+            slack_hi[i, col] = hi
+            slack_w[i, col] = w_pair[i]
+        else:
+            ux, uy = rx / d, ry / d
+            sb = rad / d
+            sin_b = sb if sb <= sin_beta_max else sin_beta_max
+            cos_b = math.sqrt(1.0 - sin_b * sin_b)
+            rec = recovery_gain[i] * (D - d)
+            top = recovery_fraction * max_speed[i]
+            s_rec = rec if rec <= top else top
+            for side in range(2):
+                sg = 1.0 if side == 0 else -1.0
+                ex = ux * cos_b - sg * uy * sin_b
+                ey = sg * ux * sin_b + uy * cos_b
+                cc = col + side
+                A[i, cc, 0] = -ex
+                A[i, cc, 1] = -ey
+                c[i, cc] = -1.0
+                b[i, cc] = -_closing(ex, ey, vhat, vrec, p, worst) - e_v - s_rec
+                slack_lo[i, cc] = 0.0
+                slack_hi[i, cc] = s_rec
+                slack_w[i, cc] = recovery_weight[i]
+        for cc in range(col, col + width):
+            has_slack[i, cc] = True
+            active[i, cc] = True
+            kind[i, cc] = row_kind
+            slack_f[i, cc] = 0.0
+            neighbor[i, cc] = j
+        n_pair[i] += 1
+    return overflow
