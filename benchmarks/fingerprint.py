@@ -10,6 +10,9 @@ after it::
     python benchmarks/fingerprint.py --out /tmp/after.json --compare /tmp/before.json
 
 ``--duration S`` shortens every run to at most S simulated seconds (use the same for both).
+``--stress A:B`` adds the stress scenes of seeds A..B-1 (random fleets, policies, faults:
+:func:`ftcbf_mj.experiments.stress.scenes.scene_for_seed`), which reach rows the shipped scenes
+rarely do (cone rows, slot overflow, dropouts).
 Exit code 1 when a compared fingerprint differs.
 """
 
@@ -39,7 +42,7 @@ def digest(arrays: list[np.ndarray]) -> str:
     return h.hexdigest()
 
 
-def fingerprint(scene: str, engine: str, duration: float | None) -> dict:
+def fingerprint(scene: str | dict, engine: str, duration: float | None) -> dict:
     """One run's fingerprints (``main``: position and command; ``all``: every non-timer array)."""
     from ftcbf_mj.api import run
     from ftcbf_mj.scene import load_scene
@@ -66,15 +69,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scenes", default=",".join(SCENES))
     ap.add_argument("--engines", default=",".join(ENGINES))
     ap.add_argument("--duration", type=float, default=None, help="at most this many simulated seconds per run")
+    ap.add_argument("--stress", default="", help="also the stress scenes of seeds A:B")
     ap.add_argument("--out", help="write the fingerprints to this JSON file")
     ap.add_argument("--compare", help="compare with the fingerprints in this JSON file")
     args = ap.parse_args(argv)
     ref = json.load(open(args.compare)) if args.compare else None
     out: dict[str, dict] = {}
     bad = 0
-    for scene in args.scenes.split(","):
+    cases: list[tuple[str, str | dict]] = [(name, name) for name in args.scenes.split(",") if name]
+    if args.stress:
+        from ftcbf_mj.experiments.stress.scenes import scene_for_seed
+
+        a, b = (int(v) for v in args.stress.split(":"))
+        cases += [(f"stress_{seed}", scene_for_seed(seed)) for seed in range(a, b)]
+    for name, scene in cases:
         for engine in args.engines.split(","):
-            key = f"{scene}/{engine}"
+            key = f"{name}/{engine}"
             fp = fingerprint(scene, engine, args.duration)
             out[key] = fp
             verdict = ""
