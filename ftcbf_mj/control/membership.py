@@ -2,7 +2,7 @@
 
 Everything is vectorised over P sets and laid out component-major, so that every
 elementwise operation runs on contiguous rows: points are (2, P), template values (K, P),
-radii (P,).  Pure numpy.
+radii (P,).  numpy and numba, no other dependency.
 
 Lens.  The smallest disc enclosing D(a, r_a) ∩ D(b, r_b) (``lens_disc``), with d = |b - a|,
 u = (b - a)/d and x = (d^2 + r_a^2 - r_b^2) / (2 d) the signed distance from a to the chord
@@ -39,13 +39,19 @@ tight values every line touches P and its vertices are v_k = line_k ∩ line_{k+
 (``adjacent_vertices``; some coincide where an edge has length 0).  ``vertex_disc`` encloses
 them: centre c0 = (2/K) sum_k h_k u_k (the least-squares centre of the K/2 slabs; exactly z
 for the template of a disc D(z, r)), radius max_k |v_k - c0|.
+
+Compiled: each function is a numba loop over the sets doing the operations of the numpy code it
+replaced, in the same order (the same values to the bit); the one exception is the centre c0,
+a matrix product left to numpy (BLAS), since a compiled sum would round differently.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 __all__ = ["lens_disc", "Template", "make_template", "disc_support", "tighten", "empty_polygon",
            "adjacent_vertices", "vertex_disc", "halfplane_gap"]
@@ -58,26 +64,52 @@ def lens_disc(a: np.ndarray, ra: np.ndarray, b: np.ndarray, rb: np.ndarray
     ``a``, ``b`` are (2, P).  Where the intersection is empty the result is D(b, rb) with
     ``empty`` True.  An infinite radius stands for the whole plane.  Cases: module doc.
     """
-    ax, ay = a[0], a[1]
-    dx, dy = b[0] - ax, b[1] - ay
-    d = np.sqrt(dx * dx + dy * dy)
-    fin = np.isfinite(ra) & np.isfinite(rb)
-    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
-        ds = np.where(d > 0, d, 1.0)
-        x = (d * d + ra * ra - rb * rb) / (2.0 * ds)
-        x = np.where(fin, x, 0.0)
-        radius = np.sqrt(np.maximum(ra * ra - x * x, 0.0))
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    n = a.shape[1]
+    ra = np.ascontiguousarray(np.broadcast_to(np.asarray(ra, dtype=float), (n,)))
+    rb = np.ascontiguousarray(np.broadcast_to(np.asarray(rb, dtype=float), (n,)))
+    return _lens_disc(a, ra, b, rb)
+
+
+@njit(cache=True)
+def _lens_disc(a, ra, b, rb):
+    """:func:`lens_disc`, compiled: one pass over the P pairs (the only copy of the lens formulas)."""
+    n = a.shape[1]
+    c = np.empty((2, n))
+    radius = np.empty(n)
+    empty = np.empty(n, dtype=np.bool_)
+    for p in range(n):
+        ax, ay = a[0, p], a[1, p]
+        bx, by = b[0, p], b[1, p]
+        r_a, r_b = ra[p], rb[p]
+        dx, dy = bx - ax, by - ay
+        d = math.sqrt(dx * dx + dy * dy)
+        fa, fb = math.isfinite(r_a), math.isfinite(r_b)
+        fin = fa and fb
+        ds = d if d > 0 else 1.0
+        x = (d * d + r_a * r_a - r_b * r_b) / (2.0 * ds)
+        if not fin:
+            x = 0.0
+        q = r_a * r_a - x * x
+        rad = math.sqrt(q if (q >= 0.0 or q != q) else 0.0)  # np.maximum (NaN propagates)
         f = x / ds
-    # d = 0 falls in the two cases below as well: x = (ra^2 - rb^2)/2 picks the smaller disc
-    take_a = (fin & (x <= 0.0)) | (~np.isfinite(rb) & np.isfinite(ra))
-    take_b = ~take_a & ((fin & (x >= d)) | ~np.isfinite(ra))
-    empty = fin & (d > ra + rb)
-    take_b |= empty
-    take_a &= ~empty
-    cx = np.where(take_a, ax, np.where(take_b, b[0], ax + f * dx))
-    cy = np.where(take_a, ay, np.where(take_b, b[1], ay + f * dy))
-    radius = np.where(take_a, ra, np.where(take_b, rb, np.minimum(radius, np.minimum(ra, rb))))
-    return np.stack([cx, cy]), radius, empty
+        # d = 0 falls in the two cases below as well: x = (ra^2 - rb^2)/2 picks the smaller disc
+        take_a = (fin and x <= 0.0) or (not fb and fa)
+        take_b = (not take_a) and ((fin and x >= d) or not fa)
+        e = fin and d > r_a + r_b
+        take_b = take_b or e
+        take_a = take_a and not e
+        if take_a:
+            c[0, p], c[1, p], radius[p] = ax, ay, r_a
+        elif take_b:
+            c[0, p], c[1, p], radius[p] = bx, by, r_b
+        else:
+            m = r_a if r_a <= r_b else r_b
+            c[0, p], c[1, p] = ax + f * dx, ay + f * dy
+            radius[p] = rad if rad <= m else m
+        empty[p] = e
+    return c, radius, empty
 
 
 @dataclass(frozen=True)
@@ -118,43 +150,114 @@ def make_template(sides: int) -> Template:
 
 def disc_support(z: np.ndarray, r: np.ndarray, t: Template) -> np.ndarray:
     """(K, P) template values of D(z, r), z (2, P): u_k . z + r."""
-    U = t.normals
-    return U[:, 0:1] * z[0] + U[:, 1:2] * z[1] + r
+    z = np.asarray(z, dtype=float)
+    return _disc_support(z, np.ascontiguousarray(np.broadcast_to(np.asarray(r, dtype=float), (z.shape[1],))),
+                         t.normals)
+
+
+@njit(cache=True)
+def _disc_support(z, r, U):
+    out = np.empty((U.shape[0], z.shape[1]))
+    for k in range(U.shape[0]):
+        for p in range(z.shape[1]):
+            out[k, p] = U[k, 0] * z[0, p] + U[k, 1] * z[1, p] + r[p]
+    return out
 
 
 def tighten(h: np.ndarray, t: Template) -> np.ndarray:
     """(K, P) exact support values of {x : U x <= h} (where it is non-empty; module doc)."""
+    return _tighten(np.asarray(h, dtype=float), t.combo_a, t.combo_b, t.alpha, t.beta)
+
+
+@njit(cache=True)
+def _tighten(h, combo_a, combo_b, alpha, beta):
     out = h.copy()
-    for c in range(t.alpha.size):
-        np.minimum(out, t.alpha[c] * h[t.combo_a[c]] + t.beta[c] * h[t.combo_b[c]], out=out)
+    for c in range(alpha.shape[0]):
+        for k in range(h.shape[0]):
+            ka, kb = combo_a[c, k], combo_b[c, k]
+            for p in range(h.shape[1]):
+                v = alpha[c] * h[ka, p] + beta[c] * h[kb, p]
+                if not out[k, p] <= v:  # np.minimum (NaN propagates)
+                    out[k, p] = v if out[k, p] == out[k, p] else out[k, p]
     return out
 
 
 def empty_polygon(h_tight: np.ndarray, tol: np.ndarray) -> np.ndarray:
     """(P,) bool: some width h*_k + h*_{k+K/2} is below -tol (the polygon is empty)."""
-    half = h_tight.shape[0] // 2
-    width = h_tight[:half] + h_tight[half:]
-    return np.min(width, axis=0) < -tol
+    h_tight = np.asarray(h_tight, dtype=float)
+    return _empty_polygon(h_tight, np.ascontiguousarray(np.broadcast_to(np.asarray(tol, dtype=float),
+                                                                        (h_tight.shape[1],))))
+
+
+@njit(cache=True)
+def _empty_polygon(h, tol):
+    half = h.shape[0] // 2
+    out = np.empty(h.shape[1], dtype=np.bool_)
+    for p in range(h.shape[1]):
+        w = h[0, p] + h[half, p]
+        for k in range(1, half):
+            v = h[k, p] + h[k + half, p]
+            if v < w or v != v:
+                w = v
+        out[p] = w < -tol[p]
+    return out
 
 
 def adjacent_vertices(h_tight: np.ndarray, t: Template) -> tuple[np.ndarray, np.ndarray]:
     """Vertices v_k = line_k ∩ line_{k+1} of a tightened polygon: (x (K, P), y (K, P))."""
-    h1 = h_tight[t.next]
-    inv = t.inverse
-    return (inv[0, 0][:, None] * h_tight + inv[0, 1][:, None] * h1,
-            inv[1, 0][:, None] * h_tight + inv[1, 1][:, None] * h1)
+    return _adjacent_vertices(np.asarray(h_tight, dtype=float), t.inverse, t.next)
+
+
+@njit(cache=True)
+def _adjacent_vertices(h, inv, nxt):
+    K, n = h.shape
+    vx = np.empty((K, n))
+    vy = np.empty((K, n))
+    for k in range(K):
+        k1 = nxt[k]
+        for p in range(n):
+            vx[k, p] = inv[0, 0, k] * h[k, p] + inv[0, 1, k] * h[k1, p]
+            vy[k, p] = inv[1, 0, k] * h[k, p] + inv[1, 1, k] * h[k1, p]
+    return vx, vy
 
 
 def vertex_disc(vx: np.ndarray, vy: np.ndarray, h: np.ndarray, t: Template) -> tuple[np.ndarray, np.ndarray]:
     """A disc enclosing the vertices (``adjacent_vertices``): centre (2/K) sum_k h_k u_k (2, P),
     radius the farthest vertex (P,)."""
-    c0 = (2.0 / t.sides) * (t.normals.T @ h)
-    ex, ey = vx - c0[0], vy - c0[1]
-    return c0, np.sqrt(np.max(ex * ex + ey * ey, axis=0))
+    c0 = (2.0 / t.sides) * (t.normals.T @ h)  # numpy (BLAS): a compiled sum would round differently
+    return c0, _farthest(vx, vy, c0)
+
+
+@njit(cache=True)
+def _farthest(vx, vy, c0):
+    K, n = vx.shape
+    out = np.empty(n)
+    for p in range(n):
+        m = -np.inf
+        for k in range(K):
+            ex, ey = vx[k, p] - c0[0, p], vy[k, p] - c0[1, p]
+            v = ex * ex + ey * ey
+            if v > m or v != v:
+                m = v
+        out[p] = math.sqrt(m)
+    return out
 
 
 def halfplane_gap(x: np.ndarray, h: np.ndarray, t: Template) -> np.ndarray:
     """(P,) max_k (u_k . x - h_k), x (2, P): a lower bound on the distance from x to the polygon
     (each half-plane contains it), 0 or less when x is inside."""
-    U = t.normals
-    return np.max(U[:, 0:1] * x[0] + U[:, 1:2] * x[1] - h, axis=0)
+    return _halfplane_gap(np.asarray(x, dtype=float), np.asarray(h, dtype=float), t.normals)
+
+
+@njit(cache=True)
+def _halfplane_gap(x, h, U):
+    K, n = h.shape
+    out = np.empty(n)
+    for p in range(n):
+        m = -np.inf
+        for k in range(K):
+            v = U[k, 0] * x[0, p] + U[k, 1] * x[1, p] - h[k, p]
+            if v > m or v != v:
+                m = v
+        out[p] = m
+    return out
