@@ -50,8 +50,40 @@ def clf_coefficients(V, gradV, decay, x, target, final, length, is_diffdrive, in
     """(N,) the slack coefficient c of every agent's CLF row (module doc); ``final`` (N,) bool:
     the target is the agent's goal (the braking cap applies), ``damped`` (N,) bool: the agent has
     the damped goal approach."""
+    out = np.empty(V.shape[0])
+    _coefficients(V, gradV, decay, x, target, final, length, is_diffdrive, input_limit, q, w_input, w_clf,
+                  damped, brake_accel, speed_cap, dt, out)
+    return out
+
+
+@njit(cache=True)
+def write_clf_row(V, gradV, decay, x, target, final, length, is_diffdrive, input_limit, q, w_input, w_clf,
+                  damped, brake_accel, speed_cap, dt, col, row_kind, A, b, c, has_slack, active, kind, slack_lo,
+                  slack_hi, slack_w, slack_f):
+    """Row (11c) of every agent into slot ``col`` of the batch arrays: ``grad V . v - c delta_1 <=
+    -decay``, delta_1 free, cost 1/2 w_1 delta_1^2 + q delta_1, c from :func:`clf_coefficients`."""
     n = V.shape[0]
-    out = np.empty(n)
+    coef = np.empty(n)
+    _coefficients(V, gradV, decay, x, target, final, length, is_diffdrive, input_limit, q, w_input, w_clf,
+                  damped, brake_accel, speed_cap, dt, coef)
+    for i in range(n):
+        A[i, col, 0] = gradV[i, 0]
+        A[i, col, 1] = gradV[i, 1]
+        c[i, col] = -coef[i]
+        b[i, col] = -decay[i]
+        has_slack[i, col] = True
+        active[i, col] = True
+        kind[i, col] = row_kind
+        slack_lo[i, col] = -np.inf
+        slack_hi[i, col] = np.inf
+        slack_w[i, col] = w_clf[i]
+        slack_f[i, col] = q[i]
+
+
+@njit(cache=True)
+def _coefficients(V, gradV, decay, x, target, final, length, is_diffdrive, input_limit, q, w_input, w_clf,
+                  damped, brake_accel, speed_cap, dt, out):
+    n = V.shape[0]
     for i in range(n):
         gx, gy = gradV[i, 0], gradV[i, 1]
         g = math.sqrt(gx * gx + gy * gy)
@@ -76,4 +108,3 @@ def clf_coefficients(V, gradV, decay, x, target, final, length, is_diffdrive, in
             if brake < speed_cap[i]:
                 c = _preferred_speed_cap(c, brake, g, decay[i], q[i], w_input[i], w_clf[i])
         out[i] = c
-    return out

@@ -26,6 +26,7 @@ from functools import cached_property
 import numpy as np
 
 from ..obstacles import ObstacleSet
+from ..robots import box_rows
 from . import reach
 from .barriers import Barrier, GoalSet
 from .sets import FixedTimeGains
@@ -164,6 +165,12 @@ class FleetParams:
     def holonomic_agents(self) -> np.ndarray:
         """(H,) indices of the holonomic agents."""
         return np.flatnonzero(~self.is_diffdrive)
+
+    @cached_property
+    def input_box(self) -> tuple[np.ndarray, np.ndarray]:
+        """(N, 4, 2), (N, 4): the input box rows |u_x|, |u_y| <= ``input_limit`` (:func:`ftcbf_mj.robots.box_rows`);
+        copy before writing."""
+        return box_rows(self.input_limit, self.n)
 
     @cached_property
     def any_diffdrive(self) -> bool:

@@ -105,9 +105,9 @@ from __future__ import annotations
 import numpy as np
 
 from ..options import CLF_NORMALIZATIONS
-from ..robots import box_rows, point_velocity_to_unicycle, unicycle_to_wheels, wheel_limit_rows
+from ..robots import point_velocity_to_unicycle, unicycle_to_wheels, wheel_limit_rows
 from . import sets
-from .clf_kernel import clf_coefficients
+from .clf_kernel import write_clf_row
 from .input_kernel import holonomic_input_bounds
 from .params import CLF_ROW, N_INPUT_ROWS, FleetParams
 from .reach import braking_speed
@@ -164,7 +164,8 @@ def input_rows(p: FleetParams, heading: np.ndarray, u_prev: np.ndarray,
     the headings it was mapped at (None on the first step: robots start at rest).
     """
     n, dt = p.n, p.control_dt
-    A_in, b_in = box_rows(p.input_limit, n)  # new arrays, written below
+    A_box, b_box = p.input_box
+    A_in, b_in = A_box.copy(), b_box.copy()  # new arrays, written below
     rate = p.accel_limit > 0
     hol = p.holonomic_agents
     if hol.size:
@@ -211,7 +212,7 @@ def clf_length(normalization: str, weight_clf: float, weight_input: float) -> fl
 def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None = None,
             final: np.ndarray | None = None) -> np.ndarray:
     """Row (11c) in slot ``CLF_ROW`` toward ``goal`` (the current targets, default ``p.goal``), with the
-    slack coefficient of :func:`.clf_kernel.clf_coefficients` (stored as ``-qp.c[:, CLF_ROW]``); returns V (N,).
+    slack coefficient of :func:`.clf_kernel.clf_coefficients` (written by :func:`.clf_kernel.write_clf_row`; stored as ``-qp.c[:, CLF_ROW]``); returns V (N,).
     ``final``: (N,) bool, the target is the agent's goal, not a waypoint it passes without stopping
     (None: every target is a goal); only there the coefficient is raised to stop (the braking cap)."""
     goal = p.goal if goal is None else goal
@@ -221,11 +222,10 @@ def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None 
         V[i] = float(np.asarray(g.value(x[i : i + 1])).reshape(-1)[0])
         gradV[i] = np.asarray(g.gradient(x[i : i + 1]), dtype=float).reshape(2)
     decay = sets.fixed_time_decay(V, p.gains)
-    coef = clf_coefficients(V, gradV, decay, x, goal, _all_true(p.n) if final is None else final, p.clf_length,
-                            p.is_diffdrive, p.input_limit, p.q, p.w_input, p.w_clf, damped(p), p.brake_accel,
-                            p.speed_cap, p.control_dt)
-    qp.set_slack_rows((slice(None), CLF_ROW), A=gradV, c=-coef, b=-decay, kind=ROW_CLF,
-                      lo=-np.inf, hi=np.inf, w=p.w_clf, f=p.q)
+    write_clf_row(V, gradV, decay, x, goal, _all_true(p.n) if final is None else final, p.clf_length,
+                  p.is_diffdrive, p.input_limit, p.q, p.w_input, p.w_clf, damped(p), p.brake_accel, p.speed_cap,
+                  p.control_dt, CLF_ROW, ROW_CLF, qp.A, qp.b, qp.c, qp.has_slack, qp.active, qp.kind, qp.slack_lo,
+                  qp.slack_hi, qp.slack_w, qp.slack_f)
     return V
 
 
