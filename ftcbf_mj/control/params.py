@@ -167,6 +167,16 @@ class FleetParams:
         return np.flatnonzero(~self.is_diffdrive)
 
     @cached_property
+    def ellipse_agents(self) -> np.ndarray:
+        """(E,) indices of the agents with an elliptic safe set."""
+        return np.flatnonzero(self.has_ellipse)
+
+    @cached_property
+    def box_agents(self) -> np.ndarray:
+        """(B,) indices of the agents with a box safe set."""
+        return np.flatnonzero(self.has_box)
+
+    @cached_property
     def input_box(self) -> tuple[np.ndarray, np.ndarray]:
         """(N, 4, 2), (N, 4): the input box rows |u_x|, |u_y| <= ``input_limit`` (:func:`ftcbf_mj.robots.box_rows`);
         copy before writing."""

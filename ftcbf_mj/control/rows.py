@@ -89,7 +89,7 @@ default) the row's right-hand side is the second-order term's bound -dt lambda_m
 then h_{k+1} <= (1 - delta dt) h_k <= 0 exactly for a single integrator (0 as printed, without).  The workspace box (:func:`workspace_rows`) and user barriers
 (:func:`barrier_rows`) are rows of the same form.
 
-Braking at the safe set (:func:`brake_safe_rows`, agents with a finite braking capability a_b,
+Braking at the safe set (:func:`.barrier_kernel.write_barrier_rows`, agents with a finite braking capability a_b,
 inside their set).  With delta up to slack_max the row lets the agent move out along
 n = grad h / |grad h| at (b + |h| delta) / |grad h|, about slack_max times its distance to the
 boundary per second: a rate-limited robot at its speed cap reaches the boundary before it can
@@ -107,6 +107,7 @@ import numpy as np
 from ..options import CLF_NORMALIZATIONS
 from ..robots import point_velocity_to_unicycle, unicycle_to_wheels, wheel_limit_rows
 from . import sets
+from .barrier_kernel import write_barrier_rows
 from .clf_kernel import write_clf_row
 from .input_kernel import holonomic_input_bounds
 from .params import CLF_ROW, N_INPUT_ROWS, FleetParams
@@ -241,23 +242,13 @@ def _barrier_row(qp: QPBatch, p: FleetParams, mask: np.ndarray, col: int, grad: 
                       w=weight)
 
 
-def brake_safe_rows(qp: QPBatch, p: FleetParams, mask: np.ndarray, col: int, h: np.ndarray, grad: np.ndarray,
-                    curvature: np.ndarray | float) -> None:
-    """Bound the slack of the safe-set or workspace rows in slot ``col`` of the agents ``mask`` with a
-    finite braking capability a_b so that the row reads "speed out along grad h <= s_brake(d, a_b)"
-    (module doc, "Braking at the safe set"); ``h`` (M,) the barrier values, ``grad`` (M, 2) their
-    gradients, ``curvature`` the largest eigenvalue of half the Hessian (0 for a box face)."""
-    a = p.brake_accel[mask]
-    g = np.linalg.norm(grad, axis=1)
-    on = np.isfinite(a) & (h < 0) & (g > 1e-12)
-    if not np.any(on):
-        return
-    idx = np.flatnonzero(mask)[on]
-    hh, gg = -h[on], g[on]
-    lam = np.broadcast_to(np.asarray(curvature, dtype=float), h.shape)[on]
-    d = 2.0 * hh / (gg + np.sqrt(gg * gg + 4.0 * lam * hh))  # lower bound on the distance to h = 0
-    bound = (braking_speed(d, a[on], p.control_dt) * gg - qp.b[idx, col]) / hh
-    qp.slack_hi[idx, col] = np.minimum(qp.slack_hi[idx, col], bound)
+def _safe_rows(qp: QPBatch, p: FleetParams, agents: np.ndarray, col: int, grad: np.ndarray, h: np.ndarray,
+               curvature: np.ndarray, tight: np.ndarray) -> None:
+    """Barrier rows (11d) of ``agents`` in slot ``col``, tightened where ``tight`` and bounded for braking
+    (module doc, "Safe set" and "Braking at the safe set"; :func:`.barrier_kernel.write_barrier_rows`)."""
+    write_barrier_rows(agents, col, grad, h, curvature, tight, p.ellipse_lambda_max, p.max_speed, p.brake_accel,
+                       p.slack_min, p.slack_max, p.w_safe, p.control_dt, ROW_SAFE_SET, qp.A, qp.b, qp.c,
+                       qp.has_slack, qp.active, qp.kind, qp.slack_lo, qp.slack_hi, qp.slack_w, qp.slack_f)
 
 
 def safe_set_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> tuple[np.ndarray, list[int]]:
@@ -268,22 +259,19 @@ def safe_set_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> tuple[np.ndarra
     hS = np.full(n, -np.inf)
     if not p.n_safe_slots:
         return hS, []
-    if np.any(p.has_ellipse):
-        e = p.has_ellipse
+    e = p.ellipse_agents
+    if e.size:
         h = sets.ellipse_value(x[e], p.ellipse_center[e], p.ellipse_Q[e])
-        _barrier_row(qp, p, e, k, sets.ellipse_gradient(x[e], p.ellipse_center[e], p.ellipse_Q[e]), h,
-                     ROW_SAFE_SET, p.w_safe[e])
-        tight = e & p.safe_set_tightening
-        qp.b[tight, k] = -p.control_dt * p.ellipse_lambda_max[tight] * p.max_speed[tight] ** 2  # discrete time
-        brake_safe_rows(qp, p, e, k, h, qp.A[e, k], p.ellipse_lambda_max[e])
+        grad = sets.ellipse_gradient(x[e], p.ellipse_center[e], p.ellipse_Q[e])
+        _safe_rows(qp, p, e, k, grad, h, p.ellipse_lambda_max[e], p.safe_set_tightening[e])
         hS[e] = h
-    if np.any(p.has_box):
-        bx = p.has_box
+    bx = p.box_agents
+    if bx.size:
         hb = sets.box_values(x[bx], p.box_lo[bx], p.box_hi[bx])
+        zero, loose = np.zeros(bx.size), np.zeros(bx.size, dtype=bool)
         for f in range(4):
-            grad = np.broadcast_to(sets.BOX_GRADIENTS[f], (int(bx.sum()), 2))
-            _barrier_row(qp, p, bx, k + f, grad, hb[:, f], ROW_SAFE_SET, p.w_safe[bx])
-            brake_safe_rows(qp, p, bx, k + f, hb[:, f], grad, 0.0)
+            grad = np.ascontiguousarray(np.broadcast_to(sets.BOX_GRADIENTS[f], (bx.size, 2)))
+            _safe_rows(qp, p, bx, k + f, grad, np.ascontiguousarray(hb[:, f]), zero, loose)
         hS[bx] = np.max(hb, axis=1)
     return hS, list(range(k, k + p.n_safe_slots))
 
@@ -297,11 +285,10 @@ def workspace_rows(qp: QPBatch, p: FleetParams, x: np.ndarray, hS: np.ndarray) -
     k = p.safe_base + p.n_safe_slots
     lo, hi = p.workspace_lo, p.workspace_hi
     hw = sets.box_values(x, np.broadcast_to(lo, x.shape), np.broadcast_to(hi, x.shape))
-    allm = np.ones(n, dtype=bool)
+    every, zero, loose = np.arange(n), np.zeros(n), np.zeros(n, dtype=bool)
     for f in range(4):
-        grad = np.broadcast_to(sets.BOX_GRADIENTS[f], (n, 2))
-        _barrier_row(qp, p, allm, k + f, grad, hw[:, f], ROW_SAFE_SET, p.w_safe)
-        brake_safe_rows(qp, p, allm, k + f, hw[:, f], grad, 0.0)
+        grad = np.ascontiguousarray(np.broadcast_to(sets.BOX_GRADIENTS[f], (n, 2)))
+        _safe_rows(qp, p, every, k + f, grad, np.ascontiguousarray(hw[:, f]), zero, loose)
     return np.maximum(hS, np.max(hw, axis=1)), list(range(k, k + 4))
 
 
