@@ -18,11 +18,15 @@ is off by at most eps, so a dropped neighbour is truly farther than D_ij + eps +
 largest closure in one control period: at the next step, if it is still (or again)
 a constraint, the pair starts farther apart than d_s + 2 eps, which is Theorem 2's
 feasibility precondition.  Inside the guard every neighbour is a constraint.
+
+The tests are compiled (numba: a kernel per pair, or ufuncs) so that the pair kernels share them
+(:mod:`.pair_kernel`); the same operations as the numpy code they replaced, in the same order.
 """
 
 from __future__ import annotations
 
 import numpy as np
+from numba import njit, vectorize
 
 from ..options import NEIGHBOR_POLICIES
 
@@ -36,35 +40,48 @@ def robustly_cooperative(
     x_i: np.ndarray, v_i: np.ndarray, x_hat_j: np.ndarray, v_hat_j: np.ndarray, reach: np.ndarray, gain: np.ndarray
 ) -> np.ndarray:
     """(P,) bool: Definition 2 holds for each pair (i observes j)."""
-    r = x_i - x_hat_j
-    h = np.asarray(reach) ** 2 - np.sum(r * r, axis=-1)
-    hdot = -2.0 * np.sum(r * (v_i - v_hat_j), axis=-1)
+    x_i, v_i, x_hat_j, v_hat_j = (np.asarray(a, dtype=float).reshape(-1, 2) for a in (x_i, v_i, x_hat_j, v_hat_j))
+    n = x_i.shape[0]
+    return _cooperative(x_i, v_i, x_hat_j, v_hat_j, _vector(reach, n), _vector(gain, n))
+
+
+def _vector(a, n: int) -> np.ndarray:
+    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
+
+
+@njit(cache=True)
+def _cooperative(x_i, v_i, x_hat_j, v_hat_j, reach, gain):
+    out = np.empty(x_i.shape[0], dtype=np.bool_)
+    for p in range(x_i.shape[0]):
+        rx, ry = x_i[p, 0] - x_hat_j[p, 0], x_i[p, 1] - x_hat_j[p, 1]
+        out[p] = cooperative_one(rx, ry, v_i[p, 0] - v_hat_j[p, 0], v_i[p, 1] - v_hat_j[p, 1], reach[p], gain[p])
+    return out
+
+
+@njit(cache=True)
+def cooperative_one(rx, ry, dvx, dvy, reach, gain):
+    """Definition 2 for one pair: r = x_i - x^_j, dv = v_i - v^_j (the formula's only copy)."""
+    h = reach * reach - (rx * rx + ry * ry)
+    hdot = -2.0 * (rx * dvx + ry * dvy)
     return hdot <= gain * (-h)
 
 
-def guard_distance(
-    reach: np.ndarray, eps: np.ndarray, speed_i: np.ndarray, speed_j: np.ndarray, dt: float, factor: np.ndarray
-) -> np.ndarray:
-    """(P,) estimated distance beyond which a cooperative neighbour may be dropped safely."""
+@vectorize(["float64(float64, float64, float64, float64, float64, float64)"], cache=True)
+def guard_distance(reach, eps, speed_i, speed_j, dt, factor):  # (P,) arrays and dt -> (P,)
+    """(P,) estimated distance beyond which a cooperative neighbour may be dropped safely (a compiled ufunc)."""
     return reach + 2.0 * eps + factor * (speed_i + speed_j) * dt
 
 
-def constrained_mask(
-    policy: np.ndarray,
-    cooperative_test: np.ndarray,
-    est_distance: np.ndarray,
-    guard: np.ndarray,
-    neighbour_flag_cooperative: np.ndarray,
-) -> np.ndarray:
-    """(P,) bool: which pairs enter agent i's QP as rows (11e).
+@vectorize(["boolean(int64, boolean, float64, float64, boolean)"], cache=True)
+def constrained_mask(policy, cooperative_test, est_distance, guard, neighbour_flag_cooperative):
+    """(P,) bool: which pairs enter agent i's QP as rows (11e) (a compiled ufunc).
 
     ``policy`` is the observer's policy code per pair; ``neighbour_flag_cooperative`` is
     the scene flag of the observed agent (``cooperative = false`` is never dropped).
     """
-    drop_plain = cooperative_test & neighbour_flag_cooperative
-    drop_safe = drop_plain & (est_distance > guard)
-    return np.where(
-        policy == POLICY_ALL,
-        True,
-        np.where(policy == POLICY_PLAIN, ~drop_plain, ~drop_safe),
-    )
+    drop_plain = cooperative_test and neighbour_flag_cooperative
+    if policy == POLICY_ALL:
+        return True
+    if policy == POLICY_PLAIN:
+        return not drop_plain
+    return not (drop_plain and est_distance > guard)

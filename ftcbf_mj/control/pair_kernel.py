@@ -1,5 +1,9 @@
 """The pair rows of QP (11) written into the batch, compiled (numba): the only copy of their formulas.
 
+:func:`pair_geometry` gives every sensed pair's offset, distance, reach and whether it is constrained
+(the formulas of :mod:`.reach` and :mod:`.cooperation`, called per pair); :func:`write_pair_rows`
+writes the rows:
+
 For the constrained pairs in ``order`` (sorted by observer, nearest first: :func:`.pair_rows.pair_rows`),
 with r = x_i - x^_j, d = |r|, D the reach and h~ = D^2 - d^2 (module doc of :mod:`.pair_rows`):
 
@@ -26,7 +30,34 @@ import math
 import numpy as np
 from numba import njit
 
-from .reach import braking_slack_bound_one, lift_cap_one, pair_brake_accel
+from .cooperation import constrained_mask, cooperative_one, guard_distance
+from .reach import braking_slack_bound_one, lift_cap_one, pair_brake_accel, pair_reach
+
+
+@njit(cache=True)
+def pair_geometry(pair_i, pair_j, own_position, own_velocity, est_position, est_velocity, safety_distance,
+                  measurement_error, lookahead, tracking_margin, use_surprise, surprise, coop_gain, max_speed,
+                  guard_factor, policy, cooperative_flag, avoids, dt):
+    """Every sensed pair's r = x_i - x^_j (P, 2), |r|, reach D_ij and whether it enters i's QP (an
+    avoiding observer, and the policy's test: :mod:`.cooperation`), (P,) each."""
+    n = pair_i.shape[0]
+    r = np.empty((n, 2))
+    dist = np.empty(n)
+    reach = np.empty(n)
+    constrained = np.empty(n, dtype=np.bool_)
+    for p in range(n):
+        i, j = pair_i[p], pair_j[p]
+        D = pair_reach(safety_distance[i], measurement_error[i], lookahead[i], lookahead[j], tracking_margin[i],
+                       surprise[j] if use_surprise[i] else 0.0)
+        rx, ry = own_position[i, 0] - est_position[p, 0], own_position[i, 1] - est_position[p, 1]
+        d = math.sqrt(rx * rx + ry * ry)
+        coop = cooperative_one(rx, ry, own_velocity[i, 0] - est_velocity[p, 0], own_velocity[i, 1] - est_velocity[p, 1],
+                               D, coop_gain[i])
+        guard = guard_distance(D, measurement_error[i], max_speed[i], max_speed[j], dt, guard_factor[i])
+        r[p, 0], r[p, 1] = rx, ry
+        dist[p], reach[p] = d, D
+        constrained[p] = constrained_mask(policy[i], coop, d, guard, cooperative_flag[j]) and avoids[i]
+    return r, dist, reach, constrained
 
 
 @njit(cache=True, inline="always")

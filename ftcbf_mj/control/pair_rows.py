@@ -46,9 +46,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..sensing import Observations
-from .cooperation import constrained_mask, guard_distance, robustly_cooperative
 from .params import FleetParams
-from .pair_kernel import write_pair_rows
+from .pair_kernel import pair_geometry, write_pair_rows
 from .solvers.problem import ROW_PAIR, QPBatch
 
 BETA_MAX = np.deg2rad(75.0)  # cone half-width cap when the estimate is within ~eps of the agent
@@ -67,18 +66,13 @@ class PairGeometry:
 
 
 def select_pairs(p: FleetParams, obs: Observations) -> PairGeometry:
-    """Reach, estimated offsets and which pairs enter the QP (module doc), for every sensed pair."""
-    pi, pj = obs.pair_i, obs.pair_j
-    xi = obs.own_position[pi]
-    xhat = obs.est_position
-    reach = p.pair_reach(pi, pj)
-    r = xi - xhat
-    dist = np.linalg.norm(r, axis=1)
-    coop = robustly_cooperative(xi, obs.own_velocity[pi], xhat, obs.est_velocity, reach, p.coop_gain[pi])
-    guard = guard_distance(reach, p.measurement_error[pi], p.max_speed[pi], p.max_speed[pj], p.control_dt,
-                           p.guard_factor[pi])
-    constrained = constrained_mask(p.policy[pi], coop, dist, guard, p.cooperative_flag[pj])
-    constrained &= p.avoids[pi]
+    """Reach, estimated offsets and which pairs enter the QP (module doc), for every sensed pair
+    (:func:`.pair_kernel.pair_geometry`)."""
+    r, dist, reach, constrained = pair_geometry(
+        np.asarray(obs.pair_i, dtype=np.int64), np.asarray(obs.pair_j, dtype=np.int64), obs.own_position,
+        obs.own_velocity, obs.est_position, obs.est_velocity, p.safety_distance, p.measurement_error, p.lookahead,
+        p.tracking_margin, p.use_surprise, p.surprise, p.coop_gain, p.max_speed, p.guard_factor, p.policy,
+        p.cooperative_flag, p.avoids, p.control_dt)
     return PairGeometry(r=r, dist=dist, reach=reach, constrained=constrained)
 
 

@@ -33,9 +33,10 @@ SPEED_CAP_FLOOR = 0.1  # m/s: the automatic cap never goes below this (tiny R_s 
 CLOSURE_SPEED_CAP = 1e3  # m/s: the largest speed counted in the cap's one-period closure
 
 
-def pair_reach(safety_distance: np.ndarray, measurement_error: np.ndarray, lookahead_i: np.ndarray,
-               lookahead_j: np.ndarray, tracking_margin: np.ndarray, surprise_j: np.ndarray) -> np.ndarray:
-    """(P,) robust reach D_ij = d_s + eps + l_i + l_j + m + sigma_j (module doc), in m."""
+@vectorize(["float64(float64, float64, float64, float64, float64, float64)"], cache=True)
+def pair_reach(safety_distance, measurement_error, lookahead_i, lookahead_j, tracking_margin, surprise_j):
+    """(P,) robust reach D_ij = d_s + eps + l_i + l_j + m + sigma_j (module doc), in m (a compiled
+    ufunc: arrays from numpy code, scalars inside kernels)."""
     return safety_distance + measurement_error + lookahead_i + lookahead_j + tracking_margin + surprise_j
 
 
