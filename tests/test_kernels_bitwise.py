@@ -1,0 +1,180 @@
+"""The compiled row kernels give the rows of the vectorised numpy formulas they replaced, to the bit.
+
+Each expected value is rebuilt here with plain numpy, in the operation order of the formulas in
+the module docs (the code before the kernels), on random inputs that reach every branch; the
+comparison is ``np.array_equal`` (no tolerance), because a trajectory fingerprint changes with the
+last bit of any row.  benchmarks/fingerprint.py checks whole runs the same way.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ftcbf_mj.control.barrier_kernel import write_barrier_rows
+from ftcbf_mj.control.clf_kernel import SPEED_MARGIN, clf_coefficients
+from ftcbf_mj.control.membership import lens_disc
+from ftcbf_mj.control.pair_kernel import write_pair_rows
+from ftcbf_mj.control.solvers.problem import QPBatch
+
+DT = 0.01
+
+
+def _s_brake(g, a, dt=DT):
+    return a * (np.sqrt(dt * dt + 2.0 * g / a) - dt)
+
+
+def _cap(coef, on, v_ref, g, decay, q, w_u, w_1):
+    v_fxt = decay[on] / g[on]
+    y = g[on] / coef[on]
+    s_star = (q[on] * y + w_1[on] * y ** 2 * v_fxt) / (w_u[on] + w_1[on] * y ** 2)
+    disc = q[on] ** 2 + 4.0 * w_1[on] * w_u[on] * v_ref * (v_fxt - v_ref)
+    up = (s_star > v_ref) & (disc >= 0)
+    y_ref = 2.0 * w_u[on] * v_ref / (q[on] + np.sqrt(np.maximum(disc, 0.0)))
+    out = coef.copy()
+    idx = np.flatnonzero(on)[up]
+    out[idx] = g[idx] / y_ref[up]
+    return out
+
+
+def test_clf_coefficient_is_the_numpy_formula_to_the_bit():
+    rng = np.random.default_rng(7)
+    n = 4000
+    x = rng.uniform(-30, 30, (n, 2))
+    target = rng.uniform(-30, 30, (n, 2))
+    target[:40] = x[:40] + rng.uniform(-0.05, 0.05, (40, 2))  # at the goal: V <= 0
+    grad = 2.0 * (x - target)
+    V = np.sum((x - target) ** 2, axis=1) - 0.1 ** 2
+    decay = 0.6 * np.maximum(V, 0.0) ** 1.5 + 0.6 * np.maximum(V, 0.0) ** 0.5
+    length = np.where(rng.random(n) < 0.2, np.inf, rng.uniform(1, 10, n))
+    dd = rng.random(n) < 0.3
+    u_max, q, w_u, w_1 = rng.uniform(0.5, 10, n), rng.uniform(1, 20, n), rng.uniform(0.05, 1, n), rng.uniform(0.2, 3, n)
+    damped, brake = rng.random(n) < 0.5, rng.uniform(0.5, 5, n)
+    cap, final = rng.uniform(0.5, 3, n), rng.random(n) < 0.7
+    got = clf_coefficients(V, grad, decay, x, target, final, length, dd, u_max, q, w_u, w_1, damped, brake, cap, DT)
+    # capped normalisation, then the direction cap, then the braking cap (rows.py module doc)
+    g = np.linalg.norm(grad, axis=1)
+    fin = np.isfinite(length)
+    coef = np.where(V > 0, np.minimum(V, np.where(fin, 0.5 * np.where(fin, length, 0.0) * g, np.inf)), V)
+    on = (V > 0) & (g > 1e-12) & fin & ~dd & (coef > 0)
+    t = grad[on] / g[on, None]
+    v_box = SPEED_MARGIN * u_max[on] / np.maximum(np.max(np.abs(t), axis=1), 1e-12)
+    coef = _cap(coef, on, np.maximum(v_box, q[on] / (2.0 * np.sqrt(w_u[on] * w_1[on]))), g, decay, q, w_u, w_1)
+    on = (V > 0) & (g > 1e-12) & damped & (coef > 0) & final
+    s = _s_brake(np.linalg.norm(target[on] - x[on], axis=1), brake[on])
+    near = s < cap[on]
+    on[np.flatnonzero(on)[~near]] = False
+    want = _cap(coef, on, s[near], g, decay, q, w_u, w_1)
+    assert np.count_nonzero(want != np.where(V > 0, np.minimum(V, 1e300), V)) > n // 4  # the caps did act
+    assert np.array_equal(got, want)
+
+
+def test_lens_disc_is_the_numpy_formula_to_the_bit():
+    rng = np.random.default_rng(3)
+    n = 5000
+    a, b = rng.normal(0, 1, (2, n)), rng.normal(0, 1, (2, n))
+    b[:, :50] = a[:, :50]  # d = 0
+    ra, rb = rng.uniform(0, 2, n), rng.uniform(0, 2, n)
+    ra[50:80], rb[80:110] = np.inf, np.inf
+    c, r, empty = lens_disc(a, ra, b, rb)
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    d = np.sqrt(dx * dx + dy * dy)
+    fin = np.isfinite(ra) & np.isfinite(rb)
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        ds = np.where(d > 0, d, 1.0)
+        xx = np.where(fin, (d * d + ra * ra - rb * rb) / (2.0 * ds), 0.0)
+        rad = np.sqrt(np.maximum(ra * ra - xx * xx, 0.0))
+        f = xx / ds
+    ta = (fin & (xx <= 0.0)) | (~np.isfinite(rb) & np.isfinite(ra))
+    tb = ~ta & ((fin & (xx >= d)) | ~np.isfinite(ra))
+    e = fin & (d > ra + rb)
+    tb |= e
+    ta &= ~e
+    assert np.array_equal(empty, e) and e.any() and ta.any() and tb.any() and (~ta & ~tb).any()
+    assert np.array_equal(c[0], np.where(ta, a[0], np.where(tb, b[0], a[0] + f * dx)))
+    assert np.array_equal(c[1], np.where(ta, a[1], np.where(tb, b[1], a[1] + f * dy)))
+    assert np.array_equal(r, np.where(ta, ra, np.where(tb, rb, np.minimum(rad, np.minimum(ra, rb)))))
+
+
+def _batch(n: int, k: int) -> QPBatch:
+    return QPBatch.empty(n, k)
+
+
+def test_barrier_rows_are_the_numpy_formula_to_the_bit():
+    rng = np.random.default_rng(5)
+    n, col = 3000, 5
+    agents = np.arange(n)
+    grad, h = rng.normal(0, 2, (n, 2)), rng.uniform(-3, 0.5, n)
+    lam, tight = rng.uniform(0, 0.2, n), rng.random(n) < 0.5
+    vmax = rng.uniform(0.5, 10, n)
+    brake = np.where(rng.random(n) < 0.3, np.inf, rng.uniform(0.5, 5, n))
+    s_min, s_max, w = np.zeros(n), np.full(n, 50.0), rng.uniform(0.1, 2, n)
+    qp = _batch(n, 8)
+    write_barrier_rows(agents, col, grad, h, lam, tight, lam, vmax, brake, s_min, s_max, w, DT, 3,
+                       qp.A, qp.b, qp.c, qp.has_slack, qp.active, qp.kind, qp.slack_lo, qp.slack_hi,
+                       qp.slack_w, qp.slack_f)
+    b = np.where(tight, -DT * lam * vmax ** 2, 0.0)
+    g = np.linalg.norm(grad, axis=1)
+    on = np.isfinite(brake) & (h < 0) & (g > 1e-12)
+    hh, gg = -h[on], g[on]
+    d = 2.0 * hh / (gg + np.sqrt(gg * gg + 4.0 * lam[on] * hh))
+    hi = s_max.copy()
+    hi[on] = np.minimum(hi[on], (_s_brake(d, brake[on]) * gg - b[on]) / hh)
+    assert on.sum() > n // 4 and (hi < s_max).any()
+    assert np.array_equal(qp.b[:, col], b) and np.array_equal(qp.slack_hi[:, col], hi)
+    assert np.array_equal(qp.A[:, col], grad) and np.array_equal(qp.c[:, col], h)
+
+
+def test_pair_rows_are_the_numpy_formula_to_the_bit():
+    """Robust rows (11e) and cone rows of random pairs, one pair per observer (no slot logic)."""
+    rng = np.random.default_rng(11)
+    P = 4000
+    pi, pj = np.arange(P), (np.arange(P) + 1) % P
+    r = rng.normal(0, 1.0, (P, 2))
+    dist = np.linalg.norm(r, axis=1)
+    reach = rng.uniform(0.3, 1.5, P)
+    vhat, vrec = rng.normal(0, 2, (P, 2)), rng.normal(0, 2, (P, 2))
+    eps, e_v = rng.uniform(0.05, 0.3, P), rng.uniform(0, 0.2, P)
+    worst, inside_robust = rng.random(P) < 0.5, np.ones(P, dtype=bool)
+    avoids = np.zeros(P, dtype=bool)  # neighbours that ignore others: cone rows anywhere inside the reach
+    brake = rng.uniform(0.5, 5, P)
+    s_min, s_max, w_n = np.zeros(P), np.full(P, 50.0), rng.uniform(0.5, 2, P)
+    k_rec, vmax, w_rec = rng.uniform(1, 5, P), rng.uniform(1, 10, P), rng.uniform(1, 10, P)
+    sin_max = float(np.sin(np.deg2rad(75.0)))
+    base, K = 5, 8
+    qp = _batch(P, K)
+    constrained = np.ones(P, dtype=bool)
+    n_pair = np.zeros(P, dtype=np.int64)
+    none = np.zeros(0)
+    overflow = write_pair_rows(
+        np.arange(P), pi, pj, r, dist, reach, vhat, vrec, none, False, none, False, False, np.zeros((0, 0)),
+        constrained, base, np.full(P, 3, dtype=np.int64), eps, avoids, inside_robust, worst, e_v, s_min, s_max, brake,
+        w_n, k_rec, vmax, w_rec, np.zeros(P), sin_max, 0.5, DT, 4,
+        qp.A, qp.b, qp.c, qp.has_slack, qp.active, qp.kind, qp.slack_lo, qp.slack_hi, qp.slack_w, qp.slack_f,
+        qp.neighbor, n_pair)
+    assert overflow == 0 and np.all(n_pair == 1)
+
+    def closing(u):
+        a = np.sum(u * vhat, axis=1)
+        return np.maximum(a, np.where(worst, np.sum(u * vrec, axis=1), a))
+
+    h = reach ** 2 - dist ** 2
+    inside = (h > 0) & (dist > 1e-9)
+    out = ~inside
+    a_p = brake + np.minimum(brake, brake[pj])  # the pair: i brakes fully, j at most as hard
+    gap = dist - reach
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bound = np.where(gap > 0, 2.0 * dist * _s_brake(gap, a_p) / (dist ** 2 - reach ** 2), np.inf)
+    assert out.sum() > P // 4 and inside.sum() > P // 4
+    assert np.array_equal(qp.A[out, base], -2.0 * r[out]) and np.array_equal(qp.c[out, base], h[out])
+    assert np.array_equal(qp.b[out, base], (-2.0 * closing(r) - 2.0 * dist * e_v)[out])
+    assert np.array_equal(qp.slack_hi[out, base], np.minimum(s_max, bound)[out])
+    unit = r / dist[:, None]
+    sin_b = np.minimum(eps / dist, sin_max)
+    cos_b = np.sqrt(1.0 - sin_b ** 2)
+    s_rec = np.minimum(k_rec * (reach - dist), 0.5 * vmax)
+    for side, col in ((1.0, base), (-1.0, base + 1)):
+        u = np.stack([unit[:, 0] * cos_b - side * unit[:, 1] * sin_b, side * unit[:, 0] * sin_b + unit[:, 1] * cos_b],
+                     axis=1)
+        assert np.array_equal(qp.A[inside, col], -u[inside])
+        assert np.array_equal(qp.b[inside, col], (-closing(u) - e_v - s_rec)[inside])
+        assert np.array_equal(qp.slack_hi[inside, col], s_rec[inside])
