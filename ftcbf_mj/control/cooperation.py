@@ -66,13 +66,13 @@ def cooperative_one(rx, ry, dvx, dvy, reach, gain):
     return hdot <= gain * (-h)
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64, float64)"], cache=True)
+@vectorize(cache=True)
 def guard_distance(reach, eps, speed_i, speed_j, dt, factor):  # (P,) arrays and dt -> (P,)
     """(P,) estimated distance beyond which a cooperative neighbour may be dropped safely (a compiled ufunc)."""
     return reach + 2.0 * eps + factor * (speed_i + speed_j) * dt
 
 
-@vectorize(["boolean(int64, boolean, float64, float64, boolean)"], cache=True)
+@vectorize(cache=True)
 def constrained_mask(policy, cooperative_test, est_distance, guard, neighbour_flag_cooperative):
     """(P,) bool: which pairs enter agent i's QP as rows (11e) (a compiled ufunc).
 

@@ -33,7 +33,7 @@ SPEED_CAP_FLOOR = 0.1  # m/s: the automatic cap never goes below this (tiny R_s 
 CLOSURE_SPEED_CAP = 1e3  # m/s: the largest speed counted in the cap's one-period closure
 
 
-@vectorize(["float64(float64, float64, float64, float64, float64, float64)"], cache=True)
+@vectorize(cache=True)
 def pair_reach(safety_distance, measurement_error, lookahead_i, lookahead_j, tracking_margin, surprise_j):
     """(P,) robust reach D_ij = d_s + eps + l_i + l_j + m + sigma_j (module doc), in m (a compiled
     ufunc: arrays from numpy code, scalars inside kernels)."""
@@ -46,7 +46,7 @@ def like_pair_reach(safety_distance: float, measurement_error: float, lookahead:
     return safety_distance + measurement_error + 2.0 * lookahead + tracking_margin
 
 
-@vectorize(["float64(float64, float64, float64)"], cache=True)
+@vectorize(cache=True)
 def braking_speed(gap, accel, dt):  # (np.ndarray | float, np.ndarray | float, float) -> np.ndarray | float
     """s_brake = a (sqrt(dt^2 + 2 g / a) - dt), elementwise (module doc); needs g >= 0, 0 < a < inf.
     A compiled ufunc: callable on arrays and scalars from numpy code and inside numba kernels."""
@@ -123,10 +123,10 @@ def surprise_margin(avoids: bool, accel_limit: float, max_speed: float, robot: R
     return dv * dt if np.isfinite(dv) else 0.0
 
 
-@vectorize(["float64(float64, float64)"], cache=True)
+@vectorize(cache=True)
 def pair_brake_accel(brake_i, brake_j):  # (np.ndarray, np.ndarray) -> np.ndarray
     """Braking capability of a pair, a_p = a_i + min(a_i, a_j): i brakes fully, j at most as hard.
-    A compiled ufunc: elementwise on arrays, and callable inside numba kernels."""
+    A compiled ufunc (compiled, or loaded from the cache, on first use): elementwise on arrays, callable inside numba kernels."""
     return brake_i + (brake_i if brake_i <= brake_j else brake_j)
 
 
