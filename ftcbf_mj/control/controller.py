@@ -1,9 +1,9 @@
 """The distributed controller: every agent's QP (11), assembled for the whole fleet at once.
 
 Each agent's QP uses only that agent's own state and its estimates of its neighbours
-(:class:`~ftcbf_mj.sensing.Observations`); rows are assembled with vectorised numpy for all
+(:class:`~ftcbf_mj.sensing.Observations`); rows are assembled for all
 agents (one function per row family: :mod:`.rows`, :mod:`.pair_rows`), then solved for all
-agents by the solver named in the scene (:mod:`.solvers`).  Pure numpy: no MuJoCo, no Rerun,
+agents by the solver named in the scene (:mod:`.solvers`).  numpy and numba kernels (``*_kernel.py``): no MuJoCo, no Rerun,
 no scene: the parameters come as a :class:`~.params.FleetParams`.
 
 One step (:meth:`FleetController.step`):

@@ -47,7 +47,7 @@ Pair states are forgotten once s_j times the time since the pair's last measurem
 ``forget`` eps (the next measurement then starts afresh, which is always sound).
 
 Registry: ``make_estimator(name, bounds)`` with ``name`` in ``options.ESTIMATORS``
-("set_membership", "raw").  Pure numpy, vectorised over the pairs of a step; inside, arrays
+("set_membership", "raw").  numpy (the set geometry compiled: :mod:`.membership`), vectorised over the pairs of a step; inside, arrays
 are component-major ((2, P) points, (K, P) template values), the outputs are (P, 2) like
 :class:`~ftcbf_mj.sensing.Observations`.
 """
