@@ -12,8 +12,9 @@ numba's on-disk cache in about a second afterwards.  Without a word the first ru
   bytecode hash; the index itself is discarded by numba when the source file's stamp
   changes).  None when it cannot tell (a numba whose cache internals differ).
 * :func:`uses_compiled_kernel`: whether a run with this controller and solver calls the kernel.
-* :func:`warm_up_kernel` warms the kernels (:func:`warm_up`: the solver's and the pair searches of
-  :mod:`ftcbf_mj.proximity`) and, when
+* :func:`warm_up_kernel` warms the kernels (:func:`warm_up`: the solver's, the pair searches of
+  :mod:`ftcbf_mj.proximity`, and the assembly's kernels in :mod:`ftcbf_mj.control`, compiled by a
+  0.4 s run of a 4-robot mixed swap on the ideal engine, :data:`WARM_UP_SCENE`) and, when
   the cache was cold, writes one line before (``compiling the QP kernel once (numba; about
   30 s ...) ...``) and one after (``compiled the QP kernel in 27.3 s; ...``).  If coldness could not be told, it
   says only afterwards, and only if the warm-up took long enough to have been a compile.
@@ -28,20 +29,46 @@ import time
 from typing import Any, Callable, Sequence
 
 from . import proximity
+from .control import barrier_kernel, clf_kernel, deadlock_kernel, input_kernel, membership, pair_kernel
 from .control.solvers import active_set, fallback
 from .control.solvers import warm_up as _warm_solver
 
-COLD_COMPILE_S = 30  # s of CPU for a cold compile of every kernel, QP kernels and pair searches (about 27 s on an Intel Xeon)
+COLD_COMPILE_S = 40  # s of CPU for a cold compile of every kernel below (measured: docs/performance.md)
 SLOW_WARM_UP_S = 5.0  # s: a warm-up this long was a compile (loading from the cache takes ~1 s)
 KERNELS = (active_set.solve_kernel, fallback.fallback_kernel, proximity._pairs, proximity._nearest_grid,
-           proximity._nearest_brute, proximity._substep_minima)
+           proximity._nearest_brute, proximity._substep_minima,
+           deadlock_kernel.deadlock_step, clf_kernel.write_clf_row, input_kernel.holonomic_input_bounds,
+           barrier_kernel.write_barrier_rows, pair_kernel.pair_geometry, pair_kernel.write_pair_rows,
+           membership._lens_disc, membership._tighten, membership._halfplane_gap)
+# a short swap that reaches every assembly kernel: pairs in range, set-membership sets, an ellipse
+# safe set, a differential drive and holonomic robots
+WARM_UP_SCENE = {
+    "name": "warm_up", "duration": 0.4, "engine": "ideal", "seed": 1,
+    "controller": {"sensing_radius": 3.0, "measurement_error": 0.1, "fixed_time": 5.0},
+    "fleet": {"layout": "antipodal", "count": 4, "radius": 1.5, "robot": "mixed",
+              "safe_ellipse": {"semi_minor": 3.0, "major_margin": 1.0, "center": [0.0, 0.0]}},
+}
+
+
+def _warm_assembly() -> None:
+    """Run :data:`WARM_UP_SCENE` (ideal engine, nothing recorded): compiles or loads the assembly's kernels."""
+    import warnings
+
+    from .scene import build_scene
+    from .simulation import simulate
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        simulate(build_scene(WARM_UP_SCENE))
 
 
 def warm_up() -> float:
-    """Load (or compile) the QP kernels and the loop's pair searches (:mod:`ftcbf_mj.proximity`); seconds taken."""
+    """Load (or compile) the QP kernels, the loop's pair searches (:mod:`ftcbf_mj.proximity`) and the
+    assembly's kernels; seconds taken."""
     seconds = _warm_solver()
     t0 = time.perf_counter()
     proximity.warm_up()
+    _warm_assembly()
     return seconds + time.perf_counter() - t0
 
 

@@ -49,7 +49,7 @@ Pair states are forgotten once s_j times the time since the pair's last measurem
 ``forget`` eps (the next measurement then starts afresh, which is always sound).
 
 Registry: ``make_estimator(name, bounds)`` with ``name`` in ``options.ESTIMATORS``
-("set_membership", "raw").  Pure numpy, vectorised over the pairs of a step; inside, arrays
+("set_membership", "raw").  numpy (the set geometry compiled: :mod:`.membership`), vectorised over the pairs of a step; inside, arrays
 are component-major ((2, P) points, (K, P) template values), the outputs are (P, 2) like
 :class:`~ftcbf_mj.sensing.Observations`.
 """
@@ -257,6 +257,8 @@ class SetMembershipEstimator:
         self._calls += 1
         b, T = self.bounds, self.table
         pi, pj = obs.pair_i, obs.pair_j
+        if not pi.size:  # no pair measured: only forget (the same as the general path on empty arrays)
+            return self._forget_only(obs)
         keys = pair_keys(pi, pj)
         hit, row = T.match(keys)
         old = T.gather(row)
@@ -314,6 +316,20 @@ class SetMembershipEstimator:
             pair_i=pi, pair_j=pj, position=np.ascontiguousarray(c.T), radius=r, gap=gap, effective_radius=r_eff,
             velocity=cv, velocity_radius=rv, velocity_recent=cr, velocity_recent_radius=rr,
             reset=reset, fresh=~hist | reset)
+
+    def _forget_only(self, obs: Observations) -> PairEstimates:
+        """The update of a step without measured pairs: drop the forgotten states, return empty estimates."""
+        T = self.table
+        if len(T):
+            with np.errstate(invalid="ignore", over="ignore"):
+                T.retain(T["speed"] * (self.time - T["t"]) <= self.forget * T["eps"])
+        none, flag = np.zeros(0), np.zeros(0, dtype=bool)
+        rec = obs.est_velocity_recent
+        return PairEstimates(
+            pair_i=obs.pair_i, pair_j=obs.pair_j, position=np.zeros((0, 2)), radius=none, gap=none,
+            effective_radius=none, velocity=np.zeros((0, 2)), velocity_radius=none,
+            velocity_recent=None if rec is None else np.zeros((0, 2)), velocity_recent_radius=None if rec is None else none,
+            reset=flag, fresh=flag)
 
     def coasting(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Remembered pairs not measured at the latest update: (pair_i, pair_j, centre (Q, 2), radius) of
