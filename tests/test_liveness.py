@@ -201,11 +201,12 @@ def test_liveness_suite_seeds():
     assert not figs["late_seeds"], figs
 
 
-# Seeds of the liveness suite (MuJoCo) that had an agent late on some code of sessions 13-14 (docs/liveness.md,
-# sections 7 and 8): 5, 25 and 34 arrive by T on the final code; 16, 21, 26 and 27 do not yet.
-def _late(seed: int, reason: str):
+# Seeds of the liveness suite (MuJoCo) that had an agent late on some code of sessions 13-15 (docs/liveness.md,
+# sections 7-9): 5, 25 and 34 arrive by T on the final code; 16, 21, 26, 27, 250 and 191 do not yet.
+def _late(seed: int, reason: str, section: int = 7):
     """A seed that is still late: a strict xfail (it must start passing to be moved up)."""
-    return pytest.param(seed, marks=pytest.mark.xfail(strict=True, reason=reason + " (docs/liveness.md, section 7)"))
+    why = f"{reason} (docs/liveness.md, section {section})"
+    return pytest.param(seed, marks=pytest.mark.xfail(strict=True, reason=why))
 
 
 LATE_SEEDS = [
@@ -218,6 +219,12 @@ LATE_SEEDS = [
               "straight line)"),
     _late(27, "a dense holonomic fleet: two robots meet head-on in the 1.8 m gap between two parked robots; "
               "in by T with yield_margin = 0.4, off by default"),
+    _late(250, "a circle of 12 differential drives: they stand at the centre for about 3.5 s (no anticipation for "
+               "rate-limited robots); 12/12 by T with deadlock_anticipation_rate_limited = 0.5, which is off by "
+               "default", section=9),
+    _late(191, "a circle of 24 differential drives: the ring closes to the pairs' reach 3.2 m from the centre "
+               "and the crowd stands round the centre for 5 s; 0/24 by T = 13.1 s (11/24 with "
+               "deadlock_anticipation_rate_limited = 0.5)", section=9),
 ]
 
 
