@@ -230,16 +230,17 @@ def test_displacement_shrinks_the_sets_of_rate_limited_neighbours():
     assert np.mean(np.concatenate(miss[True])) < 0.25 * np.mean(np.concatenate(miss[False]))
 
 
-def test_crowd_of_differential_drives_keeps_its_qp_solutions(monkeypatch):
+def test_crowd_of_differential_drives_keeps_its_qp_solutions():
     """circle_single_30 (30 differential drives swapping through one centre, eps 0.2), its first
-    6 s on the ideal engine, where the ring closes in on itself: with the sets moved by the
-    measured displacement at most 0.1 % of the QPs fall back (measured: 0 of 18 000) and no pair
-    comes under d_s; grown by the speed bound alone the sets jitter by about a centimetre a period
-    and 125 fall back (0.7 %, docs/estimation.md, "The fallbacks that remain")."""
-    s = run("scenes/circle_single_30.toml", engine="ideal", recording=False, overrides={"duration": 6.0}).summary
-    assert s["qp_failures"] <= 0.001 * s["qp_solves"], s["qp_failures"]  # the default: displacement on
+    6 s on MuJoCo, where the ring closes in on itself: with the sets moved by the measured
+    displacement (the default) at most 0.1 % of the QPs fall back (measured: 0 of 18 000) and no
+    pair comes under d_s; grown by the speed bound alone the sets jitter by about a centimetre a
+    period and 1143 fall back (6.4 %, docs/estimation.md).  (On the ideal engine, whose robots track
+    every command exactly, the whole 47 s run falls back 244 times with it and 1946 without.)"""
+    s = run("scenes/circle_single_30.toml", recording=False, overrides={"duration": 6.0}).summary
+    assert s["qp_failures"] <= 0.001 * s["qp_solves"], s["qp_failures"]
     assert s["min_pair_distance_m"] > s["safety_distance_m"] and s["collisions"] == 0
-    old = run("scenes/circle_single_30.toml", engine="ideal", recording=False,
+    old = run("scenes/circle_single_30.toml", recording=False,
               overrides={"duration": 6.0, "controller.estimate_displacement": False}).summary
     assert old["qp_failures"] > 5 * max(s["qp_failures"], 20)
 
