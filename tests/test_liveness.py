@@ -213,8 +213,9 @@ LATE_SEEDS = [
     5, 21, 34,
     _late(16, "a dense holonomic fleet: agent 2 is pushed 2.5 m the wrong way and goes round the crowd; "
               "in by T with yield_margin = 0.4, which is off by default"),
-    _late(25, "a dense fleet of 9 differential drives: 7/9 by T with the displacement estimate as the default "
-              "(9/9 before it); not diagnosed yet", section=10),
+    _late(25, "a dense fleet of 9 differential drives: agents 0 and 1 meet near agent 1's goal beside agent 6, "
+              "parked at its own, and stall 1.4-1.5 s each; 7/9 by T with the displacement estimate as the "
+              "default (9/9 before it), 8/9 with yield_margin = 0.4", section=10),
     _late(26, "a dense mixed fleet: a holonomic robot (agent 8) is turned round the crowd (path 2.5 x its "
               "straight line)"),
     _late(27, "a dense holonomic fleet: two robots meet head-on in the 1.8 m gap between two parked robots; "
