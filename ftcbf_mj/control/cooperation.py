@@ -29,6 +29,7 @@ import numpy as np
 from numba import njit, vectorize
 
 from ..options import NEIGHBOR_POLICIES
+from .kernel_args import float_vector
 
 POLICY_NONCOOPERATIVE = 0  # safe dropping (guard), the default
 POLICY_PLAIN = 1  # the paper's plain test (not safe in discrete time: module doc)
@@ -42,11 +43,7 @@ def robustly_cooperative(
     """(P,) bool: Definition 2 holds for each pair (i observes j)."""
     x_i, v_i, x_hat_j, v_hat_j = (np.asarray(a, dtype=float).reshape(-1, 2) for a in (x_i, v_i, x_hat_j, v_hat_j))
     n = x_i.shape[0]
-    return _cooperative(x_i, v_i, x_hat_j, v_hat_j, _vector(reach, n), _vector(gain, n))
-
-
-def _vector(a, n: int) -> np.ndarray:
-    return np.ascontiguousarray(np.broadcast_to(np.asarray(a, dtype=float), (n,)))
+    return _cooperative(x_i, v_i, x_hat_j, v_hat_j, float_vector(reach, n), float_vector(gain, n))
 
 
 @njit(cache=True)

@@ -93,8 +93,6 @@ class DeadlockMonitor:
         self._episode_age = np.zeros(n)  # s the current resolution episode has lasted
         self._episode_end = np.full(n, -(10 ** 9), dtype=np.int64)  # step the last episode ended
         self.side = np.ones(n)  # +1: the episode's bias pulls to the right of the goal direction, -1: left
-        self._all_final = None  # (N,) True: every target is a goal (no waypoints), made on first use
-        self._anticipation: bool | None = None  # some agent anticipates (set on first use)
 
     def apply(self, qp: QPBatch, p: FleetParams, own_velocity: np.ndarray, V: np.ndarray,
               obs: "Observations | None" = None, target: np.ndarray | None = None,
@@ -109,11 +107,9 @@ class DeadlockMonitor:
             self._target = np.array(target, dtype=np.int64, copy=True)
         n = p.n
         if final is None:
-            if self._all_final is None:
-                self._all_final = np.ones(n, dtype=bool)
-            final = self._all_final
+            final = p.every_target_final
         pair_i = obs.pair_i if obs is not None else np.zeros(0, dtype=np.int64)
-        anticipate = bool(len(pair_i)) and self._anticipates(p)
+        anticipate = bool(len(pair_i)) and p.any_anticipates
         if anticipate:
             r = obs.est_position - obs.own_position[pair_i]  # from i to its neighbour's estimate
             reach = p.pair_reach(pair_i, obs.pair_j)
@@ -129,12 +125,6 @@ class DeadlockMonitor:
                       self._episode_end, self.side, self.deadlocked, stalled, deadlocked)
         self.stalled, self.deadlocked = stalled, deadlocked
         self._k += 1
-
-    def _anticipates(self, p: FleetParams) -> bool:
-        """Some agent anticipates (computed once: the parameters do not change during a run)."""
-        if self._anticipation is None:
-            self._anticipation = bool(np.any(p.anticipation > 0))
-        return self._anticipation
 
     @property
     def arrived(self) -> np.ndarray:

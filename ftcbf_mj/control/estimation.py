@@ -309,20 +309,23 @@ class SetMembershipEstimator:
 
         self.position_resets += int(np.count_nonzero(reset))
         self.pair_steps += int(pi.size)
-        with np.errstate(invalid="ignore", over="ignore"):
-            keep = T["speed"] * (self.time - T["t"]) <= self.forget * T["eps"]
-        T.store(keys, values, keep, replaced=row[hit])
+        T.store(keys, values, self._kept(), replaced=row[hit])
         return PairEstimates(
             pair_i=pi, pair_j=pj, position=np.ascontiguousarray(c.T), radius=r, gap=gap, effective_radius=r_eff,
             velocity=cv, velocity_radius=rv, velocity_recent=cr, velocity_recent_radius=rr,
             reset=reset, fresh=~hist | reset)
 
+    def _kept(self) -> np.ndarray:
+        """(R,) bool over the stored pair states: not yet forgotten (s_j times the time since the
+        pair's last measurement at most ``forget`` eps, module doc)."""
+        T = self.table
+        with np.errstate(invalid="ignore", over="ignore"):
+            return T["speed"] * (self.time - T["t"]) <= self.forget * T["eps"]
+
     def _forget_only(self, obs: Observations) -> PairEstimates:
         """The update of a step without measured pairs: drop the forgotten states, return empty estimates."""
-        T = self.table
-        if len(T):
-            with np.errstate(invalid="ignore", over="ignore"):
-                T.retain(T["speed"] * (self.time - T["t"]) <= self.forget * T["eps"])
+        if len(self.table):
+            self.table.retain(self._kept())
         none, flag = np.zeros(0), np.zeros(0, dtype=bool)
         rec = obs.est_velocity_recent
         return PairEstimates(

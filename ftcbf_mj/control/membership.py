@@ -53,6 +53,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from .kernel_args import float_vector
+
 __all__ = ["lens_disc", "Template", "make_template", "disc_support", "tighten", "empty_polygon",
            "adjacent_vertices", "vertex_disc", "halfplane_gap"]
 
@@ -67,9 +69,7 @@ def lens_disc(a: np.ndarray, ra: np.ndarray, b: np.ndarray, rb: np.ndarray
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     n = a.shape[1]
-    ra = np.ascontiguousarray(np.broadcast_to(np.asarray(ra, dtype=float), (n,)))
-    rb = np.ascontiguousarray(np.broadcast_to(np.asarray(rb, dtype=float), (n,)))
-    return _lens_disc(a, ra, b, rb)
+    return _lens_disc(a, float_vector(ra, n), b, float_vector(rb, n))
 
 
 @njit(cache=True)
@@ -151,8 +151,7 @@ def make_template(sides: int) -> Template:
 def disc_support(z: np.ndarray, r: np.ndarray, t: Template) -> np.ndarray:
     """(K, P) template values of D(z, r), z (2, P): u_k . z + r."""
     z = np.asarray(z, dtype=float)
-    return _disc_support(z, np.ascontiguousarray(np.broadcast_to(np.asarray(r, dtype=float), (z.shape[1],))),
-                         t.normals)
+    return _disc_support(z, float_vector(r, z.shape[1]), t.normals)
 
 
 @njit(cache=True)
@@ -185,8 +184,7 @@ def _tighten(h, combo_a, combo_b, alpha, beta):
 def empty_polygon(h_tight: np.ndarray, tol: np.ndarray) -> np.ndarray:
     """(P,) bool: some width h*_k + h*_{k+K/2} is below -tol (the polygon is empty)."""
     h_tight = np.asarray(h_tight, dtype=float)
-    return _empty_polygon(h_tight, np.ascontiguousarray(np.broadcast_to(np.asarray(tol, dtype=float),
-                                                                        (h_tight.shape[1],))))
+    return _empty_polygon(h_tight, float_vector(tol, h_tight.shape[1]))
 
 
 @njit(cache=True)

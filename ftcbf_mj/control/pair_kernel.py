@@ -11,7 +11,7 @@ with r = x_i - x^_j, d = |r|, D the reach and h~ = D^2 - d^2 (module doc of :mod
   neighbour ignores others or d < D - eps); a pair whose slots end beyond ``max_neighbors`` is
   dropped (overflow) and its ``constrained`` flag cleared;
 * row (11e): A = -2 r, c = h~, b = -2 max(r . v^_j, r . v^_j,latest) - 2 d eps_v, slack in
-  [slack_min, min(slack_max, braking_slack_bound)], weight w_n;
+  [slack_min, min(slack_max, braking_slack_bound_one)], weight w_n;
 * cone rows, for both edge directions u = R(+-beta) r / d, sin beta = min(rho / d, sin BETA_MAX):
   A = -u, c = -1, b = -max(u . v^_j, u . v^_j,latest) - eps_v - s_rec, slack in [0, s_rec],
   s_rec = min(recovery_gain (D - d), RECOVERY_SPEED_FRACTION v_max), weight ``recovery_weight``;

@@ -13,7 +13,7 @@ with r = x_i - x^_j, h~ = D^2 - |r|^2 and eps_v the velocity estimate's error bo
 holds for both the filtered estimate v^_j and the latest unfiltered one (the larger closing
 speed), since a filter lags an accelerating neighbour.  ``delta_min`` is ``slack_min`` (0, or -inf as printed: :mod:`.rows`, "Slack bounds").
 Braking: ``delta_max = min(slack_max,
-.reach.braking_slack_bound)``, so that the row reads "closing speed <= s_brake(gap)" for agents
+.reach.braking_slack_bound_one)``, so that the row reads "closing speed <= s_brake(gap)" for agents
 with a finite braking capability (a class-K function a rate-limited robot can follow).
 
 Cone rows, two slots, inside the reach (h~ > 0, where Lemma 5 no longer protects the true

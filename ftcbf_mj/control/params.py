@@ -201,6 +201,17 @@ class FleetParams:
         return bool(np.any(self.damped_goal_approach))
 
     @cached_property
+    def every_target_final(self) -> np.ndarray:
+        """(N,) True: every agent's target is its goal (what ``final = None`` means to the row builders
+        and the deadlock monitor; read, never written)."""
+        return np.ones(self.n, dtype=bool)
+
+    @cached_property
+    def any_anticipates(self) -> bool:
+        """Some agent has the right-hand anticipation (``anticipation`` > 0, :mod:`.deadlock`)."""
+        return bool(np.any(self.anticipation > 0))
+
+    @cached_property
     def any_yields(self) -> bool:
         """Some agent parked at its goal makes way (``yield_margin`` > 0, :mod:`.yielding`)."""
         return bool(np.any(self.yield_margin > 0))

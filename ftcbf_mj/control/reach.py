@@ -15,7 +15,7 @@ late, stops within a gap g (the positive root of s dt + s^2 / (2 a) = g):
 
     s_brake(g, a) = a (sqrt(dt^2 + 2 g / a) - dt)
 
-It bounds the pair rows (:func:`braking_slack_bound`), the damped goal approach and the
+It bounds the pair rows (:func:`braking_slack_bound_one`), the damped goal approach and the
 automatic speed cap (:func:`speed_cap`).
 
 Every function keeps the floating-point operation order of the formulas above, so the
@@ -132,26 +132,18 @@ def pair_brake_accel(brake_i, brake_j):  # (np.ndarray, np.ndarray) -> np.ndarra
 
 @njit(cache=True)
 def braking_slack_bound_one(dist, reach, a_pair, dt):
-    """The bound of :func:`braking_slack_bound` for one pair (scalars; for numba kernels)."""
-    gap = dist - reach
-    if np.isfinite(a_pair) and gap > 0:
-        return 2.0 * dist * braking_speed(gap, a_pair, dt) / (dist * dist - reach * reach)
-    return np.inf
-
-
-@njit(cache=True)
-def braking_slack_bound(dist, reach, a_pair, dt):  # (np.ndarray, np.ndarray, np.ndarray, float) -> np.ndarray
-    """(P,) upper slack bound that makes pair row (11e) read "closing speed <= s_brake(gap)".
+    """Upper slack bound that makes pair row (11e) read "closing speed <= s_brake(gap)", for one pair
+    (scalars; called by the pair kernel, :mod:`.pair_kernel`).
 
     With g = |r| - D the estimated gap, the row -2 r.v + h~ delta <= ... allows a closing speed of
     delta (|r|^2 - D^2) / (2 |r|); the bound delta <= 2 |r| s_brake(g, a_p) / (|r|^2 - D^2) makes
     that the speed from which the pair still stops within g.  inf where a_p is not finite or
     g <= 0 (the row then keeps ``slack_max``, the paper's form).
     """
-    out = np.empty(dist.shape[0])
-    for k in range(dist.shape[0]):
-        out[k] = braking_slack_bound_one(dist[k], reach[k], a_pair[k], dt)
-    return out
+    gap = dist - reach
+    if np.isfinite(a_pair) and gap > 0:
+        return 2.0 * dist * braking_speed(gap, a_pair, dt) / (dist * dist - reach * reach)
+    return np.inf
 
 
 @njit(cache=True)

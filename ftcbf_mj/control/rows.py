@@ -223,16 +223,11 @@ def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None 
         V[i] = float(np.asarray(g.value(x[i : i + 1])).reshape(-1)[0])
         gradV[i] = np.asarray(g.gradient(x[i : i + 1]), dtype=float).reshape(2)
     decay = sets.fixed_time_decay(V, p.gains)
-    write_clf_row(V, gradV, decay, x, goal, _all_true(p.n) if final is None else final, p.clf_length,
+    write_clf_row(V, gradV, decay, x, goal, p.every_target_final if final is None else final, p.clf_length,
                   p.is_diffdrive, p.input_limit, p.q, p.w_input, p.w_clf, damped(p), p.brake_accel, p.speed_cap,
                   p.control_dt, CLF_ROW, ROW_CLF, qp.A, qp.b, qp.c, qp.has_slack, qp.active, qp.kind, qp.slack_lo,
                   qp.slack_hi, qp.slack_w, qp.slack_f)
     return V
-
-
-def _all_true(n: int) -> np.ndarray:
-    """(n,) True (every target is a goal)."""
-    return np.ones(n, dtype=bool)
 
 
 def _barrier_row(qp: QPBatch, p: FleetParams, mask: np.ndarray, col: int, grad: np.ndarray, h: np.ndarray,
