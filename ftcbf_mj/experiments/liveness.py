@@ -1,6 +1,7 @@
 """The liveness suite (issue 13): seeded scenes where every robot should arrive by its T.
 
     python -m ftcbf_mj.experiments.liveness --seeds 0:500 [--engine mujoco|ideal] [--json FILE]
+        [--jobs N] [--family circle,dense] [--fleet diffdrive] [--set controller.KEY=VALUE ...]
 
 ``scene_for_seed(seed)`` draws one of five families and one of three fleets (holonomic,
 differential drive, mixed: alternating kinds), deterministically in the seed:
@@ -16,7 +17,9 @@ differential drive, mixed: alternating kinds), deterministically in the seed:
 T is chosen from the distance: every agent's T is 1.3 t_min + 2 s (4 s for the crowded families),
 t_min its shortest arrival at its limits (:func:`ftcbf_mj.scene.checks.shortest_arrival`, which
 counts the speed cap and the acceleration limit), so every goal is reachable by T when nothing
-blocks the robot.  The run lasts 1.5 max T + 2 s.
+blocks the robot.  The run lasts 1.5 max T + 2 s.  ``--set`` overrides apply after T is drawn
+(the scene is the seed's, only the controller or options differ); ``--family`` / ``--fleet``
+run only the seeds of those families or fleets (the seed still decides both).
 
 Reported per seed (:func:`run_seed`): arrivals by T, the largest arrival time over t_min
 (the "distance bound"), min pair distance against d_s, contacts, stalls left at the end.
@@ -29,6 +32,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import multiprocessing as mp
+import os
 import sys
 import time
 import warnings
@@ -36,8 +41,9 @@ import warnings
 import numpy as np
 
 from ..api import run
+from ..errors import SceneError
 from ..options import ENGINES
-from ..scene import build_scene
+from ..scene import apply_overrides, build_scene
 from ..scene.checks import shortest_arrival
 from .stress.runner import parse_seeds
 
@@ -134,9 +140,19 @@ def scene_for_seed(seed: int, *, engine: str = "mujoco") -> dict:
     return data
 
 
-def run_seed(seed: int, *, engine: str = "mujoco") -> dict:
-    """Run the scene of ``seed`` and report its liveness and safety figures (module doc)."""
+def family_and_fleet(seed: int) -> tuple[str, str]:
+    """The family and fleet ``seed`` draws (the first two draws of :func:`scene_for_seed`)."""
+    rng = _rng(seed)
+    family = FAMILIES[int(rng.integers(len(FAMILIES)))]
+    return family, FLEETS[int(rng.integers(len(FLEETS)))]
+
+
+def run_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | None = None) -> dict:
+    """Run the scene of ``seed`` (with ``--set`` style ``overrides``) and report its liveness and
+    safety figures (module doc)."""
     data = scene_for_seed(seed, engine=engine)
+    if overrides:
+        data = apply_overrides(data, overrides)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sc = build_scene(data)
@@ -181,15 +197,54 @@ def figures(rows: list[dict]) -> dict:
     return out
 
 
+def _work(args: tuple[int, str, list[str] | None]) -> dict:
+    seed, engine, overrides = args
+    return run_seed(seed, engine=engine, overrides=overrides)
+
+
+def _names(text: str | None, allowed: tuple[str, ...], flag: str) -> set[str]:
+    if text is None:
+        return set(allowed)
+    names = {x.strip() for x in text.split(",") if x.strip()}
+    bad = sorted(names - set(allowed))
+    if bad:
+        raise SystemExit(f"error: {flag} {','.join(bad)} is unknown; use a comma list of {', '.join(allowed)}")
+    return names
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m ftcbf_mj.experiments.liveness", description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", default="0:20", help="A:B (half-open range) or a comma list")
     ap.add_argument("--engine", default="mujoco", choices=ENGINES)
     ap.add_argument("--json", default=None, help="append every seed's row as JSON lines to this file")
+    ap.add_argument("--jobs", type=int, default=1, help="processes (default 1; rows are printed as they finish)")
+    ap.add_argument("--family", default=None, help=f"only these families (comma list of {', '.join(FAMILIES)})")
+    ap.add_argument("--fleet", default=None, help=f"only these fleets (comma list of {', '.join(FLEETS)})")
+    ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
+                    help="override a key of every seed's scene, e.g. controller.yield_margin=0.4 (repeatable)")
     a = ap.parse_args(argv)
+    try:
+        seeds = parse_seeds(a.seeds)
+    except ValueError:
+        raise SystemExit(f"error: --seeds {a.seeds!r} is not A:B or a comma list of integers")
+    families, fleets = _names(a.family, FAMILIES, "--family"), _names(a.fleet, FLEETS, "--fleet")
+    seeds = [s for s in seeds if (lambda ff: ff[0] in families and ff[1] in fleets)(family_and_fleet(s))]
+    if a.overrides:  # fail on a bad key before any run, in one line
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                build_scene(apply_overrides(scene_for_seed(seeds[0] if seeds else 0, engine=a.engine), a.overrides))
+        except (SceneError, ValueError) as e:
+            raise SystemExit(f"error: {e}")
+    tasks = [(s, a.engine, a.overrides or None) for s in seeds]
     rows = []
-    for seed in parse_seeds(a.seeds):
-        r = run_seed(seed, engine=a.engine)
+    if a.jobs > 1:
+        pool = mp.get_context("spawn").Pool(min(a.jobs, os.cpu_count() or 1))
+        results = pool.imap_unordered(_work, tasks)
+    else:
+        pool, results = None, map(_work, tasks)
+    for r in results:
+        seed = r["seed"]
         rows.append(r)
         if a.json:
             with open(a.json, "a") as fh:
@@ -197,6 +252,10 @@ def main(argv: list[str] | None = None) -> int:
         print(f"seed {seed:5d} {r['family']:12s} {r['fleet']:9s} n={r['n_agents']:3d} by T {r['arrived_by_T']:3d}"
               f"/{r['n_agents']:<3d} max arrival/t_min {r['max_ratio']:.2f} min pair {r['min_pair_distance_m']} "
               f"stalled at end {r['stalled_at_end']} wall {r['wall_s']:.1f} s", flush=True)
+    if pool is not None:
+        pool.close()
+        pool.join()
+    rows.sort(key=lambda r: r["seed"])
     print(json.dumps(figures(rows), indent=1))
     return 0
 
