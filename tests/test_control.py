@@ -502,6 +502,46 @@ def test_anticipation_is_cost_only_and_turns_right():
     assert np.array_equal(qp2.v_f, qp0.v_f)
 
 
+@pytest.mark.filterwarnings("ignore:.*unreachable before T")  # a 1 s scene: only its rows are used
+def test_rate_limited_anticipation_counts_only_moving_neighbours():
+    """A differential drive turns right for a neighbour ahead that moves, and not for one that
+    stands (parked at its goal, or stalled): the weight skips neighbours whose estimated speed is
+    under 4 deadlock_speed; the pull it gives a moving one is rebuilt from the module's formula."""
+    sc = load_scene(stress.symmetric_swap(2, radius=3.0, duration=1.0, robot="diffdrive"))
+    params = fleet_params(sc)
+    assert np.all(params.anticipation == 0.5) and np.allclose(params.anticipation_min_speed, 4 * 0.05)
+    pts = np.array([[0.6, 0.0], [-0.6, 0.0]])
+    params.goal[:] = np.array([[-3.0, 0.0], [3.0, 0.0]])
+
+    def pull_on_0(speed_of_1: float) -> np.ndarray:
+        obs = Observations(own_position=pts, own_velocity=np.zeros((2, 2)), own_heading=np.array([np.pi, 0.0]),
+                           pair_i=np.array([0, 1]), pair_j=np.array([1, 0]), est_position=pts[[1, 0]].copy(),
+                           est_velocity=np.array([[speed_of_1, 0.0], [0.0, 0.0]]))
+        ctrl = FleetController(params)
+        qp0, diag = ctrl.assemble(obs)
+        qp1, _ = ctrl.assemble(obs)
+        ctrl.deadlock.apply(qp1, params, obs.own_velocity, diag.V, obs)
+        assert not ctrl.deadlock.deadlocked.any()
+        assert np.all(qp0.v_f[1] == qp1.v_f[1])  # agent 1's neighbour (agent 0) stands: no pull
+        from ftcbf_mj.control.params import CLF_ROW
+
+        g = qp0.A[0, CLF_ROW]
+        t = -g / np.linalg.norm(g)
+        D = params.pair_reach(np.array([0]), np.array([1]))[0]
+        R = params.sensing_radius[0]
+        r = pts[1] - pts[0]
+        prox = np.clip(1 - (np.linalg.norm(r) - D) / (R - D), 0, 1) * max(0.0, r @ t / np.linalg.norm(r))
+        w = min(1.0, prox) * np.clip(2 * diag.V[0] / np.linalg.norm(g) / R, 0, 1)
+        pull = params.q[0] * np.linalg.norm(g) / -qp0.c[0, CLF_ROW]
+        return qp0.v_f[0] - qp1.v_f[0], 0.5 * w * min(pull, 1e6) * np.array([t[1], -t[0]])
+
+    standing, _ = pull_on_0(0.19)  # just under 4 deadlock_speed = 0.2 m/s
+    assert np.all(standing == 0)
+    moving, expect = pull_on_0(0.21)
+    assert np.linalg.norm(expect) > 0 and np.allclose(moving, expect, rtol=1e-9, atol=0)
+    assert moving[1] > 0  # heading -x, its right is +y
+
+
 def test_bias_episode_needs_a_neighbour_in_sight():
     """Progress rule: an agent stalled through a whole window starts an episode only with a
     neighbour in sight; the episode ends when nobody is sensed any more."""

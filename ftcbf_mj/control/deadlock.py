@@ -48,10 +48,13 @@ Anticipation (every step, before any stall), for agents that avoid others:
     v_f -= a_i min(1, sum_j prox_ij ahead_ij) f_i P R(-90 deg) t,
     prox_ij = clip(1 - (|x_i - x^_j| - D_ij) / (R_s - D_ij), 0, 1),   ahead_ij = max(0, cos(x^_j - x_i, t)),
 
-over the sensed neighbours j (D_ij the pair's robust reach), a_i = ``anticipation``: agents that
-meet head-on or converge on a point start passing on the same side (a roundabout convention)
-before they jam; the fade within R_s of the goal keeps an agent from orbiting its goal among
-neighbours parked there.
+over the sensed neighbours j (D_ij the pair's robust reach) whose estimated speed |v^_j| is at
+least s_i = ``anticipation_min_speed`` (4 ``deadlock_speed`` for rate-limited agents, 0 for the
+others), a_i = ``anticipation``: agents that meet head-on or converge on a point start passing on
+the same side (a roundabout convention) before they jam; the fade within R_s of the goal keeps an
+agent from orbiting its goal among neighbours parked there.  A rate-limited agent does not turn
+for a neighbour that stands (parked at its goal, or stalled): turned right beside a robot parked in
+an aisle it wedged itself against the shelf and never got by (docs/liveness.md, section 11).
 
 Only ``v_f`` (the cost) changes: every row of the QP, and so every barrier guarantee, is untouched.
 The per-step arithmetic is compiled (:mod:`.deadlock_kernel`, the only copy of these formulas).
@@ -113,14 +116,15 @@ class DeadlockMonitor:
         if anticipate:
             r = obs.est_position - obs.own_position[pair_i]  # from i to its neighbour's estimate
             reach = p.pair_reach(pair_i, obs.pair_j)
+            v_est = np.ascontiguousarray(obs.est_velocity, dtype=float)
         else:
-            r, reach = np.zeros((0, 2)), np.zeros(0)
+            r, reach, v_est = np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
         stalled, deadlocked = np.empty(n, dtype=bool), np.empty(n, dtype=bool)
         deadlock_step(qp.A[:, CLF_ROW], V, own_velocity, -qp.c[:, CLF_ROW], qp.v_f, final,
-                      np.asarray(pair_i, dtype=np.int64), anticipate, r, reach, self._k, p.control_dt,
+                      np.asarray(pair_i, dtype=np.int64), anticipate, r, reach, v_est, self._k, p.control_dt,
                       p.deadlock_speed, p.deadlock_time, p.sensing_radius, p.max_speed, p.stall_fraction,
                       p.stall_progress, p.deadlock_bias, p.deadlock_growth, p.deadlock_bias_max,
-                      p.deadlock_episode_max, p.anticipation, p.avoids, p.q, p.w_clf, self.last_delta1, self._win,
+                      p.deadlock_episode_max, p.anticipation, p.anticipation_min_speed, p.avoids, p.q, p.w_clf, self.last_delta1, self._win,
                       self._since, self.stall, self._slow, self._arrived, self._togo, self._episode_age,
                       self._episode_end, self.side, self.deadlocked, stalled, deadlocked)
         self.stalled, self.deadlocked = stalled, deadlocked

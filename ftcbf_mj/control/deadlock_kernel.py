@@ -7,7 +7,8 @@ module doc of :mod:`.deadlock`; this is their only copy), agent by agent, in thr
    togo = 2 max(V, 0) / |grad V|, f_i = clip(togo / R_s, 0, 1) (1 toward a waypoint), the
    progress rule over the window W (ring buffer of togo), the episodes (start, keep, end, side);
 2. per sensed pair (i sees j), the anticipation weight
-   w_i = sum_j clip(1 - (|r| - D_ij) / (R_s - D_ij), 0, 1) max(0, r . t_i / |r|), r = x^_j - x_i;
+   w_i = sum_j clip(1 - (|r| - D_ij) / (R_s - D_ij), 0, 1) max(0, r . t_i / |r|), r = x^_j - x_i,
+   over the neighbours whose estimated speed |v^_j| is at least s_i (``anticipation_min_speed``);
 3. per agent: v_f -= s_i b(tau) P R(-90 deg) t (deadlocked) and v_f -= a_i min(1, w_i) f_i P R(-90 deg) t
    (anticipation), P = min((q + w_1 max(delta_1, 0)) |grad V| / max(c, 1e-12), MAX_PULL).
 
@@ -27,14 +28,15 @@ MAX_PULL = 1e6  # cap of the bias scale (V -> 0 at the goal boundary)
 
 
 @njit(cache=True)
-def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pair_reach, k, dt,
+def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pair_reach, pair_v, k, dt,
                   deadlock_speed, deadlock_time, sensing_radius, max_speed, stall_fraction, stall_progress,
-                  deadlock_bias, deadlock_growth, deadlock_bias_max, episode_max, anticipation, avoids, q, w_clf,
+                  deadlock_bias, deadlock_growth, deadlock_bias_max, episode_max, anticipation,
+                  anticipation_min_speed, avoids, q, w_clf,
                   last_delta1, win, since, stall, slow, arrived, togo_buf, episode_age, episode_end, side,
                   deadlocked, stalled_out, deadlocked_out):
     """One step of the monitor (module doc); ``k`` this step's index, the ring buffer's row k % rows;
     ``pair_i`` the observers of the sensed pairs (in sight), and with ``anticipate`` their offsets
-    ``pair_r`` = x^_j - x_i and reaches D_ij for the anticipation."""
+    ``pair_r`` = x^_j - x_i, reaches D_ij and estimated velocities ``pair_v`` = v^_j for the anticipation."""
     n = V.shape[0]
     insight = np.zeros(n, dtype=np.bool_)
     for p in range(pair_i.shape[0]):
@@ -106,6 +108,9 @@ def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pa
     if anticipate:
         for p in range(pair_i.shape[0]):
             i = pair_i[p]
+            smin = anticipation_min_speed[i]
+            if smin > 0.0 and pair_v[p, 0] * pair_v[p, 0] + pair_v[p, 1] * pair_v[p, 1] < smin * smin:
+                continue  # a parked or stalled neighbour: not someone to pass on the right
             rx, ry = pair_r[p, 0], pair_r[p, 1]
             dist = max(math.sqrt(rx * rx + ry * ry), 1e-9)
             D = pair_reach[p]

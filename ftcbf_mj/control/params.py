@@ -129,6 +129,7 @@ class FleetParams:
     deadlock_bias_max: np.ndarray  # dimensionless, the grown bias's ceiling
     deadlock_episode_max: np.ndarray  # s, longest resolution episode (0: no limit)
     anticipation: np.ndarray  # right-hand pull per unit proximity of the neighbours ahead (0: off)
+    anticipation_min_speed: np.ndarray  # m/s: slower neighbours (estimated) do not count in it (0: all count)
     yield_margin: np.ndarray  # m beyond the robust reach that a parked agent clears for a neighbour (0: off)
 
     # -- row layout (computed once: the layout does not change during a run) ---------------

@@ -17,9 +17,10 @@ differential drive, mixed: alternating kinds), deterministically in the seed:
 T is chosen from the distance: every agent's T is 1.3 t_min + 2 s (4 s for the crowded families),
 t_min its shortest arrival at its limits (:func:`ftcbf_mj.scene.checks.shortest_arrival`, which
 counts the speed cap and the acceleration limit), so every goal is reachable by T when nothing
-blocks the robot.  The run lasts 1.5 max T + 2 s.  ``--set`` overrides apply after T is drawn
-(the scene is the seed's, only the controller or options differ); ``--family`` / ``--fleet``
-run only the seeds of those families or fleets (the seed still decides both).
+blocks the robot.  The run lasts 1.5 max T + 2 s.  ``--set`` overrides apply before T is drawn,
+so an option that changes the limits (an acceleration limit, a speed cap) gets the T of its own
+t_min; ``--family`` / ``--fleet`` run only the seeds of those families or fleets (the seed
+still decides both).
 
 Reported per seed (:func:`run_seed`): arrivals by T, the largest arrival time over t_min
 (the "distance bound"), min pair distance against d_s, contacts, stalls left at the end.
@@ -118,8 +119,9 @@ def _layout(family: str, fleet: str, rng: np.random.Generator) -> list[dict]:
     return out
 
 
-def scene_for_seed(seed: int, *, engine: str = "mujoco") -> dict:
-    """The liveness scene of ``seed`` (module doc) as a scene dict, T from the distance."""
+def scene_for_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | None = None) -> dict:
+    """The liveness scene of ``seed`` (module doc) as a scene dict, T from the distance at the
+    limits of the scene with ``overrides`` (``--set`` strings) applied."""
     rng = _rng(seed)
     family = FAMILIES[int(rng.integers(len(FAMILIES)))]
     fleet = FLEETS[int(rng.integers(len(FLEETS)))]
@@ -127,6 +129,9 @@ def scene_for_seed(seed: int, *, engine: str = "mujoco") -> dict:
     agents = _layout(family, fleet, rng)
     data = {"name": f"liveness_{seed}_{family}_{fleet}", "seed": int(seed), "engine": engine, "duration": 1.0,
             "controller": {**CONTROLLER, "input_limit": u_max, "fixed_time": 1e6}, "agents": agents}
+    if overrides:
+        data = apply_overrides(data, overrides)
+        agents = data["agents"]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         t_min = shortest_arrival(build_scene(data))["t_min"]
@@ -150,9 +155,7 @@ def family_and_fleet(seed: int) -> tuple[str, str]:
 def run_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | None = None) -> dict:
     """Run the scene of ``seed`` (with ``--set`` style ``overrides``) and report its liveness and
     safety figures (module doc)."""
-    data = scene_for_seed(seed, engine=engine)
-    if overrides:
-        data = apply_overrides(data, overrides)
+    data = scene_for_seed(seed, engine=engine, overrides=overrides)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sc = build_scene(data)
@@ -233,7 +236,7 @@ def main(argv: list[str] | None = None) -> int:
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                build_scene(apply_overrides(scene_for_seed(seeds[0] if seeds else 0, engine=a.engine), a.overrides))
+                build_scene(scene_for_seed(seeds[0] if seeds else 0, engine=a.engine, overrides=a.overrides))
         except (SceneError, ValueError) as e:
             raise SystemExit(f"error: {e}")
     tasks = [(s, a.engine, a.overrides or None) for s in seeds]

@@ -163,9 +163,10 @@ class ControllerParams:
     # proximity of the sensed neighbours ahead (1 at the reach, 0 at R_s), faded within R_s of the
     # goal, so agents converging on a point pass on the same side (a roundabout convention).
     deadlock_anticipation: float = 0.5  # agents without rate rows
-    # rate-limited agents (differential drive, or holonomic_accel_limit > 0): their speed cap and
-    # braking rows already slow them near others, and the pull delayed mixed fleets (docs/liveness.md)
-    deadlock_anticipation_rate_limited: float = 0.0
+    # rate-limited agents (differential drive, or holonomic_accel_limit > 0), counting only the
+    # neighbours that move (estimated speed >= 4 deadlock_speed): a circle of drives turns as a
+    # roundabout instead of standing at the centre (docs/liveness.md, section 11)
+    deadlock_anticipation_rate_limited: float = 0.5
     # Yielding (control/yielding.py): an agent parked at its goal moves its target off a sensed
     # neighbour's path, to yield_margin (m) beyond the pair's robust reach from that neighbour (0: off)
     yield_margin: float = 0.0  # off by default: docs/liveness.md, section 7 (parked neighbours closer than the zone dance)
