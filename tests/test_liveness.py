@@ -178,6 +178,41 @@ def test_liveness_warning_uses_the_obstacle_speed_cap_of_the_controller():
     assert not [m for m in _warnings(_slow_by_a_wall(50.0, R_s + 0.01)) if "unreachable" in m]
 
 
+def _holonomic_capped(T: float, R_s: float = 1.5, obstacle: bool = False) -> dict:
+    # a rate-limited holonomic robot: its automatic cap is a point speed, and along x the QP's box of
+    # the cap is cap / sqrt 2, so the warning's sensing radius must give sqrt 2 x the needed speed
+    d = {"name": "hol", "duration": 10.0, "engine": "ideal",
+         "controller": {"fixed_time": T, "sensing_radius": R_s, "input_limit": 1.5, "holonomic_accel_limit": 3.0},
+         "agents": [{"start": [-2.0, 0.0], "goal": [3.0, 0.0]}]}
+    if obstacle:
+        d["obstacles"] = [{"name": "wall", "box": {"center": [1.0, 0.0], "size": [0.4, 4.0]}}]
+    return d
+
+
+def test_holonomic_speed_cap_warning_suggests_a_sensing_radius_that_makes_T():
+    import re
+
+    late = [m for m in _warnings(_holonomic_capped(5.0)) if "unreachable before T = 5 s" in m]
+    assert late and "automatic speed cap binds" in late[0], late
+    R_s = float(re.search(r"or sensing_radius to >= ([0-9.]+) m", late[0]).group(1))
+    assert R_s > 1.5  # more sensing, a higher cap (a smaller R_s was suggested before: 1.31 m)
+    sc = build_scene(_holonomic_capped(5.0, R_s + 0.01))
+    assert shortest_arrival(sc)["t_min"][0] <= 5.0
+    assert not [m for m in _warnings(_holonomic_capped(5.0, R_s + 0.01)) if "unreachable" in m]
+
+
+def test_warns_when_the_straight_path_crosses_an_obstacle():
+    msgs = _warnings(_holonomic_capped(30.0, obstacle=True))
+    blocked = [m for m in msgs if "agents[0].route" in m]
+    assert len(blocked) == 1 and "crosses obstacle 'wall'" in blocked[0] and 'route = "auto"' in blocked[0], msgs
+    routed = _holonomic_capped(30.0, obstacle=True)
+    routed["agents"][0]["route"] = "auto"
+    assert not [m for m in _warnings(routed) if ".route" in m]
+    clear = _holonomic_capped(30.0, obstacle=True)
+    clear["obstacles"][0]["box"]["center"] = [1.0, 3.0]  # beside the path, not across it
+    assert not [m for m in _warnings(clear) if ".route" in m]
+
+
 def test_no_liveness_warning_for_a_reachable_goal():
     assert _warnings(_far(100.0, 13.0)) == []
 

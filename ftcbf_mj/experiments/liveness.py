@@ -134,7 +134,7 @@ def scene_for_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | 
         agents = data["agents"]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        t_min = shortest_arrival(build_scene(data))["t_min"]
+        t_min = shortest_arrival(build_scene(data, src=f"liveness seed {seed}"))["t_min"]
     slack = 2.0 if family == "far" else 4.0
     T = np.round(1.3 * t_min + slack, 1)
     for a, t in zip(agents, T):
@@ -158,7 +158,7 @@ def run_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | None =
     data = scene_for_seed(seed, engine=engine, overrides=overrides)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        sc = build_scene(data)
+        sc = build_scene(data, src=f"liveness seed {seed}")
         t_min = shortest_arrival(sc)["t_min"]
         t0 = time.perf_counter()
         res = run(sc, recording=False)
@@ -211,7 +211,8 @@ def _names(text: str | None, allowed: tuple[str, ...], flag: str) -> set[str]:
     names = {x.strip() for x in text.split(",") if x.strip()}
     bad = sorted(names - set(allowed))
     if bad:
-        raise SystemExit(f"error: {flag} {','.join(bad)} is unknown; use a comma list of {', '.join(allowed)}")
+        print(f"error: {flag} {','.join(bad)} is unknown; use a comma list of {', '.join(allowed)}", file=sys.stderr)
+        raise SystemExit(2)
     return names
 
 
@@ -229,16 +230,22 @@ def main(argv: list[str] | None = None) -> int:
     try:
         seeds = parse_seeds(a.seeds)
     except ValueError:
-        raise SystemExit(f"error: --seeds {a.seeds!r} is not A:B or a comma list of integers")
+        ap.exit(2, f"error: --seeds {a.seeds!r} is not A:B or a comma list of integers\n")
     families, fleets = _names(a.family, FAMILIES, "--family"), _names(a.fleet, FLEETS, "--fleet")
+    drawn = seeds
     seeds = [s for s in seeds if (lambda ff: ff[0] in families and ff[1] in fleets)(family_and_fleet(s))]
+    if not seeds:
+        first = next((s for s in range(drawn[-1] + 1 if drawn else 0, 10 ** 6)
+                      if (lambda ff: ff[0] in families and ff[1] in fleets)(family_and_fleet(s))), None)
+        ap.exit(2, f"error: no seed of --seeds {a.seeds} draws that --family / --fleet (the filter picks among the "
+                   f"seeds given, it draws no others); the next one is seed {first}\n")
     if a.overrides:  # fail on a bad key before any run, in one line
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
                 build_scene(scene_for_seed(seeds[0] if seeds else 0, engine=a.engine, overrides=a.overrides))
         except (SceneError, ValueError) as e:
-            raise SystemExit(f"error: {e}")
+            ap.exit(2, f"error: {e}\n")
     tasks = [(s, a.engine, a.overrides or None) for s in seeds]
     rows = []
     if a.jobs > 1:
@@ -253,7 +260,8 @@ def main(argv: list[str] | None = None) -> int:
             with open(a.json, "a") as fh:
                 fh.write(json.dumps(r) + "\n")
         print(f"seed {seed:5d} {r['family']:12s} {r['fleet']:9s} n={r['n_agents']:3d} by T {r['arrived_by_T']:3d}"
-              f"/{r['n_agents']:<3d} max arrival/t_min {r['max_ratio']:.2f} min pair {r['min_pair_distance_m']} "
+              f"/{r['n_agents']:<3d} max arrival/t_min {r['max_ratio']:.2f} min pair "
+              f"{'-' if r['min_pair_distance_m'] is None else format(r['min_pair_distance_m'], '.3f')} "
               f"stalled at end {r['stalled_at_end']} wall {r['wall_s']:.1f} s", flush=True)
     if pool is not None:
         pool.close()

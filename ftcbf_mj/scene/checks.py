@@ -46,7 +46,10 @@ Warnings (:class:`SceneWarning`, same one-line form), also from ``validate`` and
 * an automatic speed cap (:func:`~ftcbf_mj.control.reach.speed_cap`) under half the robot's top
   speed, with the sensing radius that gives half (:func:`sensing_radius_for_cap`);
 * two goals closer than d_s once both agents sit anywhere in their goal discs; d_s below the
-  bodies' size 2 max r.
+  bodies' size 2 max r;
+* a ``route = "straight"`` agent whose straight legs (controlled point at start, waypoints, goal)
+  cross an obstacle (:func:`_warn_blocked_paths`): the goal's pull then holds it against the
+  obstacle's face, a local minimum no jam resolution leaves; ``route = "auto"`` plans round it.
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ from ..control.obstacle_rows import obstacle_speed_cap
 from ..control.reach import CLOSURE_SPEED_CAP, brake_capability, braking_gap, like_pair_reach, speed_cap
 from ..errors import SceneError
 from ..obstacles import ObstacleSet, label, nearest_clearance, obstacle_inflation
+from ..routing import segment_clearance
 from ..robots import DIFFDRIVE, max_point_speed
 from .model import MAX_AGENT_STEPS, AgentSpec, ControllerParams, Scene, safe_set_value
 from .presets import PRESET_WARNINGS
@@ -147,6 +151,7 @@ def check_physical_sense(scene: Scene) -> None:
                          f"must be at least one control period ({scene.control_dt:g} s), got {a.controller.fixed_time:g}")
     _warn_presets(scene)
     _warn_unreachable_goals(scene)
+    _warn_blocked_paths(scene)
     if n < 2:
         return
     tree = cKDTree(starts)
@@ -193,6 +198,31 @@ def _warn_presets(scene: Scene) -> None:
         _warn(scene, key, PRESET_WARNINGS[name] + more)
 
 
+def _warn_blocked_paths(scene: Scene) -> None:
+    """One line for the ``route = "straight"`` agents whose straight legs cross an obstacle (module doc)."""
+    if not scene.obstacles:
+        return
+    blocked: list[tuple[AgentSpec, str]] = []
+    for a in scene.agents:
+        if a.route != "straight":
+            continue
+        x, y, yaw = a.start[0], a.start[1], a.start[2] if len(a.start) > 2 else 0.0
+        q = np.array([x + a.robot.lookahead * math.cos(yaw), y + a.robot.lookahead * math.sin(yaw)])
+        stops = np.vstack([q[None], np.array(a.waypoints, dtype=float).reshape(-1, 2), np.asarray(a.goal, float)[None]])
+        hit = np.flatnonzero(segment_clearance(stops[:-1], stops[1:], scene.obstacles) <= 0.0)
+        if hit.size:
+            leg = int(hit[0])
+            crossed = next(k for k, o in enumerate(scene.obstacles)
+                           if segment_clearance(stops[leg][None], stops[leg + 1][None], [o])[0] <= 0.0)
+            blocked.append((a, label(scene.obstacles, crossed)))
+    if blocked:
+        a, name = blocked[0]
+        more = f" (and {len(blocked) - 1} more agents)" if len(blocked) > 1 else ""
+        _warn(scene, f"{_agent_path(scene, a)}.route",
+              f"the straight path to the goal crosses obstacle {name}{more}: the goal's pull holds the robot "
+              f"against it; set route = \"auto\" (a path round the obstacles) or give waypoints")
+
+
 def _warn(scene: Scene, key: str, problem: str) -> None:
     # stacklevel 3: the warning points at check_physical_sense's call of the _warn_* function
     warnings.warn(f"{scene.source}: {key}: {problem}", SceneWarning, stacklevel=3)
@@ -220,7 +250,8 @@ def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     """Per agent: the shortest arrival at its limits ``t_min`` (module doc) with ``dist``, ``speed``,
     ``accel``, ``cap``, ``free_speed`` (the top speed without the cap), ``vmax`` (the largest point
     speed, at most the cap) and ``binding``, the limit that binds: "input_limit", "wheel_speed",
-    "speed_cap" (automatic) or "speed_limit"."""
+    "speed_cap" (automatic) or "speed_limit"; ``cap_per_speed``, the cap (a point speed) that gives one m/s
+    along the way to the goal where the cap binds (``speed`` = ``cap`` / ``cap_per_speed`` there)."""
     ags = scene.agents
     start = np.array([a.start for a in ags], dtype=float)
     la = np.array([a.robot.lookahead for a in ags])
@@ -256,7 +287,7 @@ def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     binding = np.where(capped < free, np.where(auto, np.where(by_walls, "obstacle_speed_cap", "speed_cap"), "speed_limit"),
                        np.where(dd, "wheel_speed", "input_limit"))
     return {"t_min": t_min, "dist": dist, "speed": speed, "accel": a_dir, "cap": cap, "free_speed": free,
-            "binding": binding, "vmax": lims[:, 3]}
+            "binding": binding, "vmax": lims[:, 3], "cap_per_speed": np.where(dd, spread, np.sqrt(2.0) * emax)}
 
 
 def sensing_radius_for_cap(a: AgentSpec, v: float, dt: float, obstacles: bool = False) -> float:
@@ -305,11 +336,12 @@ def _warn_unreachable_goals(scene: Scene) -> None:
                 else "speed cap"
             why = (f"; the automatic {which} binds ({sa['cap'][i]:.3g} m/s at sensing_radius = "
                    f"{a.controller.sensing_radius:g} m, top speed {sa['free_speed'][i]:.3g} m/s)")
-            need = _cap_for_time(float(dist[i]), float(T[i]), float(sa["accel"][i]))
+            need = _cap_for_time(float(dist[i]), float(T[i]), float(sa["accel"][i]))  # along the way
             if np.isfinite(need) and need <= sa["free_speed"][i]:
-                r_s = sensing_radius_for_cap(a, need, scene.control_dt, bool(scene.obstacles))
+                cap_need = need * float(sa["cap_per_speed"][i])  # the point-speed cap that gives it
+                r_s = sensing_radius_for_cap(a, cap_need, scene.control_dt, bool(scene.obstacles))
                 fix += (f", or sensing_radius to >= {r_s:.2f} m "
-                        f"(cap {need:.2f} m/s), or set speed_limit")
+                        f"(cap {cap_need:.2f} m/s), or set speed_limit")
         elif binding[i] == "speed_limit":
             why = f"; speed_limit = {a.controller.speed_limit:g} m/s binds"
         else:
