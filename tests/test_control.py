@@ -25,7 +25,7 @@ from ftcbf_mj.control.cooperation import (
     guard_distance,
     robustly_cooperative,
 )
-from ftcbf_mj.control.params import N_INPUT_ROWS
+from ftcbf_mj.control.params import CLF_ROW, N_INPUT_ROWS
 from ftcbf_mj.control.solvers import CompiledSolver, OsqpSolver
 from ftcbf_mj.control.solvers.problem import ROW_CLF, ROW_INPUT, ROW_PAIR, ROW_SAFE_SET, check_rows
 from ftcbf_mj.experiments import stress
@@ -540,6 +540,37 @@ def test_rate_limited_anticipation_counts_only_moving_neighbours():
     moving, expect = pull_on_0(0.21)
     assert np.linalg.norm(expect) > 0 and np.allclose(moving, expect, rtol=1e-9, atol=0)
     assert moving[1] > 0  # heading -x, its right is +y
+
+
+def test_anticipation_skips_a_neighbour_beyond_the_goal():
+    """Toward its goal an agent turns only for neighbours whose gap |x_i - x^_j| - D_ij is under its
+    distance to go: one parked 1.25 m beyond a goal 0.15 m away is not in the way (it held holonomic
+    robots off their goals in the liveness suite's intersections), the same one between the agent
+    and a goal 3 m away is."""
+    sc = load_scene(stress.symmetric_swap(2, radius=3.0, duration=1.0))
+    params = fleet_params(sc)
+    assert np.all(params.anticipation == 0.5) and np.all(params.anticipation_min_speed == 0)
+
+    def pull_on_0(goal_y: float) -> np.ndarray:
+        pts = np.array([[0.0, 0.0], [0.0, 1.4]])  # agent 1 ahead (north) of agent 0, 1.4 m away
+        params.goal[:] = np.array([[0.0, goal_y], [0.0, 1.4]])
+        obs = Observations(own_position=pts, own_velocity=np.zeros((2, 2)), own_heading=np.zeros(2),
+                           pair_i=np.array([0, 1]), pair_j=np.array([1, 0]), est_position=pts[[1, 0]].copy(),
+                           est_velocity=np.zeros((2, 2)))
+        ctrl = FleetController(params)
+        qp0, diag = ctrl.assemble(obs)
+        qp1, _ = ctrl.assemble(obs)
+        ctrl.deadlock.apply(qp1, params, obs.own_velocity, diag.V, obs)
+        assert not ctrl.deadlock.deadlocked.any()
+        gap = 1.4 - params.pair_reach(np.array([0]), np.array([1]))[0]
+        g = qp0.A[0, CLF_ROW]
+        togo = 2 * diag.V[0] / np.linalg.norm(g)
+        return qp0.v_f[0] - qp1.v_f[0], gap, togo
+
+    near, gap, togo = pull_on_0(0.25)  # goal 0.25 m ahead (0.15 m outside its disc), neighbour beyond it
+    assert gap >= togo and np.all(near == 0)
+    far, gap, togo = pull_on_0(3.0)
+    assert gap < togo and far[0] > 0 and abs(far[1]) < 1e-9 * far[0]  # heading +y, its right is +x
 
 
 def test_bias_episode_needs_a_neighbour_in_sight():

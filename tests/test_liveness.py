@@ -237,7 +237,9 @@ def test_liveness_suite_seeds():
 
 
 # Seeds of the liveness suite (MuJoCo) that had an agent late on some code of sessions 13-16 (docs/liveness.md,
-# sections 7-11): 21, 25, 34 and 250 arrive by T on the final code; 5, 16, 26, 27 and 191 do not yet.
+# sections 7-11): 16, 21, 25, 34, 60, 250 and 496 arrive by T on the final code; 5, 26, 27 and 191 do not
+# yet.  60 and 496 (holonomic intersections, 12/16 and 10/16 on the code of session 15: robots held off their
+# goals by the anticipation toward a robot parked beyond them) came in with session 16's rule.
 def _late(seed: int, reason: str, section: int = 7):
     """A seed that is still late: a strict xfail (it must start passing to be moved up)."""
     why = f"{reason} (docs/liveness.md, section {section})"
@@ -245,12 +247,10 @@ def _late(seed: int, reason: str, section: int = 7):
 
 
 LATE_SEEDS = [
-    21, 25, 34, 250,
+    16, 21, 25, 34, 60, 250, 496,
     _late(5, "a circle of 20 mixed robots: with the drives anticipating (session 16) the roundabout carries two "
              "holonomic robots 1.9 x their straight line (16 m at 1.15 m/s, never slow) and they arrive 0.9 and "
              "1.2 s after T; 20/20 with deadlock_anticipation_rate_limited = 0", section=11),
-    _late(16, "a dense holonomic fleet: agent 2 is pushed 2.5 m the wrong way and goes round the crowd; "
-              "in by T with yield_margin = 0.4, which is off by default"),
     _late(26, "a dense mixed fleet: a holonomic robot (agent 8) is turned round the crowd (path 2.5 x its "
               "straight line)"),
     _late(27, "a dense holonomic fleet: two robots meet head-on in the 1.8 m gap between two parked robots; "

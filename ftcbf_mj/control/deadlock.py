@@ -50,7 +50,10 @@ Anticipation (every step, before any stall), for agents that avoid others:
 
 over the sensed neighbours j (D_ij the pair's robust reach) whose estimated speed |v^_j| is at
 least s_i = ``anticipation_min_speed`` (4 ``deadlock_speed`` for rate-limited agents, 0 for the
-others), a_i = ``anticipation``: agents that meet head-on or converge on a point start passing on
+others) and, when the target is the goal, whose gap |x_i - x^_j| - D_ij is under togo_i (a
+neighbour farther than the goal cannot be in the way: near the goal f_i P does not vanish, since
+P grows like 1 / V, and a robot parked just beyond the goal held a holonomic robot 0.15 m outside
+its goal disc for the rest of the run, docs/liveness.md, section 11), a_i = ``anticipation``: agents that meet head-on or converge on a point start passing on
 the same side (a roundabout convention) before they jam; the fade within R_s of the goal keeps an
 agent from orbiting its goal among neighbours parked there.  A rate-limited agent does not turn
 for a neighbour that stands (parked at its goal, or stalled): turned right beside a robot parked in

@@ -8,7 +8,8 @@ module doc of :mod:`.deadlock`; this is their only copy), agent by agent, in thr
    progress rule over the window W (ring buffer of togo), the episodes (start, keep, end, side);
 2. per sensed pair (i sees j), the anticipation weight
    w_i = sum_j clip(1 - (|r| - D_ij) / (R_s - D_ij), 0, 1) max(0, r . t_i / |r|), r = x^_j - x_i,
-   over the neighbours whose estimated speed |v^_j| is at least s_i (``anticipation_min_speed``);
+   over the neighbours whose estimated speed |v^_j| is at least s_i (``anticipation_min_speed``) and,
+   toward the goal, whose gap |r| - D_ij is under togo_i (a neighbour beyond the goal is not in the way);
 3. per agent: v_f -= s_i b(tau) P R(-90 deg) t (deadlocked) and v_f -= a_i min(1, w_i) f_i P R(-90 deg) t
    (anticipation), P = min((q + w_1 max(delta_1, 0)) |grad V| / max(c, 1e-12), MAX_PULL).
 
@@ -46,6 +47,7 @@ def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pa
     ty = np.empty(n)
     gnorm = np.empty(n)
     fade = np.empty(n)
+    within = np.empty(n)  # the gap under which a neighbour counts in the anticipation (togo; inf to a waypoint)
     away = np.empty(n, dtype=np.bool_)
     for i in range(n):
         gx, gy = grad[i, 0], grad[i, 1]
@@ -68,8 +70,10 @@ def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pa
         if final[i]:
             f = togo / sensing_radius[i]
             fade[i] = min(max(f, 0.0), 1.0)
+            within[i] = togo
         else:
             fade[i] = 1.0
+            within[i] = np.inf
         # the progress rule (window W, ring buffer of togo)
         W = win[i]
         old = togo_buf[(k - W) % rows, i]
@@ -114,6 +118,8 @@ def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pa
             rx, ry = pair_r[p, 0], pair_r[p, 1]
             dist = max(math.sqrt(rx * rx + ry * ry), 1e-9)
             D = pair_reach[p]
+            if dist - D >= within[i]:
+                continue  # beyond the goal: parked there, say, it is not in the way
             prox = 1.0 - (dist - D) / max(sensing_radius[i] - D, 1e-9)
             prox = min(max(prox, 0.0), 1.0)
             ahead = max((rx * tx[i] + ry * ty[i]) / dist, 0.0)
