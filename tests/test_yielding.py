@@ -84,7 +84,7 @@ def _gate(margin: float | None) -> dict:
 @pytest.mark.parametrize("engine", ["ideal", "mujoco"])
 def test_parked_agents_open_a_gate_and_return(engine):
     """With yielding the two wall agents beside the gap step aside and the crosser arrives by T
-    (5.3-5.4 s); with yield_margin = 0 it stalls at the wall to the end (12 s, docs/liveness.md)."""
+    (5.3-5.4 s); with yield_margin = 0 it is in only at 10.5 s (docs/liveness.md, sections 7 and 12)."""
     res = fm.run(_gate(MARGIN), engine=engine, recording=False)  # yielding is off by default
     s, tr = res.summary, res.trajectory
     assert s["min_pair_distance_m"] >= D_S and s["collisions"] == 0
@@ -95,8 +95,11 @@ def test_parked_agents_open_a_gate_and_return(engine):
     assert off[-1].max() <= 0.1 + 5e-3  # ... and every one is back in its goal disc at the end
 
 
-def test_without_yielding_the_gate_stays_shut():
-    """The control experiment: the same scene with yield_margin = 0 never lets the crosser through."""
+def test_without_yielding_the_gate_opens_too_late():
+    """The control experiment: with yield_margin = 0 the crosser is not in by T = 7 s.  It never got
+    through before session 16; since the anticipation skips neighbours beyond an agent's goal, the
+    wall agents it presses on back off without turning, and it squeezes through at 10.5 s."""
     res = fm.run(_gate(0.0), recording=False)
-    assert res.arrival_time_s[0] is None
-    assert res.summary["min_pair_distance_m"] >= D_S
+    arr = res.arrival_time_s[0]
+    assert arr is None or arr > 7.0, arr
+    assert res.summary["min_pair_distance_m"] >= D_S and res.summary["collisions"] == 0
