@@ -454,6 +454,23 @@ def test_deadlock_bias_is_cost_only():
     assert dv[0, 1] > 0 and abs(dv[0, 0]) < 1e-9 * abs(dv[0, 1])
 
 
+def _anticipation_pull(params, qp, V: np.ndarray, pts: np.ndarray, i: int, j: int) -> tuple[np.ndarray, float]:
+    """Agent i's anticipation pull for its one neighbour j ahead, rebuilt from the formula of
+    control/deadlock.py (not the kernel): a min(1, prox ahead) clip(togo / R_s, 0, 1) P along the
+    right of the goal direction, P = q |grad V| / c; returns (the pull, the weight)."""
+    from ftcbf_mj.control.params import CLF_ROW
+
+    g = qp.A[i, CLF_ROW]
+    t = -g / np.linalg.norm(g)
+    D = params.pair_reach(np.array([i]), np.array([j]))[0]
+    R = params.sensing_radius[i]
+    r = pts[j] - pts[i]
+    prox = np.clip(1 - (np.linalg.norm(r) - D) / (R - D), 0, 1) * max(0.0, r @ t / np.linalg.norm(r))
+    w = min(1.0, prox) * np.clip(2 * V[i] / np.linalg.norm(g) / R, 0, 1)
+    pull = params.q[i] * np.linalg.norm(g) / -qp.c[i, CLF_ROW]
+    return params.anticipation[i] * w * min(pull, 1e6) * np.array([t[1], -t[0]]), w
+
+
 def test_anticipation_is_cost_only_and_turns_right():
     """Anticipation (bias episodes off) changes only v_f, to the right of the goal direction, and
     only for agents with a neighbour ahead; with deadlock_anticipation = 0 nothing changes."""
@@ -481,20 +498,8 @@ def test_anticipation_is_cost_only_and_turns_right():
     assert dv[0, 1] > 0 and abs(dv[0, 0]) < 1e-9 * dv[0, 1]
     assert dv[1, 1] < 0 and abs(dv[1, 0]) < 1e-9 * abs(dv[1, 1])
     assert np.all(dv[2] == 0)  # nobody sensed
-    # agent 3's neighbour 0 is ahead of it; rebuild its pull from the module's formula:
-    # a min(1, prox) clip(togo / R_s, 0, 1) q |grad V| / c along its right
-    from ftcbf_mj.control.params import CLF_ROW
-
-    g = qp0.A[3, CLF_ROW]
-    t = -g / np.linalg.norm(g)
-    D = params.pair_reach(np.array([3]), np.array([0]))[0]
-    R = params.sensing_radius[3]
-    r = pts[0] - pts[3]
-    prox = np.clip(1 - (np.linalg.norm(r) - D) / (R - D), 0, 1) * max(0.0, r @ t / np.linalg.norm(r))
-    togo = 2 * diag.V[3] / np.linalg.norm(g)
-    w3 = min(1.0, prox) * np.clip(togo / R, 0, 1)
-    pull = params.q[3] * np.linalg.norm(g) / -qp0.c[3, CLF_ROW]
-    expect = params.anticipation[3] * w3 * min(pull, 1e6) * np.array([t[1], -t[0]])
+    # agent 3's neighbour 0 is ahead of it; its pull rebuilt from the module's formula
+    expect, w3 = _anticipation_pull(params, qp0, diag.V, pts, 3, 0)
     assert w3 > 0 and np.allclose(dv[3], expect, rtol=1e-9, atol=0)
     params.anticipation[:] = 0.0
     qp2, _ = ctrl.assemble(obs)
@@ -523,17 +528,7 @@ def test_rate_limited_anticipation_counts_only_moving_neighbours():
         ctrl.deadlock.apply(qp1, params, obs.own_velocity, diag.V, obs)
         assert not ctrl.deadlock.deadlocked.any()
         assert np.all(qp0.v_f[1] == qp1.v_f[1])  # agent 1's neighbour (agent 0) stands: no pull
-        from ftcbf_mj.control.params import CLF_ROW
-
-        g = qp0.A[0, CLF_ROW]
-        t = -g / np.linalg.norm(g)
-        D = params.pair_reach(np.array([0]), np.array([1]))[0]
-        R = params.sensing_radius[0]
-        r = pts[1] - pts[0]
-        prox = np.clip(1 - (np.linalg.norm(r) - D) / (R - D), 0, 1) * max(0.0, r @ t / np.linalg.norm(r))
-        w = min(1.0, prox) * np.clip(2 * diag.V[0] / np.linalg.norm(g) / R, 0, 1)
-        pull = params.q[0] * np.linalg.norm(g) / -qp0.c[0, CLF_ROW]
-        return qp0.v_f[0] - qp1.v_f[0], 0.5 * w * min(pull, 1e6) * np.array([t[1], -t[0]])
+        return qp0.v_f[0] - qp1.v_f[0], _anticipation_pull(params, qp0, diag.V, pts, 0, 1)[0]
 
     standing, _ = pull_on_0(0.19)  # just under 4 deadlock_speed = 0.2 m/s
     assert np.all(standing == 0)
