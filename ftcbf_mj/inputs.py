@@ -21,6 +21,7 @@ import numpy as np
 from .control import sets
 from .control.barriers import Barrier, GoalSet
 from .control.cooperation import POLICY_CODES
+from .control.deadlock_kernel import MOVING
 from .control.obstacle_rows import obstacle_inflation
 from .control.params import OBSTACLE_SLOTS, WAYPOINT_SWITCH_RADIUS, FleetParams
 from .control.rows import clf_length
@@ -197,6 +198,6 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         deadlock_episode_max=np.array([x.deadlock_episode_max for x in c]),
         anticipation=np.where(accel > 0, [x.deadlock_anticipation_rate_limited for x in c],
                               [x.deadlock_anticipation for x in c]).astype(float),
-        anticipation_min_speed=np.where(accel > 0, [4.0 * x.deadlock_speed for x in c], 0.0).astype(float),
+        anticipation_min_speed=np.where(accel > 0, [MOVING * x.deadlock_speed for x in c], 0.0).astype(float),
         yield_margin=np.array([x.yield_margin for x in c], dtype=float),
     )

@@ -53,8 +53,9 @@ least s_i = ``anticipation_min_speed`` (4 ``deadlock_speed`` for rate-limited ag
 others) and, when the target is the goal, whose gap |x_i - x^_j| - D_ij is under togo_i (a
 neighbour farther than the goal cannot be in the way: near the goal f_i P does not vanish, since
 P grows like 1 / V, and a robot parked just beyond the goal held a holonomic robot 0.15 m outside
-its goal disc for the rest of the run, docs/liveness.md, section 11), a_i = ``anticipation``: agents that meet head-on or converge on a point start passing on
-the same side (a roundabout convention) before they jam; the fade within R_s of the goal keeps an
+its goal disc for the rest of the run, docs/liveness.md, section 12), a_i = ``anticipation``:
+agents that meet head-on or converge on a point start passing on the same side (a roundabout
+convention) before they jam; the fade within R_s of the goal keeps an
 agent from orbiting its goal among neighbours parked there.  A rate-limited agent does not turn
 for a neighbour that stands (parked at its goal, or stalled): turned right beside a robot parked in
 an aisle it wedged itself against the shelf and never got by (docs/liveness.md, section 11).
@@ -127,7 +128,8 @@ class DeadlockMonitor:
                       np.asarray(pair_i, dtype=np.int64), anticipate, r, reach, v_est, self._k, p.control_dt,
                       p.deadlock_speed, p.deadlock_time, p.sensing_radius, p.max_speed, p.stall_fraction,
                       p.stall_progress, p.deadlock_bias, p.deadlock_growth, p.deadlock_bias_max,
-                      p.deadlock_episode_max, p.anticipation, p.anticipation_min_speed, p.avoids, p.q, p.w_clf, self.last_delta1, self._win,
+                      p.deadlock_episode_max, p.anticipation, p.anticipation_min_speed, p.avoids, p.q, p.w_clf,
+                      self.last_delta1, self._win,
                       self._since, self.stall, self._slow, self._arrived, self._togo, self._episode_age,
                       self._episode_end, self.side, self.deadlocked, stalled, deadlocked)
         self.stalled, self.deadlocked = stalled, deadlocked

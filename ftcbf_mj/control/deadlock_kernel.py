@@ -26,6 +26,7 @@ import numpy as np
 from numba import njit
 
 MAX_PULL = 1e6  # cap of the bias scale (V -> 0 at the goal boundary)
+MOVING = 4.0  # x deadlock_speed: faster than this an agent (or, to the anticipation, a neighbour) is moving
 
 
 @njit(cache=True)
@@ -61,9 +62,9 @@ def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pa
         away[i] = aw
         speed = math.sqrt(vel[i, 0] * vel[i, 0] + vel[i, 1] * vel[i, 1])
         ds = deadlock_speed[i]
-        st = (progress < ds) and (speed < 4.0 * ds) and aw and (last_delta1[i] > 0)
+        st = (progress < ds) and (speed < MOVING * ds) and aw and (last_delta1[i] > 0)
         stall[i] = stall[i] + dt if st else 0.0
-        moving = progress > 4.0 * ds
+        moving = progress > MOVING * ds
         sl = ((slow[i] and not moving and aw) or (stall[i] >= deadlock_time[i])) and aw
         slow[i] = sl
         togo = 2.0 * max(V[i], 0.0) / m if g > 1e-12 else 0.0

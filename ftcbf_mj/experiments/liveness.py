@@ -119,12 +119,17 @@ def _layout(family: str, fleet: str, rng: np.random.Generator) -> list[dict]:
     return out
 
 
+def _draw_family_and_fleet(rng: np.random.Generator) -> tuple[str, str]:
+    """The seed's first two draws: its family and its fleet."""
+    family = FAMILIES[int(rng.integers(len(FAMILIES)))]
+    return family, FLEETS[int(rng.integers(len(FLEETS)))]
+
+
 def scene_for_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | None = None) -> dict:
     """The liveness scene of ``seed`` (module doc) as a scene dict, T from the distance at the
     limits of the scene with ``overrides`` (``--set`` strings) applied."""
     rng = _rng(seed)
-    family = FAMILIES[int(rng.integers(len(FAMILIES)))]
-    fleet = FLEETS[int(rng.integers(len(FLEETS)))]
+    family, fleet = _draw_family_and_fleet(rng)
     u_max = float(rng.choice([1.0, 2.0, 5.0])) if family != "far" else 10.0
     agents = _layout(family, fleet, rng)
     data = {"name": f"liveness_{seed}_{family}_{fleet}", "seed": int(seed), "engine": engine, "duration": 1.0,
@@ -146,10 +151,8 @@ def scene_for_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | 
 
 
 def family_and_fleet(seed: int) -> tuple[str, str]:
-    """The family and fleet ``seed`` draws (the first two draws of :func:`scene_for_seed`)."""
-    rng = _rng(seed)
-    family = FAMILIES[int(rng.integers(len(FAMILIES)))]
-    return family, FLEETS[int(rng.integers(len(FLEETS)))]
+    """The family and fleet ``seed`` draws (without building its scene)."""
+    return _draw_family_and_fleet(_rng(seed))
 
 
 def run_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | None = None) -> dict:
@@ -206,13 +209,13 @@ def _work(args: tuple[int, str, list[str] | None]) -> dict:
 
 
 def _names(text: str | None, allowed: tuple[str, ...], flag: str) -> set[str]:
+    """The names of a comma list (every one of ``allowed`` when None); ValueError names an unknown one."""
     if text is None:
         return set(allowed)
     names = {x.strip() for x in text.split(",") if x.strip()}
     bad = sorted(names - set(allowed))
     if bad:
-        print(f"error: {flag} {','.join(bad)} is unknown; use a comma list of {', '.join(allowed)}", file=sys.stderr)
-        raise SystemExit(2)
+        raise ValueError(f"{flag} {','.join(bad)} is unknown; use a comma list of {', '.join(allowed)}")
     return names
 
 
@@ -231,19 +234,23 @@ def main(argv: list[str] | None = None) -> int:
         seeds = parse_seeds(a.seeds)
     except ValueError:
         ap.exit(2, f"error: --seeds {a.seeds!r} is not A:B or a comma list of integers\n")
-    families, fleets = _names(a.family, FAMILIES, "--family"), _names(a.fleet, FLEETS, "--fleet")
-    drawn = seeds
-    seeds = [s for s in seeds if (lambda ff: ff[0] in families and ff[1] in fleets)(family_and_fleet(s))]
+    try:
+        families, fleets = _names(a.family, FAMILIES, "--family"), _names(a.fleet, FLEETS, "--fleet")
+    except ValueError as e:
+        ap.exit(2, f"error: {e}\n")
+
+    def wanted(seed: int) -> bool:
+        family, fleet = family_and_fleet(seed)
+        return family in families and fleet in fleets
+
+    drawn, seeds = seeds, [s for s in seeds if wanted(s)]
     if not seeds:
-        first = next((s for s in range(drawn[-1] + 1 if drawn else 0, 10 ** 6)
-                      if (lambda ff: ff[0] in families and ff[1] in fleets)(family_and_fleet(s))), None)
+        first = next((s for s in range(drawn[-1] + 1 if drawn else 0, 10 ** 6) if wanted(s)), None)
         ap.exit(2, f"error: no seed of --seeds {a.seeds} draws that --family / --fleet (the filter picks among the "
                    f"seeds given, it draws no others); the next one is seed {first}\n")
-    if a.overrides:  # fail on a bad key before any run, in one line
+    if a.overrides:  # fail on a bad key before any run, in one line (scene_for_seed builds the scene)
         try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore")
-                build_scene(scene_for_seed(seeds[0] if seeds else 0, engine=a.engine, overrides=a.overrides))
+            scene_for_seed(seeds[0], engine=a.engine, overrides=a.overrides)
         except (SceneError, ValueError) as e:
             ap.exit(2, f"error: {e}\n")
     tasks = [(s, a.engine, a.overrides or None) for s in seeds]

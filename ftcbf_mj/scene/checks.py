@@ -65,7 +65,7 @@ from ..control.reach import CLOSURE_SPEED_CAP, brake_capability, braking_gap, li
 from ..errors import SceneError
 from ..obstacles import ObstacleSet, label, nearest_clearance, obstacle_inflation
 from ..routing import segment_clearance
-from ..robots import DIFFDRIVE, max_point_speed
+from ..robots import DIFFDRIVE, controlled_points, max_point_speed
 from .model import MAX_AGENT_STEPS, AgentSpec, ControllerParams, Scene, safe_set_value
 from .presets import PRESET_WARNINGS
 
@@ -203,11 +203,11 @@ def _warn_blocked_paths(scene: Scene) -> None:
     if not scene.obstacles:
         return
     blocked: list[tuple[AgentSpec, str]] = []
-    for a in scene.agents:
+    start = np.array([a.start for a in scene.agents], dtype=float)
+    q0 = controlled_points(start[:, :2], start[:, 2], [a.robot.lookahead for a in scene.agents])
+    for a, q in zip(scene.agents, q0):
         if a.route != "straight":
             continue
-        x, y, yaw = a.start[0], a.start[1], a.start[2] if len(a.start) > 2 else 0.0
-        q = np.array([x + a.robot.lookahead * math.cos(yaw), y + a.robot.lookahead * math.sin(yaw)])
         stops = np.vstack([q[None], np.array(a.waypoints, dtype=float).reshape(-1, 2), np.asarray(a.goal, float)[None]])
         hit = np.flatnonzero(segment_clearance(stops[:-1], stops[1:], scene.obstacles) <= 0.0)
         if hit.size:
@@ -255,7 +255,7 @@ def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     ags = scene.agents
     start = np.array([a.start for a in ags], dtype=float)
     la = np.array([a.robot.lookahead for a in ags])
-    q = start[:, :2] + la[:, None] * np.stack([np.cos(start[:, 2]), np.sin(start[:, 2])], axis=1)
+    q = controlled_points(start[:, :2], start[:, 2], la)
     goal = np.array([a.goal for a in ags], dtype=float)
     gap = np.linalg.norm(goal - q, axis=1)
     dist = np.maximum(gap - np.array([a.controller.goal_radius for a in ags]), 0.0)
