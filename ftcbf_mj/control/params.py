@@ -234,6 +234,6 @@ class FleetParams:
 
     def pair_reach(self, i: np.ndarray, j: np.ndarray) -> np.ndarray:
         """(P,) robust reach D_ij of pairs (i observes j), from i's parameters (:func:`reach.pair_reach`)."""
-        return reach.pair_reach(self.safety_distance[i], self.measurement_error[i], self.lookahead[i],
-                                self.lookahead[j], self.tracking_margin[i],
-                                np.where(self.use_surprise[i], self.surprise[j], 0.0))
+        return reach.pair_reach_array(self.safety_distance[i], self.measurement_error[i], self.lookahead[i],
+                                      self.lookahead[j], self.tracking_margin[i],
+                                      np.where(self.use_surprise[i], self.surprise[j], 0.0))

@@ -40,6 +40,17 @@ def pair_reach(safety_distance, measurement_error, lookahead_i, lookahead_j, tra
     return safety_distance + measurement_error + lookahead_i + lookahead_j + tracking_margin + surprise_j
 
 
+@njit(cache=True)
+def pair_reach_array(safety_distance, measurement_error, lookahead_i, lookahead_j, tracking_margin, surprise_j):
+    """:func:`pair_reach` over (P,) float64 arrays, for numpy callers: a compiled loop, loaded from
+    numba's cache in a few ms (the ufunc's own numpy entry builds a wrapper in every process, 60 ms)."""
+    out = np.empty(safety_distance.shape[0])
+    for p in range(safety_distance.shape[0]):
+        out[p] = pair_reach(safety_distance[p], measurement_error[p], lookahead_i[p], lookahead_j[p],
+                            tracking_margin[p], surprise_j[p])
+    return out
+
+
 def like_pair_reach(safety_distance: float, measurement_error: float, lookahead: float,
                     tracking_margin: float) -> float:
     """D between two agents with the same parameters that both avoid (sigma = 0): d_s + eps + 2 l + m."""
@@ -53,6 +64,21 @@ def braking_speed(gap, accel, dt):  # (np.ndarray | float, np.ndarray | float, f
     return accel * (np.sqrt(dt * dt + 2.0 * gap / accel) - dt)
 
 
+@njit(cache=True)
+def braking_speed_array(gap, accel, dt):  # ((P,) float64, (P,) float64, float) -> (P,)
+    """:func:`braking_speed` over (P,) arrays, for numpy callers (a compiled loop: see :func:`pair_reach_array`)."""
+    out = np.empty(gap.shape[0])
+    for p in range(gap.shape[0]):
+        out[p] = braking_speed(gap[p], accel[p], dt)
+    return out
+
+
+@njit(cache=True)
+def braking_speed_one(gap, accel, dt):  # (float, float, float) -> float
+    """:func:`braking_speed` of one gap, for Python callers (compiled: see :func:`pair_reach_array`)."""
+    return braking_speed(gap, accel, dt)
+
+
 def braking_gap(speed: float, accel: float, dt: float) -> float:
     """The gap g with s_brake(g, a) = ``speed``: ((s + a dt)^2 - (a dt)^2) / (2 a), the inverse of
     :func:`braking_speed` (for the sensing radius that gives a speed cap); needs 0 < a < inf."""
@@ -64,7 +90,7 @@ def stop_speed(gap: float, a_pair: float, dt: float) -> float:
     0 if the gap is not positive."""
     if gap <= 0:
         return 0.0
-    return float(braking_speed(gap, a_pair, dt))
+    return float(braking_speed_one(float(gap), float(a_pair), float(dt)))
 
 
 def brake_capability(robot: RobotParams, accel_limit: float) -> float:

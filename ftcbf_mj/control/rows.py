@@ -111,7 +111,7 @@ from .barrier_kernel import write_barrier_rows
 from .clf_kernel import write_clf_row
 from .input_kernel import holonomic_input_bounds
 from .params import CLF_ROW, N_INPUT_ROWS, FleetParams
-from .reach import braking_speed
+from .reach import braking_speed_array
 from .solvers.problem import ROW_CLF, ROW_INPUT, ROW_SAFE_SET, ROW_USER, QPBatch
 
 
@@ -146,7 +146,7 @@ def damped(p: FleetParams) -> np.ndarray:
 def goal_approach_speed(p: FleetParams, m: np.ndarray, d: np.ndarray) -> np.ndarray:
     """s_goal = min(s_brake(d, a_b), cap) of the agents ``m`` at distances ``d`` from their targets:
     the speed from which each stops at its target (module doc, damped goal approach)."""
-    return np.minimum(braking_speed(d, p.brake_accel[m], p.control_dt), p.speed_cap[m])
+    return np.minimum(braking_speed_array(d, p.brake_accel[m], p.control_dt), p.speed_cap[m])
 
 
 def wheel_speed_cap(p: FleetParams, dd: np.ndarray) -> np.ndarray:
