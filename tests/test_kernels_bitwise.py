@@ -12,7 +12,9 @@ import numpy as np
 
 from ftcbf_mj.control.barrier_kernel import write_barrier_rows
 from ftcbf_mj.control.clf_kernel import SPEED_MARGIN, clf_coefficients
-from ftcbf_mj.control.membership import lens_disc
+from ftcbf_mj.control.estimation_kernel import predict, robust_gap
+from ftcbf_mj.control.membership import (adjacent_vertices, disc_support, empty_polygon, halfplane_gap, lens_disc,
+                                         make_template, polygon_recursion, tighten, vertex_disc)
 from ftcbf_mj.control.pair_kernel import write_pair_rows
 from ftcbf_mj.control.solvers.problem import QPBatch
 
@@ -178,3 +180,77 @@ def test_pair_rows_are_the_numpy_formula_to_the_bit():
         assert np.array_equal(qp.A[inside, col], -u[inside])
         assert np.array_equal(qp.b[inside, col], (-closing(u) - e_v - s_rec)[inside])
         assert np.array_equal(qp.slack_hi[inside, col], s_rec[inside])
+
+
+def test_polygon_recursion_is_the_numpy_chain_to_the_bit():
+    rng = np.random.default_rng(11)
+    t = make_template(8)
+    n = 3000
+    z = rng.uniform(-20, 20, (2, n))
+    eps = rng.uniform(0.01, 0.3, n)
+    tol = 1e-12 * (1.0 + np.maximum(np.abs(z[0]), np.abs(z[1])))
+    prior_centre = z + rng.normal(0, 0.3, (2, n))
+    prior_centre[:, :300] += 5.0  # far from the measurement: empty, reset
+    h_prior = disc_support(prior_centre, rng.uniform(0.01, 0.3, n), t)
+    growth = np.where(rng.random(n) < 0.1, np.inf, rng.uniform(0, 0.05, n))
+    c, r, reset, h_new = polygon_recursion(t, h_prior, growth, z, eps, tol)
+    # the chain of estimation.polygon_step's docstring, one numpy-wrapped primitive at a time
+    hm = disc_support(z, eps + tol, t)
+    h = tighten(np.minimum(h_prior + growth, hm), t)
+    empty = empty_polygon(h, tol)
+    vx, vy = adjacent_vertices(h, t)
+    c0, r0 = vertex_disc(vx, vy, h, t)
+    cw, rw, lens_empty = lens_disc(c0, r0 + tol, z, eps)
+    hw = np.minimum(h, disc_support(cw, rw + tol, t))
+    rs = empty | lens_empty
+    cw[:, rs], rw[rs], hw[:, rs] = z[:, rs], eps[rs], hm[:, rs]
+    assert 0 < rs.sum() < n
+    assert np.array_equal(reset, rs)
+    assert np.array_equal(c, cw) and np.array_equal(r, rw) and np.array_equal(h_new, hw)
+
+
+def test_prior_prediction_and_robust_gap_are_the_numpy_formulas_to_the_bit():
+    rng = np.random.default_rng(12)
+    t = make_template(8)
+    U = t.normals
+    n, dt = 3000, DT
+    hit = rng.random(n) < 0.8
+    age = np.where(rng.random(n) < 0.7, dt, rng.uniform(dt, 0.2, n))
+    speed = np.where(rng.random(n) < 0.1, np.inf, rng.uniform(0.5, 10, n))
+    eps_v = rng.uniform(0, 0.5, n)
+    recent = rng.uniform(-5, 5, (n, 2))
+    pc, ph = rng.uniform(-20, 20, (2, n)), rng.uniform(-20, 20, (8, n))
+    pc_k, ph_k = pc.copy(), ph.copy()
+    growth, hist, shift = predict(hit, age, speed, eps_v, dt, True, recent, pc_k, ph_k, U)
+    # the estimator's numpy code before the kernel (estimation.py, "Displacement")
+    with np.errstate(invalid="ignore", over="ignore"):
+        g = np.where(hit, speed * age, np.inf)
+    g[np.isnan(g)] = np.inf
+    hs = np.isfinite(g)
+    last = np.minimum(age, dt)
+    with np.errstate(invalid="ignore", over="ignore"):
+        moved = np.where(hs, speed * np.maximum(age - dt, 0.0) + eps_v * last, np.inf)
+    moved[np.isnan(moved)] = np.inf
+    use = hs & (moved < g)
+    sh = np.zeros((2, n))
+    sh[:, use] = (recent[use] * last[use, None]).T
+    assert 0 < use.sum() < n
+    assert np.array_equal(hist, hs) and np.array_equal(shift, sh)
+    assert np.array_equal(growth, np.where(use, moved, g))
+    assert np.array_equal(pc_k, pc + sh)
+    assert np.array_equal(ph_k, ph + U[:, 0:1] * sh[0] + U[:, 1:2] * sh[1])
+    # robust gap: the disc's, the half-planes', the propagated bound's largest
+    xi, xi_prev = rng.uniform(-20, 20, (2, n)), rng.uniform(-20, 20, (2, n))
+    c, r = xi + rng.normal(0, 1, (2, n)), rng.uniform(0, 0.3, n)
+    h = disc_support(c, r, t)
+    gap_prev = rng.uniform(0, 3, n)
+    reset = rng.random(n) < 0.05
+    gap, r_eff = robust_gap(xi, c, r, h, U, xi_prev, sh, gap_prev, growth, reset)
+    dist = np.sqrt((xi[0] - c[0]) ** 2 + (xi[1] - c[1]) ** 2)
+    want = np.maximum(dist - r, halfplane_gap(xi, h, t))
+    mx, my = xi[0] - xi_prev[0] - sh[0], xi[1] - xi_prev[1] - sh[1]
+    prop = gap_prev - np.sqrt(mx * mx + my * my) - growth
+    prop[reset] = -np.inf
+    want = np.maximum(want, prop)
+    assert np.array_equal(gap, want)
+    assert np.array_equal(r_eff, np.clip(dist - want, 0.0, r))

@@ -49,7 +49,8 @@ Pair states are forgotten once s_j times the time since the pair's last measurem
 ``forget`` eps (the next measurement then starts afresh, which is always sound).
 
 Registry: ``make_estimator(name, bounds)`` with ``name`` in ``options.ESTIMATORS``
-("set_membership", "raw").  numpy (the set geometry compiled: :mod:`.membership`), vectorised over the pairs of a step; inside, arrays
+("set_membership", "raw").  Compiled per step (the set geometry: :mod:`.membership`; the prior's growth
+and the robust gap: :mod:`.estimation_kernel`), numpy around them, vectorised over the pairs of a step; inside, arrays
 are component-major ((2, P) points, (K, P) template values), the outputs are (P, 2) like
 :class:`~ftcbf_mj.sensing.Observations`.
 """
@@ -64,17 +65,9 @@ from ..errors import SceneError
 from ..options import ESTIMATORS
 from ..pairstate import PairTable, pair_keys
 from ..sensing import Observations
-from .membership import (
-    Template,
-    adjacent_vertices,
-    disc_support,
-    empty_polygon,
-    halfplane_gap,
-    lens_disc,
-    make_template,
-    tighten,
-    vertex_disc,
-)
+from .estimation_kernel import predict, robust_gap
+from .kernel_args import float_vector
+from .membership import Template, lens_disc, make_template, polygon_recursion
 
 __all__ = ["EstimateBounds", "PairEstimates", "RawEstimator", "SetMembershipEstimator", "make_estimator",
            "ESTIMATOR_CLASSES", "TOLERANCE", "disc_step", "polygon_step"]
@@ -161,19 +154,12 @@ def polygon_step(t: Template, h_prior: np.ndarray, growth: np.ndarray, z: np.nda
     h = tighten(min(h_prior + growth, template(D(z, eps)))) (``growth`` = inf: no history);
     the output disc encloses D(z, eps) ∩ (disc around the polygon's vertices); the new state is
     h ∩ template(output disc).  An empty polygon or lens restarts from D(z, eps) (``reset``).
+    Compiled (:func:`.membership.polygon_recursion`).
     Returns (centre (2, P), radius, reset, new state (K, P))."""
-    tol = _tolerance(z)
-    hm = disc_support(z, eps + tol, t)
-    h = tighten(np.minimum(h_prior + growth, hm), t)
-    empty = empty_polygon(h, tol)
-    vx, vy = adjacent_vertices(h, t)
-    c0, r0 = vertex_disc(vx, vy, h, t)
-    c, r, lens_empty = lens_disc(c0, r0 + tol, z, eps)
-    h_new = np.minimum(h, disc_support(c, r + tol, t))
-    reset = empty | lens_empty
-    if np.any(reset):
-        c[:, reset], r[reset], h_new[:, reset] = z[:, reset], eps[reset], hm[:, reset]
-    return c, r, reset, h_new
+    z = np.asarray(z, dtype=float)
+    n = z.shape[1]
+    return polygon_recursion(t, np.asarray(h_prior, dtype=float), float_vector(growth, n), z,
+                             float_vector(eps, n), _tolerance(z))
 
 
 class SetMembershipEstimator:
@@ -198,6 +184,7 @@ class SetMembershipEstimator:
         self.forget = float(forget)
         self.displacement = bool(displacement)
         self.template = make_template(sides) if sides else None
+        self._normals = self.template.normals if sides else np.zeros((0, 2))
         self.track_velocity = bool(np.any(bounds.velocity_error > 0) and np.any(np.isfinite(bounds.max_accel)))
         self.quantities = ("p", "v", "w") if self.track_velocity else ("p",)  # position, filtered, latest velocity
         fields: dict[str, tuple[int, ...]] = {"t": (), "gap": (), "xi": (2,), "speed": (), "eps": ()}
@@ -226,30 +213,6 @@ class SetMembershipEstimator:
         values[q + "c"], values[q + "r"] = c, r
         return c, r, reset, h
 
-    def _displacement(self, obs: Observations, hist: np.ndarray, age: np.ndarray, growth: np.ndarray,
-                      speed: np.ndarray, dt: float, old: dict) -> tuple[np.ndarray, np.ndarray]:
-        """Move the remembered position sets by the neighbours' displacement over the last period
-        (module doc, "Displacement"), in place in ``old``: returns (shift (2, P) m, growth (P,) m),
-        shift 0 and ``growth`` unchanged where the speed bound alone is tighter or there is no
-        latest velocity estimate."""
-        shift = np.zeros((2, age.size))
-        if not self.displacement or obs.est_velocity_recent is None:
-            return shift, growth
-        last = np.minimum(age, dt)  # the period the latest velocity spans (the earlier ones: the speed bound)
-        with np.errstate(invalid="ignore", over="ignore"):
-            moved = np.where(hist, speed * np.maximum(age - dt, 0.0) + self.bounds.velocity_error[obs.pair_i] * last,
-                             np.inf)
-        moved[np.isnan(moved)] = np.inf
-        use = hist & (moved < growth)
-        if not np.any(use):
-            return shift, growth
-        shift[:, use] = (np.asarray(obs.est_velocity_recent, dtype=float)[use] * last[use, None]).T
-        old["pc"] = old["pc"] + shift
-        if self.template is not None:
-            U = self.template.normals
-            old["ph"] = old["ph"] + U[:, 0:1] * shift[0] + U[:, 1:2] * shift[1]
-        return shift, np.where(use, moved, growth)
-
     def update(self, obs: Observations, dt: float) -> PairEstimates:
         """Fold this step's measurements (taken ``dt`` after the previous call's) into the pair sets."""
         if self._calls:
@@ -266,28 +229,19 @@ class SetMembershipEstimator:
         z = np.ascontiguousarray(np.asarray(obs.est_position, dtype=float).T)
         eps = b.measurement_error[pi]
         speed = b.max_speed[pj]
-        with np.errstate(invalid="ignore", over="ignore"):
-            growth = np.where(hit, speed * age, np.inf)  # inf: no history, the raw disc
-        growth[np.isnan(growth)] = np.inf
-        hist = np.isfinite(growth)
         xi = np.ascontiguousarray(obs.own_position[pi].T)
         values = {"t": np.full(pi.size, self.time), "xi": xi, "speed": speed, "eps": eps}
-        shift, growth = self._displacement(obs, hist, age, growth, speed, dt, old)
+        displace = self.displacement and obs.est_velocity_recent is not None
+        recent = np.asarray(obs.est_velocity_recent, dtype=float) if displace else np.zeros((0, 2))
+        ph = old["ph"] if self.template is not None else np.zeros((0, pi.size))
+        growth, hist, shift = predict(hit, age, speed, b.velocity_error[pi], float(dt), displace, recent,
+                                      old["pc"], ph, self._normals)
 
         # position set, and the robust gap from the observer's exact own position
         c, r, reset, h = self._track("p", old, growth, z, eps, values)
-        ex, ey = xi[0] - c[0], xi[1] - c[1]
-        dist = np.sqrt(ex * ex + ey * ey)
-        gap = dist - r
-        if h is not None:
-            gap = np.maximum(gap, halfplane_gap(xi, h, self.template))
-        mx, my = xi[0] - old["xi"][0] - shift[0], xi[1] - old["xi"][1] - shift[1]
-        prop = old["gap"] - np.sqrt(mx * mx + my * my) - growth  # -inf without history
-        if np.any(reset):
-            prop[reset] = -np.inf
-        gap = np.maximum(gap, prop)
+        gap, r_eff = robust_gap(xi, c, r, h if h is not None else ph, self._normals, old["xi"], shift,
+                                old["gap"], growth, reset)
         values["gap"] = gap
-        r_eff = np.clip(dist - gap, 0.0, r)
 
         # velocity sets: only with an acceleration bound and eps_v > 0
         eps_v = b.velocity_error[pi]

@@ -56,7 +56,7 @@ from numba import njit
 from .kernel_args import float_vector
 
 __all__ = ["lens_disc", "Template", "make_template", "disc_support", "tighten", "empty_polygon",
-           "adjacent_vertices", "vertex_disc", "halfplane_gap"]
+           "adjacent_vertices", "vertex_centre", "vertex_disc", "halfplane_gap", "polygon_recursion"]
 
 
 def lens_disc(a: np.ndarray, ra: np.ndarray, b: np.ndarray, rb: np.ndarray
@@ -219,10 +219,15 @@ def _adjacent_vertices(h, inv, nxt):
     return vx, vy
 
 
+def vertex_centre(h: np.ndarray, t: Template) -> np.ndarray:
+    """(2, P) centre (2/K) sum_k h_k u_k of a polygon's vertex disc (module doc)."""
+    return (2.0 / t.sides) * (t.normals.T @ h)  # numpy (BLAS): a compiled sum would round differently
+
+
 def vertex_disc(vx: np.ndarray, vy: np.ndarray, h: np.ndarray, t: Template) -> tuple[np.ndarray, np.ndarray]:
-    """A disc enclosing the vertices (``adjacent_vertices``): centre (2/K) sum_k h_k u_k (2, P),
+    """A disc enclosing the vertices (``adjacent_vertices``): centre :func:`vertex_centre` (2, P),
     radius the farthest vertex (P,)."""
-    c0 = (2.0 / t.sides) * (t.normals.T @ h)  # numpy (BLAS): a compiled sum would round differently
+    c0 = vertex_centre(h, t)
     return c0, _farthest(vx, vy, c0)
 
 
@@ -259,3 +264,57 @@ def _halfplane_gap(x, h, U):
                 m = v
         out[p] = m
     return out
+
+
+def polygon_recursion(t: Template, h_prior: np.ndarray, growth: np.ndarray, z: np.ndarray, eps: np.ndarray,
+                      tol: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """One set-membership recursion on a template polygon (the formulas: ``estimation.polygon_step``),
+    in two compiled passes around the BLAS centre: (centre (2, P), radius, reset, new values (K, P))."""
+    hm, h, empty, vx, vy = _polygon_prior(h_prior, growth, z, eps, tol, t.normals, t.combo_a, t.combo_b,
+                                          t.alpha, t.beta, t.inverse, t.next)
+    return _polygon_posterior(h, hm, empty, vx, vy, vertex_centre(h, t), z, eps, tol, t.normals)
+
+
+@njit(cache=True)
+def _polygon_prior(h_prior, growth, z, eps, tol, U, combo_a, combo_b, alpha, beta, inv, nxt):
+    """hm = template(D(z, eps + tol)), h = tighten(min(h_prior + growth, hm)), empty, and h's vertices."""
+    K, n = h_prior.shape
+    lifted = np.empty(eps.shape[0])
+    for p in range(n):
+        lifted[p] = eps[p] + tol[p]
+    hm = _disc_support(z, lifted, U)
+    pre = np.empty((K, n))
+    for k in range(K):
+        for p in range(n):
+            a = h_prior[k, p] + growth[p]
+            b = hm[k, p]
+            pre[k, p] = a if (a <= b or a != a) else b  # np.minimum (NaN propagates)
+    h = _tighten(pre, combo_a, combo_b, alpha, beta)
+    vx, vy = _adjacent_vertices(h, inv, nxt)
+    return hm, h, _empty_polygon(h, tol), vx, vy
+
+
+@njit(cache=True)
+def _polygon_posterior(h, hm, empty, vx, vy, c0, z, eps, tol, U):
+    """The lens of D(z, eps) and the vertex disc, the new template values, and the resets."""
+    K, n = h.shape
+    r0 = _farthest(vx, vy, c0)
+    for p in range(n):
+        r0[p] = r0[p] + tol[p]
+    c, r, lens_empty = _lens_disc(c0, r0, z, eps)
+    grown = np.empty(n)
+    for p in range(n):
+        grown[p] = r[p] + tol[p]
+    hc = _disc_support(c, grown, U)
+    h_new = np.empty((K, n))
+    reset = np.empty(n, dtype=np.bool_)
+    for p in range(n):
+        reset[p] = empty[p] or lens_empty[p]
+        for k in range(K):
+            a, b = h[k, p], hc[k, p]
+            h_new[k, p] = a if (a <= b or a != a) else b
+        if reset[p]:
+            c[0, p], c[1, p], r[p] = z[0, p], z[1, p], eps[p]
+            for k in range(K):
+                h_new[k, p] = hm[k, p]
+    return c, r, reset, h_new
