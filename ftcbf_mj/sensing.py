@@ -215,6 +215,11 @@ class Sensor:
             pairs = neighbour_pairs(points, self.sensing_radius)
         i, j = pairs[:, 0], pairs[:, 1]
         p = len(i)
+        if p == 0:  # nothing sensed: no draw (an empty draw leaves the generators as they are), no estimate
+            none = np.zeros((0, 2))
+            return Observations(own_position=points.copy(), own_velocity=v_f.copy(), own_heading=headings.copy(),
+                                pair_i=i.copy(), pair_j=j.copy(), est_position=none, est_velocity=none.copy(),
+                                est_velocity_recent=none.copy())
         eps = self.eps[i]
         err = disc_samples(self.rng, p, eps)
         model = self.model[i]
