@@ -58,6 +58,7 @@ import numpy as np
 
 from ..obstacles import Obstacle, ObstacleSet, candidate_pairs, obstacle_inflation, proximity_pairs
 from .params import FleetParams
+from .reach import braking_speed_array
 from .solvers.problem import ROW_OBSTACLE, QPBatch
 
 __all__ = ["ObstacleRows", "braking_speed", "obstacle_inflation", "obstacle_rows", "obstacle_speed_cap",
@@ -86,14 +87,16 @@ class ObstacleRows:
 
 
 def braking_speed(gap: np.ndarray, brake_accel: np.ndarray, dt: float) -> np.ndarray:
-    """a (sqrt(dt^2 + 2 g / a) - dt): the closing speed from which braking at ``a`` after one period
-    stops within ``gap`` (0 for g <= 0, inf for a = inf)."""
-    g = np.maximum(np.asarray(gap, dtype=float), 0.0)
-    a = np.asarray(brake_accel, dtype=float)
+    """s_brake(max(g, 0), a) of :func:`.reach.braking_speed`, a (sqrt(dt^2 + 2 g / a) - dt): the closing
+    speed from which braking at ``a`` after one period stops within ``gap``, for any ``a`` (0 for g <= 0
+    or a <= 0, inf for a = inf); elementwise, broadcasting ``gap`` and ``brake_accel``."""
+    g, a = np.broadcast_arrays(np.maximum(np.asarray(gap, dtype=float), 0.0), np.asarray(brake_accel, dtype=float))
+    shape = g.shape
+    g, a = np.ascontiguousarray(g).reshape(-1), np.ascontiguousarray(a).reshape(-1)
     finite = np.isfinite(a)
     a_safe = np.where(finite & (a > 0), a, 1.0)
-    s = a_safe * (np.sqrt(dt * dt + 2.0 * g / a_safe) - dt)
-    return np.where(finite, np.where(a > 0, s, 0.0), np.inf)
+    s = braking_speed_array(g, a_safe, float(dt))  # the formula's one copy (.reach)
+    return np.where(finite, np.where(a > 0, s, 0.0), np.inf).reshape(shape)
 
 
 def obstacle_speed_cap(sensing_radius: np.ndarray, inflation: np.ndarray, brake_accel: np.ndarray,
