@@ -15,7 +15,7 @@ from ftcbf_mj.control.clf_kernel import SPEED_MARGIN, clf_coefficients
 from ftcbf_mj.control.estimation_kernel import predict, robust_gap
 from ftcbf_mj.control.membership import (adjacent_vertices, disc_support, empty_polygon, halfplane_gap, lens_disc,
                                          make_template, polygon_recursion, tighten, vertex_disc)
-from ftcbf_mj.control.pair_kernel import write_pair_rows
+from ftcbf_mj.control.pair_kernel import observer_order, write_pair_rows
 from ftcbf_mj.control.solvers.problem import QPBatch
 
 DT = 0.01
@@ -254,3 +254,17 @@ def test_prior_prediction_and_robust_gap_are_the_numpy_formulas_to_the_bit():
     want = np.maximum(want, prop)
     assert np.array_equal(gap, want)
     assert np.array_equal(r_eff, np.clip(dist - want, 0.0, r))
+
+
+def test_observer_order_is_lexsorts_order_with_ties_and_nan():
+    rng = np.random.default_rng(13)
+    for trial in range(300):
+        n_pairs, n = int(rng.integers(0, 80)), int(rng.integers(1, 9))
+        pi = np.sort(rng.integers(0, n, n_pairs)).astype(np.int64)
+        dist = rng.choice([0.5, 1.0, 1.5, np.nan], n_pairs) if trial % 2 else rng.random(n_pairs)  # ties, NaN
+        sel = np.flatnonzero(rng.random(n_pairs) < 0.7).astype(np.int64)
+        order, ok = observer_order(sel, pi, dist)
+        assert ok
+        assert np.array_equal(order, sel[np.lexsort((dist[sel], pi[sel]))])
+    _, ok = observer_order(np.arange(3, dtype=np.int64), np.array([2, 1, 0], dtype=np.int64), np.zeros(3))
+    assert not ok  # not sorted by observer: the caller sorts in full

@@ -1,6 +1,7 @@
 """The pair rows of QP (11) written into the batch, compiled (numba): the only copy of their formulas.
 
-:func:`pair_geometry` gives every sensed pair's offset, distance, reach and whether it is constrained
+:func:`observer_order` sorts the constrained pairs by observer, nearest first (a stable sort, so
+equal distances keep their order: the order of ``np.lexsort((dist, i))``); :func:`pair_geometry` gives every sensed pair's offset, distance, reach and whether it is constrained
 (the formulas of :mod:`.reach` and :mod:`.cooperation`, called per pair); :func:`write_pair_rows`
 writes the rows:
 
@@ -149,3 +150,36 @@ def write_pair_rows(order, pair_i, pair_j, r, dist, reach, vhat, vrec, radius, u
             neighbor[i, cc] = j
         n_pair[i] += 1
     return overflow
+
+
+@njit(cache=True)
+def _nearer(a, b):
+    """a sorts before b: NaN after every number (np.lexsort's order)."""
+    return a < b or (a == a and b != b)
+
+
+@njit(cache=True)
+def observer_order(sel, pair_i, dist):
+    """``sel`` (ascending pair indices) sorted by observer, then distance, stably (module doc); the
+    pairs come sorted by observer (:func:`ftcbf_mj.proximity.directed_pairs`), so each observer's
+    run is insertion-sorted in place.  Returns (order, ok): ok False if ``pair_i[sel]`` is not
+    nondecreasing (the caller then sorts in full)."""
+    m = sel.shape[0]
+    order = sel.copy()
+    for k in range(1, m):
+        if pair_i[sel[k]] < pair_i[sel[k - 1]]:
+            return order, False
+    start = 0
+    while start < m:
+        stop = start + 1
+        while stop < m and pair_i[order[stop]] == pair_i[order[start]]:
+            stop += 1
+        for k in range(start + 1, stop):
+            v = order[k]
+            q = k - 1
+            while q >= start and _nearer(dist[v], dist[order[q]]):
+                order[q + 1] = order[q]
+                q -= 1
+            order[q + 1] = v
+        start = stop
+    return order, True

@@ -47,7 +47,7 @@ import numpy as np
 
 from ..sensing import Observations
 from .params import FleetParams
-from .pair_kernel import pair_geometry, write_pair_rows
+from .pair_kernel import observer_order, pair_geometry, write_pair_rows
 from .solvers.problem import ROW_PAIR, QPBatch
 
 BETA_MAX = np.deg2rad(75.0)  # cone half-width cap when the estimate is within ~eps of the agent
@@ -96,7 +96,9 @@ def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
     if not sel.size:
         return n_pair, 0
     pi, pj = obs.pair_i, obs.pair_j
-    order = sel[np.lexsort((geo.dist[sel], pi[sel]))]  # by observer, nearest first
+    order, sorted_by_observer = observer_order(sel, np.asarray(pi, dtype=np.int64), geo.dist)
+    if not sorted_by_observer:
+        order = sel[np.lexsort((geo.dist[sel], pi[sel]))]  # by observer, nearest first
     vhat = obs.est_velocity
     vrec = obs.est_velocity_recent if obs.est_velocity_recent is not None else vhat
     none = np.zeros(0)
