@@ -23,7 +23,8 @@ Errors (:class:`~ftcbf_mj.errors.SceneError`, one line ``src: key: problem``):
   - a sensing radius above R (an obstacle must enter the QP before the point is within R;
     the obstacle speed cap brake(R_s - R) would be 0);
 
-Warnings (:class:`SceneWarning`, same one-line form), also from ``validate`` and the API:
+Warnings (:class:`SceneWarning`, same one-line form), also from ``validate`` and the API; the
+liveness ones from :func:`check_liveness`, once the reader has planned the routes:
 
 * a controller preset known to be unsafe (:data:`.presets.PRESET_WARNINGS`), with its figure;
 
@@ -128,7 +129,8 @@ def start_check_radius(agents: tuple[AgentSpec, ...]) -> float:
 
 
 def check_physical_sense(scene: Scene) -> None:
-    """Theorem 2's preconditions and plain geometry, before anything runs; then the warnings."""
+    """Theorem 2's preconditions and plain geometry, before anything runs; then the warnings, all
+    but the liveness ones (:func:`check_liveness`, which needs the planned routes)."""
     src = scene.source
     starts = np.array([a.start[:2] for a in scene.agents])
     for a in scene.agents:
@@ -150,7 +152,6 @@ def check_physical_sense(scene: Scene) -> None:
         raise SceneError(src, "controller.fixed_time" if same else f"{_agent_path(scene, a)}.fixed_time",
                          f"must be at least one control period ({scene.control_dt:g} s), got {a.controller.fixed_time:g}")
     _warn_presets(scene)
-    _warn_unreachable_goals(scene)
     _warn_blocked_paths(scene)
     if n < 2:
         return
@@ -314,6 +315,12 @@ def _cap_for_time(d: float, T: float, a: float) -> float:
         return d / T
     disc = a * a * T * T - 2.0 * a * d
     return a * T - math.sqrt(disc) if disc >= 0 else math.inf
+
+
+def check_liveness(scene: Scene) -> None:
+    """The liveness warnings (module doc) of a scene whose ``route = "auto"`` waypoints are planned:
+    the reader calls it after planning them, so the shortest arrival follows the route the run follows."""
+    _warn_unreachable_goals(scene)
 
 
 def _warn_unreachable_goals(scene: Scene) -> None:

@@ -1,7 +1,8 @@
 """Scene files into :class:`~.model.Scene`: TOML, ``--set`` overrides, and ``build_scene``.
 
 The path of a scene: text --``tomllib``--> dict --:func:`apply_overrides`--> dict
---:func:`build_scene`--> :class:`~.model.Scene` --:func:`~.checks.check_physical_sense`--> ready.
+--:func:`build_scene`--> :class:`~.model.Scene` --:func:`~.checks.check_physical_sense`,
+:func:`~.checks.check_obstacles`, the planned routes, :func:`~.checks.check_liveness`--> ready.
 
 :func:`build_scene` reads every key through a :class:`~.table.TableReader` (types, ranges,
 NaN and infinities, unknown keys), expands ``[fleet]`` generators (:mod:`.fleet`) into agent
@@ -36,7 +37,8 @@ from ..options import (CLF_NORMALIZATIONS, CONTROLLER_PRESETS, ENGINES, ESTIMATE
                        ROW_REACHABILITY, SOLVERS, STALL_DETECTORS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
 from ..routing import plan_routes
-from .checks import agent_path, check_controller, check_obstacles, check_physical_sense, obstacle_clearance_of
+from .checks import (agent_path, check_controller, check_liveness, check_obstacles, check_physical_sense,
+                     obstacle_clearance_of)
 from .fleet import generate_fleet
 from .model import (MAX_AGENTS, MAX_CONTROL_STEPS, MAX_PUSH_N, MIXED_FLEET_HOLONOMIC_ACCEL, AgentSpec, BoxSet, ControllerParams, EllipseSet, FaultSpec,
                     Scene)
@@ -274,6 +276,7 @@ def build_scene(data: dict, src: str = "<dict>", text: str = "") -> Scene:
     if obstacles or any(a.waypoints or a.route != "straight" for a in agents):
         check_obstacles(scene)
         scene = _planned_routes(scene)
+    check_liveness(scene)  # after the routes: the shortest arrival follows the waypoints the run gets
     return scene
 
 
