@@ -359,3 +359,85 @@ def test_rate_limited_preferred_speed_is_stoppable_near_the_goal(d):
     else:
         assert preferred(capped) > 1.5 * s_goal  # without the raise: too fast to stop
         assert coef > capped and preferred(coef) == pytest.approx(s_goal, rel=1e-6)
+
+
+# --------------------------------------------------------------------------------------
+# the shortest arrival along a route (waypoints given, or route = "auto")
+# --------------------------------------------------------------------------------------
+
+SWITCH = 0.4  # m: the controller moves on within this of a waypoint (control/params.WAYPOINT_SWITCH_RADIUS)
+
+
+def _detour(waypoints: list, accel: float = 0.0, u_max: float = 10.0) -> dict:
+    # a holonomic point from (0, 0) to (10, 0), no speed cap unless rate-limited (speed_limit then 10 m/s)
+    c = {"fixed_time": 30.0, "input_limit": u_max, "holonomic_accel_limit": accel}
+    if accel > 0:
+        c["speed_limit"] = 10.0
+    return {"name": "detour", "duration": 31.0, "engine": "ideal", "controller": c,
+            "agents": [{"robot": "holonomic", "start": [0.0, 0.0, 0.0], "goal": [10.0, 0.0], "waypoints": waypoints}]}
+
+
+def test_shortest_arrival_follows_explicit_waypoints():
+    from ftcbf_mj.control.params import WAYPOINT_SWITCH_RADIUS
+
+    assert WAYPOINT_SWITCH_RADIUS == SWITCH
+    # U detour (0,0) -> (0,5) -> (10,5) -> (10,0): 20 m of axis-aligned legs at the box's 10 m/s each;
+    # a path through the 0.4 m switch discs cuts each right-angle corner by at most 0.4 |u_in - u_out| =
+    # 0.4 sqrt 2, the goal disc 0.1 m; the straight line (the old bound) was 9.9 m, 0.99 s
+    sa = shortest_arrival(build_scene(_detour([[0.0, 5.0], [10.0, 5.0]])))
+    t = (5.0 + 10.0 + 5.0 - 2 * SWITCH * math.sqrt(2.0) - 0.1) / 10.0
+    assert sa["t_min"][0] == pytest.approx(t, rel=1e-12) and t > 1.8
+    assert sa["dist"][0] == pytest.approx(20.0 - 2 * SWITCH * math.sqrt(2.0) - 0.1, rel=1e-12)
+    assert sa["binding"][0] == "input_limit"
+    # legs off the axes, each at its own box speed 10 / max(|e_x|, |e_y|): (1, 4) at 10 sqrt 17 / 4 m/s,
+    # (8, 0) at 10 m/s, (1, -4) again; in the max norm each corner turns from y to x (sqrt 2 x 0.4 saved)
+    sa = shortest_arrival(build_scene(_detour([[1.0, 4.0], [9.0, 4.0]])))
+    legs = [(1.0, 4.0), (8.0, 0.0), (1.0, -4.0)]
+    at_top = sum(math.hypot(x, y) / (10.0 * math.hypot(x, y) / max(abs(x), abs(y))) for x, y in legs)
+    t = at_top - (2 * SWITCH * math.sqrt(2.0) + 0.1) / 10.0
+    assert sa["t_min"][0] == pytest.approx(t, rel=1e-12)
+    assert sa["dist"][0] / sa["speed"][0] == pytest.approx(t, rel=1e-12)  # the route's mean speed
+    # rate-limited (3 m/s^2, box 1.5 m/s): the ramp once, 1.5 / (2 x 3) s, the same on every leg
+    sa = shortest_arrival(build_scene(_detour([[0.0, 5.0], [10.0, 5.0]], accel=3.0, u_max=1.5)))
+    assert sa["t_min"][0] == pytest.approx((20.0 - 2 * SWITCH * math.sqrt(2.0) - 0.1) / 1.5 + 1.5 / 6.0, rel=1e-12)
+
+
+def test_shortest_arrival_never_under_the_straight_line():
+    # a waypoint on the straight line: the corner bound would cut 0 and the goal 0.1 m; a slight bend
+    # whose corner allowance exceeds its extra length keeps the straight line's 9.9 m
+    for w in ([[5.0, 0.0]], [[5.0, 0.05]]):
+        assert shortest_arrival(build_scene(_detour(w)))["t_min"][0] == pytest.approx(0.99, rel=1e-12)
+
+
+def _walled(T: float, route: str = "auto") -> dict:
+    # a holonomic robot (1.5 m/s box, no rate limit) 2 m from its goal behind a 4 m wall: the straight
+    # line takes 1.9 / 1.5 = 1.27 s, the planned route round the wall's end is mostly along y
+    return {"name": "walled", "duration": 4.0, "engine": "ideal",
+            "controller": {"fixed_time": T, "input_limit": 1.5},
+            "obstacles": [{"name": "wall", "box": {"center": [0.0, 0.0], "size": [0.4, 4.0]}}],
+            "agents": [{"start": [-1.0, 0.0], "goal": [1.0, 0.0], "route": route}]}
+
+
+def test_auto_route_warns_on_a_T_only_the_straight_line_would_make():
+    sc = build_scene(_walled(3.0))
+    a = sc.agents[0]
+    assert a.waypoints  # planned by the reader: what the controller follows
+    stops = np.vstack([[-1.0, 0.0], np.array(a.waypoints), [1.0, 0.0]])
+    # the route's own lower bound, rebuilt: max-norm legs at 1.5 m/s, less the switch discs' and the goal's cut
+    d = np.diff(stops, axis=0)
+    axis = np.argmax(np.abs(d), axis=1)
+    g = np.zeros_like(d)
+    g[np.arange(len(d)), axis] = np.sign(d[np.arange(len(d)), axis])
+    turn = np.linalg.norm(g - np.vstack([g[1:], [0.0, 0.0]]), axis=1)
+    t_route = (np.abs(d).max(axis=1).sum() - SWITCH * turn[:-1].sum() - 0.1 * turn[-1]) / 1.5
+    t_straight = 1.9 / 1.5
+    assert shortest_arrival(sc)["t_min"][0] == pytest.approx(t_route, rel=1e-9)
+    assert t_route > t_straight + 1.0
+    T = 0.5 * (t_straight + t_route)
+    late = [m for m in _warnings(_walled(T)) if "unreachable before T" in m]
+    assert late and "agents[0].goal" in late[0] and "m along its route at most" in late[0], late
+    assert f"takes at least {t_route:.3g} s" in late[0], late
+    assert not [m for m in _warnings(_walled(t_route + 0.05)) if "unreachable" in m]
+    # and it is a lower bound: the run itself takes longer (ideal engine, T = 3 s)
+    arr = fm.run(_walled(3.0), recording=False).arrival_time_s[0]
+    assert arr is not None and arr >= t_route

@@ -31,7 +31,8 @@ liveness ones from :func:`check_liveness`, once the reader has planned the route
 * liveness (:func:`shortest_arrival`): a goal the limits cannot reach before T, with the
   shortest arrival, the limit that binds and what to change (T, sensing_radius or speed_limit);
   the controlled point starts at rest a distance d from its goal disc and drives straight at
-  top speed v, reached at acceleration a:
+  top speed v, reached at acceleration a (with waypoints, along the route the run follows:
+  d a bound on its length, e its mean direction factor, :func:`shortest_arrival`):
 
       t_min = d / v + v / (2 a)   if d >= v^2 / (2 a)      (accelerate, then cruise)
       t_min = sqrt(2 d / a)       otherwise                 (a = inf: t_min = d / v)
@@ -40,7 +41,8 @@ liveness ones from :func:`check_liveness`, once the reader has planned the route
   (:func:`agent_limits`; in a scene with obstacles also the obstacle cap): holonomic, the QP's box
   min(u_max, cap / sqrt 2) / max(|e_x|, |e_y|); differential drive, the forward speed
   min(r w_max, cap / max(1, 2 l / b)).  a: ``holonomic_accel_limit`` / max|e_k|, or the rim
-  acceleration ``diffdrive_accel_limit`` forward.  A lower bound: no turning, no neighbours;
+  acceleration ``diffdrive_accel_limit`` forward.  A lower bound: no turning, no neighbours, each
+  waypoint's corner cut as far as the controller's switch radius allows;
 * a sensing radius within one period's closure 2 v dt of d_s + 2 eps (+ m + both lookaheads):
   a neighbour is first sensed already at its robust reach, and two agents can livelock at the
   sensing edge (seen, pushed out, unseen, back in: issue 13);
@@ -62,6 +64,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from ..control.obstacle_rows import obstacle_speed_cap
+from ..control.params import WAYPOINT_SWITCH_RADIUS
 from ..control.reach import CLOSURE_SPEED_CAP, brake_capability, braking_gap, like_pair_reach, speed_cap
 from ..errors import SceneError
 from ..obstacles import ObstacleSet, label, nearest_clearance, obstacle_inflation
@@ -247,12 +250,84 @@ def agent_limits(a: AgentSpec, dt: float, obstacles: bool = False) -> tuple[floa
     return lim, v_cap, ab, min(v_model, v_cap)
 
 
+def route_lengths(stops: np.ndarray, slack: np.ndarray) -> tuple[float, float]:
+    """Lower bounds (m, each >= 0) on the Euclidean and the max-norm length of any path that starts
+    at ``stops[0]`` and passes within ``slack[k - 1]`` of ``stops[k]``, k = 1..K, in that order.
+
+    In either norm the length sum_k |p_k - p_(k-1)| is convex in the points p_k, so it is at least
+    its value at the stops plus its gradient there times the shifts, |p_k - stops[k]| <= slack:
+
+        L >= sum_k |d_k| - sum_k slack_k |g_k - g_(k+1)|_2,    g_(K+1) = 0,
+
+    d_k = stops[k] - stops[k - 1] the legs and g_k the norm's gradient on leg k: d_k / |d_k|_2, or
+    sign(d_kj) e_j at the leg's largest component j (0 on a leg of length 0).
+    """
+    d = np.diff(np.asarray(stops, dtype=float).reshape(-1, 2), axis=0)
+    rows = np.arange(len(d))
+    j = np.argmax(np.abs(d), axis=1)
+    n2 = np.linalg.norm(d, axis=1)
+    g2 = np.where(n2[:, None] > 0, d / np.where(n2 > 0, n2, 1.0)[:, None], 0.0)
+    ginf = np.zeros_like(d)
+    ginf[rows, j] = np.sign(d[rows, j])
+    out = []
+    for n, g in ((n2, g2), (np.abs(d[rows, j]), ginf)):
+        turn = np.linalg.norm(g - np.vstack([g[1:], np.zeros((1, 2))]), axis=1)
+        out.append(max(float(n.sum() - np.dot(slack, turn)), 0.0))
+    return out[0], out[1]
+
+
+def _route_distance(a: AgentSpec, q: np.ndarray) -> tuple[float, float]:
+    """Agent ``a``'s route from its start's controlled point ``q`` through its waypoints (the scene's,
+    as the run follows them) to its goal: :func:`route_lengths` with slack WAYPOINT_SWITCH_RADIUS at
+    each waypoint (the controller moves on within it) and goal_radius at the goal."""
+    stops = np.vstack([q[None], np.array(a.waypoints, dtype=float).reshape(-1, 2), np.asarray(a.goal, float)[None]])
+    slack = np.r_[np.full(len(a.waypoints), WAYPOINT_SWITCH_RADIUS), a.controller.goal_radius]
+    return route_lengths(stops, slack)
+
+
+def _follow_routes(ags: tuple[AgentSpec, ...], q: np.ndarray, dist: np.ndarray, emax: np.ndarray) -> None:
+    """``dist`` and ``emax`` (the straight line's, in place) along the route of every agent with
+    waypoints: d and e = D / d (:func:`shortest_arrival`); the others keep the straight line's numbers."""
+    for i in (i for i, a in enumerate(ags) if a.waypoints):
+        d2, dinf = _route_distance(ags[i], q[i])
+        # the straight line's d and d e bound every path too, and the route's can fall below them
+        straight = float(dist[i]), float(dist[i] * emax[i])
+        if d2 <= straight[0] and dinf <= straight[1]:
+            continue  # the straight line's numbers stand
+        d2, dinf = max(d2, straight[0]), max(dinf, straight[1])
+        dist[i] = d2
+        if d2 > 0:
+            emax[i] = max(dinf / d2, 1e-12)
+
+
 def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     """Per agent: the shortest arrival at its limits ``t_min`` (module doc) with ``dist``, ``speed``,
     ``accel``, ``cap``, ``free_speed`` (the top speed without the cap), ``vmax`` (the largest point
     speed, at most the cap) and ``binding``, the limit that binds: "input_limit", "wheel_speed",
     "speed_cap" (automatic) or "speed_limit"; ``cap_per_speed``, the cap (a point speed) that gives one m/s
-    along the way to the goal where the cap binds (``speed`` = ``cap`` / ``cap_per_speed`` there)."""
+    along the way to the goal where the cap binds (``speed`` = ``cap`` / ``cap_per_speed`` there).
+
+    Without waypoints the way is the straight line: d = |g - q| - goal_radius and e = max(|e_x|, |e_y|)
+    of its direction (module doc).  With waypoints (the scene's own; ``route = "auto"`` ones as the
+    reader planned them, which is what the controller follows) the way is the route q -> waypoints -> g,
+    each waypoint passed within the switch radius: d and D are the route's Euclidean and max-norm
+    lower bounds (:func:`_route_distance`), each at least the straight line's d and d e, and e = D / d.
+    On a leg of direction e_k the holonomic box (v_box = min(u_max, cap / sqrt 2), a_box =
+    ``holonomic_accel_limit``) allows v_box / max|e_k| and a_box / max|e_k|, each leg its own top
+    speed, that is v_box and a_box in the max norm on every leg, so the route is one ramp:
+
+        t_min = D / v_box + v_box / (2 a_box)   (or sqrt(2 D / a_box) when D < v_box^2 / (2 a_box)),
+
+    the straight-line formula with d and e = D / d.  The ramp is taken once, from rest at the start:
+    the robot need not stop at a waypoint, so a ramp per leg would overstate t_min; once is a lower
+    bound because |u|_inf starts at 0, grows at most at a_box and never exceeds v_box.
+
+    ``speed``, ``accel``, ``free_speed`` and ``cap_per_speed`` = sqrt 2 e are then the route's mean
+    (d over the time at top speed), not those of the leg that dominates the time, so that d at
+    ``speed`` from rest at ``accel`` takes ``t_min`` and the warning's suggested cap is the one the
+    route needs; ``binding`` is the same on every leg (the box and the cap scale alike with the
+    direction).  A differential drive's limits have no direction: only d changes.
+    """
     ags = scene.agents
     start = np.array([a.start for a in ags], dtype=float)
     la = np.array([a.robot.lookahead for a in ags])
@@ -262,6 +337,7 @@ def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     dist = np.maximum(gap - np.array([a.controller.goal_radius for a in ags]), 0.0)
     e = (goal - q) / np.maximum(gap, 1e-12)[:, None]
     emax = np.maximum(np.max(np.abs(e), axis=1), 1e-12)
+    _follow_routes(ags, q, dist, emax)
     dd = np.array([a.robot.kind == DIFFDRIVE for a in ags])
     walls = bool(scene.obstacles)
     memo: dict = {}
@@ -338,6 +414,7 @@ def _warn_unreachable_goals(scene: Scene) -> None:
         after = f", longer than the run's duration {scene.duration:g} s" if t_min[i] > scene.duration else ""
         acc = f" from rest at {sa['accel'][i]:.3g} m/s^2" if np.isfinite(sa["accel"][i]) else ""
         fix = f"raise fixed_time to >= {math.ceil(t_min[i] * 10) / 10:g} s"
+        way = " along its route" if a.waypoints else ""
         if binding[i] in ("speed_cap", "obstacle_speed_cap"):
             which = "obstacle speed cap (an obstacle first sensed at R_s)" if binding[i] == "obstacle_speed_cap" \
                 else "speed cap"
@@ -354,7 +431,7 @@ def _warn_unreachable_goals(scene: Scene) -> None:
         else:
             why = f"; the {str(binding[i]).replace('_', ' ')} binds"
         _warn(scene, f"{_agent_path(scene, a)}.goal",
-              f"unreachable before T = {T[i]:g} s at the limits{more}: {dist[i]:.3g} m at most {speed[i]:.3g} m/s"
+              f"unreachable before T = {T[i]:g} s at the limits{more}: {dist[i]:.3g} m{way} at most {speed[i]:.3g} m/s"
               f"{acc} takes at least {t_min[i]:.3g} s{after}{why}: {fix}")
     _warn_sensing_edge(scene, sa)
 
