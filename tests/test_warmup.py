@@ -13,6 +13,26 @@ from ftcbf_mj import warmup
 
 REPO = Path(__file__).resolve().parents[1]
 PROBE = "import ftcbf_mj.warmup as w; print(w.kernel_cache_cold())"
+# every numba dispatcher of the package that a run calls from Python (compiled or loaded in a fresh
+# process by short runs with pairs, obstacles, both robot kinds) and that warmup.KERNELS leaves out
+UNLISTED = """
+import dataclasses, importlib, pkgutil, warnings
+warnings.simplefilter("ignore")
+import ftcbf_mj
+from numba.core.dispatcher import Dispatcher
+from ftcbf_mj import warmup
+from ftcbf_mj.catalog import resolve_scene
+from ftcbf_mj.scene import build_scene, load_scene
+from ftcbf_mj.simulation import simulate
+mods = [importlib.import_module(m.name) for m in pkgutil.walk_packages(ftcbf_mj.__path__, "ftcbf_mj.")
+        if not m.name.endswith("__main__") and not m.name.endswith("pytest_plugin")]
+simulate(build_scene(warmup.WARM_UP_SCENE))
+for name in ("doorway", "mixed_crossing"):
+    simulate(dataclasses.replace(load_scene(resolve_scene(name)), duration=0.5))
+listed = {id(k) for k in warmup.KERNELS}
+print(sorted(f"{m.__name__}.{k}" for m in mods for k, v in vars(m).items()
+             if isinstance(v, Dispatcher) and v.__module__ == m.__name__ and v.signatures and id(v) not in listed))
+"""
 
 
 def probe(env_extra: dict[str, str]) -> str:
@@ -30,6 +50,14 @@ def test_a_filled_cache_is_warm_in_another_process() -> None:
     warmup.warm_up()  # compiles into (or loads from) this environment's cache
     assert warmup.kernel_cache_cold() is False  # compiled in this process
     assert probe({}) == "False"  # a fresh process: told from numba's index on disk
+
+
+def test_every_kernel_a_run_calls_is_one_the_notice_checks() -> None:
+    """A kernel missing from KERNELS would compile after a warm verdict (no notice), or, if listed but
+    never run, keep every later run cold."""
+    out = subprocess.run([sys.executable, "-c", UNLISTED], capture_output=True, text=True, timeout=600, check=True,
+                         env={**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")})
+    assert out.stdout.strip() == "[]"
 
 
 def test_a_kernel_compiled_nowhere_is_cold() -> None:
