@@ -71,6 +71,7 @@ def warm_up() -> float:
     assembly's kernels; seconds taken."""
     seconds = _warm_solver()
     t0 = time.perf_counter()
+    fallback.warm_up()
     proximity.warm_up()
     _warm_assembly()
     return seconds + time.perf_counter() - t0

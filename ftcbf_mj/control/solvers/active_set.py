@@ -251,8 +251,9 @@ _WARM = {"done": False, "seconds": None}
 
 
 def warm_up() -> float:
-    """Compile (first run) or load from the on-disk cache (later runs) every kernel, once per
-    process; returns the seconds it took (0 if already done)."""
+    """Compile (first run) or load from the on-disk cache (later runs) the solve kernel, once per
+    process; returns the seconds it took (0 if already done).  The fallback kernel, which a run
+    needs only when a QP fails, loads on first use (``ftcbf_mj.warmup`` compiles it up front)."""
     if _WARM["done"]:
         return 0.0
     t0 = time.perf_counter()
@@ -261,7 +262,6 @@ def warm_up() -> float:
     qp.b[0, :2] = [1.0, 1.0]
     qp.active[0, :2] = True
     CompiledSolver(warm=False).solve(qp)
-    fallback_velocity(qp, np.array([0]))
     _WARM["done"] = True
     _WARM["seconds"] = time.perf_counter() - t0
     return _WARM["seconds"]

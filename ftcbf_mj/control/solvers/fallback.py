@@ -143,3 +143,13 @@ def fallback_velocity(qp: QPBatch, agents: np.ndarray) -> np.ndarray:
         except Exception:  # never raise from the control loop: brake
             out[:] = 0.0
     return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
+
+
+def warm_up() -> None:
+    """Compile (in a fresh environment) or load the fallback kernel: one agent's fallback on a
+    two-row QP."""
+    qp = QPBatch.empty(1, 6)
+    qp.A[0, :2] = [[1.0, 0.0], [-1.0, 0.0]]
+    qp.b[0, :2] = [1.0, 1.0]
+    qp.active[0, :2] = True
+    fallback_velocity(qp, np.array([0]))
