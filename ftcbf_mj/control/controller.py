@@ -142,12 +142,12 @@ class FleetController:
         n_obst, obst_overflow = set_obstacle_rows(qp, p, x)
         constrained = np.zeros(len(obs.pair_i), dtype=bool)
         n_pair, overflow = np.zeros(p.n, dtype=np.int64), 0
-        floor = None
+        floor, reach = None, None
         cap = np.zeros((p.n, qp.n_slots)) if self.floor_on else None
         if len(obs.pair_i):
             geo = select_pairs(p, obs)
             n_pair, overflow = pair_rows(qp, p, obs, geo, radius, cap)
-            constrained = geo.constrained
+            constrained, reach = geo.constrained, geo.reach
         if cap is not None and (len(obs.pair_i) or np.any(n_obst)):
             if np.any(n_obst):
                 obstacle_caps(qp, cap, self.guarded())
@@ -156,7 +156,7 @@ class FleetController:
         return qp, AssemblyDiagnostics(V=V, hS=hS, constrained=constrained, overflow=overflow, n_pair=n_pair,
                                        safe_cols=safe_cols + ws_cols,
                                        n_obstacle=n_obst if p.n_obstacle_slots else None,
-                                       obstacle_overflow=obst_overflow, floor=floor)
+                                       obstacle_overflow=obst_overflow, floor=floor, pair_reach=reach)
 
     def step(self, obs: Observations) -> ControlOutput:
         """One control step of the fleet (module doc)."""
@@ -166,7 +166,7 @@ class FleetController:
         self.make_way(obs)
         qp, diag = self.assemble(obs, radius)
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V, obs,
-                            self.waypoint if self.p.has_waypoints else None, self.heading_for_goal())
+                            self.waypoint if self.p.has_waypoints else None, self.heading_for_goal(), diag.pair_reach)
         t1 = clock.now()
         sol = self.solver.solve(qp)
         pair_first, excess = self._pair_first(qp, sol, diag.floor)

@@ -103,12 +103,13 @@ class DeadlockMonitor:
 
     def apply(self, qp: QPBatch, p: FleetParams, own_velocity: np.ndarray, V: np.ndarray,
               obs: "Observations | None" = None, target: np.ndarray | None = None,
-              final: np.ndarray | None = None) -> None:
+              final: np.ndarray | None = None, reach: np.ndarray | None = None) -> None:
         """Update the stall timers, flags and episodes from this step's QP (its CLF row), the
         measured velocities and the sensed neighbours ``obs`` (pairs, estimates), and add the
         right-hand bias of deadlocked agents and the anticipation to ``qp.v_f`` (module doc).
         ``target``: (N,) index of each agent's current target, and ``final`` (N,) bool: that target
-        is the goal (both None: every agent tracks its goal)."""
+        is the goal (both None: every agent tracks its goal).  ``reach``: (P,) the reach D_ij of the
+        sensed pairs when the caller has it (the assembly's pair geometry); None: computed here."""
         if target is not None:
             self._since = np.where(target != self._target, self._k, self._since)
             self._target = np.array(target, dtype=np.int64, copy=True)
@@ -119,7 +120,7 @@ class DeadlockMonitor:
         anticipate = bool(len(pair_i)) and p.any_anticipates
         if anticipate:
             r = obs.est_position - obs.own_position[pair_i]  # from i to its neighbour's estimate
-            reach = p.pair_reach(pair_i, obs.pair_j)
+            reach = p.pair_reach(pair_i, obs.pair_j) if reach is None else reach
             v_est = np.ascontiguousarray(obs.est_velocity, dtype=float)
         else:
             r, reach, v_est = np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))

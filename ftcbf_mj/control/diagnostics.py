@@ -29,6 +29,7 @@ class AssemblyDiagnostics:
     n_obstacle: np.ndarray | None = None  # (N,) obstacle rows per agent (None without obstacles)
     obstacle_overflow: int = 0  # obstacle rows dropped for lack of slots
     floor: FloorReport | None = None  # what the reachable floor lifted (None: no agent has it on)
+    pair_reach: np.ndarray | None = None  # (P,) reach D_ij of every sensed pair (None: no pair sensed)
 
 
 @dataclass
