@@ -30,8 +30,8 @@ import time
 from typing import Any, Callable, Sequence
 
 from . import proximity
-from .control import (barrier_kernel, clf_kernel, deadlock_kernel, estimation_kernel, input_kernel, membership,
-                      pair_kernel, reach)
+from .control import (barrier_kernel, clf_kernel, deadlock_kernel, estimation_kernel, input_kernel, pair_kernel,
+                      reach)
 from .control.solvers import active_set, fallback
 from .control.solvers import warm_up as _warm_solver
 
@@ -41,9 +41,9 @@ KERNELS = (active_set.solve_kernel, fallback.fallback_kernel, proximity._pairs, 
            proximity._nearest_brute, proximity._substep_minima,
            deadlock_kernel.deadlock_step, clf_kernel.write_clf_row, input_kernel.holonomic_input_bounds,
            barrier_kernel.write_barrier_rows, pair_kernel.pair_geometry, pair_kernel.write_pair_rows,
-           pair_kernel.observer_order, membership._polygon_prior, membership._polygon_posterior,
-           estimation_kernel.predict, estimation_kernel.robust_gap, reach.pair_reach_array,
-           reach.braking_speed_array, reach.braking_speed_one)  # every kernel the loop calls from Python
+           pair_kernel.observer_order, estimation_kernel.position_prior, estimation_kernel.position_posterior,
+           reach.braking_speed_array, reach.braking_speed_one)  # every kernel a run calls from Python (yielding's
+# reach loop, reach.pair_reach_array, only with yield_margin > 0: it compiles, in a second, on first use)
 # a short swap that reaches every assembly kernel: pairs in range, set-membership sets, an ellipse
 # safe set, a differential drive and holonomic robots
 WARM_UP_SCENE = {

@@ -65,9 +65,9 @@ from ..errors import SceneError
 from ..options import ESTIMATORS
 from ..pairstate import PairTable, pair_keys
 from ..sensing import Observations
-from .estimation_kernel import predict, robust_gap
+from .estimation_kernel import position_posterior, position_prior, predict, robust_gap
 from .kernel_args import float_vector
-from .membership import Template, lens_disc, make_template, polygon_recursion
+from .membership import Template, lens_disc, make_template, polygon_recursion, vertex_centre
 
 __all__ = ["EstimateBounds", "PairEstimates", "RawEstimator", "SetMembershipEstimator", "make_estimator",
            "ESTIMATOR_CLASSES", "TOLERANCE", "disc_step", "polygon_step"]
@@ -233,14 +233,24 @@ class SetMembershipEstimator:
         values = {"t": np.full(pi.size, self.time), "xi": xi, "speed": speed, "eps": eps}
         displace = self.displacement and obs.est_velocity_recent is not None
         recent = np.asarray(obs.est_velocity_recent, dtype=float) if displace else np.zeros((0, 2))
-        ph = old["ph"] if self.template is not None else np.zeros((0, pi.size))
-        growth, hist, shift = predict(hit, age, speed, b.velocity_error[pi], float(dt), displace, recent,
-                                      old["pc"], ph, self._normals)
 
         # position set, and the robust gap from the observer's exact own position
-        c, r, reset, h = self._track("p", old, growth, z, eps, values)
-        gap, r_eff = robust_gap(xi, c, r, h if h is not None else ph, self._normals, old["xi"], shift,
-                                old["gap"], growth, reset)
+        t = self.template
+        if t is not None:  # two compiled calls around the BLAS centre (.estimation_kernel)
+            tol = _tolerance(z)
+            growth, hist, shift, hm, h, empty, vx, vy = position_prior(
+                hit, age, speed, b.velocity_error[pi], float(dt), displace, recent, old["pc"], old["ph"], t.normals,
+                z, eps, tol, t.combo_a, t.combo_b, t.alpha, t.beta, t.inverse, t.next)
+            c, r, reset, values["ph"], gap, r_eff = position_posterior(
+                h, hm, empty, vx, vy, vertex_centre(h, t), z, eps, tol, t.normals, xi, old["xi"], shift, old["gap"],
+                growth)
+            values["pc"], values["pr"] = c, r
+        else:
+            none = np.zeros((0, pi.size))
+            growth, hist, shift = predict(hit, age, speed, b.velocity_error[pi], float(dt), displace, recent,
+                                          old["pc"], none, self._normals)
+            c, r, reset, _ = self._track("p", old, growth, z, eps, values)
+            gap, r_eff = robust_gap(xi, c, r, none, self._normals, old["xi"], shift, old["gap"], growth, reset)
         values["gap"] = gap
 
         # velocity sets: only with an acceleration bound and eps_v > 0

@@ -22,6 +22,11 @@ numpy code it replaced did.
     gap = max(|x_i - c| - r,  max_k (u_k . x_i - h_k),  gap_{k-1} - |x_i - x_i,prev - shift| - g)
 
 (the last term -inf without history or after a reset), and r_eff = clip(|x_i - c| - gap, 0, r).
+
+:func:`position_prior` and :func:`position_posterior` are one step of the position sets on a
+template polygon in two calls around the BLAS centre (:func:`.membership.vertex_centre`):
+:func:`predict` then the polygon's prior (``membership._polygon_prior``), and the polygon's
+posterior then :func:`robust_gap`.
 """
 
 from __future__ import annotations
@@ -31,9 +36,9 @@ import math
 import numpy as np
 from numba import njit
 
-from .membership import _halfplane_gap
+from .membership import _halfplane_gap, _polygon_posterior, _polygon_prior
 
-__all__ = ["predict", "robust_gap"]
+__all__ = ["predict", "robust_gap", "position_prior", "position_posterior"]
 
 
 @njit(cache=True)
@@ -107,3 +112,22 @@ def robust_gap(xi, c, r, h, U, xi_prev, shift, gap_prev, growth, reset):
         e = _max(e, 0.0)
         r_eff[p] = e if (e <= r[p] or e != e) else r[p]
     return gap, r_eff
+
+
+@njit(cache=True)
+def position_prior(hit, age, speed, eps_v, dt, displace, recent, pc, ph, U, z, eps, tol, combo_a, combo_b, alpha,
+                   beta, inv, nxt):
+    """:func:`predict` (moving ``pc`` and ``ph`` in place), then the polygon recursion's prior on the
+    moved values: (growth, history, shift, hm, h, empty, vx, vy) (``membership._polygon_prior``)."""
+    growth, hist, shift = predict(hit, age, speed, eps_v, dt, displace, recent, pc, ph, U)
+    hm, h, empty, vx, vy = _polygon_prior(ph, growth, z, eps, tol, U, combo_a, combo_b, alpha, beta, inv, nxt)
+    return growth, hist, shift, hm, h, empty, vx, vy
+
+
+@njit(cache=True)
+def position_posterior(h, hm, empty, vx, vy, c0, z, eps, tol, U, xi, xi_prev, shift, gap_prev, growth):
+    """The polygon recursion's posterior (``membership._polygon_posterior``), then :func:`robust_gap`:
+    (centre (2, P), radius, reset, new template values (K, P), gap, r_eff)."""
+    c, r, reset, h_new = _polygon_posterior(h, hm, empty, vx, vy, c0, z, eps, tol, U)
+    gap, r_eff = robust_gap(xi, c, r, h_new, U, xi_prev, shift, gap_prev, growth, reset)
+    return c, r, reset, h_new, gap, r_eff
