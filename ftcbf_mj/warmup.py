@@ -12,10 +12,9 @@ numba's on-disk cache in about a second afterwards.  Without a word the first ru
   bytecode hash; the index itself is discarded by numba when the source file's stamp
   changes).  None when it cannot tell (a numba whose cache internals differ).
 * :func:`uses_compiled_kernel`: whether a run with this controller and solver calls the kernel.
-* :func:`warm_up_kernel`, unless every kernel is already in the cache, warms the kernels
-  (:func:`warm_up`: the solver's, the pair searches of :mod:`ftcbf_mj.proximity`, and the
-  assembly's kernels in :mod:`ftcbf_mj.control`, compiled by a 0.4 s run of a 4-robot mixed swap
-  on the ideal engine, :data:`WARM_UP_SCENE`) and, when
+* :func:`warm_up_kernel` warms the kernels (:func:`warm_up`: the solver's, the pair searches of
+  :mod:`ftcbf_mj.proximity`, and the assembly's kernels in :mod:`ftcbf_mj.control`, compiled by a
+  0.4 s run of a 4-robot mixed swap on the ideal engine, :data:`WARM_UP_SCENE`) and, when
   the cache was cold, writes one line before (``compiling the QP kernel once (numba; about
   30 s ...) ...``) and one after (``compiled the QP kernel in 27.3 s; ...``).  If coldness could not be told, it
   says only afterwards, and only if the warm-up took long enough to have been a compile.
@@ -105,13 +104,10 @@ def warm_up_kernel(write: Callable[[str], None], *, warm: Callable[[], float] | 
     """Warm the compiled kernel; say so through ``write`` (one line each) when it compiles.
 
     ``warm`` and ``cold`` default to :func:`warm_up` and
-    :func:`kernel_cache_cold`.  A warm cache is not warmed again: the run loads the kernels it calls
-    (and only those) on first use.  Returns the seconds the warm-up took (0 if none ran or this
-    process had already done it)."""
+    :func:`kernel_cache_cold`.  Returns the seconds the warm-up took (0 if this process had
+    already done it)."""
     warm = warm or warm_up
     state = (cold or kernel_cache_cold)()
-    if state is False:  # every kernel is in numba's cache: the run loads what it calls, a few ms each
-        return 0.0
     if state:
         write(f"compiling the QP kernel once (numba; about {COLD_COMPILE_S} s on an idle machine, longer on a busy "
               "one; cached for later runs) ...")

@@ -85,7 +85,7 @@ def test_a_kernel_compiled_nowhere_is_cold() -> None:
     (True, 31.25, ["compiling the QP kernel once (numba; about {s} s on an idle machine, longer on a busy one; "
                    "cached for later runs) ...",
                    "compiled the QP kernel in 31.2 s; later runs load it from numba's cache"]),
-    (False, 40.0, []),  # told warm: nothing said, and no warm-up (the run loads what it calls)
+    (False, 40.0, []),  # told warm: nothing, whatever it took
     (None, 0.8, []),  # cannot tell, and it was quick: loaded from the cache
     (None, 30.0, ["compiled the QP kernel in 30.0 s; later runs load it from numba's cache"]),
 ])
@@ -101,12 +101,10 @@ def test_what_is_said(state: bool | None, seconds: float, said: list[str]) -> No
         order.append("warm")
         return seconds
 
-    assert warmup.warm_up_kernel(write, warm=warm, cold=lambda: state) == (0.0 if state is False else seconds)
+    assert warmup.warm_up_kernel(write, warm=warm, cold=lambda: state) == seconds
     assert lines == [s.format(s=warmup.COLD_COMPILE_S) for s in said]
     if state:
         assert order == ["line", "warm", "line"]  # said before the compile starts
-    if state is False:
-        assert order == []  # a warm cache is not warmed again
 
 
 def test_which_runs_use_the_kernel() -> None:
