@@ -409,6 +409,16 @@ def test_shortest_arrival_never_under_the_straight_line():
         assert shortest_arrival(build_scene(_detour(w)))["t_min"][0] == pytest.approx(0.99, rel=1e-12)
 
 
+def test_the_straight_lines_max_norm_floor_is_a_lower_bound():
+    # (0, 0) -> (4, 3.999) -> (8, 6), goal radius 0.1, box 10 m/s: both legs x-dominant, so any path
+    # into the goal disc has max-norm length >= 8 - 0.1 = 7.9 m, and the route's own bound is 7.9 m too
+    # (its Euclidean bound, 9.9007 m, just beats the straight line's 9.9); the straight line's
+    # d e = 9.9 x 0.8 = 7.92 m is no floor: the point (7.9, 6) of the goal disc is 7.9 m away in the max norm
+    d = {"name": "diag", "duration": 31.0, "engine": "ideal", "controller": {"fixed_time": 30.0, "input_limit": 10.0},
+         "agents": [{"robot": "holonomic", "start": [0.0, 0.0, 0.0], "goal": [8.0, 6.0], "waypoints": [[4.0, 3.999]]}]}
+    assert shortest_arrival(build_scene(d))["t_min"][0] == pytest.approx(7.9 / 10.0, rel=1e-12)
+
+
 def _walled(T: float, route: str = "auto") -> dict:
     # a holonomic robot (1.5 m/s box, no rate limit) 2 m from its goal behind a 4 m wall: the straight
     # line takes 1.9 / 1.5 = 1.27 s, the planned route round the wall's end is mostly along y

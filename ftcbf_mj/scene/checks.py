@@ -290,8 +290,10 @@ def _follow_routes(ags: tuple[AgentSpec, ...], q: np.ndarray, dist: np.ndarray, 
     waypoints: d and e = D / d (:func:`shortest_arrival`); the others keep the straight line's numbers."""
     for i in (i for i, a in enumerate(ags) if a.waypoints):
         d2, dinf = _route_distance(ags[i], q[i])
-        # the straight line's d and d e bound every path too, and the route's can fall below them
-        straight = float(dist[i]), float(dist[i] * emax[i])
+        # the straight line's bounds hold for every path too, and the route's can fall below them:
+        # d in the Euclidean norm, |g - q|_inf - R in the max norm (d e can exceed it by up to 0.29 R)
+        gap_inf = float(np.max(np.abs(np.asarray(ags[i].goal, dtype=float) - q[i])))
+        straight = float(dist[i]), max(gap_inf - ags[i].controller.goal_radius, 0.0)
         if d2 <= straight[0] and dinf <= straight[1]:
             continue  # the straight line's numbers stand
         d2, dinf = max(d2, straight[0]), max(dinf, straight[1])
