@@ -28,6 +28,8 @@ from __future__ import annotations
 import time
 from typing import Any, Callable, Sequence
 
+import numpy as np
+
 from . import proximity
 from .control import (barrier_kernel, clf_kernel, deadlock_kernel, estimation_kernel, input_kernel, pair_kernel,
                       reach)
@@ -41,8 +43,9 @@ KERNELS = (active_set.solve_kernel, fallback.fallback_kernel, proximity._pairs, 
            deadlock_kernel.deadlock_step, clf_kernel.write_clf_row, input_kernel.holonomic_input_bounds,
            barrier_kernel.write_barrier_rows, pair_kernel.pair_geometry, pair_kernel.write_pair_rows,
            pair_kernel.observer_order, estimation_kernel.position_prior, estimation_kernel.position_posterior,
-           reach.braking_speed_array, reach.braking_speed_one)  # every kernel a run calls from Python (yielding's
-# reach loop, reach.pair_reach_array, only with yield_margin > 0: it compiles, in a second, on first use)
+           reach.braking_speed_array, reach.braking_speed_one, reach.pair_reach_array)
+# every kernel a scene's run calls from Python (the estimator's API-only options, sides = 0 and velocity
+# tracking, call more: they compile, a second or so each, on first use)
 # a short swap that reaches every assembly kernel: pairs in range, set-membership sets, an ellipse
 # safe set, a differential drive and holonomic robots
 WARM_UP_SCENE = {
@@ -73,6 +76,7 @@ def warm_up() -> float:
     fallback.warm_up()
     proximity.warm_up()
     _warm_assembly()
+    reach.pair_reach_array(*(np.zeros(1),) * 6)  # yielding's reach (yield_margin > 0): the warm-up swap never parks
     return seconds + time.perf_counter() - t0
 
 
