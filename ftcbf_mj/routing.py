@@ -271,10 +271,15 @@ def advance_waypoints(points: np.ndarray, waypoints: Sequence[np.ndarray], index
         live[ii[~ok]] = False
 
 
+def route_points(start: Sequence[float], waypoints: np.ndarray | Sequence, goal: Sequence[float]) -> np.ndarray:
+    """(K + 2, 2) the polyline start -> waypoints -> goal."""
+    return np.vstack([np.asarray(start, float).reshape(1, 2), np.asarray(waypoints, float).reshape(-1, 2),
+                      np.asarray(goal, float).reshape(1, 2)])
+
+
 def path_length(start: Sequence[float], waypoints: np.ndarray, goal: Sequence[float]) -> float:
     """Length of the polyline start -> waypoints -> goal, m."""
-    pts = np.vstack([np.asarray(start, float).reshape(1, 2), np.asarray(waypoints, float).reshape(-1, 2),
-                     np.asarray(goal, float).reshape(1, 2)])
+    pts = route_points(start, waypoints, goal)
     return float(np.sum(np.linalg.norm(np.diff(pts, axis=0), axis=1)))
 
 

@@ -68,7 +68,7 @@ from ..control.params import WAYPOINT_SWITCH_RADIUS
 from ..control.reach import CLOSURE_SPEED_CAP, brake_capability, braking_gap, like_pair_reach, speed_cap
 from ..errors import SceneError
 from ..obstacles import ObstacleSet, label, nearest_clearance, obstacle_inflation
-from ..routing import segment_clearance
+from ..routing import route_points, segment_clearance
 from ..robots import DIFFDRIVE, controlled_points, max_point_speed
 from .model import MAX_AGENT_STEPS, AgentSpec, ControllerParams, Scene, safe_set_value
 from .presets import PRESET_WARNINGS
@@ -212,7 +212,7 @@ def _warn_blocked_paths(scene: Scene) -> None:
     for a, q in zip(scene.agents, q0):
         if a.route != "straight":
             continue
-        stops = np.vstack([q[None], np.array(a.waypoints, dtype=float).reshape(-1, 2), np.asarray(a.goal, float)[None]])
+        stops = route_points(q, a.waypoints, a.goal)
         hit = np.flatnonzero(segment_clearance(stops[:-1], stops[1:], scene.obstacles) <= 0.0)
         if hit.size:
             leg = int(hit[0])
@@ -280,7 +280,7 @@ def _route_distance(a: AgentSpec, q: np.ndarray) -> tuple[float, float]:
     """Agent ``a``'s route from its start's controlled point ``q`` through its waypoints (the scene's,
     as the run follows them) to its goal: :func:`route_lengths` with slack WAYPOINT_SWITCH_RADIUS at
     each waypoint (the controller moves on within it) and goal_radius at the goal."""
-    stops = np.vstack([q[None], np.array(a.waypoints, dtype=float).reshape(-1, 2), np.asarray(a.goal, float)[None]])
+    stops = route_points(q, a.waypoints, a.goal)
     slack = np.r_[np.full(len(a.waypoints), WAYPOINT_SWITCH_RADIUS), a.controller.goal_radius]
     return route_lengths(stops, slack)
 
