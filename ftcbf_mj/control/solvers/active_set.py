@@ -51,7 +51,7 @@ import numpy as np
 from numba import njit
 
 from ... import clock
-from .fallback import f64, fallback_agent, fallback_velocity, kernel_arrays
+from .fallback import f64, fallback_agent, fallback_velocity, kernel_arrays, warm_up_qp
 from .kernel import INF, finite, finite_or_zero, minimise, nmax, nmin, normalise, phase1, scratch
 from .osqp import OsqpSolver
 from .problem import (
@@ -257,11 +257,7 @@ def warm_up() -> float:
     if _WARM["done"]:
         return 0.0
     t0 = time.perf_counter()
-    qp = QPBatch.empty(1, 6)
-    qp.A[0, :2] = [[1.0, 0.0], [-1.0, 0.0]]
-    qp.b[0, :2] = [1.0, 1.0]
-    qp.active[0, :2] = True
-    CompiledSolver(warm=False).solve(qp)
+    CompiledSolver(warm=False).solve(warm_up_qp())
     _WARM["done"] = True
     _WARM["seconds"] = time.perf_counter() - t0
     return _WARM["seconds"]

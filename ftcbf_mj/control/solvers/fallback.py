@@ -145,11 +145,15 @@ def fallback_velocity(qp: QPBatch, agents: np.ndarray) -> np.ndarray:
     return np.nan_to_num(out, nan=0.0, posinf=0.0, neginf=0.0)
 
 
-def warm_up() -> None:
-    """Compile (in a fresh environment) or load the fallback kernel: one agent's fallback on a
-    two-row QP."""
+def warm_up_qp() -> QPBatch:
+    """The QP the kernels are warmed on: one agent, two hard rows -1 <= v_x <= 1."""
     qp = QPBatch.empty(1, 6)
     qp.A[0, :2] = [[1.0, 0.0], [-1.0, 0.0]]
     qp.b[0, :2] = [1.0, 1.0]
     qp.active[0, :2] = True
-    fallback_velocity(qp, np.array([0]))
+    return qp
+
+
+def warm_up() -> None:
+    """Compile (in a fresh environment) or load the fallback kernel: the fallback of :func:`warm_up_qp`."""
+    fallback_velocity(warm_up_qp(), np.array([0]))
