@@ -184,7 +184,6 @@ class SetMembershipEstimator:
         self.forget = float(forget)
         self.displacement = bool(displacement)
         self.template = make_template(sides) if sides else None
-        self._normals = self.template.normals if sides else np.zeros((0, 2))
         self.track_velocity = bool(np.any(bounds.velocity_error > 0) and np.any(np.isfinite(bounds.max_accel)))
         self.quantities = ("p", "v", "w") if self.track_velocity else ("p",)  # position, filtered, latest velocity
         fields: dict[str, tuple[int, ...]] = {"t": (), "gap": (), "xi": (2,), "speed": (), "eps": ()}
@@ -246,11 +245,11 @@ class SetMembershipEstimator:
                 growth)
             values["pc"], values["pr"] = c, r
         else:
-            none = np.zeros((0, pi.size))
+            none, no_normals = np.zeros((0, pi.size)), np.zeros((0, 2))  # discs: no template values
             growth, hist, shift = predict(hit, age, speed, b.velocity_error[pi], float(dt), displace, recent,
-                                          old["pc"], none, self._normals)
+                                          old["pc"], none, no_normals)
             c, r, reset, _ = self._track("p", old, growth, z, eps, values)
-            gap, r_eff = robust_gap(xi, c, r, none, self._normals, old["xi"], shift, old["gap"], growth, reset)
+            gap, r_eff = robust_gap(xi, c, r, none, no_normals, old["xi"], shift, old["gap"], growth, reset)
         values["gap"] = gap
 
         # velocity sets: only with an acceleration bound and eps_v > 0

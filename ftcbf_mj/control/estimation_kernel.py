@@ -37,14 +37,9 @@ import numpy as np
 from numba import njit
 
 from .membership import _halfplane_gap, _polygon_posterior, _polygon_prior
+from .solvers.kernel import nmax, nmin
 
 __all__ = ["predict", "robust_gap", "position_prior", "position_posterior"]
-
-
-@njit(cache=True)
-def _max(a, b):
-    """np.maximum of two floats (NaN propagates)."""
-    return a if (a >= b or a != a) else b
 
 
 @njit(cache=True)
@@ -66,8 +61,8 @@ def predict(hit, age, speed, eps_v, dt, displace, recent, pc, ph, U):
         growth[p] = g
         hist[p] = math.isfinite(g)
         if displace:
-            last = age[p] if (age[p] <= dt or age[p] != age[p]) else dt  # np.minimum
-            m = speed[p] * _max(age[p] - dt, 0.0) + eps_v[p] * last if hist[p] else np.inf
+            last = nmin(age[p], dt)
+            m = speed[p] * nmax(age[p] - dt, 0.0) + eps_v[p] * last if hist[p] else np.inf
             if m != m:
                 m = np.inf
             moved[p] = m
@@ -101,16 +96,16 @@ def robust_gap(xi, c, r, h, U, xi_prev, shift, gap_prev, growth, reset):
         dist = math.sqrt(ex * ex + ey * ey)
         g = dist - r[p]
         if h.shape[0]:
-            g = _max(g, half[p])
+            g = nmax(g, half[p])
         mx, my = xi[0, p] - xi_prev[0, p] - shift[0, p], xi[1, p] - xi_prev[1, p] - shift[1, p]
         prop = gap_prev[p] - math.sqrt(mx * mx + my * my) - growth[p]
         if reset[p]:
             prop = -np.inf
-        g = _max(g, prop)
+        g = nmax(g, prop)
         gap[p] = g
         e = dist - g
-        e = _max(e, 0.0)
-        r_eff[p] = e if (e <= r[p] or e != e) else r[p]
+        e = nmax(e, 0.0)
+        r_eff[p] = nmin(e, r[p])
     return gap, r_eff
 
 

@@ -54,6 +54,7 @@ import numpy as np
 from numba import njit
 
 from .kernel_args import float_vector
+from .solvers.kernel import nmin
 
 __all__ = ["lens_disc", "Template", "make_template", "disc_support", "tighten", "empty_polygon",
            "adjacent_vertices", "vertex_centre", "vertex_disc", "halfplane_gap", "polygon_recursion"]
@@ -286,9 +287,7 @@ def _polygon_prior(h_prior, growth, z, eps, tol, U, combo_a, combo_b, alpha, bet
     pre = np.empty((K, n))
     for k in range(K):
         for p in range(n):
-            a = h_prior[k, p] + growth[p]
-            b = hm[k, p]
-            pre[k, p] = a if (a <= b or a != a) else b  # np.minimum (NaN propagates)
+            pre[k, p] = nmin(h_prior[k, p] + growth[p], hm[k, p])
     h = _tighten(pre, combo_a, combo_b, alpha, beta)
     vx, vy = _adjacent_vertices(h, inv, nxt)
     return hm, h, _empty_polygon(h, tol), vx, vy
@@ -311,8 +310,7 @@ def _polygon_posterior(h, hm, empty, vx, vy, c0, z, eps, tol, U):
     for p in range(n):
         reset[p] = empty[p] or lens_empty[p]
         for k in range(K):
-            a, b = h[k, p], hc[k, p]
-            h_new[k, p] = a if (a <= b or a != a) else b
+            h_new[k, p] = nmin(h[k, p], hc[k, p])
         if reset[p]:
             c[0, p], c[1, p], r[p] = z[0, p], z[1, p], eps[p]
             for k in range(K):
