@@ -43,7 +43,7 @@ KERNELS = (active_set.solve_kernel, fallback.fallback_kernel, proximity._pairs, 
            deadlock_kernel.deadlock_step, clf_kernel.write_clf_row, input_kernel.holonomic_input_bounds,
            barrier_kernel.write_barrier_rows, pair_kernel.pair_geometry, pair_kernel.write_pair_rows,
            pair_kernel.observer_order, estimation_kernel.position_prior, estimation_kernel.position_posterior,
-           reach.braking_speed_array, reach.braking_speed_one, reach.pair_reach_array)
+           reach.braking_speed_array, reach.pair_reach_array)
 # every kernel a scene's run calls from Python (the estimator's API-only options, sides = 0 and velocity
 # tracking, call more: they compile, a second or so each, on first use)
 # a short swap that reaches every assembly kernel: pairs in range, set-membership sets, an ellipse

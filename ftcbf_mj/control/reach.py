@@ -73,12 +73,6 @@ def braking_speed_array(gap, accel, dt):  # ((P,) float64, (P,) float64, float) 
     return out
 
 
-@njit(cache=True)
-def braking_speed_one(gap, accel, dt):  # (float, float, float) -> float
-    """:func:`braking_speed` of one gap, for Python callers (compiled: see :func:`pair_reach_array`)."""
-    return braking_speed(gap, accel, dt)
-
-
 def braking_gap(speed: float, accel: float, dt: float) -> float:
     """The gap g with s_brake(g, a) = ``speed``: ((s + a dt)^2 - (a dt)^2) / (2 a), the inverse of
     :func:`braking_speed` (for the sensing radius that gives a speed cap); needs 0 < a < inf."""
@@ -90,7 +84,7 @@ def stop_speed(gap: float, a_pair: float, dt: float) -> float:
     0 if the gap is not positive."""
     if gap <= 0:
         return 0.0
-    return float(braking_speed_one(float(gap), float(a_pair), float(dt)))
+    return float(braking_speed_array(np.array([gap], dtype=float), np.array([a_pair], dtype=float), float(dt))[0])
 
 
 def brake_capability(robot: RobotParams, accel_limit: float) -> float:
