@@ -143,11 +143,12 @@ def test_dropping_policies():
 # --------------------------------------------------------------------------------------
 
 
-def _obs(points, vel, pairs, est=None, est_vel=None):
+def _obs(points, vel, pairs, est=None, est_vel=None, heading=None):
     pairs = np.asarray(pairs, dtype=np.int64).reshape(-1, 2)
     return Observations(
         own_position=np.asarray(points, float), own_velocity=np.asarray(vel, float),
-        own_heading=np.zeros(len(points)), pair_i=pairs[:, 0], pair_j=pairs[:, 1],
+        own_heading=np.zeros(len(points)) if heading is None else np.asarray(heading, float),
+        pair_i=pairs[:, 0], pair_j=pairs[:, 1],
         est_position=np.asarray(points, float)[pairs[:, 1]] if est is None else np.asarray(est, float),
         est_velocity=np.zeros((len(pairs), 2)) if est_vel is None else np.asarray(est_vel, float),
     )
@@ -471,6 +472,17 @@ def _anticipation_pull(params, qp, V: np.ndarray, pts: np.ndarray, i: int, j: in
     return params.anticipation[i] * w * min(pull, 1e6) * np.array([t[1], -t[0]]), w
 
 
+def _anticipation_step(params, obs: Observations):
+    """One assembly without and one with the deadlock monitor's step (no stall yet: the anticipation
+    alone): (qp without, qp with, the assembly's diagnostics)."""
+    ctrl = FleetController(params)
+    qp0, diag = ctrl.assemble(obs)
+    qp1, _ = ctrl.assemble(obs)
+    ctrl.deadlock.apply(qp1, params, obs.own_velocity, diag.V, obs)
+    assert not ctrl.deadlock.deadlocked.any()  # no stall yet: anticipation alone
+    return qp0, qp1, diag
+
+
 def test_anticipation_is_cost_only_and_turns_right():
     """Anticipation (bias episodes off) changes only v_f, to the right of the goal direction, and
     only for agents with a neighbour ahead; with deadlock_anticipation = 0 nothing changes."""
@@ -485,11 +497,7 @@ def test_anticipation_is_cost_only_and_turns_right():
     sensor = Sensor(params.sensing_radius, np.zeros(4), params.velocity_error, params.estimate_model,
                     params.velocity_filter, sc.control_dt, np.random.default_rng(0))
     obs = sensor.observe(pts, np.zeros((4, 2)), np.zeros(4), neighbour_pairs(pts, params.sensing_radius))
-    ctrl = FleetController(params)
-    qp0, diag = ctrl.assemble(obs)
-    qp1, _ = ctrl.assemble(obs)
-    ctrl.deadlock.apply(qp1, params, obs.own_velocity, diag.V, obs)
-    assert not ctrl.deadlock.deadlocked.any()  # no stall yet: anticipation alone
+    qp0, qp1, diag = _anticipation_step(params, obs)
     for name in qp0.__dataclass_fields__:
         if name != "v_f":
             assert np.array_equal(getattr(qp0, name), getattr(qp1, name)), name
@@ -502,7 +510,7 @@ def test_anticipation_is_cost_only_and_turns_right():
     expect, w3 = _anticipation_pull(params, qp0, diag.V, pts, 3, 0)
     assert w3 > 0 and np.allclose(dv[3], expect, rtol=1e-9, atol=0)
     params.anticipation[:] = 0.0
-    qp2, _ = ctrl.assemble(obs)
+    qp2, _ = FleetController(params).assemble(obs)
     FleetController(params).deadlock.apply(qp2, params, obs.own_velocity, diag.V, obs)
     assert np.array_equal(qp2.v_f, qp0.v_f)
 
@@ -519,14 +527,9 @@ def test_rate_limited_anticipation_counts_only_moving_neighbours():
     params.goal[:] = np.array([[-3.0, 0.0], [3.0, 0.0]])
 
     def pull_on_0(speed_of_1: float) -> np.ndarray:
-        obs = Observations(own_position=pts, own_velocity=np.zeros((2, 2)), own_heading=np.array([np.pi, 0.0]),
-                           pair_i=np.array([0, 1]), pair_j=np.array([1, 0]), est_position=pts[[1, 0]].copy(),
-                           est_velocity=np.array([[speed_of_1, 0.0], [0.0, 0.0]]))
-        ctrl = FleetController(params)
-        qp0, diag = ctrl.assemble(obs)
-        qp1, _ = ctrl.assemble(obs)
-        ctrl.deadlock.apply(qp1, params, obs.own_velocity, diag.V, obs)
-        assert not ctrl.deadlock.deadlocked.any()
+        obs = _obs(pts, np.zeros((2, 2)), [[0, 1], [1, 0]], est_vel=[[speed_of_1, 0.0], [0.0, 0.0]],
+                   heading=[np.pi, 0.0])
+        qp0, qp1, diag = _anticipation_step(params, obs)
         assert np.all(qp0.v_f[1] == qp1.v_f[1])  # agent 1's neighbour (agent 0) stands: no pull
         return qp0.v_f[0] - qp1.v_f[0], _anticipation_pull(params, qp0, diag.V, pts, 0, 1)[0]
 
@@ -549,14 +552,8 @@ def test_anticipation_skips_a_neighbour_beyond_the_goal():
     def pull_on_0(goal_y: float) -> np.ndarray:
         pts = np.array([[0.0, 0.0], [0.0, 1.4]])  # agent 1 ahead (north) of agent 0, 1.4 m away
         params.goal[:] = np.array([[0.0, goal_y], [0.0, 1.4]])
-        obs = Observations(own_position=pts, own_velocity=np.zeros((2, 2)), own_heading=np.zeros(2),
-                           pair_i=np.array([0, 1]), pair_j=np.array([1, 0]), est_position=pts[[1, 0]].copy(),
-                           est_velocity=np.zeros((2, 2)))
-        ctrl = FleetController(params)
-        qp0, diag = ctrl.assemble(obs)
-        qp1, _ = ctrl.assemble(obs)
-        ctrl.deadlock.apply(qp1, params, obs.own_velocity, diag.V, obs)
-        assert not ctrl.deadlock.deadlocked.any()
+        obs = _obs(pts, np.zeros((2, 2)), [[0, 1], [1, 0]])
+        qp0, qp1, diag = _anticipation_step(params, obs)
         gap = 1.4 - params.pair_reach(np.array([0]), np.array([1]))[0]
         g = qp0.A[0, CLF_ROW]
         togo = 2 * diag.V[0] / np.linalg.norm(g)
