@@ -31,9 +31,25 @@ def test_paper_scene_ideal_engine_with_noncooperative_agents(ftcbf_run, n_nc):
     check_paper_claims(res)
 
 
+# Seed 1 with 2 non-cooperative agents (ideal engine): agent 3 is held 1.95 s in the centre's jam (stalled
+# 1.60-3.55 s, pushed back to 14.6 m from its goal) and arrives at 5.02 s against T = 5 s; the slack
+# condition of Theorem 2 (iii) held for none of the 10 agents, so the paper does not promise T here
+# (docs/liveness.md, section 14).  A strict xfail: it must start passing to be moved back.
+_LATE_PAPER_CASE = (1, 2)
+
+
+def _paper_cases():
+    for seed in (1, 2, 3):
+        for n_nc in range(11):
+            if (seed, n_nc) == _LATE_PAPER_CASE:
+                yield pytest.param(n_nc, seed, marks=pytest.mark.xfail(
+                    strict=True, reason="agent 3 held 1.95 s in a jam arrives at 5.02 s, T = 5 s"))
+            else:
+                yield n_nc, seed
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("n_nc", range(11))
-@pytest.mark.parametrize("seed", [1, 2, 3])
+@pytest.mark.parametrize("n_nc, seed", list(_paper_cases()))
 def test_paper_scene_every_noncooperative_count_and_seed(ftcbf_run, n_nc, seed):
     res = ftcbf_run(PAPER, engine="ideal", overrides={"fleet.noncooperative": n_nc}, seed=seed)
     check_paper_claims(res)
