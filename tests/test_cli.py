@@ -70,6 +70,17 @@ def test_bad_set_and_flags(tmp_path, capsys, flags, expected):
     assert not out.exists()
 
 
+def test_set_on_agents_of_a_fleet_scene_says_where_its_agents_come_from(tmp_path, capsys):
+    """A fleet scene has no [[agents]] list: indexing one names [fleet] instead of "index out of range"."""
+    out = tmp_path / "out"
+    code = main(["run", "paper_antipodal", "--out", str(out), "--engine", "ideal", "--quiet",
+                 "--set", "agents[2].goal=[1,2]"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert "agents[2].goal: this scene's agents come from [fleet]" in err and "out of range" not in err, err
+    assert not out.exists()
+
+
 class _nullctx:
     def __enter__(self):
         return self

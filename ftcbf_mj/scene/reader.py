@@ -139,6 +139,10 @@ def apply_overrides(data: dict, overrides: Mapping[str, Any] | list[str], src: s
     items = [parse_override(o) for o in overrides] if isinstance(overrides, list) else list(overrides.items())
     for key, value in items:
         parts = _split_key(key)
+        if parts and parts[0] == "agents" and "fleet" in data and not data.get("agents"):
+            raise SceneError("--set", key, "this scene's agents come from [fleet], not an [[agents]] list: "
+                             "set fleet keys (e.g. fleet.count), or copy the scene (`ftcbf-mj scenes NAME > "
+                             "mine.toml`) and list its [[agents]]")
         node: Any = data
         for depth, part in enumerate(parts[:-1]):
             nxt = parts[depth + 1]
