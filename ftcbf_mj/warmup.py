@@ -36,7 +36,7 @@ from .control import (barrier_kernel, clf_kernel, deadlock_kernel, estimation_ke
 from .control.solvers import active_set, fallback
 from .control.solvers import warm_up as _warm_solver
 
-COLD_COMPILE_S = 35  # s for a cold compile of every kernel below on an idle machine (30.3-41.0 s measured, README)
+COLD_COMPILE_S = 45  # s for a cold compile of every kernel below on an idle machine (30.3-53.0 s measured, README)
 SLOW_WARM_UP_S = 5.0  # s: a warm-up this long was a compile (loading from the cache takes ~1 s)
 KERNELS = (active_set.solve_kernel, fallback.fallback_kernel, proximity._pairs, proximity._nearest_grid,
            proximity._nearest_brute, proximity._substep_minima,
