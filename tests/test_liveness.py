@@ -255,7 +255,8 @@ LATE_SEEDS = [
     _late(26, "a dense mixed fleet: a holonomic robot (agent 8) is turned round the crowd (path 2.5 x its "
               "straight line)"),
     _late(27, "a dense holonomic fleet: two robots meet head-on in the 1.8 m gap between two parked robots; "
-              "in by T with yield_margin = 0.4, off by default"),
+              "in by T with yield_margin = 0.4 on the code of session 14, 15/16 with it on this code (the default "
+              "since session 18)"),
     _late(191, "a circle of 24 differential drives: the ring closes to the pairs' reach 3.2 m from the centre; "
                "0/24 by T = 13.1 s before the displacement estimate, 9/24 with it, 14/24 with the drives' "
                "anticipation (session 16): the roundabout's detour and the exit side by side", section=11),

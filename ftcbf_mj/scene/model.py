@@ -169,7 +169,7 @@ class ControllerParams:
     deadlock_anticipation_rate_limited: float = 0.5
     # Yielding (control/yielding.py): an agent parked at its goal moves its target off a sensed
     # neighbour's path, to yield_margin (m) beyond the pair's robust reach from that neighbour (0: off)
-    yield_margin: float = 0.0  # off by default: docs/liveness.md, section 7 (parked neighbours closer than the zone dance)
+    yield_margin: float = 0.4  # docs/liveness.md, sections 7 and 15 (on by default since session 18)
 
 
 @dataclass(frozen=True)
