@@ -282,6 +282,30 @@ def test_liveness_seed_that_was_late_arrives_by_T(seed):
     assert r["arrived_by_T"] == r["n_agents"], r
 
 
+WEDGED_FLEET = {  # docs/liveness.md, section 15: seed 11's agent 18 ends wedged between two parked robots
+    "name": "dd_dense_24", "duration": 40.0, "seed": 11, "control_dt": 0.01, "physics_dt": 0.002,
+    "engine": "mujoco",
+    "controller": {"fixed_time": 25.0, "safety_distance": 0.5, "sensing_radius": 3.0,
+                   "measurement_error": 0.15, "goal_radius": 0.1},
+    "workspace": {"box": {"lo": [-7.0, -7.0], "hi": [7.0, 7.0]}},
+    "fleet": {"layout": "random", "count": 24, "lo": [-5.0, -5.0], "hi": [5.0, 5.0], "min_spacing": 1.2,
+              "robot": "diffdrive"},
+}
+
+
+@pytest.mark.liveness
+@pytest.mark.parametrize("yield_margin, arrives", [(0.4, True), (0.0, False)])
+def test_robot_wedged_between_parked_robots_gets_out_when_they_yield(yield_margin, arrives):
+    """A random fleet of 24 drives (not a suite seed): with yielding (the default) the two robots parked
+    either side of agent 18 step aside and all 24 arrive by T; without it agent 18 never arrives."""
+    res = fm.run(WEDGED_FLEET, recording=False, overrides={"controller.yield_margin": yield_margin})
+    fm.assert_safe(res)
+    fm.assert_no_contacts(res)
+    s = res.summary
+    assert (s["arrived_by_fixed_time"] == 24) == arrives, s["arrival_time_s"]
+    assert (res.arrival_time_s[18] is None) == (not arrives)
+
+
 @pytest.mark.parametrize("angle_deg", [0.0, 30.0, 60.0])
 def test_far_goal_keeps_its_direction_in_the_input_box(angle_deg):
     """Far from its goal a holonomic agent's preferred velocity is 15.8 m/s along the goal direction
