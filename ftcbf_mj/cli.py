@@ -165,9 +165,14 @@ def _add_validate(sub: argparse._SubParsersAction) -> None:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     path = resolve_scene(args.scene)
-    scene = load_scene(path, args.overrides or None)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", SceneWarning)
+        scene = load_scene(path, args.overrides or None)
+    _shown_warnings(caught)
+    n_warn = sum(issubclass(w.category, SceneWarning) for w in caught)
     shown = args.scene if Path(args.scene).is_file() else f"{args.scene} ({path})"
-    print(f"{shown}: ok ({scene.n_agents} agents, {scene.duration:g} s, engine {scene.engine})")
+    said = f", {n_warn} warning{'s' if n_warn != 1 else ''}" if n_warn else ""
+    print(f"{shown}: ok ({scene.n_agents} agents, {scene.duration:g} s, engine {scene.engine}{said})")
     return EXIT_OK
 
 

@@ -70,6 +70,19 @@ def test_bad_set_and_flags(tmp_path, capsys, flags, expected):
     assert not out.exists()
 
 
+def test_validate_counts_its_warnings_on_the_ok_line(tmp_path, capsys):
+    """A scene that loads but warns: one warning line on stderr, and the ok line says how many."""
+    p = tmp_path / "edge.toml"
+    p.write_text('duration = 4.0\nengine = "ideal"\n[controller]\nfixed_time = 3.0\nmeasurement_error = 0.5\n'
+                 'sensing_radius = 1.5\n[[agents]]\nstart = [0.0, 0.0]\ngoal = [8.0, 0.0]\n'
+                 '[[agents]]\nstart = [8.0, 0.0]\ngoal = [0.0, 0.0]\n')
+    assert main(["validate", str(p)]) == 0
+    cap = capsys.readouterr()
+    n = cap.err.count("warning: ")
+    assert n >= 1 and "sensing_radius" in cap.err, cap.err
+    assert cap.out.strip().endswith(f"engine ideal, {n} warning{'s' if n != 1 else ''})"), cap.out
+
+
 def test_set_on_agents_of_a_fleet_scene_says_where_its_agents_come_from(tmp_path, capsys):
     """A fleet scene has no [[agents]] list: indexing one names [fleet] instead of "index out of range"."""
     out = tmp_path / "out"
