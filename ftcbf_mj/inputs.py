@@ -200,4 +200,5 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
                               [x.deadlock_anticipation for x in c]).astype(float),
         anticipation_min_speed=np.where(accel > 0, [MOVING * x.deadlock_speed for x in c], 0.0).astype(float),
         yield_margin=np.array([x.yield_margin for x in c], dtype=float),
+        yield_speed=np.array([x.yield_speed for x in c], dtype=float),
     )

@@ -50,6 +50,7 @@ BAD_FLAGS = [
     (["--set", "controller.neighbor_velocity=3"], "controller.neighbor_velocity: must be a string, got 3"),
     (["--set", "controller.recovery_gain=-1"], "controller.recovery_gain: must be >= 0, got -1"),
     (["--set", "controller.recovery_weight=0"], "controller.recovery_weight: must be > 0, got 0"),
+    (["--set", "controller.yield_speed=0"], "controller.yield_speed: must be > 0, got 0"),
     (["--set", "agents[0]=5"], "agents[0]: must be a table, got 5"),
     (["--set", "controller.safety_distance.x=1"], "--set: controller.safety_distance.x: parent is not a table"),
     (["--set", "agents[0].goal[5]=1"], "--set: agents[0].goal[5]: index 5 out of range"),

@@ -237,10 +237,11 @@ def test_liveness_suite_seeds():
     assert set(figs["late_seeds"]) <= _still_late(), figs
 
 
-# Seeds of the liveness suite (MuJoCo) that had an agent late on some code of sessions 13-16 (docs/liveness.md,
-# sections 7-13): 16, 21, 25, 34, 60, 250 and 496 arrive by T on the final code; 5, 26, 27, 191, 4 and 115 do
-# not yet.  60 and 496 (holonomic intersections, 12/16 and 10/16 on the code of session 15: robots held off their
-# goals by the anticipation toward a robot parked beyond them) came in with session 16's rule.
+# Seeds of the liveness suite (MuJoCo) that had an agent late on some code of sessions 13-18 (docs/liveness.md,
+# sections 7-15): 21, 25, 27, 34, 60, 250 and 496 arrive by T on the final code; 5, 26, 16, 191, 4 and 115 do
+# not yet.  27 came in with yielding at yield_speed = 0.5 m/s (session 18) and 16 went out.  60 and 496
+# (holonomic intersections, 12/16 and 10/16 on the code of session 15: robots held off their goals by the
+# anticipation toward a robot parked beyond them) came in with session 16's rule.
 def _late(seed: int, reason: str, section: int = 7):
     """A seed that is still late: a strict xfail (it must start passing to be moved up)."""
     why = f"{reason} (docs/liveness.md, section {section})"
@@ -248,15 +249,16 @@ def _late(seed: int, reason: str, section: int = 7):
 
 
 LATE_SEEDS = [
-    16, 21, 25, 34, 60, 250, 496,
+    21, 25, 27, 34, 60, 250, 496,
     _late(5, "a circle of 20 mixed robots: with the drives anticipating (session 16) the roundabout carries two "
              "holonomic robots 1.9 x their straight line (16 m at 1.15 m/s, never slow) and they arrive 0.9 and "
              "1.2 s after T; 20/20 with deadlock_anticipation_rate_limited = 0", section=11),
     _late(26, "a dense mixed fleet: a holonomic robot (agent 8) is turned round the crowd (path 2.5 x its "
               "straight line)"),
-    _late(27, "a dense holonomic fleet: two robots meet head-on in the 1.8 m gap between two parked robots; "
-              "in by T with yield_margin = 0.4 on the code of session 14, 15/16 with it on this code (the default "
-              "since session 18)"),
+    _late(16, "a dense holonomic fleet: agent 2, herded 2.5 m the wrong way by a faster neighbour that then parks "
+              "beside its goal, is sent round the crowd (path 16.6 m for 6.9 m) and arrives at 5.95 s, T = 5.5 s; in "
+              "by T when the parked robot's yielding target jumps (session 18's first setting), late at "
+              "yield_speed = 0.5 m/s", section=15),
     _late(191, "a circle of 24 differential drives: the ring closes to the pairs' reach 3.2 m from the centre; "
                "0/24 by T = 13.1 s before the displacement estimate, 9/24 with it, 14/24 with the drives' "
                "anticipation (session 16): the roundabout's detour and the exit side by side", section=11),

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import ftcbf_mj as fm
-from ftcbf_mj.control.yielding import yield_targets
+from ftcbf_mj.control.yielding import limit_target_step, yield_targets
 from ftcbf_mj.inputs import fleet_params
 from ftcbf_mj.scene import build_scene
 from ftcbf_mj.sensing import Observations
@@ -85,7 +85,7 @@ def _gate(margin: float | None) -> dict:
 def test_parked_agents_open_a_gate_and_return(engine):
     """With yielding the two wall agents beside the gap step aside and the crosser arrives by T
     (5.3-5.4 s); with yield_margin = 0 it is in only at 10.5 s (docs/liveness.md, sections 7 and 12)."""
-    res = fm.run(_gate(MARGIN), engine=engine, recording=False)  # yielding is off by default
+    res = fm.run(_gate(MARGIN), engine=engine, recording=False)
     s, tr = res.summary, res.trajectory
     assert s["min_pair_distance_m"] >= D_S and s["collisions"] == 0
     arr = res.arrival_time_s[0]
@@ -103,3 +103,35 @@ def test_without_yielding_the_gate_opens_too_late():
     arr = res.arrival_time_s[0]
     assert arr is None or arr > 7.0, arr
     assert res.summary["min_pair_distance_m"] >= D_S and res.summary["collisions"] == 0
+
+
+def test_target_step_is_limited_and_reaches_the_wanted_point():
+    prev = np.array([[0.0, 0.0], [1.0, 1.0], [2.0, 0.0]])
+    wanted = np.array([[3.0, 4.0], [1.0, 1.0], [2.0, 0.004]])
+    out = limit_target_step(prev, wanted, np.array([0.5, 0.5, 0.005]))
+    assert np.allclose(out[0], [0.3, 0.4], atol=1e-15)  # 0.5 m along (3, 4) / 5
+    assert np.array_equal(out[1], prev[1])  # nothing wanted: no move
+    assert np.array_equal(out[2], wanted[2])  # within the step: there at once
+
+
+def test_parked_target_moves_at_yield_speed():
+    """FleetController.make_way: a parked agent's target walks toward the yielding target by at most
+    yield_speed x dt per period (checked against the hand-built zone edge, not the controller's rule)."""
+    from ftcbf_mj.control.controller import FleetController
+    p = _params(2)
+    ctl = FleetController(p, solver="batched")
+    goal = p.goal
+    ctl.deadlock.arrived[:] = [True, False]  # agent 0 has reached its goal once
+    # agent 1 seen 0.5 m from agent 0's goal, toward +x: the zone's edge is 0.5 m beyond the goal, away from it
+    est = goal[0] + np.array([0.5, 0.0])
+    obs = _obs(goal.copy(), [(0, 1)], est[None, :])
+    edge = goal[0] - np.array([D_S + EPS + MARGIN - 0.5, 0.0])
+    step = p.yield_speed[0] * p.control_dt
+    prev = goal[0].copy()
+    for k in range(200):
+        ctl.make_way(obs)
+        now = ctl.target[0].copy()
+        assert np.linalg.norm(now - prev) <= step + 1e-12, k
+        prev = now
+    assert np.allclose(ctl.target[0], edge, atol=1e-12)  # 0.5 m at 5 mm a period: there after 100 periods
+    assert np.array_equal(ctl.target[1], goal[1])  # not parked: its goal

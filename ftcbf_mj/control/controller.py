@@ -13,7 +13,7 @@ One step (:meth:`FleetController.step`):
    place of the raw estimate and eps; the rows stay sound because D(c, r) lies inside
    D(c, eps), the disc the reach and (11e) assume, and the cone rows take sin beta = r / |x_i - c|;
    then every agent parked at its goal moves its target off a neighbour's path (:meth:`FleetController.make_way`,
-   :mod:`.yielding`; no barrier row changes, the CLF row tracks the moved target);
+   :mod:`.yielding`, at ``yield_speed``; no barrier row changes, the CLF row tracks the moved target);
 1. assemble (:meth:`FleetController.assemble`, testable without solving): the cost on v
    (smoothing, nominal velocity, damped goal approach), input rows (11b) with the rate rows and
    the speed cap, the fixed-time CLF row (11c), the safe set (11d), the workspace, the user
@@ -40,7 +40,7 @@ from .. import clock
 from ..routing import advance_waypoints, current_targets
 from ..sensing import Observations
 from .deadlock import DeadlockMonitor
-from .yielding import yield_targets
+from .yielding import limit_target_step, yield_targets
 from .diagnostics import AssemblyDiagnostics, ControlOutput, fallback_causes
 from .reachability import FloorReport
 from .estimation import EstimateBounds, make_estimator
@@ -84,6 +84,7 @@ class FleetController:
         self._stop_plan = np.zeros(params.n, dtype=np.int64)  # the stop plan recorded for it (.stop_plan)
         self.waypoint = np.zeros(params.n, dtype=np.int64)  # each agent's current target (len(waypoints): goal)
         self.target = params.goal  # the current targets (N, 2)
+        self._yield_target = params.goal.copy()  # each parked agent's yielding target (its goal if none)
         # set-membership estimation for the observers that asked for it (one state per ordered pair)
         self.estimator = make_estimator("set_membership", EstimateBounds(
             params.measurement_error, params.velocity_error, params.estimate_speed, np.full(params.n, np.inf)),
@@ -100,13 +101,17 @@ class FleetController:
 
     def make_way(self, obs: Observations) -> None:
         """Set ``target`` of every agent parked at its goal (reached once, every waypoint passed)
-        off its sensed neighbours' paths (:mod:`.yielding`); the others keep theirs."""
+        off its sensed neighbours' paths (:mod:`.yielding`), moving it by at most ``yield_speed`` x dt a
+        period; the others keep theirs."""
         if not self.p.any_yields:
             return
         final = self.heading_for_goal()
         parked = self.deadlock.arrived & (True if final is None else final) & (self.p.yield_margin > 0)
-        if np.any(parked):  # a parked agent's target is its goal, moved (or not) every step
-            self.target = np.where(parked[:, None], yield_targets(self.p, obs, self.p.goal, parked), self.target)
+        if np.any(parked):  # a parked agent's target is its goal, moved (or not) every step, at yield_speed
+            wanted = yield_targets(self.p, obs, self.p.goal, parked)
+            moved = limit_target_step(self._yield_target, wanted, self.p.yield_speed * self.p.control_dt)
+            self._yield_target = np.where(parked[:, None], moved, self.p.goal)
+            self.target = np.where(parked[:, None], moved, self.target)
 
     def heading_for_goal(self) -> np.ndarray | None:
         """(N,) bool: each agent's current target is its goal, every waypoint passed (None: no waypoints)."""

@@ -131,6 +131,7 @@ class FleetParams:
     anticipation: np.ndarray  # right-hand pull per unit proximity of the neighbours ahead (0: off)
     anticipation_min_speed: np.ndarray  # m/s: slower neighbours (estimated) do not count in it (0: all count)
     yield_margin: np.ndarray  # m beyond the robust reach that a parked agent clears for a neighbour (0: off)
+    yield_speed: np.ndarray  # m/s, the fastest a parked agent's yielding target moves
 
     # -- row layout (computed once: the layout does not change during a run) ---------------
     @cached_property

@@ -19,6 +19,13 @@ zone's edge behind g_i as seen from x^_j, so i parks just out of j's way; when j
 and the goal only, not on i's own position, so i does not drift off with it.  Two goals closer
 than Z_ij push each other's targets apart by the shortfall, symmetric and bounded.
 
+The target does not jump there: it moves toward it by at most ``yield_speed`` x dt per control
+period (:func:`limit_target_step`), from the agent's last target (its goal when it parks), so a
+parked robot steps aside at that pace.  A holonomic robot whose target jumped 1.2 m crossed it at
+its full input box, and a rate-limited neighbour first sensing it that fast could not follow its
+pair row: the liveness suite's fallbacks went from 5432 to 6012 with yielding on, and to 5469 with
+the target rate-limited at 0.5 m/s (docs/liveness.md, section 15).
+
 The CLF row then tracks the moved target: V is measured to it, so the fixed-time certificate
 restarts at every change of target (arrival is counted once, at the first entry into the goal
 set, see :func:`ftcbf_mj.results.arrival_times`).
@@ -60,3 +67,11 @@ def yield_targets(p: FleetParams, obs: "Observations", goal: np.ndarray, parked:
     norm = np.linalg.norm(shift, axis=1)
     scale = np.where(norm > leash, leash / np.maximum(norm, 1e-12), 1.0)
     return goal + shift * scale[:, None]
+
+
+def limit_target_step(previous: np.ndarray, wanted: np.ndarray, max_step: np.ndarray) -> np.ndarray:
+    """(N, 2) ``previous`` moved toward ``wanted`` by at most ``max_step`` (N,) m (module doc)."""
+    step = wanted - previous
+    length = np.linalg.norm(step, axis=1)
+    scale = np.where(length > max_step, max_step / np.maximum(length, 1e-12), 1.0)
+    return previous + step * scale[:, None]

@@ -107,7 +107,8 @@ def check_controller(c: ControllerParams, src: str, path: str) -> None:
             raise bad(name, f"must be >= 0, got {getattr(c, name):g}")
     for name in ("input_limit", "goal_radius", "cooperation_gain", "guard_factor", "weight_input", "weight_clf",
                  "weight_safe_set", "weight_pair", "clf_linear_cost", "deadlock_time", "deadlock_speed",
-                 "recovery_weight", "stall_window", "stall_fraction", "correlation_time", "dropout_duration"):
+                 "recovery_weight", "stall_window", "stall_fraction", "correlation_time", "dropout_duration",
+                 "yield_speed"):
         if getattr(c, name) <= 0:
             raise bad(name, f"must be > 0, got {getattr(c, name):g}")
     if not 0.0 <= c.reach_budget <= 1.0:

@@ -170,6 +170,9 @@ class ControllerParams:
     # Yielding (control/yielding.py): an agent parked at its goal moves its target off a sensed
     # neighbour's path, to yield_margin (m) beyond the pair's robust reach from that neighbour (0: off)
     yield_margin: float = 0.4  # docs/liveness.md, sections 7 and 15 (on by default since session 18)
+    # the fastest the yielding target moves (m/s): a parked robot steps aside at this pace, so a
+    # rate-limited neighbour's pair row can follow it (docs/liveness.md, section 15)
+    yield_speed: float = 0.5
 
 
 @dataclass(frozen=True)
