@@ -55,6 +55,8 @@ def yield_targets(p: FleetParams, obs: "Observations", goal: np.ndarray, parked:
     zone = p.pair_reach(pi, pj) + p.yield_margin[pi]
     a = goal[pi] - xh
     dist = np.linalg.norm(a, axis=1)
+    if not np.any(dist < zone):  # no neighbour inside a zone: every shift is 0
+        return goal
     own = obs.own_position[pi] - xh  # direction when the estimate sits on the goal
     on_goal = dist < 1e-9
     a = np.where(on_goal[:, None], own, a)
