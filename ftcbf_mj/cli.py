@@ -28,7 +28,7 @@ import sys
 import time
 import warnings
 from pathlib import Path
-from typing import Sequence
+from typing import Callable, Sequence, TypeVar
 
 from . import __version__
 from .api import check_out_dir, run
@@ -87,6 +87,17 @@ def _warm_kernel(quiet: bool) -> None:
     warm_up_kernel(_say if not quiet else (lambda line: None))
 
 
+T = TypeVar("T")
+
+
+def _recording_warnings(load: Callable[[], T]) -> tuple[T, list[warnings.WarningMessage]]:
+    """``load()`` with every warning it raises recorded, not shown: the caller shows them
+    (:func:`_shown_warnings`) once the input is known good."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        return load(), caught
+
+
 def _shown_warnings(caught: list[warnings.WarningMessage]) -> None:
     for w in caught:
         warnings.showwarning(w.message, w.category, w.filename, w.lineno)
@@ -127,9 +138,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     if not str(args.out).strip():
         raise UsageError("--out", "must be a folder path, got an empty string")
     check_available(args.controller, "--controller")  # e.g. orca without pyrvo: before anything is written
-    with warnings.catch_warnings(record=True) as caught:  # shown once the input is known good
-        warnings.simplefilter("always")
-        scene = load_scene(resolve_scene(args.scene), overrides or None)
+    scene, caught = _recording_warnings(lambda: load_scene(resolve_scene(args.scene), overrides or None))
     out = Path(args.out)
     check_out_dir(out)  # created by run() once it starts
     _shown_warnings(caught)
@@ -165,9 +174,7 @@ def _add_validate(sub: argparse._SubParsersAction) -> None:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     path = resolve_scene(args.scene)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always", SceneWarning)
-        scene = load_scene(path, args.overrides or None)
+    scene, caught = _recording_warnings(lambda: load_scene(path, args.overrides or None))
     _shown_warnings(caught)
     n_warn = sum(issubclass(w.category, SceneWarning) for w in caught)
     shown = args.scene if Path(args.scene).is_file() else f"{args.scene} ({path})"
@@ -255,9 +262,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     _check_workers(args.workers)
     if args.address is not None and args.backend != "ray":
         raise UsageError("--address", "only applies to --backend ray")
-    with warnings.catch_warnings(record=True) as caught:  # shown once the input is known good
-        warnings.simplefilter("always")
-        plan = sweep.load_sweep(args.sweep)  # every run's scene validated before any run starts
+    plan, caught = _recording_warnings(lambda: sweep.load_sweep(args.sweep))  # every run's scene validated first
     if not args.dry_run:
         check_out_dir(Path(args.out))
     _shown_warnings(caught)
