@@ -168,6 +168,7 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         cooperative_flag=arr(lambda a: a.cooperative, bool),
         worst_velocity=np.array([x.neighbor_velocity == "worst" for x in c]),
         inside_robust=np.array([x.inside_reach == "robust" for x in c]),
+        asymmetric_braking=np.array([x.pair_braking == "asymmetric" for x in c]),
         recovery_gain=np.array([x.recovery_gain for x in c]),
         recovery_weight=np.array([x.recovery_weight for x in c]),
         w_input=np.array([x.weight_input for x in c]),

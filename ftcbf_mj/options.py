@@ -17,6 +17,7 @@ ESTIMATORS = ("set_membership", "raw")  # control/estimation.py: agent-side esti
 NEIGHBOR_VELOCITY_MODES = ("worst", "filtered")
 SLACK_BOUNDS = ("discrete", "nonnegative", "free")  # delta_2, delta_j in [0, slack_max], [0, inf) or R
 INSIDE_REACH_MODES = ("robust", "paper")
+PAIR_BRAKING_MODES = ("asymmetric", "symmetric")  # control/reach.py: the stronger braker of a pair leaves the weaker room, or not
 STALL_DETECTORS = ("progress", "speed")  # stalled: too little progress over a window, or too slow (the old rule)
 CLF_NORMALIZATIONS = ("capped", "paper")  # slack coefficient of row (11c): min(V, L |grad V| / 2), or V
 LAYOUTS = ("antipodal", "random")

@@ -47,6 +47,8 @@ BAD_FLAGS = [
     (["--set", "duration=nan"], "duration: must be a finite number, got nan"),
     (["--set", "duration=inf"], "duration: must be a finite number, got inf"),
     (["--set", "controller.inside_reach=foo"], "controller.inside_reach: must be one of 'robust', 'paper', got 'foo'"),
+    (["--set", "controller.pair_braking=half"],
+     "controller.pair_braking: must be one of 'asymmetric', 'symmetric', got 'half'"),
     (["--set", "controller.neighbor_velocity=3"], "controller.neighbor_velocity: must be a string, got 3"),
     (["--set", "controller.recovery_gain=-1"], "controller.recovery_gain: must be >= 0, got -1"),
     (["--set", "controller.recovery_weight=0"], "controller.recovery_weight: must be > 0, got 0"),

@@ -152,7 +152,7 @@ def test_pair_rows_are_the_numpy_formula_to_the_bit():
         constrained, base, np.full(P, 3, dtype=np.int64), eps, avoids, inside_robust, worst, e_v, s_min, s_max, brake,
         w_n, k_rec, vmax, w_rec, np.zeros(P), sin_max, 0.5, DT, 4,
         qp.A, qp.b, qp.c, qp.has_slack, qp.active, qp.kind, qp.slack_lo, qp.slack_hi, qp.slack_w, qp.slack_f,
-        qp.neighbor, n_pair)
+        qp.neighbor, n_pair, np.ones(P, dtype=bool))
     assert overflow == 0 and np.all(n_pair == 1)
 
     def closing(u):
@@ -268,3 +268,76 @@ def test_observer_order_is_lexsorts_order_with_ties_and_nan():
         assert np.array_equal(order, sel[np.lexsort((dist[sel], pi[sel]))])
     _, ok = observer_order(np.arange(3, dtype=np.int64), np.array([2, 1, 0], dtype=np.int64), np.zeros(3))
     assert not ok  # not sorted by observer: the caller sorts in full
+
+
+def test_pair_rows_of_avoiding_neighbours_leave_the_weaker_braker_room():
+    """Rows (11e) outside the reach, pair_braking = "asymmetric" for most observers: against a neighbour
+    that avoids and is slower, the stronger braker of the pair counts the pair's braking as a_j + a_j^2 / a_i
+    (a_j for a_i = inf), the weaker one (or an equal one) as 2 a_i; otherwise a_i + min(a_i, a_j) as before
+    (:func:`ftcbf_mj.control.reach.avoiding_pair_brake_accel`).  The weaker braker's row feeds a stronger,
+    faster avoiding neighbour's latest velocity forward, not the larger of it and the filtered one."""
+    rng = np.random.default_rng(12)
+    P = 3000
+    pi, pj = np.arange(P), (np.arange(P) + 1) % P
+    reach = rng.uniform(0.3, 1.5, P)
+    ang = rng.uniform(0, 2 * np.pi, P)
+    dist = reach + rng.uniform(0.01, 2.0, P)  # every pair outside its reach
+    r = dist[:, None] * np.stack([np.cos(ang), np.sin(ang)], axis=1)
+    dist = np.linalg.norm(r, axis=1)
+    vhat, vrec = rng.normal(0, 2, (P, 2)), rng.normal(0, 2, (P, 2))
+    eps, e_v = rng.uniform(0.05, 0.3, P), rng.uniform(0, 0.2, P)
+    worst = rng.random(P) < 0.7
+    avoids = rng.random(P) < 0.6
+    asym = rng.random(P) < 0.8  # pair_braking = "asymmetric" for most observers, "symmetric" for the rest
+    brake = np.where(rng.random(P) < 0.3, np.inf, rng.uniform(0.5, 5, P))
+    brake[rng.random(P) < 0.2] = 2.0  # some equal pairs
+    vmax = rng.uniform(1.0, 8.0, P)
+    qp = _batch(P, 8)
+    n_pair = np.zeros(P, dtype=np.int64)
+    write_pair_rows(
+        np.arange(P), pi, pj, r, dist, reach, vhat, vrec, np.zeros(0), False, False, np.zeros((0, 0)),
+        np.ones(P, dtype=bool), 5, np.full(P, 3, dtype=np.int64), eps, avoids, np.ones(P, dtype=bool),
+        worst, e_v, np.zeros(P), np.full(P, 50.0), brake, np.ones(P), np.ones(P),
+        vmax, np.ones(P), np.zeros(P), float(np.sin(np.deg2rad(75.0))), 0.5, DT, 4,
+        qp.A, qp.b, qp.c, qp.has_slack, qp.active, qp.kind, qp.slack_lo, qp.slack_hi, qp.slack_w, qp.slack_f,
+        qp.neighbor, n_pair, asym)
+    a_i, a_j = brake, brake[pj]
+    with np.errstate(invalid="ignore"):
+        stronger = a_j + a_j * (a_j / a_i)
+    faster = vmax > vmax[pj]
+    a_p = np.where(avoids[pj] & asym & faster, np.where(a_i <= a_j, a_i + a_i, stronger), a_i + np.minimum(a_i, a_j))
+    gap = dist - reach
+    with np.errstate(invalid="ignore", divide="ignore"):
+        bound = np.where(np.isfinite(a_p), 2.0 * dist * _s_brake(gap, a_p) / (dist ** 2 - reach ** 2), np.inf)
+    assert np.array_equal(qp.slack_hi[:, 5], np.minimum(50.0, bound))
+    filt, last = np.sum(r * vhat, axis=1), np.sum(r * vrec, axis=1)
+    latest_only = worst & asym & avoids[pj] & (a_j > a_i) & (vmax[pj] > vmax)
+    closing = np.where(latest_only, last, np.where(worst, np.maximum(filt, last), filt))
+    assert latest_only.sum() > 100
+    assert np.array_equal(qp.b[:, 5], -2.0 * closing - 2.0 * dist * e_v)
+    # the stronger braker against an avoiding weaker one allows a smaller closing speed than the weaker one's row
+    both = asym & avoids[pj] & faster & np.isfinite(a_j) & (a_i > a_j)
+    assert both.sum() > 100
+    assert np.all(_s_brake(gap[both], a_p[both]) < _s_brake(gap[both], 2.0 * a_j[both]))
+
+
+def test_a_slower_neighbour_that_brakes_less_hard_is_never_dropped_by_the_cooperative_test():
+    """Two agents far apart and moving apart (Definition 2 holds both ways, beyond the guard): the
+    stronger and faster braker keeps the weaker one in its QP, the weaker one drops the stronger; equal
+    ones drop each other, and so does a stronger braker no faster than the weaker one, or one whose
+    ``pair_braking`` is "symmetric"."""
+    from ftcbf_mj.control.pair_kernel import pair_geometry
+    pos = np.array([[0.0, 0.0], [3.0, 0.0]])
+    vel = np.array([[-1.0, 0.0], [1.0, 0.0]])  # receding
+    pi, pj = np.array([0, 1]), np.array([1, 0])
+    est_p, est_v = pos[pj], vel[pj]
+    two = lambda x: np.full(2, x)  # noqa: E731
+    cases = (([np.inf, 1.6], [3.0, 1.5], True, [True, False]), ([1.6, 1.6], [3.0, 1.5], True, [False, False]),
+             ([np.inf, np.inf], [3.0, 1.5], True, [False, False]), ([np.inf, 1.6], [1.4, 1.5], True, [False, False]),
+             ([np.inf, 1.6], [3.0, 1.5], False, [False, False]))
+    for brake, vmax, asym, want in cases:
+        _, _, _, constrained = pair_geometry(
+            pi, pj, pos, vel, est_p, est_v, two(0.5), two(0.1), two(0.0), two(0.0), np.zeros(2, dtype=bool),
+            two(0.0), two(1.0), np.array(vmax), two(1.0), np.zeros(2, dtype=np.int64), np.ones(2, dtype=bool),
+            np.ones(2, dtype=bool), DT, np.array(brake), np.full(2, asym))
+        assert constrained.tolist() == want, (brake, vmax, asym)

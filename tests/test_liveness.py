@@ -237,9 +237,10 @@ def test_liveness_suite_seeds():
     assert set(figs["late_seeds"]) <= _still_late(), figs
 
 
-# Seeds of the liveness suite (MuJoCo) that had an agent late on some code of sessions 13-18 (docs/liveness.md,
-# sections 7-15): 21, 25, 27, 34, 60, 250 and 496 arrive by T on the final code; 5, 26, 16, 191, 4 and 115 do
-# not yet.  27 came in with yielding at yield_speed = 0.5 m/s (session 18) and 16 went out.  60 and 496
+# Seeds of the liveness suite (MuJoCo) that had an agent late on some code of sessions 13-19 (docs/liveness.md,
+# sections 7-16): 21, 25, 26, 27, 34, 60, 250 and 496 arrive by T on the final code; 5, 16, 191, 4, 115 and 187 do
+# not yet.  27 came in with yielding at yield_speed = 0.5 m/s (session 18) and 16 went out; 26 came in and 187
+# went out with pair_braking = "asymmetric" (session 19).  60 and 496
 # (holonomic intersections, 12/16 and 10/16 on the code of session 15: robots held off their goals by the
 # anticipation toward a robot parked beyond them) came in with session 16's rule.
 def _late(seed: int, reason: str, section: int = 7):
@@ -249,12 +250,14 @@ def _late(seed: int, reason: str, section: int = 7):
 
 
 LATE_SEEDS = [
-    21, 25, 27, 34, 60, 250, 496,
+    21, 25, 26, 27, 34, 60, 250, 496,
     _late(5, "a circle of 20 mixed robots: with the drives anticipating (session 16) the roundabout carries two "
              "holonomic robots 1.9 x their straight line (16 m at 1.15 m/s, never slow) and they arrive 0.9 and "
              "1.2 s after T; 20/20 with deadlock_anticipation_rate_limited = 0", section=11),
-    _late(26, "a dense mixed fleet: a holonomic robot (agent 8) is turned round the crowd (path 2.5 x its "
-              "straight line)"),
+    _late(187, "a circle of 24 mixed robots (input box 5 m/s): with pair_braking = \"asymmetric\" the holonomic "
+               "robots keep their closing speed on the drives under what a drive can follow; three of them, carried "
+               "11.7-13.0 m round the roundabout for 9.9 m, arrive 0.25-0.42 s after T (T = 6.1-6.5 s); 24/24 with "
+               "pair_braking = \"symmetric\", with 559 fallbacks against 4", section=16),
     _late(16, "a dense holonomic fleet: agent 2, herded 2.5 m the wrong way by a faster neighbour that then parks "
               "beside its goal, is sent round the crowd (path 16.6 m for 6.9 m) and arrives at 5.95 s, T = 5.5 s; in "
               "by T when the parked robot's yielding target jumps (session 18's first setting), late at "
@@ -489,3 +492,49 @@ def test_auto_route_warns_on_a_T_only_the_straight_line_would_make():
     # and it is a lower bound: the run itself takes longer (ideal engine, T = 3 s)
     arr = fm.run(_walled(3.0), recording=False).arrival_time_s[0]
     assert arr is not None and arr >= t_route
+
+
+def _four_way_mixed() -> dict:
+    """16 robots at a 4-way intersection, two lanes each way (0.6 and 1.8 m right of the centre line), a
+    holonomic robot (the default 10 m/s input box) 2 m ahead of a differential drive in each lane."""
+    agents = []
+    for ex, ey in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+        side = np.array([ey, -ex], float)
+        yaw = math.atan2(ey, ex)
+        for lane in (0.6, 1.8):
+            for robot, back in (("holonomic", 9.0), ("diffdrive", 11.0)):
+                start = -back * np.array([ex, ey], float) + lane * side
+                goal = back * np.array([ex, ey], float) + lane * side
+                agents.append({"robot": robot, "start": [*start.tolist(), yaw], "goal": goal.tolist()})
+    return {"name": "four_way_mixed", "duration": 40.0, "seed": 3, "engine": "mujoco",
+            "controller": {"fixed_time": 25.0, "measurement_error": 0.15, "sensing_radius": 2.5}, "agents": agents}
+
+
+@pytest.mark.liveness
+def test_fast_holonomic_robots_leave_the_drives_room_at_an_intersection():
+    """A mixed 4-way intersection written from the defaults (docs/estimation.md, "Mixed fleets: the
+    stronger braker leaves room"): holonomic robots at up to 10 m/s first sensed by differential drives at
+    R_s = 2.5 m.  With pair_braking = "asymmetric" (the default) at most 0.1 % of the QPs fall back (8 of
+    64 000 measured) and at most half as many as with "symmetric" (44, every one a drive's pair row);
+    both safe, every robot in by T."""
+    fallbacks = {}
+    for mode in ("asymmetric", "symmetric"):
+        res = fm.run(_four_way_mixed(), recording=False, overrides={"controller.pair_braking": mode})
+        fm.assert_safe(res)
+        fm.assert_no_contacts(res)
+        s = res.summary
+        assert s["arrived_by_fixed_time"] == 16, (mode, s["arrival_time_s"])
+        assert s["qp_fallbacks_by_cause"]["pair"] == s["qp_failures"], s["qp_fallbacks_by_cause"]
+        fallbacks[mode] = s["qp_failures"]
+        if mode == "asymmetric":
+            assert s["qp_failures"] <= 0.001 * s["qp_solves"], (s["qp_failures"], s["qp_solves"])
+    assert fallbacks["asymmetric"] <= 0.5 * fallbacks["symmetric"], fallbacks
+
+
+@pytest.mark.liveness
+def test_mixed_circle_of_24_falls_back_on_at_most_a_tenth_of_a_percent():
+    """Liveness seed 187, a circle of 24 mixed robots (input box 5 m/s): 559 of 51 840 QPs fell back with
+    pair_braking = "symmetric" (1.08 %), all drives' rows against holonomic robots; 4 with "asymmetric"."""
+    r = liveness.run_seed(187, engine="mujoco")
+    assert r["safe"], r
+    assert r["fallbacks"] <= 0.001 * r["n_agents"] * round(liveness.scene_for_seed(187)["duration"] / 0.01), r

@@ -3,7 +3,23 @@
 :func:`observer_order` sorts the constrained pairs by observer, nearest first (a stable sort, so
 equal distances keep their order: the order of ``np.lexsort((dist, i))``); :func:`pair_geometry` gives every sensed pair's offset, distance, reach and whether it is constrained
 (the formulas of :mod:`.reach` and :mod:`.cooperation`, called per pair); :func:`write_pair_rows`
-writes the rows:
+writes the rows.
+
+``pair_braking = "asymmetric"`` (the observer's key, the default) acts on pairs of avoiding agents of
+which one is *stronger*: it brakes harder (``brake_accel``) and its top speed (``max_speed``, at most
+its speed cap) is higher.  The weaker robot's rows and speed cap are sized for neighbours no faster
+than itself, and it can change its velocity only slowly; so
+
+* the stronger observer counts the pair's braking as :func:`.reach.avoiding_pair_brake_accel`
+  (a_j + a_j^2 / a_i, less than the 2 a_j of the weaker robot's rows), leaving it room;
+* the stronger observer never drops the weaker neighbour by the cooperative test: its velocity may
+  jump toward the neighbour the moment it is dropped;
+* the weaker observer's rows feed the stronger neighbour's latest velocity forward, not the larger of
+  it and the filtered one: a neighbour that has just braked is within eps_v of its latest velocity,
+  and the filter would hold it at its old speed for several periods.
+
+Every other pair (and every pair with ``"symmetric"``) counts a_i + min(a_i, a_j)
+(:func:`.reach.pair_brake_accel`), as before:
 
 For the constrained pairs in ``order`` (sorted by observer, nearest first: :func:`.pair_rows.pair_rows`),
 with r = x_i - x^_j, d = |r|, D the reach and h~ = D^2 - d^2 (module doc of :mod:`.pair_rows`):
@@ -12,7 +28,8 @@ with r = x_i - x^_j, d = |r|, D the reach and h~ = D^2 - d^2 (module doc of :mod
   neighbour ignores others or d < D - eps); a pair whose slots end beyond ``max_neighbors`` is
   dropped (overflow) and its ``constrained`` flag cleared;
 * row (11e): A = -2 r, c = h~, b = -2 max(r . v^_j, r . v^_j,latest) - 2 d eps_v, slack in
-  [slack_min, min(slack_max, braking_slack_bound_one)], weight w_n;
+  [slack_min, min(slack_max, braking_slack_bound_one)], weight w_n, with the pair's braking
+  capability above ("latest" alone against a stronger neighbour);
 * cone rows, for both edge directions u = R(+-beta) r / d, sin beta = min(rho / d, sin BETA_MAX):
   A = -u, c = -1, b = -max(u . v^_j, u . v^_j,latest) - eps_v - s_rec, slack in [0, s_rec],
   s_rec = min(recovery_gain (D - d), RECOVERY_SPEED_FRACTION v_max), weight ``recovery_weight``;
@@ -32,15 +49,16 @@ import numpy as np
 from numba import njit
 
 from .cooperation import constrained_mask, cooperative_one, guard_distance
-from .reach import braking_slack_bound_one, lift_cap_one, pair_brake_accel, pair_reach
+from .reach import avoiding_pair_brake_accel, braking_slack_bound_one, lift_cap_one, pair_brake_accel, pair_reach
 
 
 @njit(cache=True)
 def pair_geometry(pair_i, pair_j, own_position, own_velocity, est_position, est_velocity, safety_distance,
                   measurement_error, lookahead, tracking_margin, use_surprise, surprise, coop_gain, max_speed,
-                  guard_factor, policy, cooperative_flag, avoids, dt):
+                  guard_factor, policy, cooperative_flag, avoids, dt, brake_accel, asymmetric):
     """Every sensed pair's r = x_i - x^_j (P, 2), |r|, reach D_ij and whether it enters i's QP (an
-    avoiding observer, and the policy's test: :mod:`.cooperation`), (P,) each."""
+    avoiding observer, and the policy's test: :mod:`.cooperation`; with ``asymmetric[i]`` a weaker
+    neighbour, module doc, is never dropped), (P,) each."""
     n = pair_i.shape[0]
     r = np.empty((n, 2))
     dist = np.empty(n)
@@ -57,7 +75,9 @@ def pair_geometry(pair_i, pair_j, own_position, own_velocity, est_position, est_
         guard = guard_distance(D, measurement_error[i], max_speed[i], max_speed[j], dt, guard_factor[i])
         r[p, 0], r[p, 1] = rx, ry
         dist[p], reach[p] = d, D
-        constrained[p] = constrained_mask(policy[i], coop, d, guard, cooperative_flag[j]) and avoids[i]
+        # a weaker neighbour (brakes less hard, slower top speed) is never dropped (module doc)
+        kept = asymmetric[i] and brake_accel[j] < brake_accel[i] and max_speed[i] > max_speed[j]
+        constrained[p] = constrained_mask(policy[i], coop and not kept, d, guard, cooperative_flag[j]) and avoids[i]
     return r, dist, reach, constrained
 
 
@@ -74,9 +94,10 @@ def write_pair_rows(order, pair_i, pair_j, r, dist, reach, vhat, vrec, radius, u
                     cap_on, cap_out, constrained, pair_base, max_neighbors, measurement_error, avoids, inside_robust,
                     worst_velocity, velocity_error, slack_min, slack_max, brake_accel, w_pair, recovery_gain,
                     max_speed, recovery_weight, reach_budget, sin_beta_max, recovery_fraction, dt, row_kind,
-                    A, b, c, has_slack, active, kind, slack_lo, slack_hi, slack_w, slack_f, neighbor, n_pair):
+                    A, b, c, has_slack, active, kind, slack_lo, slack_hi, slack_w, slack_f, neighbor, n_pair, asymmetric):
     """Rows of the pairs ``order`` into the batch arrays (module doc); ``radius`` (P,) the disc radius
-    around each estimate where ``use_radius`` (else eps).
+    around each estimate where ``use_radius`` (else eps); ``asymmetric`` (N,) the observers with
+    ``pair_braking = "asymmetric"``.
     Counts the rows per observer into ``n_pair``; returns the overflow."""
     overflow = 0
     used = 0
@@ -104,7 +125,11 @@ def write_pair_rows(order, pair_i, pair_j, r, dist, reach, vhat, vrec, radius, u
         col = pair_base + offset
         rad = radius[p] if use_radius else eps
         worst = worst_velocity[i]
-        a_pair = pair_brake_accel(brake_accel[i], brake_accel[j])
+        mixed = avoids[j] and asymmetric[i]
+        if mixed and max_speed[i] > max_speed[j]:  # i the stronger one where a_i > a_j (module doc)
+            a_pair = avoiding_pair_brake_accel(brake_accel[i], brake_accel[j])
+        else:
+            a_pair = pair_brake_accel(brake_accel[i], brake_accel[j])
         if cap_on:
             cap = lift_cap_one(d - D, reach_budget[i] * eps, a_pair, dt)
             cap_out[i, col] = cap
@@ -112,13 +137,16 @@ def write_pair_rows(order, pair_i, pair_j, r, dist, reach, vhat, vrec, radius, u
                 cap_out[i, col + 1] = cap
         rx, ry = r[p, 0], r[p, 1]
         e_v = velocity_error[i]
+        vh = vhat
+        if worst and mixed and brake_accel[j] > brake_accel[i] and max_speed[j] > max_speed[i]:
+            worst, vh = False, vrec  # j the stronger one: its latest velocity alone (module doc)
         if not inside:
             bound = braking_slack_bound_one(d, D, a_pair, dt)
             hi = slack_max[i] if slack_max[i] <= bound else bound
             A[i, col, 0] = -2.0 * rx
             A[i, col, 1] = -2.0 * ry
             c[i, col] = h
-            b[i, col] = -2.0 * _closing(rx, ry, vhat, vrec, p, worst) - 2.0 * d * e_v
+            b[i, col] = -2.0 * _closing(rx, ry, vh, vrec, p, worst) - 2.0 * d * e_v
             slack_lo[i, col] = slack_min[i]
             slack_hi[i, col] = hi
             slack_w[i, col] = w_pair[i]
@@ -138,7 +166,7 @@ def write_pair_rows(order, pair_i, pair_j, r, dist, reach, vhat, vrec, radius, u
                 A[i, cc, 0] = -ex
                 A[i, cc, 1] = -ey
                 c[i, cc] = -1.0
-                b[i, cc] = -_closing(ex, ey, vhat, vrec, p, worst) - e_v - s_rec
+                b[i, cc] = -_closing(ex, ey, vh, vrec, p, worst) - e_v - s_rec
                 slack_lo[i, cc] = 0.0
                 slack_hi[i, cc] = s_rec
                 slack_w[i, cc] = recovery_weight[i]

@@ -11,10 +11,15 @@ Robust pair row (11e), one slot, for a pair outside its robust reach D (h~ <= 0,
 with r = x_i - x^_j, h~ = D^2 - |r|^2 and eps_v the velocity estimate's error bound (the true
 -2 r . v_j is at most -2 r . v^_j + 2 |r| eps_v).  With ``neighbor_velocity = "worst"`` the row
 holds for both the filtered estimate v^_j and the latest unfiltered one (the larger closing
-speed), since a filter lags an accelerating neighbour.  ``delta_min`` is ``slack_min`` (0, or -inf as printed: :mod:`.rows`, "Slack bounds").
+speed), since a filter lags an accelerating neighbour; against a neighbour that avoids and brakes
+harder than the observer, with ``pair_braking = "asymmetric"``, for the latest one alone (it is within
+eps_v of the neighbour's last velocity as well, and the filter would hold a neighbour that has just
+braked at its old speed for several periods).  ``delta_min`` is ``slack_min`` (0, or -inf as printed: :mod:`.rows`, "Slack bounds").
 Braking: ``delta_max = min(slack_max,
 .reach.braking_slack_bound_one)``, so that the row reads "closing speed <= s_brake(gap)" for agents
-with a finite braking capability (a class-K function a rate-limited robot can follow).
+with a finite braking capability (a class-K function a rate-limited robot can follow); the pair's
+braking capability is :func:`.reach.avoiding_pair_brake_accel` against a neighbour that avoids (with
+``pair_braking = "asymmetric"``, the default), :func:`.reach.pair_brake_accel` otherwise.
 
 Cone rows, two slots, inside the reach (h~ > 0, where Lemma 5 no longer protects the true
 distance and row (11e) with delta_j >= 0 only stops the *estimate* from coming closer), for
@@ -72,7 +77,7 @@ def select_pairs(p: FleetParams, obs: Observations) -> PairGeometry:
         np.asarray(obs.pair_i, dtype=np.int64), np.asarray(obs.pair_j, dtype=np.int64), obs.own_position,
         obs.own_velocity, obs.est_position, obs.est_velocity, p.safety_distance, p.measurement_error, p.lookahead,
         p.tracking_margin, p.use_surprise, p.surprise, p.coop_gain, p.max_speed, p.guard_factor, p.policy,
-        p.cooperative_flag, p.avoids, p.control_dt)
+        p.cooperative_flag, p.avoids, p.control_dt, p.brake_accel, p.asymmetric_braking)
     return PairGeometry(r=r, dist=dist, reach=reach, constrained=constrained)
 
 
@@ -110,5 +115,5 @@ def pair_rows(qp: QPBatch, p: FleetParams, obs: Observations, geo: PairGeometry,
         p.worst_velocity, p.velocity_error, p.slack_min, p.slack_max, p.brake_accel, p.w_pair, p.recovery_gain,
         p.max_speed, p.recovery_weight, p.reach_budget, SIN_BETA_MAX, RECOVERY_SPEED_FRACTION, p.control_dt, ROW_PAIR,
         qp.A, qp.b, qp.c, qp.has_slack, qp.active, qp.kind, qp.slack_lo, qp.slack_hi, qp.slack_w, qp.slack_f,
-        qp.neighbor, n_pair)
+        qp.neighbor, n_pair, p.asymmetric_braking)
     return n_pair, int(overflow)

@@ -98,6 +98,7 @@ class FleetParams:
     cooperative_flag: np.ndarray  # bool: the scene's cooperative flag (False: never dropped)
     worst_velocity: np.ndarray  # bool: pair rows hold for the latest velocity estimate too
     inside_robust: np.ndarray  # bool: cone rows replace (11e) inside the reach
+    asymmetric_braking: np.ndarray  # bool: pair_braking = "asymmetric" (.reach.avoiding_pair_brake_accel)
     recovery_gain: np.ndarray  # 1/s
     recovery_weight: np.ndarray
     # cost

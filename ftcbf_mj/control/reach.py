@@ -150,6 +150,23 @@ def pair_brake_accel(brake_i, brake_j):  # (np.ndarray, np.ndarray) -> np.ndarra
     return brake_i + (brake_i if brake_i <= brake_j else brake_j)
 
 
+@vectorize(cache=True)
+def avoiding_pair_brake_accel(brake_i, brake_j):  # (np.ndarray, np.ndarray) -> np.ndarray
+    """Braking capability of a pair whose neighbour j avoids too, as i's rows count it:
+
+        a_p = 2 a_i                     if a_i <= a_j  (i the weaker braker: :func:`pair_brake_accel`)
+        a_p = a_j + a_j (a_j / a_i)     if a_i >  a_j  (i the stronger one; a_j for a_i = inf)
+
+    The weaker braker's rows bound the pair's closing speed by s_brake(g, 2 a_j) and it can change
+    its velocity only slowly; the stronger one keeps the closing speed under s_brake(g, a_j + a_j^2 / a_i),
+    which is less, so that the weaker robot's rows stay within its rate box when the stronger one
+    presses on its own rows.  Equal capabilities give 2 a, as before.  A compiled ufunc, like
+    :func:`pair_brake_accel`."""
+    if brake_i <= brake_j:
+        return brake_i + brake_i
+    return brake_j + brake_j * (brake_j / brake_i)
+
+
 @njit(cache=True)
 def braking_slack_bound_one(dist, reach, a_pair, dt):
     """Upper slack bound that makes pair row (11e) read "closing speed <= s_brake(gap)", for one pair

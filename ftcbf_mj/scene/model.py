@@ -106,6 +106,11 @@ class ControllerParams:
     # neighbour position in the eps-disc and push it back out at recovery_gain * depth;
     # "paper": row (11e) as printed (control/, "Inside the reach")
     inside_reach: str = "robust"
+    # pair_braking: pairs of avoiding agents of which one brakes harder and is faster.  "asymmetric":
+    # the stronger one counts the pair's braking as a_j + a_j^2 / a_i and never drops the weaker one,
+    # whose rows read the stronger one's latest velocity alone; "symmetric": a_i + min(a_i, a_j) and
+    # the filter for every pair, the rule before (control/pair_kernel.py)
+    pair_braking: str = "asymmetric"
     recovery_gain: float = 2.0  # 1/s, separation speed asked per metre inside the reach (0: hold only)
     recovery_weight: float = 100.0  # cost weight of falling short of the recovery speed (s^2/m^2)
     input_limit: float = 10.0  # m/s, box bound on each velocity component (holonomic)

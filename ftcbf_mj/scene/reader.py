@@ -33,8 +33,8 @@ from ..errors import SceneError
 from ..obstacle_toml import obstacles_from_toml
 from ..obstacles import outline
 from ..options import (CLF_NORMALIZATIONS, CONTROLLER_PRESETS, ENGINES, ESTIMATE_MODELS, ESTIMATORS, FAULT_KINDS,
-                       INSIDE_REACH_MODES, NEIGHBOR_POLICIES, NEIGHBOR_VELOCITY_MODES, ROBOT_KINDS, ROUTES, SLACK_BOUNDS,
-                       ROW_REACHABILITY, SOLVERS, STALL_DETECTORS)
+                       INSIDE_REACH_MODES, NEIGHBOR_POLICIES, NEIGHBOR_VELOCITY_MODES, PAIR_BRAKING_MODES, ROBOT_KINDS,
+                       ROUTES, ROW_REACHABILITY, SLACK_BOUNDS, SOLVERS, STALL_DETECTORS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
 from ..routing import plan_routes
 from .checks import (agent_path, check_controller, check_liveness, check_obstacles, check_physical_sense,
@@ -176,6 +176,7 @@ _CONTROLLER_FIELDS = {f.name: f for f in fields(ControllerParams)}
 _CONTROLLER_CHOICES = {"preset": CONTROLLER_PRESETS, "neighbor_policy": NEIGHBOR_POLICIES,
                        "estimate_model": ESTIMATE_MODELS, "solver": SOLVERS,
                        "neighbor_velocity": NEIGHBOR_VELOCITY_MODES, "inside_reach": INSIDE_REACH_MODES,
+                       "pair_braking": PAIR_BRAKING_MODES,
                        "slack_bounds": SLACK_BOUNDS, "clf_normalization": CLF_NORMALIZATIONS,
                        "stall_detector": STALL_DETECTORS, "estimator": ESTIMATORS,
                        "row_reachability": ROW_REACHABILITY}
