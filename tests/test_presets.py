@@ -30,6 +30,7 @@ PRINTED = {
     "diffdrive_accel_limit": 0.0, "speed_limit": 0.0, "goal_damping": 0.0, "deadlock_bias": 0.0,
     "deadlock_anticipation": 0.0, "deadlock_anticipation_rate_limited": 0.0, "yield_margin": 0.0,
     "safe_set_tightening": False, "surprise_margin": False, "slack_bounds": "free", "row_reachability": "none",
+    "pair_braking": "symmetric",
 }
 
 

@@ -55,6 +55,7 @@ PRESETS: dict[str, dict[str, Any]] = {
         "safe_set_tightening": False,  # (11d) with right-hand side 0, no discrete-time second-order term
         "surprise_margin": False,  # the reach is d_s + eps (+ lookaheads) against every neighbour
         "row_reachability": "none",  # no reachable floor, and the fallback as before (least violation of every row)
+        "pair_braking": "symmetric",  # no pair treated apart for its robots' kinds (inert without rate rows anyway)
         "slack_bounds": "free",  # delta_2, delta_j free, as printed (the project bounds them to [0, slack_max])
     },
 }
