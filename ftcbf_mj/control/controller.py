@@ -85,7 +85,6 @@ class FleetController:
         self.waypoint = np.zeros(params.n, dtype=np.int64)  # each agent's current target (len(waypoints): goal)
         self.target = params.goal  # the current targets (N, 2)
         self._yield_target = params.goal.copy()  # each parked agent's yielding target (its goal if none)
-        self._yield_resting = True  # every yielding target is its goal
         # set-membership estimation for the observers that asked for it (one state per ordered pair)
         self.estimator = make_estimator("set_membership", EstimateBounds(
             params.measurement_error, params.velocity_error, params.estimate_speed, np.full(params.n, np.inf)),
@@ -110,11 +109,10 @@ class FleetController:
         parked = self.deadlock.arrived & (True if final is None else final) & (self.p.yield_margin > 0)
         if np.any(parked):  # a parked agent's target is its goal, moved (or not) every step, at yield_speed
             wanted = yield_targets(self.p, obs, self.p.goal, parked)
-            if wanted is self.p.goal and self._yield_resting:
+            if wanted is self.p.goal and np.array_equal(self._yield_target, self.p.goal):
                 return  # nobody yields and every yielding target is back at its goal: targets unchanged
             moved = limit_target_step(self._yield_target, wanted, self.p.yield_speed * self.p.control_dt)
             self._yield_target = np.where(parked[:, None], moved, self.p.goal)
-            self._yield_resting = bool(np.array_equal(self._yield_target, self.p.goal))
             self.target = np.where(parked[:, None], moved, self.target)
 
     def heading_for_goal(self) -> np.ndarray | None:

@@ -12,8 +12,9 @@ than itself, and it can change its velocity only slowly; so
 
 * the stronger observer counts the pair's braking as :func:`.reach.avoiding_pair_brake_accel`
   (a_j + a_j^2 / a_i, less than the 2 a_j of the weaker robot's rows), leaving it room;
-* the stronger observer never drops the weaker neighbour by the cooperative test: its velocity may
-  jump toward the neighbour the moment it is dropped;
+* the stronger observer never drops the weaker neighbour by the cooperative test (this one also
+  when the weaker neighbour does not avoid): its velocity may jump toward the neighbour the moment
+  it is dropped;
 * the weaker observer's rows feed the stronger neighbour's latest velocity forward, not the larger of
   it and the filtered one: a neighbour that has just braked is within eps_v of its latest velocity,
   and the filter would hold it at its old speed for several periods.
@@ -52,6 +53,12 @@ from .cooperation import constrained_mask, cooperative_one, guard_distance
 from .reach import avoiding_pair_brake_accel, braking_slack_bound_one, lift_cap_one, pair_brake_accel, pair_reach
 
 
+@njit(cache=True, inline="always")
+def _stronger(brake_a, speed_a, brake_b, speed_b):
+    """Robot a brakes harder and has a higher top speed than robot b (module doc: the only copy)."""
+    return brake_a > brake_b and speed_a > speed_b
+
+
 @njit(cache=True)
 def pair_geometry(pair_i, pair_j, own_position, own_velocity, est_position, est_velocity, safety_distance,
                   measurement_error, lookahead, tracking_margin, use_surprise, surprise, coop_gain, max_speed,
@@ -75,8 +82,8 @@ def pair_geometry(pair_i, pair_j, own_position, own_velocity, est_position, est_
         guard = guard_distance(D, measurement_error[i], max_speed[i], max_speed[j], dt, guard_factor[i])
         r[p, 0], r[p, 1] = rx, ry
         dist[p], reach[p] = d, D
-        # a weaker neighbour (brakes less hard, slower top speed) is never dropped (module doc)
-        kept = asymmetric[i] and brake_accel[j] < brake_accel[i] and max_speed[i] > max_speed[j]
+        # a weaker neighbour, avoiding or not, is never dropped (module doc)
+        kept = asymmetric[i] and _stronger(brake_accel[i], max_speed[i], brake_accel[j], max_speed[j])
         constrained[p] = constrained_mask(policy[i], coop and not kept, d, guard, cooperative_flag[j]) and avoids[i]
     return r, dist, reach, constrained
 
@@ -126,7 +133,7 @@ def write_pair_rows(order, pair_i, pair_j, r, dist, reach, vhat, vrec, radius, u
         rad = radius[p] if use_radius else eps
         worst = worst_velocity[i]
         mixed = avoids[j] and asymmetric[i]
-        if mixed and max_speed[i] > max_speed[j]:  # i the stronger one where a_i > a_j (module doc)
+        if mixed and _stronger(brake_accel[i], max_speed[i], brake_accel[j], max_speed[j]):  # module doc
             a_pair = avoiding_pair_brake_accel(brake_accel[i], brake_accel[j])
         else:
             a_pair = pair_brake_accel(brake_accel[i], brake_accel[j])
@@ -138,7 +145,7 @@ def write_pair_rows(order, pair_i, pair_j, r, dist, reach, vhat, vrec, radius, u
         rx, ry = r[p, 0], r[p, 1]
         e_v = velocity_error[i]
         vh = vhat
-        if worst and mixed and brake_accel[j] > brake_accel[i] and max_speed[j] > max_speed[i]:
+        if worst and mixed and _stronger(brake_accel[j], max_speed[j], brake_accel[i], max_speed[i]):
             worst, vh = False, vrec  # j the stronger one: its latest velocity alone (module doc)
         if not inside:
             bound = braking_slack_bound_one(d, D, a_pair, dt)

@@ -66,14 +66,16 @@ def yield_targets(p: FleetParams, obs: "Observations", goal: np.ndarray, parked:
     np.add.at(shift, pi, short[:, None] * n)
     leash = np.zeros(p.n)
     np.maximum.at(leash, pi, zone)
-    norm = np.linalg.norm(shift, axis=1)
-    scale = np.where(norm > leash, leash / np.maximum(norm, 1e-12), 1.0)
-    return goal + shift * scale[:, None]
+    return goal + _at_most(shift, leash)
 
 
 def limit_target_step(previous: np.ndarray, wanted: np.ndarray, max_step: np.ndarray) -> np.ndarray:
     """(N, 2) ``previous`` moved toward ``wanted`` by at most ``max_step`` (N,) m (module doc)."""
-    step = wanted - previous
-    length = np.linalg.norm(step, axis=1)
-    scale = np.where(length > max_step, max_step / np.maximum(length, 1e-12), 1.0)
-    return previous + step * scale[:, None]
+    return previous + _at_most(wanted - previous, max_step)
+
+
+def _at_most(vectors: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """(N, 2) ``vectors`` shortened to at most ``length`` (N,), direction kept."""
+    norm = np.linalg.norm(vectors, axis=1)
+    scale = np.where(norm > length, length / np.maximum(norm, 1e-12), 1.0)
+    return vectors * scale[:, None]
