@@ -46,6 +46,10 @@ def test_randomised_scenes_on_mujoco(tmp_path):
     failed = {c.seed: c.problems for c in checks if c.problems}
     assert not failed, f"{len(failed)} failing seeds (add them to tests/regressions/): {dict(list(failed.items())[:10])}"
     assert figs["recordings_checked"] >= len(seeds) // 20 and figs["recordings_verified"] == figs["recordings_checked"]
+    # what the controller's own infeasibility answers for (checks module doc): excused pair-steps of two
+    # reliable agents, neither under forced motion, stay within 0.1 m of d_s (issue 14's bound)
+    assert figs["worst_excused_unforced_margin_m"] >= -0.1, (
+        f"excused, unforced pair-steps down to {figs['worst_excused_unforced_margin_m']:.3f} m under d_s")
 
 
 # --------------------------------------------------------------------------------------
@@ -116,3 +120,28 @@ def test_excused_pair_steps_are_split_by_whether_both_agents_are_reliable():
     assert 0 < hit.excused_reliable_pair_steps <= hit.excused_pair_steps
     assert hit.worst_excused_reliable_margin >= hit.worst_excused_margin
     assert hit.worst_excused_reliable_margin < -0.3
+    # ... and the launched drive is under forced motion, so none of them is left to the controller
+    assert hit.excused_unforced_pair_steps == 0 and hit.worst_excused_unforced_margin > 0.0
+
+
+def test_forced_motion_flags_a_robot_faster_than_its_actuators_for_the_grace_after():
+    """A holonomic robot with a 2 m/s box (top speed 2.83 m/s) moves at 2.5 m/s, then is knocked to
+    4 m/s for one step: flagged from that step through ``GRACE_S`` after, never before; a drive at
+    its own top speed is never flagged."""
+    from types import SimpleNamespace
+    from ftcbf_mj.robots import default_params, max_point_speed
+    dt, S = 0.02, 120
+    t = np.arange(S) * dt
+    hol, dd = default_params("holonomic"), default_params("diffdrive")
+    v = np.full(S - 1, 2.5)
+    v[30] = 4.0  # the displacement from step 30 to 31
+    q = np.zeros((S, 2, 2))
+    q[1:, 0, 0] = np.cumsum(v) * dt
+    q[1:, 1, 1] = np.arange(1, S) * dt * max_point_speed(dd, None)
+    agents = [SimpleNamespace(robot=hol, controller=SimpleNamespace(input_limit=2.0)),
+              SimpleNamespace(robot=dd, controller=SimpleNamespace(input_limit=None))]
+    res = SimpleNamespace(scene=SimpleNamespace(agents=agents, control_dt=dt), trajectory={"point": q})
+    f = stress.checks._forced_motion(res, t)
+    w = int(round(stress.checks.GRACE_S / dt))
+    assert not f[:31, 0].any() and f[31:31 + w + 1, 0].all() and not f[31 + w + 1:, 0].any()
+    assert not f[:, 1].any()

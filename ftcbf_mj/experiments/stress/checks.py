@@ -21,7 +21,14 @@ under d_s (or a contact) is a failure unless one of the two agents' QPs fell bac
 Theorem 2's feasibility does not hold with bounded inputs against a neighbour that
 closes faster than the agent can leave, and such violations are reported separately
 as "excused"; of them, those where both agents are reliable observers (neither uncontrolled nor
-under a breaking fault) are counted apart as well ("excused, both reliable").  A violation that began excused (or uncovered) and outlasts the excuse is
+under a breaking fault) are counted apart as well ("excused, both reliable"), and of those the
+pair-steps where neither agent was under *forced motion* ("excused, unforced"): an agent whose
+controlled point moved faster than ``FORCED_SPEED_FACTOR`` times the fastest its own actuators can
+drive it (``robots.max_point_speed`` at its input box), at some control step in the ``GRACE_S``
+before, is being moved by a force outside dx/dt = f + g u (a collision with a robot that does not
+avoid it, or a push's momentum), as under a ``push`` fault.  The split changes no check: coverage,
+excuses and failures are decided as above; it only says which excused steps the controller's own
+infeasibility is left to answer for.  A violation that began excused (or uncovered) and outlasts the excuse is
 *inherited*: nothing in the theory makes the pair leave, and an agent chased by a
 neighbour as fast as itself cannot, so it is no failure as long as the pair's controlled
 points come no closer (by more than ``HOLD_TOL_M``) than when the excuse ended; the
@@ -41,12 +48,14 @@ import numpy as np
 
 from ...api import Result
 from ... import recording as _recording  # its names load on first use: rerun only when a check reads one
+from ...robots import max_point_speed
 
 GRACE_S = 1.0  # s after a breaking fault (or a fallback) during which a pair is excused
 HOLD_TOL_M = 0.01  # m: how much closer an inherited violation may come (tracking, one-step surprises)
 NAN_CHECKED = ("position", "heading", "point", "command", "delta1", "delta2", "V", "hS", "margin", "min_distance",
                "tracking_error", "wheel_speed", "solve_time_us")
 BREAKING_FAULTS = ("dead", "saturate", "push", "delay", "dropout")  # see the module doc
+FORCED_SPEED_FACTOR = 1.1  # faster than this times its own top speed: moved by an outside force (module doc)
 
 
 def _pair_column(i: int, j: int, n: int) -> int:
@@ -88,6 +97,24 @@ def _reliable(result: Result, t: np.ndarray) -> np.ndarray:
     return rel
 
 
+def _forced_motion(result: Result, t: np.ndarray) -> np.ndarray:
+    """(S, N) bool: agent i's controlled point moved faster than ``FORCED_SPEED_FACTOR`` times its
+    own top speed at some control step within the ``GRACE_S`` before step k (module doc)."""
+    sc = result.scene
+    q = np.asarray(result.trajectory["point"])
+    S, n = q.shape[:2]
+    if S < 2:
+        return np.zeros((S, n), dtype=bool)
+    top = np.array([max_point_speed(a.robot, a.controller.input_limit) for a in sc.agents])
+    speed = np.linalg.norm(np.diff(q, axis=0), axis=2) / np.diff(t)[:, None]  # (S-1, N), step k -> k+1
+    fast = np.zeros((S, n), dtype=bool)
+    fast[1:] = speed > FORCED_SPEED_FACTOR * top[None, :]  # seen at the step the displacement ends
+    w = max(1, int(round(GRACE_S / sc.control_dt)))
+    cs = np.concatenate([np.zeros((1, n), np.int64), np.cumsum(fast, axis=0)])
+    lo = np.maximum(np.arange(S) - w, 0)
+    return (cs[np.arange(S) + 1] - cs[lo]) > 0
+
+
 def _inherited(under: np.ndarray, strict: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(S, P) masks: strict pair-steps under d_s whose violation began while not strict
     (excused or uncovered) and has not cleared since; and those of them where the
@@ -124,6 +151,10 @@ class RunCheck:
     # a breaking fault): what is left once the uncontrolled robots and the faults are set aside
     excused_reliable_pair_steps: int = 0
     worst_excused_reliable_margin: float = math.inf
+    # of those, the pair-steps where neither agent was under forced motion (module doc): what is left
+    # for the controller's own infeasibility to answer for
+    excused_unforced_pair_steps: int = 0
+    worst_excused_unforced_margin: float = math.inf
     inherited_pair_steps: int = 0  # covered pair-steps under d_s held from an excused/uncovered stretch
     worst_inherited_margin: float = math.inf
     uncovered_violations: int = 0
@@ -227,6 +258,11 @@ def check_result(result: Result, seed: int | None = None) -> RunCheck:
             chk.excused_reliable_pair_steps = int(np.count_nonzero(both & (margin < 0)))
             if np.any(both):
                 chk.worst_excused_reliable_margin = float(margin[both].min())
+            forced = _forced_motion(result, t)
+            own = both & ~(forced[:, ii] | forced[:, jj])
+            chk.excused_unforced_pair_steps = int(np.count_nonzero(own & (margin < 0)))
+            if np.any(own):
+                chk.worst_excused_unforced_margin = float(margin[own].min())
         if np.any(~covered):
             chk.worst_uncovered_margin = float(margin[~covered].min())
             chk.uncovered_violations = int(np.count_nonzero(~covered & (margin < 0)))
