@@ -16,7 +16,7 @@ numba's on-disk cache in about a second afterwards.  Without a word the first ru
   :mod:`ftcbf_mj.proximity`, and the assembly's kernels in :mod:`ftcbf_mj.control`, compiled by a
   0.4 s run of a 4-robot mixed swap on the ideal engine, :data:`WARM_UP_SCENE`) and, when
   the cache was cold, writes one line before (``compiling the QP kernel once (numba; about
-  30 s ...) ...``) and one after (``compiled the QP kernel in 27.3 s; ...``).  If coldness could not be told, it
+  45 s ...) ...``) and one after (``compiled the QP kernel in N s; ...``).  If coldness could not be told, it
   says only afterwards, and only if the warm-up took long enough to have been a compile.
 
 The CLI (run, sweep, reproduce, bench) calls it after the input is validated and before the
@@ -36,7 +36,7 @@ from .control import (barrier_kernel, clf_kernel, deadlock_kernel, estimation_ke
 from .control.solvers import active_set, fallback
 from .control.solvers import warm_up as _warm_solver
 
-COLD_COMPILE_S = 45  # s for a cold compile of every kernel below on an idle machine (30.3-53.0 s measured, README)
+COLD_COMPILE_S = 45  # s for a cold compile of every kernel below on an idle machine (30.3-57.1 s measured: README, Quick start)
 SLOW_WARM_UP_S = 5.0  # s: a warm-up this long was a compile (loading from the cache takes ~1 s)
 KERNELS = (active_set.solve_kernel, fallback.fallback_kernel, proximity._pairs, proximity._nearest_grid,
            proximity._nearest_brute, proximity._substep_minima,
