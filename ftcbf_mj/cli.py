@@ -160,6 +160,9 @@ def cmd_run(args: argparse.Namespace) -> int:
         sys.stderr.write(f"interrupted by {stop.signal_name or 'request'}: outputs flushed to {out}\n")
         return EXIT_INTERRUPTED
     if args.check and result.problems:
+        if args.quiet:  # the table (and its check: lines) is hidden: the reasons still reach stderr
+            for problem in result.problems:
+                sys.stderr.write(f"check failed: {problem}\n")
         return EXIT_FAILED
     return EXIT_OK
 

@@ -32,6 +32,15 @@ def _f(x) -> float | None:
     return x if math.isfinite(x) else None
 
 
+TIME_DECIMALS = 9  # a time k dt written to JSON to 1 ns: 5.81, not the float product 5.8100000000000005
+
+
+def _time(x) -> float | None:
+    """JSON-safe time in seconds (:data:`TIME_DECIMALS`); None for inf/nan."""
+    x = _f(x)
+    return None if x is None else round(x, TIME_DECIMALS)
+
+
 def obstacle_label(obstacles: tuple[Obstacle, ...], k: int) -> str:
     """Obstacle k's name in summary.json: its ``name``, else ``obstacles[k]``."""
     return obstacles[k].name or f"obstacles[{k}]"
@@ -161,11 +170,11 @@ def summarize(run: RunData) -> dict:
         "obstacle_row_overflow": int(run.obstacle_overflow),
         "waypoints": [len(a.waypoints) for a in sc.agents] if with_wp else None,
         "routes": [a.route for a in sc.agents] if with_wp or any(a.route != "straight" for a in sc.agents) else None,
-        "final_leg_start_s": [_f(x) for x in leg_start] if with_wp else None,
+        "final_leg_start_s": [_time(x) for x in leg_start] if with_wp else None,
         "safe_set_violations": safe_viol_steps,
         "safe_set_violating_agents": safe_viol_agents,
         "goals_reached": int(np.count_nonzero(np.isfinite(arrival))),
-        "arrival_time_s": [_f(x) for x in arrival],
+        "arrival_time_s": [_time(x) for x in arrival],
         "fixed_time_s": [float(x) for x in T] if len(set(T.tolist())) > 1 else float(T[0]),
         "fixed_time_consistency": consistency,
         "fixed_time_consistent_agents": sum(bool(c["holds"]) for c in consistency),
@@ -304,5 +313,5 @@ def write_outputs(out_dir: Path, run: RunData, summary: dict) -> None:
     os.replace(tmp, out_dir / "trajectory.npz")
     with open(out_dir / "events.jsonl", "w", encoding="utf-8") as fh:
         for e in run.events:
-            fh.write(json.dumps({"t": e.t, "step": e.step, "agent": e.agent, "kind": e.kind, "message": e.message}) + "\n")
+            fh.write(json.dumps({"t": _time(e.t), "step": e.step, "agent": e.agent, "kind": e.kind, "message": e.message}) + "\n")
     write_json_atomic(out_dir / "summary.json", summary)

@@ -212,7 +212,7 @@ def test_internal_error_is_one_line_exit_3_and_no_summary(tmp_path, capsys, monk
     assert not (out / "summary.json").exists(), "a crashed run must not look complete"
 
 
-def test_check_fails_with_exit_1_on_unsafe_scene(tmp_path):
+def test_check_fails_with_exit_1_on_unsafe_scene(tmp_path, capsys):
     # two uncontrolled agents on a collision course: no one avoids, and they pass through each other
     text = """
 duration = 1.5
@@ -228,6 +228,10 @@ avoids_agents = false
     p = write_scene(tmp_path, text)
     code = main(["run", str(p), "--out", str(tmp_path / "o"), "--engine", "ideal", "--check", "--no-recording", "--quiet"])
     assert code == 1
+    out, err = capsys.readouterr()
+    assert out == ""  # --quiet: no table
+    reasons = [line for line in err.splitlines() if line.startswith("check failed: ")]
+    assert reasons and any("d_s" in line or "apart" in line or "under" in line for line in reasons), err
 
 
 def test_cli_entry_point_one_line_error(tmp_path):

@@ -99,11 +99,11 @@ def test_obstacle_row_only_for_scenes_with_obstacles() -> None:
 
 def test_obstacle_fallbacks_only_shown_for_scenes_with_obstacles() -> None:
     s = summary([1.0])
-    s["qp_fallbacks_by_cause"] = {"pair": 2, "safe_set": 0, "obstacle": 0, "input": 0, "solver": 1}
-    assert row(format_table(s, [], "o"), "fallbacks by cause") == "pair 2, safe_set 0, input 0, solver 1"
+    s["qp_fallbacks_by_cause"] = {"pair": 2, "safe_set": 0, "obstacle": 0, "input": 0, "none_violated": 1}
+    assert row(format_table(s, [], "o"), "fallbacks by cause") == "pair 2, safe_set 0, input 0, none_violated 1"
     s.update(n_obstacles=1, min_obstacle_clearance_m=0.1, obstacle_collisions=0, min_obstacle_clearance_at=None)
     s["qp_fallbacks_by_cause"]["obstacle"] = 3
-    assert row(format_table(s, [], "o"), "fallbacks by cause") == "pair 2, safe_set 0, obstacle 3, input 0, solver 1"
+    assert row(format_table(s, [], "o"), "fallbacks by cause") == "pair 2, safe_set 0, obstacle 3, input 0, none_violated 1"
 
 
 def test_stop_plan_steps_show_only_when_the_guard_acted() -> None:
