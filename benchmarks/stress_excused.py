@@ -52,10 +52,8 @@ def classify_seed(seed: int) -> dict:
     top = np.array([max_point_speed(a.robot, a.controller.input_limit) for a in sc.agents])
     ds = np.array([a.controller.safety_distance for a in sc.agents])
     S = len(t)
-    w = max(1, int(round(K.GRACE_S / sc.control_dt)))
     back = max(1, int(round(LOOK_BACK_S / sc.control_dt)))
-    cs = np.concatenate([np.zeros((1, n), np.int64), np.cumsum(status != 0, axis=0)])
-    recent = (cs[np.arange(S) + 1] - cs[np.maximum(np.arange(S) - w, 0)]) > 0  # fell back in the GRACE_S
+    recent = K.within_grace(status != 0, sc.control_dt)  # fell back at the step or in the GRACE_S before
     faults = [[set() for _ in range(n)] for _ in range(S)]
     for f in sc.faults:
         for k in np.flatnonzero((t >= f.start - 1e-9) & (t <= f.end + K.GRACE_S)):

@@ -97,6 +97,16 @@ def _reliable(result: Result, t: np.ndarray) -> np.ndarray:
     return rel
 
 
+def within_grace(flags: np.ndarray, control_dt: float) -> np.ndarray:
+    """(S, N) bool: ``flags`` (S, N) held at step k or in the ``GRACE_S`` before it (the window of
+    steps k - GRACE_S / dt .. k)."""
+    S, n = flags.shape
+    w = max(1, int(round(GRACE_S / control_dt)))
+    cs = np.concatenate([np.zeros((1, n), np.int64), np.cumsum(flags, axis=0, dtype=np.int64)])
+    lo = np.maximum(np.arange(S) - w, 0)
+    return (cs[np.arange(S) + 1] - cs[lo]) > 0
+
+
 def _forced_motion(result: Result, t: np.ndarray) -> np.ndarray:
     """(S, N) bool: agent i's controlled point moved faster than ``FORCED_SPEED_FACTOR`` times its
     own top speed at some control step within the ``GRACE_S`` before step k (module doc)."""
@@ -109,10 +119,7 @@ def _forced_motion(result: Result, t: np.ndarray) -> np.ndarray:
     speed = np.linalg.norm(np.diff(q, axis=0), axis=2) / np.diff(t)[:, None]  # (S-1, N), step k -> k+1
     fast = np.zeros((S, n), dtype=bool)
     fast[1:] = speed > FORCED_SPEED_FACTOR * top[None, :]  # seen at the step the displacement ends
-    w = max(1, int(round(GRACE_S / sc.control_dt)))
-    cs = np.concatenate([np.zeros((1, n), np.int64), np.cumsum(fast, axis=0)])
-    lo = np.maximum(np.arange(S) - w, 0)
-    return (cs[np.arange(S) + 1] - cs[lo]) > 0
+    return within_grace(fast, sc.control_dt)
 
 
 def _inherited(under: np.ndarray, strict: np.ndarray, dq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -232,12 +239,7 @@ def check_result(result: Result, seed: int | None = None) -> RunCheck:
         dsp = np.minimum(ds[ii], ds[jj])[None, :]
         margin = d - dsp
         covered = rel[:, ii, jj] | rel[:, jj, ii]
-        # fallbacks of either agent within GRACE_S before (and at) the step
-        fbk = (status != 0).astype(np.int64)
-        w = max(1, int(round(GRACE_S / sc.control_dt)))
-        cs = np.concatenate([np.zeros((1, n), np.int64), np.cumsum(fbk, axis=0)])
-        lo = np.maximum(np.arange(S) - w, 0)
-        recent = (cs[np.arange(S) + 1] - cs[lo]) > 0  # (S, N)
+        recent = within_grace(status != 0, sc.control_dt)  # (S, N): fell back at the step or the GRACE_S before
         excused = covered & (recent[:, ii] | recent[:, jj])
         strict = covered & ~excused
         # violations inherited from an excused or uncovered stretch: held, not failures, while the
