@@ -55,9 +55,12 @@ def _arrival_row(summary: dict, names: Sequence[str]) -> str:
     missing = [names[i] if i < len(names) else f"agent {i}" for i, t in enumerate(arrivals) if t is None]
     if not missing:
         return f"{head}, last at {max(arrivals):.2f} s ({t_text})" if arrivals else head
+    # an interrupted run did not end: its missing agents had not arrived yet, not never
+    how = f"not arrived when interrupted at {summary['simulated_s']:.2f} s" if summary.get("interrupted") else "never arrived"
     if len(missing) == n:
-        return f"{head}: none arrived ({t_text}): {name_list(missing)}"
-    return f"{head}: {len(missing)} never arrived ({t_text}): {name_list(missing)}"
+        how = how.replace("not arrived", "none arrived") if summary.get("interrupted") else "none arrived"
+        return f"{head}: {how} ({t_text}): {name_list(missing)}"
+    return f"{head}: {len(missing)} {how} ({t_text}): {name_list(missing)}"
 
 
 def _floor_row(summary: dict) -> str:
@@ -109,8 +112,9 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
     if summary.get("n_obstacles"):  # summaries of scenes without obstacles (or written before) have none
         _insert_after(rows, "collisions", ("obstacle clearance", _obstacle_row(summary)))
     if "stalls" in summary:  # summaries written before stalls were counted have no such fields
+        end = "when interrupted" if summary.get("interrupted") else "at end"
         _insert_after(rows, "deadlocks resolved", ("stalls (progress)", f"{summary['stalls']} detected, "
-                                                   f"{summary['stalled_at_end']} still stalled at end; "
+                                                   f"{summary['stalled_at_end']} still stalled {end}; "
                                                    f"{summary['arrived_by_fixed_time']}/{summary['n_agents']} arrived by T"))
     width = max(len(k) for k, _ in rows)
     lines = [f"  {k:<{width}}  {v}" for k, v in rows]

@@ -116,3 +116,14 @@ def test_stop_plan_steps_show_only_when_the_guard_acted() -> None:
     assert row(lines, "stop-plan steps").startswith("17 commands replaced")
     keys = [line.strip().split("  ")[0] for line in lines]
     assert keys.index("stop-plan steps") == keys.index("fallbacks by cause") + 1
+
+
+def test_an_interrupted_run_says_its_missing_agents_had_not_arrived_yet() -> None:
+    s = summary([1.0, None, None])
+    assert "2 never arrived" in row(format_table(s, [], "o"), "goals reached")
+    s["interrupted"], s["simulated_s"] = True, 2.5
+    text = row(format_table(s, [], "o"), "goals reached")
+    assert "2 not arrived when interrupted at 2.50 s" in text and "never" not in text, text
+    s = summary([None, None])
+    s["interrupted"], s["simulated_s"] = True, 1.0
+    assert "none arrived when interrupted at 1.00 s" in row(format_table(s, [], "o"), "goals reached")
