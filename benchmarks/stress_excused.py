@@ -6,13 +6,15 @@ pair-steps) and labels both robots of every excused pair-step under d_s, at that
 stress checks' own notions (:mod:`ftcbf_mj.experiments.stress.checks`):
 
 * ``uncontrolled``: it does not avoid agents;
-* ``fault:KIND``: a fault acts on it, or ended less than ``GRACE_S`` before;
+* ``fault:KIND``: a breaking fault (``BREAKING_FAULTS``; a dropout only toward the neighbour it
+  hides) acts on it, or ended less than ``GRACE_S`` before: it is no reliable observer of the other;
 * ``forced``: none of these, but it moved faster than its own actuators can drive it in the
   ``GRACE_S`` before (``_forced_motion``);
 * ``ok``: none of these.
 
-It prints pair-steps, runs and the worst margin per pair of labels, then, for the violation
-episodes between an ``ok`` robot and an uncontrolled one, whether the uncontrolled robot closed
+It prints pair-steps, runs and the worst margin per pair of labels ("ok with ok" is the checks'
+``excused_unforced_pair_steps``), then, for the excused violation episodes between an ``ok`` robot
+and an uncontrolled one, whether the uncontrolled robot closed
 faster (over the 0.2 s before the episode) than the ``ok`` robot's own top speed::
 
     python -m ftcbf_mj.experiments.stress --seeds 0:5000 --jobs 2 --json /tmp/stress.json
@@ -54,15 +56,18 @@ def classify_seed(seed: int) -> dict:
     S = len(t)
     back = max(1, int(round(LOOK_BACK_S / sc.control_dt)))
     recent = K.within_grace(status != 0, sc.control_dt)  # fell back at the step or in the GRACE_S before
-    faults = [[set() for _ in range(n)] for _ in range(S)]
+    faults = [[set() for _ in range(n)] for _ in range(S)]  # the breaking faults acting, for their names
     for f in sc.faults:
-        for k in np.flatnonzero((t >= f.start - 1e-9) & (t <= f.end + K.GRACE_S)):
-            faults[k][f.agent].add(f.kind)
+        if f.kind in K.BREAKING_FAULTS:
+            for k in np.flatnonzero((t >= f.start - 1e-9) & (t <= f.end + K.GRACE_S)):
+                faults[k][f.agent].add(f.kind)
 
-    def label(k: int, a: int) -> str:
+    def label(k: int, a: int, b: int) -> str:
+        """Robot a's label in its pair with b at step k: the checks' reliable observer (``_reliable``:
+        avoids, no breaking fault on a toward b) split by ``_forced_motion``."""
         if not avoids[a]:
             return "uncontrolled"
-        if faults[k][a]:
+        if not rel[k, a, b]:
             return "fault:" + "+".join(sorted(faults[k][a]))
         return "forced" if forced[k, a] else "ok"
 
@@ -76,13 +81,13 @@ def classify_seed(seed: int) -> dict:
             covered = rel[:, i, j] | rel[:, j, i]
             excused = covered & (recent[:, i] | recent[:, j]) & (margin < 0)
             for k in np.flatnonzero(excused):
-                key = " with ".join(sorted((label(k, i), label(k, j))))
+                key = " with ".join(sorted((label(k, i, j), label(k, j, i))))
                 counts[key] += 1
                 worst[key] = min(worst.get(key, 0.0), float(margin[k]))
             if avoids[i] == avoids[j]:
                 continue
             a, b = (i, j) if avoids[i] else (j, i)  # a avoids, b is uncontrolled
-            under = (margin < 0) & rel[:, a, b] & ~forced[:, a]
+            under = excused & rel[:, a, b] & ~forced[:, a]  # the excused steps where a is "ok"
             for k in np.flatnonzero(under & ~np.concatenate([[False], under[:-1]])):
                 k0 = max(0, k - back)
                 e = (x[k0, b] - x[k0, a]) / max(d[k0], 1e-9)

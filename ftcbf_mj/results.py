@@ -59,7 +59,13 @@ def arrival_times(run: RunData) -> np.ndarray:
         return np.full(inside.shape[1], np.inf)
     first = np.argmax(inside, axis=0)
     ever = inside.any(axis=0)
-    return np.where(ever, run.t[first] if len(run.t) else np.inf, np.inf)
+    return np.where(ever, _step_times(run)[first] if len(run.t) else np.inf, np.inf)
+
+
+def _step_times(run: RunData) -> np.ndarray:
+    """(S,) the control steps' times to :data:`TIME_DECIMALS`: the times every summary field reports and
+    compares (arrival, T, theorem checks), so that no two fields disagree by a float's last bit."""
+    return np.round(np.asarray(run.t, dtype=float), TIME_DECIMALS)
 
 
 def input_violations(run: RunData) -> tuple[int, float]:
@@ -107,11 +113,12 @@ def summarize(run: RunData) -> dict:
     on_goal = final_leg(run)
     # both apply to the last leg (README "Waypoints"): delta_1 counts as violated before it
     delta1_goal = np.where(on_goal, run.delta1, np.inf)
-    consistency = fixed_time_consistency(run.t, delta1_goal, arrival, T)
+    t_steps = _step_times(run)
+    consistency = fixed_time_consistency(t_steps, delta1_goal, arrival, T)
     goal_radius = np.array([a.controller.goal_radius for a in sc.agents])
-    thm = theorem2_iii(run.t, delta1_goal, run.V, goal_radius, T, r_star(run), consistency)
+    thm = theorem2_iii(t_steps, delta1_goal, run.V, goal_radius, T, r_star(run), consistency)
     with_wp = any(a.waypoints for a in sc.agents)
-    leg_start = np.where(on_goal.any(axis=0), run.t[np.argmax(on_goal, axis=0)] if S else np.inf, np.inf) \
+    leg_start = np.where(on_goal.any(axis=0), t_steps[np.argmax(on_goal, axis=0)] if S else np.inf, np.inf) \
         if S else np.full(n, np.inf)
     oc = run.obstacle_clearance
     min_obst = float(oc.min()) if S and oc.size else math.inf
@@ -165,7 +172,7 @@ def summarize(run: RunData) -> dict:
         "min_obstacle_clearance_m": _f(min_obst),
         "min_obstacle_clearance_at": {"agent": sc.agents[worst["agent"]].name,
                                       "obstacle": obstacle_label(sc.obstacles, worst["obstacle"]),
-                                      "t_s": float(worst["t_s"]), "margin_m": float(worst["margin_m"])} if worst else None,
+                                      "t_s": _time(worst["t_s"]), "margin_m": float(worst["margin_m"])} if worst else None,
         "min_agent_obstacle_clearance_m": [_f(x) for x in (oc.min(axis=0) if S else np.full(n, np.inf))],
         "obstacle_row_overflow": int(run.obstacle_overflow),
         "waypoints": [len(a.waypoints) for a in sc.agents] if with_wp else None,

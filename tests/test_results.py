@@ -61,7 +61,7 @@ def test_summary_figures_match_the_arrays(crossing_data):
     assert s["steps"] == S == 80 and s["n_agents"] == N == 3
     # arrival: the first step whose V <= 0, by a plain scan
     for i in range(N):
-        first = next((float(run.t[k]) for k in range(S) if run.V[k, i] <= 0), None)
+        first = next((round(float(run.t[k]), 9) for k in range(S) if run.V[k, i] <= 0), None)
         assert s["arrival_time_s"][i] == first, i
     assert s["goals_reached"] == sum(a is not None for a in s["arrival_time_s"]) >= 1
     steps = np.linalg.norm(np.diff(run.position, axis=0), axis=2)
@@ -129,3 +129,11 @@ def test_check_fails_an_agent_that_arrives_after_its_T():
     assert problems == [f"1 agent(s) arrived after their fixed time T: agent_0 at {t:.2f} s (T = 2 s)"]
     summary["arrival_time_s"][0] = 1.5  # the same run arriving by T passes
     assert safety_verdict(summary, run) == []
+
+
+def test_times_are_written_to_the_nanosecond():
+    """k dt as a float product (0.1 + 0.2 = 0.30000000000000004) is written as 0.3; inf and nan as null."""
+    from ftcbf_mj.results import _time
+    assert _time(0.1 + 0.2) == 0.3 and repr(_time(5.8100000000000005)) == "5.81"
+    assert _time(float("inf")) is None and _time(float("nan")) is None
+    assert _time(3.0) == 3.0

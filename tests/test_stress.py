@@ -15,6 +15,7 @@ A failing seed becomes a regular test in tests/regressions/.
 from __future__ import annotations
 
 import json
+import math
 import os
 import time
 import warnings
@@ -111,7 +112,7 @@ def test_excused_pair_steps_are_split_by_whether_both_agents_are_reliable():
     """Seed 1995: every excused pair-step has an uncontrolled robot in the pair, closing faster than
     the avoider can leave (classified independently in docs/reliability.md), so none is between two
     reliable agents.  Seed 2170: an uncontrolled robot hits a differential drive and launches it at
-    about 15 m/s into another one; that pair's agents are both reliable observers, so its excused
+    about 8 m/s into another one; that pair's agents are both reliable observers, so its excused
     pair-steps are counted in the split too."""
     unc = stress.run_seed(1995)
     assert unc.excused_pair_steps > 0 and unc.excused_reliable_pair_steps == 0
@@ -120,8 +121,10 @@ def test_excused_pair_steps_are_split_by_whether_both_agents_are_reliable():
     assert 0 < hit.excused_reliable_pair_steps <= hit.excused_pair_steps
     assert hit.worst_excused_reliable_margin >= hit.worst_excused_margin
     assert hit.worst_excused_reliable_margin < -0.3
-    # ... and the launched drive is under forced motion, so none of them is left to the controller
-    assert hit.excused_unforced_pair_steps == 0 and hit.worst_excused_unforced_margin > 0.0
+    # ... and the launched drive is under forced motion, so none of them is left to the controller,
+    # while the run's other excused steps of two reliable robots (unforced) stayed above d_s
+    assert hit.excused_unforced_pair_steps == 0
+    assert math.isfinite(hit.worst_excused_unforced_margin) and hit.worst_excused_unforced_margin > 0.0
 
 
 def test_forced_motion_flags_a_robot_faster_than_its_actuators_for_the_grace_after():

@@ -73,7 +73,7 @@ CAUSE_NONE = 0  # solved
 CAUSE_PAIR = 1  # the fallback command violates a pair row most (after its slack relaxed it fully)
 CAUSE_SAFE = 2  # ... a safe-set, workspace or user barrier row most
 CAUSE_INPUT = 3  # the hard rows (input box, rate rows, speed cap) themselves are inconsistent
-CAUSE_SOLVER = 4  # no row is violated at the fallback command (to CAUSE_TOL): infeasible only at the solver's tolerance
+CAUSE_SOLVER = 4  # no row is violated at the fallback command (to CAUSE_TOL): a solver failure, or infeasible only at its tolerance
 CAUSE_OBSTACLE = 5  # ... an obstacle row most (control/obstacle_rows.py)
 CAUSE_NAMES = {CAUSE_PAIR: "pair", CAUSE_SAFE: "safe_set", CAUSE_OBSTACLE: "obstacle", CAUSE_INPUT: "input",
                CAUSE_SOLVER: "none_violated"}
@@ -85,8 +85,9 @@ def fallback_causes(qp: QPBatch, v: np.ndarray, status: np.ndarray) -> np.ndarra
     (pair, obstacle, or the other barrier rows) with the largest normalised violation (each
     slack row at the bound that relaxes it most; the fallback weights obstacle rows 1e4, so a
     conflict of pairs and walls shows as "pair");
-    hard-row violations first (CAUSE_INPUT), none at all: CAUSE_SOLVER ("none_violated": the QP was
-    declared infeasible, and a command exists that meets every row to ``CAUSE_TOL``)."""
+    hard-row violations first (CAUSE_INPUT), none at all: CAUSE_SOLVER ("none_violated": a command
+    exists that meets every row to ``CAUSE_TOL``, so the solver failed, or declared the QP infeasible
+    only at its own tolerance)."""
     out = np.zeros(qp.n_agents, dtype=np.int8)
     for i in np.flatnonzero(status != STATUS_SOLVED):
         m = qp.active[i]
