@@ -57,10 +57,9 @@ def classify_seed(seed: int) -> dict:
     back = max(1, int(round(LOOK_BACK_S / sc.control_dt)))
     recent = K.within_grace(status != 0, sc.control_dt)  # fell back at the step or in the GRACE_S before
     faults = [[set() for _ in range(n)] for _ in range(S)]  # the breaking faults acting, for their names
-    for f in sc.faults:
-        if f.kind in K.BREAKING_FAULTS:
-            for k in np.flatnonzero((t >= f.start - 1e-9) & (t <= f.end + K.GRACE_S)):
-                faults[k][f.agent].add(f.kind)
+    for f, win in K.breaking_fault_windows(res, t):
+        for k in np.flatnonzero(win):
+            faults[k][f.agent].add(f.kind)
 
     def label(k: int, a: int, b: int) -> str:
         """Robot a's label in its pair with b at step k: the checks' reliable observer (``_reliable``:

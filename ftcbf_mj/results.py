@@ -52,14 +52,15 @@ def final_leg(run: RunData) -> np.ndarray:
     return run.waypoint >= n_wp[None, :]
 
 
-def arrival_times(run: RunData) -> np.ndarray:
-    """(N,) first time each controlled point was inside its goal set, every waypoint passed (inf if never)."""
+def arrival_times(run: RunData, t_steps: np.ndarray) -> np.ndarray:
+    """(N,) first time each controlled point was inside its goal set, every waypoint passed (inf if never),
+    read from ``t_steps`` (:func:`_step_times`)."""
     inside = (run.V <= 0) & final_leg(run)
     if inside.shape[0] == 0:  # interrupted before the first step
         return np.full(inside.shape[1], np.inf)
     first = np.argmax(inside, axis=0)
     ever = inside.any(axis=0)
-    return np.where(ever, _step_times(run)[first] if len(run.t) else np.inf, np.inf)
+    return np.where(ever, t_steps[first] if len(t_steps) else np.inf, np.inf)
 
 
 def _step_times(run: RunData) -> np.ndarray:
@@ -108,12 +109,12 @@ def summarize(run: RunData) -> dict:
     n = sc.n_agents
     S = run.steps_done
     ds = float(min(a.controller.safety_distance for a in sc.agents))
-    arrival = arrival_times(run)
+    t_steps = _step_times(run)
+    arrival = arrival_times(run, t_steps)
     T = np.array([a.controller.fixed_time for a in sc.agents])
     on_goal = final_leg(run)
     # both apply to the last leg (README "Waypoints"): delta_1 counts as violated before it
     delta1_goal = np.where(on_goal, run.delta1, np.inf)
-    t_steps = _step_times(run)
     consistency = fixed_time_consistency(t_steps, delta1_goal, arrival, T)
     goal_radius = np.array([a.controller.goal_radius for a in sc.agents])
     thm = theorem2_iii(t_steps, delta1_goal, run.V, goal_radius, T, r_star(run), consistency)
@@ -177,11 +178,11 @@ def summarize(run: RunData) -> dict:
         "obstacle_row_overflow": int(run.obstacle_overflow),
         "waypoints": [len(a.waypoints) for a in sc.agents] if with_wp else None,
         "routes": [a.route for a in sc.agents] if with_wp or any(a.route != "straight" for a in sc.agents) else None,
-        "final_leg_start_s": [_time(x) for x in leg_start] if with_wp else None,
+        "final_leg_start_s": [_f(x) for x in leg_start] if with_wp else None,  # step times: rounded
         "safe_set_violations": safe_viol_steps,
         "safe_set_violating_agents": safe_viol_agents,
         "goals_reached": int(np.count_nonzero(np.isfinite(arrival))),
-        "arrival_time_s": [_time(x) for x in arrival],
+        "arrival_time_s": [_f(x) for x in arrival],  # step times: rounded
         "fixed_time_s": [float(x) for x in T] if len(set(T.tolist())) > 1 else float(T[0]),
         "fixed_time_consistency": consistency,
         "fixed_time_consistent_agents": sum(bool(c["holds"]) for c in consistency),

@@ -56,11 +56,10 @@ def _arrival_row(summary: dict, names: Sequence[str]) -> str:
     if not missing:
         return f"{head}, last at {max(arrivals):.2f} s ({t_text})" if arrivals else head
     # an interrupted run did not end: its missing agents had not arrived yet, not never
-    how = f"not arrived when interrupted at {summary['simulated_s']:.2f} s" if summary.get("interrupted") else "never arrived"
+    when = f" when interrupted at {summary['simulated_s']:.2f} s" if summary.get("interrupted") else ""
     if len(missing) == n:
-        how = how.replace("not arrived", "none arrived") if summary.get("interrupted") else "none arrived"
-        return f"{head}: {how} ({t_text}): {name_list(missing)}"
-    return f"{head}: {len(missing)} {how} ({t_text}): {name_list(missing)}"
+        return f"{head}: none arrived{when} ({t_text}): {name_list(missing)}"
+    return f"{head}: {len(missing)} {'not arrived' if when else 'never arrived'}{when} ({t_text}): {name_list(missing)}"
 
 
 def _floor_row(summary: dict) -> str:

@@ -49,6 +49,7 @@ import numpy as np
 from ...api import Result
 from ... import recording as _recording  # its names load on first use: rerun only when a check reads one
 from ...robots import max_point_speed
+from ...scene.model import FaultSpec
 
 GRACE_S = 1.0  # s after a breaking fault (or a fallback) during which a pair is excused
 HOLD_TOL_M = 0.01  # m: how much closer an inherited violation may come (tracking, one-step surprises)
@@ -80,16 +81,19 @@ def _contact_events(result: Result) -> list[tuple[int, int, int]]:
     return out
 
 
+def breaking_fault_windows(result: Result, t: np.ndarray) -> list[tuple[FaultSpec, np.ndarray]]:
+    """Each breaking fault of the run with its (S,) steps: from its start through ``GRACE_S`` after its end."""
+    return [(f, (t >= f.start - 1e-9) & (t <= f.end + GRACE_S)) for f in result.scene.faults
+            if f.kind in BREAKING_FAULTS]
+
+
 def _reliable(result: Result, t: np.ndarray) -> np.ndarray:
     """(S, N, N) bool: agent i is a reliable observer of j at step k (module doc)."""
     sc = result.scene
     n = sc.n_agents
     S = len(t)
     rel = np.broadcast_to(np.array([a.avoids_agents for a in sc.agents])[None, :, None], (S, n, n)).copy()
-    for f in sc.faults:
-        if f.kind not in BREAKING_FAULTS:
-            continue
-        win = (t >= f.start - 1e-9) & (t <= f.end + GRACE_S)
+    for f, win in breaking_fault_windows(result, t):
         if f.kind == "dropout" and f.neighbor is not None:
             rel[win, f.agent, f.neighbor] = False
         else:
