@@ -311,6 +311,91 @@ def test_robot_wedged_between_parked_robots_gets_out_when_they_yield(yield_margi
     assert (res.arrival_time_s[18] is None) == (not arrives)
 
 
+DOOR_CROWD = """
+name = "door_mixed"
+description = "3 drives east and 3 holonomic robots west through one 1.6 m door, auto routes"
+duration = 30.0
+seed = 3
+engine = "mujoco"
+
+[controller]
+fixed_time = 25.0
+sensing_radius = 3.0
+measurement_error = 0.15
+input_limit = 1.5
+holonomic_accel_limit = 3.0
+
+[workspace]
+box = { lo = [-7.0, -4.0], hi = [7.0, 4.0] }
+
+[[obstacles]]
+name = "wall_north"
+box = { center = [0.0, 2.4], size = [0.3, 3.2], angle = 0.0 }
+
+[[obstacles]]
+name = "wall_south"
+box = { center = [0.0, -2.4], size = [0.3, 3.2], angle = 0.0 }
+
+[[agents]]
+robot = "diffdrive"
+start = [-5.0, -2.0, 0.0]
+goal = [5.0, 2.0]
+route = "auto"
+
+[[agents]]
+robot = "diffdrive"
+start = [-5.0, 0.0, 0.0]
+goal = [5.0, 0.0]
+route = "auto"
+
+[[agents]]
+robot = "diffdrive"
+start = [-5.0, 2.0, 0.0]
+goal = [5.0, -2.0]
+route = "auto"
+
+[[agents]]
+robot = "holonomic"
+start = [5.0, -1.0]
+goal = [-5.0, 1.0]
+route = "auto"
+
+[[agents]]
+robot = "holonomic"
+start = [5.0, 1.0]
+goal = [-5.0, -1.0]
+route = "auto"
+
+[[agents]]
+robot = "holonomic"
+start = [5.5, 3.0]
+goal = [-5.5, -3.0]
+route = "auto"
+"""
+DOOR_WAYPOINTS = {**{f"agents[{i}].waypoints": [[-1.0, 0.0], [1.0, 0.0]] if i < 3 else [[1.0, 0.0], [-1.0, 0.0]]
+                     for i in range(6)}, **{f"agents[{i}].route": "straight" for i in range(6)}}
+
+
+@pytest.mark.liveness
+def test_door_crowd_is_safe_and_arrives_by_T_through_door_waypoints():
+    """Three drives east and three holonomic robots west through one 1.6 m door (a scene written for
+    the session-20 review, seed 3).  With a waypoint either side of the door every robot arrives by T;
+    with ``route = "auto"`` (the straight lines pass the door, so no waypoints) it stays safe."""
+    for overrides in (DOOR_WAYPOINTS, {}):
+        res = fm.run(DOOR_CROWD, recording=False, overrides=overrides)
+        fm.assert_safe(res)
+        fm.assert_no_contacts(res)
+        if overrides:
+            fm.assert_arrives(res)
+
+
+@pytest.mark.liveness
+@pytest.mark.xfail(strict=True, reason="an auto route is planned once: two drives the crowd pushed against the "
+                                       "wall beside the door stay at its face (docs/liveness.md, section 17)")
+def test_door_crowd_with_auto_routes_arrives_by_T():
+    fm.assert_arrives(fm.run(DOOR_CROWD, recording=False))
+
+
 @pytest.mark.parametrize("angle_deg", [0.0, 30.0, 60.0])
 def test_far_goal_keeps_its_direction_in_the_input_box(angle_deg):
     """Far from its goal a holonomic agent's preferred velocity is 15.8 m/s along the goal direction
