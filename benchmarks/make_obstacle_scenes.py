@@ -19,12 +19,11 @@ import numpy as np
 
 from ftcbf_mj.obstacles import Box, Circle, Obstacle, point_clear
 from ftcbf_mj.robots import DIFFDRIVE, default_params
-from ftcbf_mj.routing import path_length, plan_routes, segment_clearance
+from ftcbf_mj.routing import ROUTE_MARGIN, path_length, plan_routes, segment_clearance
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "scenes"
 TRACKING_MARGIN = 0.03  # m: the scenes' tracking_margin (pair rows and obstacle rows)
-ROUTE_MARGIN = 0.1  # m: auto routes keep this much more than the obstacle rows' inflation
 
 CONTROLLER = """[controller]
 fixed_time = {T:.1f}

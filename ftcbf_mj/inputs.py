@@ -191,6 +191,7 @@ def fleet_params(scene: Scene, *, barriers: Sequence[Barrier] = (), goal_sets: S
         n_obstacle_slots=min(OBSTACLE_SLOTS, len(scene.obstacles)),
         waypoints=tuple(np.array(a.waypoints, dtype=float).reshape(-1, 2) for a in ags),
         waypoint_switch=WAYPOINT_SWITCH_RADIUS,
+        reroutes=np.array([a.route == "auto" for a in ags], dtype=bool),
         stall_progress=np.array([x.stall_detector == STALL_DETECTORS[0] for x in c]),
         stall_window=np.array([x.stall_window for x in c]),
         stall_fraction=np.array([x.stall_fraction for x in c]),

@@ -47,9 +47,10 @@ def obstacle_label(obstacles: tuple[Obstacle, ...], k: int) -> str:
 
 
 def final_leg(run: RunData) -> np.ndarray:
-    """(S, N) bool: the agent steers to its goal (every waypoint passed; always True without waypoints)."""
+    """(S, N) bool: the agent steers to its goal (every waypoint passed, no detour; always True without
+    waypoints and auto routes)."""
     n_wp = np.array([len(a.waypoints) for a in run.scene.agents])
-    return run.waypoint >= n_wp[None, :]
+    return (run.waypoint >= n_wp[None, :]) & (run.detour == 0)
 
 
 def arrival_times(run: RunData, t_steps: np.ndarray) -> np.ndarray:
@@ -224,6 +225,7 @@ def summarize(run: RunData) -> dict:
         "deadlocked_at_end": int(np.count_nonzero(run.deadlocked[-1])) if S else 0,
         "stalls": n_stall,
         "stalled_at_end": int(np.count_nonzero(run.stalled[-1])) if S else 0,
+        "detours": int(np.count_nonzero(run.replanned)),  # routes re-planned from behind an obstacle (control/detour.py)
         "arrived_by_fixed_time": int(np.count_nonzero(arrival <= T + 1e-9)),
         "tracking_error_max": float(tracking.max(initial=0.0)),
         "tracking_error_p99": float(np.percentile(tracking, 99)) if tracking.size else 0.0,

@@ -42,6 +42,7 @@ from scipy.sparse.csgraph import shortest_path
 from .errors import SceneError
 from .obstacles import Circle, Obstacle, ObstacleSet, label, nearest_clearance, proximity_pairs
 
+ROUTE_MARGIN = 0.1  # m: a planned route keeps the obstacle rows' inflation R plus this (shortcut to R + half)
 MAX_TURN = np.pi / 6  # rad: the circumscribed polygons' largest turn per vertex (3.5 % over the arc)
 _TOL = 1e-9  # relative tolerance of the clearance tests (tangent edges are exactly at c)
 

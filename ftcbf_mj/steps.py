@@ -18,7 +18,8 @@ import numpy as np
 
 __all__ = ["Event", "EVENT_KINDS", "StepArrays", "step_array_names", "step_fields"]
 
-EVENT_KINDS = ("fallback", "contact", "obstacle_contact", "goal_reached", "deadlock", "stall", "stall_end", "fault")
+EVENT_KINDS = ("fallback", "contact", "obstacle_contact", "goal_reached", "deadlock", "stall", "stall_end", "detour",
+               "fault")
 
 
 @dataclass
@@ -68,6 +69,8 @@ class StepArrays:
     obstacle_clearance: np.ndarray = _per_step("S", "N", fill=np.inf)
     waypoint: np.ndarray = _per_step("S", "N", dtype=np.int16)  # index of the current target (len(waypoints): goal)
     stalled: np.ndarray = _per_step("S", "N", dtype=bool)  # the stall detector (control/deadlock.py)
+    detour: np.ndarray = _per_step("S", "N", dtype=np.int16)  # detour points still ahead (0: none, control/detour.py)
+    replanned: np.ndarray = _per_step("S", "N", dtype=bool)  # a detour was planned at this step
     # the reachable floor and the pair-first fallback (control/reachability.py; zeros when off)
     lifted_rows: np.ndarray = _per_step("S", "N", dtype=np.int16)  # pair rows the floor lifted
     row_lift: np.ndarray = _per_step("S", "N", dtype=np.float32)  # m/s, sum of those lifts along the rows' normals

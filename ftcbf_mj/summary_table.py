@@ -115,6 +115,9 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         _insert_after(rows, "deadlocks resolved", ("stalls (progress)", f"{summary['stalls']} detected, "
                                                    f"{summary['stalled_at_end']} still stalled {end}; "
                                                    f"{summary['arrived_by_fixed_time']}/{summary['n_agents']} arrived by T"))
+    if summary.get("detours"):  # auto routes re-planned from behind an obstacle (control/detour.py)
+        _insert_after(rows, "stalls (progress)", ("detours", f"{summary['detours']} route(s) re-planned from behind "
+                                                  "an obstacle (docs/liveness.md, section 18)"))
     width = max(len(k) for k, _ in rows)
     lines = [f"  {k:<{width}}  {v}" for k, v in rows]
     if check:

@@ -8,8 +8,8 @@ becomes known:
 3. :meth:`Trace.record_wheel_speed` (differential-drive agents);
 4. :meth:`Trace.end_step`: distances and new contacts measured on the true bodies (robots and
    obstacles); it adds the step's events (contacts, overlaps, obstacle contacts, then
-   fallbacks, goals reached, deadlocks, stalls and their ends).  An agent reaches its goal when
-   V <= 0 with every waypoint passed (V is then the goal's).
+   fallbacks, goals reached, deadlocks, stalls and their ends, detours).  An agent reaches its goal
+   when V <= 0 with every waypoint passed and no detour ahead (V is then the goal's).
 
 Events a component finds on its own (faults) are appended to :attr:`Trace.events` directly.
 :meth:`Trace.take_chunk` and :meth:`Trace.take_events` hand out what a recorder has not seen
@@ -114,6 +114,8 @@ class Trace:
         a.deadlocked[k] = out.deadlocked
         if out.waypoint is not None:
             a.waypoint[k] = out.waypoint
+        if out.detour is not None:
+            a.detour[k], a.replanned[k] = out.detour, out.replanned
         a.stalled[k] = out.deadlocked if out.stalled is None else out.stalled
         if out.lifted_rows is not None:
             a.lifted_rows[k], a.row_lift[k] = out.lifted_rows, out.row_lift
@@ -158,7 +160,7 @@ class Trace:
         for i in np.flatnonzero(status != STATUS_SOLVED)[:MAX_FALLBACK_EVENTS_PER_STEP].tolist():
             self.events.append(Event(tk, k, i, "fallback",
                                      f"{names[i]}: QP {STATUS_NAMES[int(status[i])]}, fallback command used"))
-        inside = (a.V[k] <= 0) & (a.waypoint[k] >= self.n_waypoints)
+        inside = (a.V[k] <= 0) & (a.waypoint[k] >= self.n_waypoints) & (a.detour[k] == 0)
         for i in np.flatnonzero(inside & ~self._arrived).tolist():
             self.events.append(Event(tk, k, i, "goal_reached", f"{names[i]} reached its goal at {tk:.2f} s"))
         self._arrived |= inside
@@ -176,6 +178,10 @@ class Trace:
             self.events.append(Event(tk, k, i, "stall_end", f"{names[i]}: stall ended ({how}) after "
                                      f"{tk - self._stall_since[i]:.2f} s"))
         self._was_stalled = stalled
+        for i in np.flatnonzero(a.replanned[k]).tolist():
+            x, y = a.point[k, i]
+            self.events.append(Event(tk, k, i, "detour", f"{names[i]} stalled behind an obstacle at ({x:.2f}, {y:.2f}): "
+                                     f"route re-planned, {int(a.detour[k, i])} waypoint(s) to its target"))
         self.steps_done = k + 1
 
     def close_open_stalls(self) -> None:

@@ -377,23 +377,18 @@ DOOR_WAYPOINTS = {**{f"agents[{i}].waypoints": [[-1.0, 0.0], [1.0, 0.0]] if i < 
 
 
 @pytest.mark.liveness
-def test_door_crowd_is_safe_and_arrives_by_T_through_door_waypoints():
+@pytest.mark.parametrize("seed", [1, 2, 3, 4, 5])
+def test_door_crowd_is_safe_and_arrives_by_T(seed):
     """Three drives east and three holonomic robots west through one 1.6 m door (a scene written for
-    the session-20 review, seed 3).  With a waypoint either side of the door every robot arrives by T;
-    with ``route = "auto"`` (the straight lines pass the door, so no waypoints) it stays safe."""
-    for overrides in (DOOR_WAYPOINTS, {}):
+    the session-20 review).  With ``route = "auto"`` (the straight lines pass the door, so no planned
+    waypoints) a robot the crowd pushes to the wall's face beside the door re-plans from there
+    (control/detour.py; seed 3 never arrived without it); with a waypoint either side of the door
+    every robot arrives by T too."""
+    for overrides in ({"seed": seed}, {**DOOR_WAYPOINTS, "seed": seed}):
         res = fm.run(DOOR_CROWD, recording=False, overrides=overrides)
         fm.assert_safe(res)
         fm.assert_no_contacts(res)
-        if overrides:
-            fm.assert_arrives(res)
-
-
-@pytest.mark.liveness
-@pytest.mark.xfail(strict=True, reason="an auto route is planned once: two drives the crowd pushed against the "
-                                       "wall beside the door stay at its face (docs/liveness.md, section 17)")
-def test_door_crowd_with_auto_routes_arrives_by_T():
-    fm.assert_arrives(fm.run(DOOR_CROWD, recording=False))
+        fm.assert_arrives(res)
 
 
 @pytest.mark.parametrize("angle_deg", [0.0, 30.0, 60.0])

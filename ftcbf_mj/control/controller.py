@@ -20,7 +20,9 @@ One step (:meth:`FleetController.step`):
    barriers, the obstacle rows (:mod:`.obstacle_rows`), and the robust pair rows (11e) or cone
    rows of the constrained neighbours.  With waypoints, the CLF row and the goal approach
    track each agent's current target (``routing.advance_waypoints``: move on within
-   ``waypoint_switch`` of it with the next target in sight; then the goal);
+   ``waypoint_switch`` of it with the next target in sight; then the goal); an auto-routed agent
+   stalled where the segment to its target meets an obstacle steers along a route re-planned
+   from where it is first (:mod:`.detour`);
 2. the deadlock bias of stalled agents (:mod:`.deadlock`: cost only);
 3. solve; every agent whose QP is infeasible or whose answer fails the row check gets the
    least-violation fallback command, with its status; with ``row_reachability = "floor"``
@@ -40,6 +42,7 @@ from .. import clock
 from ..routing import advance_waypoints, current_targets
 from ..sensing import Observations
 from .deadlock import DeadlockMonitor
+from .detour import DetourState
 from .yielding import limit_target_step, yield_targets
 from .diagnostics import AssemblyDiagnostics, ControlOutput, fallback_causes
 from .reachability import FloorReport
@@ -84,6 +87,7 @@ class FleetController:
         self._stop_plan = np.zeros(params.n, dtype=np.int64)  # the stop plan recorded for it (.stop_plan)
         self.waypoint = np.zeros(params.n, dtype=np.int64)  # each agent's current target (len(waypoints): goal)
         self.target = params.goal  # the current targets (N, 2)
+        self.detours = DetourState(params)  # auto-routed agents pushed behind an obstacle (.detour)
         self._yield_target = params.goal.copy()  # each parked agent's yielding target (its goal if none)
         # set-membership estimation for the observers that asked for it (one state per ordered pair)
         self.estimator = make_estimator("set_membership", EstimateBounds(
@@ -91,13 +95,26 @@ class FleetController:
             displacement=params.estimate_displacement) if np.any(params.set_membership) else None
 
     def advance_targets(self, x: np.ndarray) -> None:
-        """Move every agent on along its waypoints (class doc); no-op without waypoints."""
+        """Move every agent on along its waypoints, then along its detour or into a new one
+        (class doc, :mod:`.detour`); no-op without waypoints and auto routes."""
         p = self.p
-        if not p.has_waypoints:
-            return
-        self.waypoint = advance_waypoints(x, p.waypoints, self.waypoint, p.goal, p.waypoint_switch,
-                                          p.obstacle_inflation, p.obstacles)
-        self.target = current_targets(p.waypoints, self.waypoint, p.goal)
+        if p.has_waypoints:
+            self.waypoint = advance_waypoints(x, p.waypoints, self.waypoint, p.goal, p.waypoint_switch,
+                                              p.obstacle_inflation, p.obstacles)
+            self.target = current_targets(p.waypoints, self.waypoint, p.goal)
+        if self.detours.enabled:
+            base = self.target if p.has_waypoints else p.goal
+            self.target = self.detours.update(x, self.waypoint, base, self.deadlock.stalled)
+
+    @property
+    def tracks_targets(self) -> bool:
+        """Some agent's target can differ from its goal (waypoints, or detours)."""
+        return self.p.has_waypoints or self.detours.enabled
+
+    def target_serial(self) -> np.ndarray | None:
+        """(N,) int that changes whenever an agent's target does (waypoint passed, detour planned or
+        point passed; the deadlock monitor restarts its window on a change); None: targets are goals."""
+        return self.waypoint + self.detours.serial if self.tracks_targets else None
 
     def make_way(self, obs: Observations) -> None:
         """Set ``target`` of every agent parked at its goal (reached once, every waypoint passed)
@@ -116,8 +133,11 @@ class FleetController:
             self.target = np.where(parked[:, None], moved, self.target)
 
     def heading_for_goal(self) -> np.ndarray | None:
-        """(N,) bool: each agent's current target is its goal, every waypoint passed (None: no waypoints)."""
-        return self.waypoint >= self.p.n_waypoints if self.p.has_waypoints else None
+        """(N,) bool: each agent's current target is its goal, every waypoint passed and no detour
+        (None: no waypoints, no detours: every target is the goal)."""
+        if not self.tracks_targets:
+            return None
+        return (self.waypoint >= self.p.n_waypoints) & ~self.detours.active()
 
     def estimate(self, obs: Observations) -> tuple[Observations, np.ndarray | None]:
         """Advance the estimator by one period and return the observations the pair rows read:
@@ -173,7 +193,7 @@ class FleetController:
         self.make_way(obs)
         qp, diag = self.assemble(obs, radius)
         self.deadlock.apply(qp, self.p, obs.own_velocity, diag.V, obs,
-                            self.waypoint if self.p.has_waypoints else None, self.heading_for_goal(), diag.pair_reach)
+                            self.target_serial(), self.heading_for_goal(), diag.pair_reach)
         t1 = clock.now()
         sol = self.solver.solve(qp)
         pair_first, excess = self._pair_first(qp, sol, diag.floor)
@@ -211,6 +231,8 @@ class FleetController:
             qp=qp,
             solution=sol,
             waypoint=self.waypoint.copy() if self.p.has_waypoints else None,
+            detour=self.detours.remaining() if self.detours.enabled else None,
+            replanned=self.detours.replanned.copy() if self.detours.enabled else None,
             n_obstacle_rows=diag.n_obstacle,
             obstacle_overflow=diag.obstacle_overflow,
             fallback_cause=fallback_causes(qp, v, sol.status),

@@ -123,6 +123,7 @@ class FleetParams:
     n_obstacle_slots: int  # obstacle-row slots per agent (0 without obstacles)
     waypoints: tuple[np.ndarray, ...]  # (W_i, 2) per agent, targets before ``goal`` (empty: none)
     waypoint_switch: float  # m, WAYPOINT_SWITCH_RADIUS
+    reroutes: np.ndarray  # bool: route = "auto", re-planned from where it is when stalled behind an obstacle (.detour)
     stall_progress: np.ndarray  # bool: stalls by progress (deadlock.py), else by speed (the old rule)
     stall_window: np.ndarray  # s
     stall_fraction: np.ndarray  # of min(distance to go, top speed x window)

@@ -7,7 +7,7 @@ The simulation loop hands plain numpy data (recording/types.py) to a :class:`Rec
   :class:`StepChunk`, sent in bulk with ``send_columns`` and
   flushed to disk before ``log_chunk`` returns, so a process killed with SIGKILL leaves a
   readable ``.rrd`` that holds every chunk logged before the kill;
-* events (fallbacks, contacts, goals, deadlocks, faults) as a text log.
+* events (fallbacks, contacts, goals, deadlocks, stalls, detours, faults) as a text log.
 
 Timelines: ``sim_time`` (a duration, seconds of simulated time) and ``step`` (a sequence).
 
@@ -77,6 +77,7 @@ EVENT_LEVELS = {
     "deadlock": "WARN",
     "stall": "WARN",
     "stall_end": "INFO",
+    "detour": "INFO",
     "fault": "CRITICAL",
 }
 

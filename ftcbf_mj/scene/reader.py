@@ -36,7 +36,7 @@ from ..options import (CLF_NORMALIZATIONS, CONTROLLER_PRESETS, ENGINES, ESTIMATE
                        INSIDE_REACH_MODES, NEIGHBOR_POLICIES, NEIGHBOR_VELOCITY_MODES, PAIR_BRAKING_MODES, ROBOT_KINDS,
                        ROUTES, ROW_REACHABILITY, SLACK_BOUNDS, SOLVERS, STALL_DETECTORS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
-from ..routing import plan_routes
+from ..routing import ROUTE_MARGIN, plan_routes
 from .checks import (agent_path, check_controller, check_liveness, check_obstacles, check_physical_sense,
                      obstacle_clearance_of)
 from .fleet import generate_fleet
@@ -292,9 +292,6 @@ def resolve_auto_accel(agents: list[AgentSpec]) -> list[AgentSpec]:
     value = MIXED_FLEET_HOLONOMIC_ACCEL if mixed else 0.0
     return [replace(a, controller=replace(a.controller, holonomic_accel_limit=value))
             if a.controller.holonomic_accel_limit == "auto" else a for a in agents]
-
-
-ROUTE_MARGIN = 0.1  # m: a planned route keeps the obstacle rows' inflation R plus this (shortcut to R + half)
 
 
 def _planned_routes(scene: Scene) -> Scene:
