@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..routing import ROUTE_MARGIN, RouteGraph, advance_waypoints, current_targets, segments_clear, shortcut
+from ..routing import ROUTE_MARGIN, RouteGraph, advance_waypoints, segments_clear, shortcut
 from .params import FleetParams
 
 
@@ -44,6 +44,7 @@ class DetourState:
         n = params.n
         self.enabled = bool(np.any(params.reroutes)) and len(params.obstacles) > 0
         self.points: list[np.ndarray] = [np.zeros((0, 2)) for _ in range(n)]
+        self.length = np.zeros(n, dtype=np.int64)  # len(points[i])
         self.index = np.zeros(n, dtype=np.int64)
         self.aimed_at = np.zeros(n, dtype=np.int64)  # the waypoint index each detour leads to
         self.serial = np.zeros(n, dtype=np.int64)  # +1 at every detour planned and every detour point passed
@@ -52,11 +53,11 @@ class DetourState:
 
     def active(self) -> np.ndarray:
         """(N,) bool: the agent steers to a detour point."""
-        return self.index < np.array([len(w) for w in self.points], dtype=np.int64)
+        return self.index < self.length
 
     def remaining(self) -> np.ndarray:
         """(N,) int16: detour points still ahead of each agent (0: no detour)."""
-        return (np.array([len(w) for w in self.points], dtype=np.int64) - self.index).astype(np.int16)
+        return (self.length - self.index).astype(np.int16)
 
     def update(self, x: np.ndarray, waypoint: np.ndarray, base_target: np.ndarray,
                stalled: np.ndarray) -> np.ndarray:
@@ -69,21 +70,23 @@ class DetourState:
             return base_target
         stale = self.active() & (waypoint != self.aimed_at)
         for i in np.flatnonzero(stale):
-            self.points[i], self.index[i] = np.zeros((0, 2)), 0
+            self.points[i], self.length[i], self.index[i] = np.zeros((0, 2)), 0, 0
             self.serial[i] += 1
         if np.any(self.active()):
             before = self.index.copy()
             self.index = advance_waypoints(x, self.points, self.index, base_target, p.waypoint_switch,
                                            p.obstacle_inflation, p.obstacles)
             self.serial += self.index - before
-        target = current_targets(self.points, self.index, base_target)
+        target = np.array(base_target, dtype=float, copy=True)
+        for i in np.flatnonzero(self.active()):
+            target[i] = self.points[i][self.index[i]]
         ask = np.flatnonzero(p.reroutes & stalled)
         if ask.size:
             clear = segments_clear(x[ask], target[ask], p.obstacles, p.obstacle_inflation[ask])
             for i in ask[~clear]:
                 way = self._plan(i, x[i], base_target[i])
                 if len(way):
-                    self.points[i], self.index[i], self.aimed_at[i] = way, 0, waypoint[i]
+                    self.points[i], self.length[i], self.index[i], self.aimed_at[i] = way, len(way), 0, waypoint[i]
                     self.serial[i] += 1
                     self.replanned[i] = True
                     target[i] = way[0]
