@@ -82,6 +82,23 @@ def test_not_stalled_or_in_sight_means_no_detour():
     np.testing.assert_array_equal(target, p.goal)
 
 
+def test_a_line_that_passes_a_door_jamb_closely_is_not_blocked():
+    """Stalled in front of the door, its line to the goal passing 0.01-0.12 m from the south jamb (under
+    its inflation R = 0.2 m, but not through the wall): the obstacle rows slide it round the jamb, no
+    detour; 0.1 m lower the line meets the wall and it gets one."""
+    p = _params()
+    R = float(p.obstacle_inflation[1])
+    goal = p.goal[1]
+    for y, blocked in ((-1.1, False), (-1.25, False), (-1.35, True)):
+        x = np.array([[-3.0, 0.0], [-1.0, y], [-3.0, 1.0]])
+        seg = np.vstack([x[1], goal])
+        gap = _polyline_clearance(seg)
+        assert (gap == 0.0) == blocked and (blocked or gap < R), (y, gap, R)
+        d = DetourState(p)
+        d.update(x, np.zeros(3, np.int64), p.goal, np.array([False, True, False]))
+        assert bool(d.replanned[1]) == blocked, (y, gap)
+
+
 def test_a_detour_is_followed_point_by_point_and_dropped_with_its_waypoint():
     p = _params()
     d = DetourState(p)
@@ -111,7 +128,7 @@ def test_scenes_without_auto_routes_or_obstacles_never_detour():
     assert not DetourState(p).enabled
 
 
-DOOR_SEED3 = {"duration": 21.0}  # every robot of seed 3 is in by 19.8 s with detours (T = 25 s)
+DOOR_SEED3 = {"duration": 18.0}  # every robot of seed 3 is in by 15.0 s with detours (T = 25 s)
 
 
 def test_door_crowd_pushed_against_the_wall_re_plans_and_arrives_by_T():

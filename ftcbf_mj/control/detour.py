@@ -10,7 +10,9 @@ corner (docs/liveness.md, section 17: two drives at a wall beside a door).
 Rule, every control step, for each agent i with ``reroutes[i]``:
 
 * it is *blocked* when the segment from its controlled point x_i to the target it steers to
-  does not keep its obstacle inflation R_i from every obstacle (``routing.segments_clear``);
+  meets an obstacle (``routing.segments_clear`` with clearance BLOCKED_CLEARANCE).  A segment
+  that only passes closer than R_i to a corner is not blocked: the obstacle rows slide the agent
+  round the corner, and re-planning there (in front of a door, say) cost the door crowds time;
 * when it is blocked and stalled (the progress detector's flag of the last step,
   :mod:`.deadlock`), its *detour* becomes the route graph's shortest path from x_i to t, with
   the planner's own clearance R_i + ROUTE_MARGIN shortcut to R_i + ROUTE_MARGIN / 2, inside the
@@ -34,6 +36,8 @@ import numpy as np
 
 from ..routing import ROUTE_MARGIN, RouteGraph, advance_waypoints, segments_clear, shortcut
 from .params import FleetParams
+
+BLOCKED_CLEARANCE = 1e-9  # m: a segment to the target nearer an obstacle than this meets it (blocked)
 
 
 class DetourState:
@@ -82,7 +86,7 @@ class DetourState:
             target[i] = self.points[i][self.index[i]]
         ask = np.flatnonzero(p.reroutes & stalled)
         if ask.size:
-            clear = segments_clear(x[ask], target[ask], p.obstacles, p.obstacle_inflation[ask])
+            clear = segments_clear(x[ask], target[ask], p.obstacles, BLOCKED_CLEARANCE)
             for i in ask[~clear]:
                 way = self._plan(i, x[i], base_target[i])
                 if len(way):
