@@ -69,6 +69,8 @@ class StepArrays:
     obstacle_clearance: np.ndarray = _per_step("S", "N", fill=np.inf)
     waypoint: np.ndarray = _per_step("S", "N", dtype=np.int16)  # index of the current target (len(waypoints): goal)
     stalled: np.ndarray = _per_step("S", "N", dtype=bool)  # the stall detector (control/deadlock.py)
+    # m, the point each agent steered to (goal, waypoint, detour point, yielding target); NaN: not reported
+    target: np.ndarray = _per_step("S", "N", 2, dtype=np.float32, fill=np.nan)
     detour: np.ndarray = _per_step("S", "N", dtype=np.int16)  # detour points still ahead (0: none, control/detour.py)
     replanned: np.ndarray = _per_step("S", "N", dtype=bool)  # a detour was planned at this step
     # the reachable floor and the pair-first fallback (control/reachability.py; zeros when off)

@@ -114,6 +114,8 @@ class Trace:
         a.deadlocked[k] = out.deadlocked
         if out.waypoint is not None:
             a.waypoint[k] = out.waypoint
+        if out.target is not None:
+            a.target[k] = out.target
         if out.detour is not None:
             a.detour[k], a.replanned[k] = out.detour, out.replanned
         a.stalled[k] = out.deadlocked if out.stalled is None else out.stalled

@@ -150,3 +150,21 @@ def test_door_crowd_pushed_against_the_wall_re_plans_and_arrives_by_T():
         # rebuilt from the arrays: the first step inside the goal set, every waypoint passed, no detour ahead
         inside = (tr["V"][:, i] <= 0) & (tr["waypoint"][:, i] >= n_wp[i]) & (tr["detour"][:, i] == 0)
         assert inside.any() and abs(t[int(np.argmax(inside))] - ta) < 1e-9
+
+
+def test_the_recording_draws_each_agent_s_target_when_it_is_not_the_goal(tmp_path):
+    """trajectory.npz holds the point each agent steered to, and the recording a line to it
+    (``world/fleet/targets``) while it is a detour point: seed 3's first detour is at 4.36 s."""
+    from test_liveness import DOOR_CROWD
+    from ftcbf_mj.recording.readback import list_entities
+
+    res = fm.run(DOOR_CROWD, out_dir=tmp_path, overrides={"duration": 5.0})
+    tr = res.trajectory
+    goal = np.asarray(tr["goal"])
+    goal = goal if goal.ndim == 2 else goal[0]
+    on = tr["detour"] > 0
+    assert on.any()
+    off_goal = np.linalg.norm(tr["target"].astype(float) - goal[None], axis=2) > 0.1
+    assert np.all(off_goal[on])  # a detour point is never the goal
+    assert not np.any(off_goal[:100])  # before anyone stalls, parks or detours: every target is the goal
+    assert "/world/fleet/targets" in list_entities(tmp_path / "recording.rrd")

@@ -231,6 +231,7 @@ class FleetController:
             qp=qp,
             solution=sol,
             waypoint=self.waypoint.copy() if self.p.has_waypoints else None,
+            target=np.array(self.target, dtype=float, copy=True),
             detour=self.detours.remaining() if self.detours.enabled else None,
             replanned=self.detours.replanned.copy() if self.detours.enabled else None,
             n_obstacle_rows=diag.n_obstacle,

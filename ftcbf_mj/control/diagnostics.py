@@ -56,6 +56,7 @@ class ControlOutput:
     qp: QPBatch | None = None  # the distributed controller's QPs (None for the baselines)
     solution: QPSolution | None = None
     waypoint: np.ndarray | None = None  # (N,) int, index of the current target (W_i: the goal); None: no waypoints
+    target: np.ndarray | None = None  # (N, 2) the point each agent steered to: goal, waypoint, detour or yielding target
     detour: np.ndarray | None = None  # (N,) int, detour points still ahead (0: none, .detour); None: no auto routes
     replanned: np.ndarray | None = None  # (N,) bool, a detour was planned this step; None: no auto routes
     n_obstacle_rows: np.ndarray | None = None  # (N,) obstacle rows in each QP (None: no obstacles)

@@ -28,6 +28,9 @@ Entity layout (``<q>`` is a per-agent quantity, see ``SERIES_QUANTITIES``)::
     world/fleet/commands      QP velocity command x 0.5 s, arrow from the controlled point,
                               skipped above ``commands_max_agents``
     world/fleet/sensing       sensing circle (thin), skipped above ``sensing_max_agents``
+    world/fleet/targets       a thin line from the controlled point to the point the agent steers
+                              to, for the agents whose target is not their goal (a waypoint, a
+                              detour point, a parked robot's yielding target), per step
     world/trails              one segment per agent per ``trail_stride`` steps; the
                               blueprint shows this entity's whole history up to the cursor
     world/links/constrained   neighbour links that entered the QP (bright)
@@ -192,6 +195,7 @@ class Recorder:
             line=0.0015 * float(np.hypot(xmax - xmin, ymax - ymin)),
         )
         self._last_trail: np.ndarray | None = None
+        self._targets_shown = False  # some agent's target line was drawn (later steps must clear it)
         self._last_trail_step: int | None = None
         self._closed = False
         self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -327,6 +331,8 @@ class Recorder:
             rec.log("world/fleet/sensing", rr.Ellipses2D.from_fields(
                 half_sizes=np.stack([rs, rs], 1), colors=np.concatenate([s.colors, np.full((n, 1), 45, np.uint8)], 1),
                 line_radii=[0.5 * line], draw_order=3.0, show_labels=False), static=True)
+        rec.log("world/fleet/targets", rr.LineStrips2D.from_fields(
+            radii=[1.0 * line], draw_order=11.0, show_labels=False), static=True)
         rec.log("world/trails", rr.LineStrips2D.from_fields(
             colors=np.concatenate([s.colors, np.full((n, 1), 200, np.uint8)], 1), radii=[line], draw_order=8.0,
             show_labels=False), static=True)
@@ -397,9 +403,24 @@ class Recorder:
                  columns=rr.LineStrips2D.columns(strips=strips).partition([len(dd)] * S))
         if self.draw_sensing:
             send("world/fleet/sensing", indexes=idx, columns=rr.Ellipses2D.columns(centers=centres).partition(per_step))
+        self._log_targets(chunk, idx, S, pts.reshape(S, n, 2))
         self._log_trails(chunk, pos)
         if self.draw_links:
             self._log_links(chunk, idx, S, pos)
+
+    def _log_targets(self, chunk: StepChunk, idx: list, S: int, pts: np.ndarray) -> None:
+        """Lines from the controlled points to the targets that are not the goals (entity layout)."""
+        tg = np.asarray(chunk.target, dtype=np.float32)  # (S, N, 2), NaN where not reported
+        goals = np.asarray(self.static.goals, dtype=np.float32)[None]
+        off = np.all(np.isfinite(tg), axis=2) & np.any(np.abs(tg - goals) > 1e-4, axis=2)
+        if not off.any() and not self._targets_shown:
+            return  # nothing to draw yet (and nothing drawn to clear)
+        self._targets_shown = True
+        k, i = np.nonzero(off)
+        strips = line_strips(np.stack([pts[k, i], tg[k, i]], axis=1))
+        counts = off.sum(axis=1)
+        self.rec.send_columns("world/fleet/targets", indexes=idx, columns=[
+            *rr.LineStrips2D.columns(strips=strips, class_ids=self._s.class_ids[i]).partition(counts)])
 
     def _log_trails(self, chunk: StepChunk, pos: np.ndarray) -> None:
         n = self._s.n
