@@ -175,8 +175,11 @@ class Trace:
             self._stall_since[i] = tk
             self.events.append(Event(tk, k, i, "stall", f"{names[i]} stalled (V = {float(a.V[k, i]):.3g}): too little "
                                      f"progress toward its goal over the stall window"))
+        new_target = a.replanned[k] | ((a.waypoint[k] != a.waypoint[k - 1]) | (a.detour[k] != a.detour[k - 1])
+                                       if k else False)
         for i in np.flatnonzero(~stalled & self._was_stalled).tolist():
-            how = "arrived" if a.V[k, i] <= 0 else "progress resumed"
+            # a new target (waypoint passed, detour planned or its point passed) restarts the window
+            how = "arrived" if a.V[k, i] <= 0 else "new target" if new_target[i] else "progress resumed"
             self.events.append(Event(tk, k, i, "stall_end", f"{names[i]}: stall ended ({how}) after "
                                      f"{tk - self._stall_since[i]:.2f} s"))
         self._was_stalled = stalled

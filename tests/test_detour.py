@@ -144,6 +144,10 @@ def test_door_crowd_pushed_against_the_wall_re_plans_and_arrives_by_T():
     s, tr = res.summary, res.trajectory
     detour_events = [e for e in res.events if e.kind == "detour"]
     assert s["detours"] == len(detour_events) == int(tr["replanned"].sum()) > 0
+    # a detour is planned for a stalled agent and restarts its window: its stall ends there, for a new target
+    ends = {(e.step, e.agent): e.message for e in res.events if e.kind == "stall_end"}
+    for e in detour_events:
+        assert "(new target)" in ends[(e.step, e.agent)], (e, ends.get((e.step, e.agent)))
     t = tr["t"]
     n_wp = tr["n_waypoints"]
     for i, ta in enumerate(res.arrival_time_s):

@@ -191,6 +191,8 @@ HOSTILE = [
      "agents[0].start: [0.0, 0.0] is outside the agent's safe_set"),
     ("goal outside workspace", GOOD + "\n[workspace]\nbox = { lo = [-1, -1], hi = [2, 3] }\n",
      "agents[0].goal: [3.0, 0.0] is outside the agent's workspace"),
+    ("waypoint outside workspace", AG0("waypoints = [[20.0, 0.0]]") + "\n[workspace]\nbox = { lo = [-1, -1], hi = [4, 3] }\n",
+     "agents[0].waypoints[0]: [20.0, 0.0] is outside the agent's workspace"),
     ("workspace an ellipse", GOOD + "\n[workspace]\nellipse = { semi_axes = [10, 10] }\n", "workspace: must be box"),
     ("safe set empty", AG0("safe_set = {}"), "agents[0].safe_set: must hold exactly one of"),
     ("safe set both kinds", AG0("safe_set = { ellipse = { semi_axes = [5, 5] }, box = { lo = [-5, -5], hi = [5, 5] } }"),

@@ -6,7 +6,7 @@ Errors (:class:`~ftcbf_mj.errors.SceneError`, one line ``src: key: problem``):
   d_s > 0, eps >= 0, R_s > d_s + eps, weights and gains > 0, rates and margins >= 0.
 * :func:`check_physical_sense`, Theorem 2's preconditions and plain geometry:
 
-  - every start and goal inside the agent's safe set and the workspace (h_S < 0);
+  - every start, goal and waypoint inside the agent's safe set and the workspace (h_S < 0);
   - agents x control steps at most ``MAX_AGENT_STEPS``; T at least one control period;
   - no two bodies overlapping at start: ||p_i - p_j|| >= r_i + r_j;
   - for a pair where at least one agent avoids the other, starts more than
@@ -138,7 +138,8 @@ def check_physical_sense(scene: Scene) -> None:
     src = scene.source
     starts = np.array([a.start[:2] for a in scene.agents])
     for a in scene.agents:
-        for label, p in (("start", a.start[:2]), ("goal", a.goal)):
+        points = [("start", a.start[:2]), ("goal", a.goal)] + [(f"waypoints[{j}]", w) for j, w in enumerate(a.waypoints)]
+        for label, p in points:
             for set_name, s in (("safe_set", a.safe_set), ("workspace", scene.workspace)):
                 if s is not None and safe_set_value(s, np.array(p)) >= 0:
                     raise SceneError(src, f"{_agent_path(scene, a)}.{label}",
