@@ -178,6 +178,8 @@ def summarize(run: RunData) -> dict:
         "min_agent_obstacle_clearance_m": [_f(x) for x in (oc.min(axis=0) if S else np.full(n, np.inf))],
         "obstacle_row_overflow": int(run.obstacle_overflow),
         "waypoints": [len(a.waypoints) for a in sc.agents] if with_wp else None,
+        # the waypoints themselves, as the run followed them (route = "auto": as planned before the run)
+        "waypoint_points": [[[float(x), float(y)] for x, y in a.waypoints] for a in sc.agents] if with_wp else None,
         "routes": [a.route for a in sc.agents] if with_wp or any(a.route != "straight" for a in sc.agents) else None,
         "final_leg_start_s": [_f(x) for x in leg_start] if with_wp else None,  # step times: rounded
         "safe_set_violations": safe_viol_steps,

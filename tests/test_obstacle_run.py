@@ -234,6 +234,7 @@ def test_waypoints_lead_round_the_wall_and_arrival_waits_for_them():
     s = res.summary
     assert s["obstacle_collisions"] == 0 and s["min_obstacle_clearance_m"] >= 0
     assert s["goals_reached"] == 1 and s["waypoints"] == [2]
+    assert s["waypoint_points"] == [[[-0.9, 2.5], [0.9, 2.5]]]
     tr = res.trajectory
     assert set(np.unique(tr["waypoint"][:, 0])) == {0, 1, 2}
     first_leg_end = float(s["final_leg_start_s"][0])
