@@ -288,12 +288,13 @@ def plan_routes(starts: np.ndarray, goals: np.ndarray, clearances: np.ndarray | 
                 obstacles: Sequence[Obstacle] | ObstacleSet,
                 bounds: tuple[Sequence[float], Sequence[float]] | None = None,
                 source: str = "", keys: Sequence[str] | None = None,
-                min_clearances: np.ndarray | float | None = None) -> list[np.ndarray]:
+                min_clearances: np.ndarray | float | None = None, start_note: str = "") -> list[np.ndarray]:
     """Waypoints for every agent (one graph per distinct clearance); SceneError naming ``keys[i]``
     (default ``agents[i].route``) when agent i has no route.
 
     ``starts`` and ``goals`` are (N, 2) controlled-point positions; ``clearances`` (N,) or scalar;
-    ``min_clearances`` (N,) or scalar, when given, shortcuts each route down to that clearance.
+    ``min_clearances`` (N,) or scalar, when given, shortcuts each route down to that clearance;
+    ``start_note`` follows the start's coordinates in the no-route message (what that point is).
     """
     s = np.asarray(starts, dtype=float).reshape(-1, 2)
     g = np.asarray(goals, dtype=float).reshape(-1, 2)
@@ -314,7 +315,7 @@ def plan_routes(starts: np.ndarray, goals: np.ndarray, clearances: np.ndarray | 
             graphs[ci] = RouteGraph.build(S, ci, bounds)
         w = graphs[ci].route(s[i], g[i])
         if w is None:
-            raise SceneError(source, key, f"no route from ({s[i, 0]:g}, {s[i, 1]:g}) to ({g[i, 0]:g}, {g[i, 1]:g}) "
+            raise SceneError(source, key, f"no route from ({s[i, 0]:g}, {s[i, 1]:g}){start_note} to ({g[i, 0]:g}, {g[i, 1]:g}) "
                                           f"keeps {ci:.3g} m (body radius + lookahead + margin) from every obstacle"
                                           f"{' inside the workspace' if bounds is not None else ''}: widen the gap, "
                                           "move the start or goal, or give waypoints")

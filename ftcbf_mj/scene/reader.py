@@ -314,8 +314,9 @@ def _planned_routes(scene: Scene) -> Scene:
         stops = [q0] + [np.array(w) for w in a.waypoints] + [np.array(a.goal)]
         way: list[tuple[float, float]] = []
         for leg in range(len(stops) - 1):
+            note = " (the controlled point at the start, lookahead ahead of it)" if leg == 0 and a.robot.lookahead else ""
             w = plan_routes(stops[leg][None], stops[leg + 1][None], R + ROUTE_MARGIN, scene.obstacles, bounds,
-                            scene.source, [f"{agent_path(scene, a)}.route"], R + ROUTE_MARGIN / 2)[0]
+                            scene.source, [f"{agent_path(scene, a)}.route"], R + ROUTE_MARGIN / 2, note)[0]
             way += [(float(x), float(y)) for x, y in np.asarray(w).reshape(-1, 2)]
             if leg < len(stops) - 2:
                 way.append((float(stops[leg + 1][0]), float(stops[leg + 1][1])))
