@@ -32,11 +32,19 @@ SPEED_MARGIN = 1.1  # v_ref / s_box of the direction cap: the box binds along th
 
 
 @njit(cache=True, inline="always")
+def preferred_speed(c, g, decay, q, w_u, w_1):
+    """s*(y) = (q y + w_1 y^2 v_FxT) / (w_u + w_1 y^2), y = g / c, v_FxT = decay / g: the speed along
+    the goal direction the CLF row prefers, with delta_1 eliminated (module doc); g > 0, c > 0."""
+    v_fxt = decay / g
+    y = g / c
+    return (q * y + w_1 * (y * y) * v_fxt) / (w_u + w_1 * (y * y))
+
+
+@njit(cache=True, inline="always")
 def _preferred_speed_cap(c, v_ref, g, decay, q, w_u, w_1):
     """c raised to g / y_ref where s*(g / c) > v_ref (module doc), else c."""
     v_fxt = decay / g
-    y = g / c
-    s_star = (q * y + w_1 * (y * y) * v_fxt) / (w_u + w_1 * (y * y))
+    s_star = preferred_speed(c, g, decay, q, w_u, w_1)
     disc = q * q + 4.0 * w_1 * w_u * v_ref * (v_fxt - v_ref)
     if s_star > v_ref and disc >= 0:
         y_ref = 2.0 * w_u * v_ref / (q + math.sqrt(disc if disc >= 0.0 else 0.0))

@@ -33,9 +33,15 @@ in circles away from its goal.)  With the speed rule the deadlocked agents are t
 
 While deadlocked, the linear cost on v gets a term pulling to the right of the goal direction t,
 scaled to the CLF row's own pull on v, P = min((q + w_1 max(delta_1, 0)) |grad V| / c, 1e6)
-(c the CLF row's slack coefficient, V for the printed row, :func:`.clf_kernel.clf_coefficients`):
+(c the CLF row's slack coefficient, V for the printed row, :func:`.clf_kernel.clf_coefficients`),
+and for the bias at most w_v s* (w_v = w_u + w_s the cost's weight on v; s* = (q y + w_1 y^2 v_FxT)
+/ (w_u + w_1 y^2), y = |grad V| / c, v_FxT = decay / |grad V|, the speed along t the CLF row prefers
+with delta_1 eliminated), so that the sideways speed it asks for is at most b times s*.  Near the
+goal c -> V makes the first term grow like 1 / V while s* falls; without the cap a holonomic robot
+0.2 m from its goal, deadlocked beside a parked neighbour, orbited it at the box's 7 m/s
+(docs/liveness.md, section 19):
 
-    v_f -= s_i b(tau) P R(-90 deg) t,    b(tau) = min(b_dl (1 + g tau), max(b_dl + f_i (b_max - b_dl), b_dl)),
+    v_f -= s_i b(tau) min(P, w_v s*) R(-90 deg) t,    b(tau) = min(b_dl (1 + g tau), max(b_dl + f_i (b_max - b_dl), b_dl)),
 
 s_i = +1 (right) or -1 (left) the episode's side, tau its age, b_dl = ``deadlock_bias`` (dimensionless: 1 turns the preferred direction by
 45 degrees), g = ``deadlock_growth``, b_max = ``deadlock_bias_max``, f_i = clip(togo_i / R_s, 0, 1)
@@ -130,6 +136,7 @@ class DeadlockMonitor:
                       p.deadlock_speed, p.deadlock_time, p.sensing_radius, p.max_speed, p.stall_fraction,
                       p.stall_progress, p.deadlock_bias, p.deadlock_growth, p.deadlock_bias_max,
                       p.deadlock_episode_max, p.anticipation, p.anticipation_min_speed, p.avoids, p.q, p.w_clf,
+                      p.w_input, -qp.b[:, CLF_ROW], qp.v_w[:, 0],
                       self.last_delta1, self._win,
                       self._since, self.stall, self._slow, self._arrived, self._togo, self._episode_age,
                       self._episode_end, self.side, self.deadlocked, stalled, deadlocked)

@@ -11,7 +11,9 @@ module doc of :mod:`.deadlock`; this is their only copy), agent by agent, in thr
    over the neighbours whose estimated speed |v^_j| is at least s_i (``anticipation_min_speed``) and,
    toward the goal, whose gap |r| - D_ij is under togo_i (a neighbour beyond the goal is not in the way);
 3. per agent: v_f -= s_i b(tau) P R(-90 deg) t (deadlocked) and v_f -= a_i min(1, w_i) f_i P R(-90 deg) t
-   (anticipation), P = min((q + w_1 max(delta_1, 0)) |grad V| / max(c, 1e-12), MAX_PULL).
+   (anticipation), P = min((q + w_1 max(delta_1, 0)) |grad V| / max(c, 1e-12), MAX_PULL); the
+   deadlock bias's P is also at most w_v max(s*, 0) where |grad V| > 1e-12 and c > 0, s* the CLF
+   row's preferred speed (``clf_kernel.preferred_speed``; :mod:`.deadlock`).
 
 The operations are those of the numpy code they replaced, in the same order (IEEE double, no
 fast-math), so every result is the same to the bit.  State arrays are updated in place; the
@@ -25,6 +27,8 @@ import math
 import numpy as np
 from numba import njit
 
+from .clf_kernel import preferred_speed
+
 MAX_PULL = 1e6  # cap of the bias scale (V -> 0 at the goal boundary)
 MOVING = 4.0  # x deadlock_speed: faster than this an agent (or, to the anticipation, a neighbour) is moving
 
@@ -33,12 +37,13 @@ MOVING = 4.0  # x deadlock_speed: faster than this an agent (or, to the anticipa
 def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pair_reach, pair_v, k, dt,
                   deadlock_speed, deadlock_time, sensing_radius, max_speed, stall_fraction, stall_progress,
                   deadlock_bias, deadlock_growth, deadlock_bias_max, episode_max, anticipation,
-                  anticipation_min_speed, avoids, q, w_clf,
+                  anticipation_min_speed, avoids, q, w_clf, w_input, decay, v_w,
                   last_delta1, win, since, stall, slow, arrived, togo_buf, episode_age, episode_end, side,
                   deadlocked, stalled_out, deadlocked_out):
     """One step of the monitor (module doc); ``k`` this step's index, the ring buffer's row k % rows;
     ``pair_i`` the observers of the sensed pairs (in sight), and with ``anticipate`` their offsets
-    ``pair_r`` = x^_j - x_i, reaches D_ij and estimated velocities ``pair_v`` = v^_j for the anticipation."""
+    ``pair_r`` = x^_j - x_i, reaches D_ij and estimated velocities ``pair_v`` = v^_j for the anticipation;
+    ``decay`` (N,) the CLF row's a_1 V^g_1 + a_2 V^g_2 and ``v_w`` (N,) the cost's weight on v."""
     n = V.shape[0]
     insight = np.zeros(n, dtype=np.bool_)
     for p in range(pair_i.shape[0]):
@@ -136,10 +141,14 @@ def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pa
         pull = (q[i] + w_clf[i] * max(last_delta1[i], 0.0)) * gnorm[i] / max(coef[i], 1e-12)
         pull = min(pull, MAX_PULL)
         if dlk:
+            bias_pull = pull  # at most the CLF row's own preferred speed (module doc)
+            if gnorm[i] > 1e-12 and coef[i] > 0:
+                s_star = preferred_speed(coef[i], gnorm[i], decay[i], q[i], w_input[i], w_clf[i])
+                bias_pull = min(pull, v_w[i] * max(s_star, 0.0))
             b0 = deadlock_bias[i]
             b = min(b0 * (1.0 + deadlock_growth[i] * episode_age[i]),
                     max(b0 + fade[i] * (deadlock_bias_max[i] - b0), b0))
-            s = side[i] * b * pull
+            s = side[i] * b * bias_pull
             v_f[i, 0] -= s * ty[i]
             v_f[i, 1] -= s * (-tx[i])
         if ant:
