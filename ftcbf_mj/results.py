@@ -19,7 +19,7 @@ from .metrics import clf_reach_radius, fixed_time_consistency, path_lengths, rev
 from .obstacles import Obstacle
 from .options import ROBOT_KINDS
 from .robots import DIFFDRIVE, speed_toward
-from .steps import EVENT_KINDS, step_array_names
+from .steps import EVENT_KINDS, on_final_leg, step_array_names
 from .trace import RunData
 
 INPUT_TOL = 1e-6  # m/s or rad/s of slack in the input-limit check (solver tolerance)
@@ -50,7 +50,7 @@ def final_leg(run: RunData) -> np.ndarray:
     """(S, N) bool: the agent steers to its goal (every waypoint passed, no detour; always True without
     waypoints and auto routes)."""
     n_wp = np.array([len(a.waypoints) for a in run.scene.agents])
-    return (run.waypoint >= n_wp[None, :]) & (run.detour == 0)
+    return on_final_leg(run.waypoint, run.detour, n_wp[None, :])
 
 
 def arrival_times(run: RunData, t_steps: np.ndarray) -> np.ndarray:

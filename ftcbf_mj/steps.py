@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Event", "EVENT_KINDS", "StepArrays", "step_array_names", "step_fields"]
+__all__ = ["Event", "EVENT_KINDS", "StepArrays", "on_final_leg", "step_array_names", "step_fields"]
 
 EVENT_KINDS = ("fallback", "contact", "obstacle_contact", "goal_reached", "deadlock", "stall", "stall_end", "detour",
                "fault")
@@ -103,3 +103,10 @@ def step_fields() -> tuple:
 def step_array_names() -> tuple[str, ...]:
     """The per-step field names, in order."""
     return tuple(f.name for f in fields(StepArrays))
+
+
+def on_final_leg(waypoint: np.ndarray, detour: np.ndarray, n_waypoints: np.ndarray) -> np.ndarray:
+    """(..., N) bool: the agent steers to its goal, every waypoint passed and no detour point ahead
+    (``waypoint`` and ``detour`` as in :class:`StepArrays`, of one step or of many); an agent is
+    in its goal set only where this holds and V <= 0."""
+    return (waypoint >= n_waypoints) & (detour == 0)

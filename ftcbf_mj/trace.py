@@ -28,7 +28,7 @@ from .control.diagnostics import CAUSE_NAMES
 from .control.solvers.problem import STATUS_NAMES, STATUS_SOLVED
 from .recording.types import StepChunk
 from .scene import Scene
-from .steps import Event, StepArrays
+from .steps import Event, StepArrays, on_final_leg
 
 __all__ = ["RunData", "Trace"]
 
@@ -162,7 +162,7 @@ class Trace:
         for i in np.flatnonzero(status != STATUS_SOLVED)[:MAX_FALLBACK_EVENTS_PER_STEP].tolist():
             self.events.append(Event(tk, k, i, "fallback",
                                      f"{names[i]}: QP {STATUS_NAMES[int(status[i])]}, fallback command used"))
-        inside = (a.V[k] <= 0) & (a.waypoint[k] >= self.n_waypoints) & (a.detour[k] == 0)
+        inside = (a.V[k] <= 0) & on_final_leg(a.waypoint[k], a.detour[k], self.n_waypoints)
         for i in np.flatnonzero(inside & ~self._arrived).tolist():
             self.events.append(Event(tk, k, i, "goal_reached", f"{names[i]} reached its goal at {tk:.2f} s"))
         self._arrived |= inside

@@ -419,8 +419,8 @@ class Recorder:
         k, i = np.nonzero(off)
         strips = line_strips(np.stack([pts[k, i], tg[k, i]], axis=1))
         counts = off.sum(axis=1)
-        self.rec.send_columns("world/fleet/targets", indexes=idx, columns=[
-            *rr.LineStrips2D.columns(strips=strips, class_ids=self._s.class_ids[i]).partition(counts)])
+        self.rec.send_columns("world/fleet/targets", indexes=idx,
+                              columns=rr.LineStrips2D.columns(strips=strips, class_ids=self._s.class_ids[i]).partition(counts))
 
     def _log_trails(self, chunk: StepChunk, pos: np.ndarray) -> None:
         n = self._s.n
