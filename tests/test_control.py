@@ -742,3 +742,48 @@ def test_safe_set_row_of_a_rate_limited_robot_lets_it_brake_before_the_boundary(
     a, dt = p.brake_accel[i], p.control_dt
     s_brake = float(np.roots([1.0 / (2.0 * a), dt, -d]).real.max())  # s dt + s^2 / (2 a) = d
     assert 0 < outward <= s_brake + 1e-9, (outward, s_brake, d)
+
+
+def test_bias_episode_that_carries_its_agent_away_ends_and_flips_side():
+    """An episode ends when its agent has got 0.4 R_s farther from its goal than when the episode
+    began (pushed along by the neighbour it was turning for), and the next episode pulls to the other
+    side; an agent that stays where it is keeps its episode and its side."""
+    sc = load_scene(stress.symmetric_swap(2, radius=3.0, duration=1.0))
+    params = fleet_params(sc)
+    params.anticipation[:] = 0.0
+    params.goal[:] = np.array([[-3.0, 0.0], [3.0, 0.0]])  # agent 0 heads -x: its right is +y
+    win = int(round(params.stall_window[0] / params.control_dt))
+    carry = 0.4 * params.sensing_radius[0]
+
+    def episode(shift_per_step: float, steps: int):
+        ctrl = FleetController(params)
+        sides, flags, pulls = [], [], []
+        for k in range(win + 2 + steps):
+            x0 = 0.5 + shift_per_step * max(k - (win + 2), 0)  # agent 0 pushed away from its goal (+x)
+            pts = np.array([[x0, 0.0], [x0 - 1.0, 0.0]])
+            obs = _obs(pts, np.zeros((2, 2)), [[0, 1], [1, 0]])
+            qp, diag = ctrl.assemble(obs)
+            v_f0 = qp.v_f.copy()
+            ctrl.deadlock.apply(qp, params, obs.own_velocity, diag.V, obs)
+            flags.append(bool(ctrl.deadlock.deadlocked[0]))
+            sides.append(float(ctrl.deadlock.side[0]))
+            pulls.append((v_f0 - qp.v_f)[0].copy())
+        return flags, sides, pulls
+
+    flags, sides, pulls = episode(0.0, 3 * win)  # stays put: one episode throughout, right-hand
+    assert all(flags[win + 2:]) and set(sides) == {1.0}
+    assert all(p[1] > 0 for p, f in zip(pulls, flags) if f)  # heading -x, its right is +y
+
+    step = 0.01
+    flags, sides, pulls = episode(step, 4 * win)
+    r = params.goal_radius[0]
+    d = 3.5 + step * np.maximum(np.arange(len(flags)) - (win + 2), 0)  # agent 0's distance to its goal
+    togo = d - r * r / d  # 2 V / |grad V| for V = d^2 - r^2
+    start = flags.index(True)
+    end = start + flags[start:].index(False)
+    expect = start + int(np.argmax(togo[start:] - togo[start] > carry))
+    assert end == expect  # the episode ended the step it passed 0.4 R_s
+    assert sides[end] == -1.0
+    again = end + flags[end:].index(True)
+    assert again - end >= win  # the next episode waits a window, then pulls left (-y)
+    assert pulls[again][1] < 0

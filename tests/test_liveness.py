@@ -640,3 +640,32 @@ def test_a_deadlocked_robot_near_its_goal_does_not_orbit_it():
     assert orbit.sum() <= 20, (int(orbit.sum()), [(int(k), int(i)) for k, i in zip(*np.nonzero(orbit))][:5])
     fm.assert_safe(res)
     fm.assert_arrives(res)
+
+
+@pytest.mark.liveness
+def test_a_bias_episode_does_not_carry_its_robot_away():
+    """Liveness seed 81 (20 holonomic robots, input box 1 m/s, R_s = 2.5 m): agent 19's bias
+    episode pulled it into the path of agent 0, which crossed on its right, and the pair row then let
+    it move only along agent 0: the two went 4 s side by side and agent 19 was carried 2.9 m farther
+    from its goal before the time-out ended the episode.  An episode now ends once its robot is
+    0.4 R_s farther from its goal than where it began (control/deadlock.py): over every episode of
+    every robot the distance to go (2 V / |grad V|) grows by at most that, and one step's motion."""
+    data = liveness.scene_for_seed(81)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = fm.run(data, recording=False)
+    tr = res.trajectory
+    goals = np.array([a["goal"] for a in data["agents"]])
+    r = np.array([a.get("goal_radius", data["controller"].get("goal_radius", 0.1)) for a in data["agents"]])
+    d = np.maximum(np.linalg.norm(tr["point"] - goals[None], axis=2), 1e-9)
+    togo = d - r[None] ** 2 / d  # 2 V / |grad V| for V = d^2 - r^2
+    bound = 0.4 * data["controller"]["sensing_radius"] + 2.0 * data["controller"]["input_limit"] * 0.01
+    worst = 0.0
+    for i in range(d.shape[1]):
+        on = tr["deadlocked"][:, i].astype(int)
+        starts = np.flatnonzero(np.diff(np.r_[0, on]) == 1)
+        ends = np.flatnonzero(np.diff(np.r_[on, 0]) == -1)
+        for a, b in zip(starts, ends):
+            worst = max(worst, float(togo[a:b + 1, i].max() - togo[a, i]))
+    assert 0.5 < worst <= bound, worst  # episodes do carry robots (it fails at 2.9 m on the code before)
+    fm.assert_safe(res)

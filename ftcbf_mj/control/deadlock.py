@@ -25,9 +25,14 @@ final goal counts as reached.  The stalled agents are the deadlocked ones (bias 
 Resolution runs in *episodes* (progress rule): an episode starts when an agent that avoids others
 is stalled with a neighbour in sight and none ended within the last window; it lasts while the
 agent is away from its goal, has a neighbour in sight and makes no progress (speed toward the
-goal under 4 ``deadlock_speed``), for at most ``deadlock_episode_max`` s (0: no limit).  An episode
-that times out still stalled flips the side of the next one (right <-> left: a wall or a parked
-crowd on the right); any other end restores the right-hand side.  The agents in an episode are the *deadlocked* ones.  (Switching
+goal under 4 ``deadlock_speed``), for at most ``deadlock_episode_max`` s (0: no limit), and only while
+it does not carry the agent away: an episode ends once the agent's togo exceeds its value at the
+episode's start by 0.4 R_s (``deadlock_kernel.CARRIED``; re-based when the target changes).  A
+neighbour crossing the agent's path on its right-hand side pushed a holonomic robot 2.4 m back from
+its goal in 4 s: the bias pulled it into the crosser's path, the pair row made it give way along
+the crosser's motion, and only the time-out flipped it (docs/liveness.md, section 20).  An episode
+that times out still stalled, or ends carried, flips the side of the next one (right <-> left: a
+wall, a parked crowd or a crosser on the right); any other end restores the right-hand side.  The agents in an episode are the *deadlocked* ones.  (Switching
 the bias with the stall flag itself flickers, and a bias left on after the agent got free drove it
 in circles away from its goal.)  With the speed rule the deadlocked agents are the stalled ones.
 
@@ -105,6 +110,7 @@ class DeadlockMonitor:
         self._since = np.zeros(n, dtype=np.int64)  # step its window last restarted (target change)
         self._episode_age = np.zeros(n)  # s the current resolution episode has lasted
         self._episode_end = np.full(n, -(10 ** 9), dtype=np.int64)  # step the last episode ended
+        self._episode_togo = np.zeros(n)  # togo when the current episode started
         self.side = np.ones(n)  # +1: the episode's bias pulls to the right of the goal direction, -1: left
 
     def apply(self, qp: QPBatch, p: FleetParams, own_velocity: np.ndarray, V: np.ndarray,
@@ -139,7 +145,7 @@ class DeadlockMonitor:
                       p.w_input, -qp.b[:, CLF_ROW], qp.v_w[:, 0],
                       self.last_delta1, self._win,
                       self._since, self.stall, self._slow, self._arrived, self._togo, self._episode_age,
-                      self._episode_end, self.side, self.deadlocked, stalled, deadlocked)
+                      self._episode_end, self.side, self._episode_togo, self.deadlocked, stalled, deadlocked)
         self.stalled, self.deadlocked = stalled, deadlocked
         self._k += 1
 

@@ -5,7 +5,9 @@ module doc of :mod:`.deadlock`; this is their only copy), agent by agent, in thr
 
 1. per agent: t = -grad V / |grad V|, progress = v . t, the speed rule's timer and flags,
    togo = 2 max(V, 0) / |grad V|, f_i = clip(togo / R_s, 0, 1) (1 toward a waypoint), the
-   progress rule over the window W (ring buffer of togo), the episodes (start, keep, end, side);
+   progress rule over the window W (ring buffer of togo), the episodes (start, keep, end, side;
+   an episode ends carried once togo exceeds its value at the episode's start, or at the latest
+   target change, by ``CARRIED`` R_s);
 2. per sensed pair (i sees j), the anticipation weight
    w_i = sum_j clip(1 - (|r| - D_ij) / (R_s - D_ij), 0, 1) max(0, r . t_i / |r|), r = x^_j - x_i,
    over the neighbours whose estimated speed |v^_j| is at least s_i (``anticipation_min_speed``) and,
@@ -30,6 +32,7 @@ from numba import njit
 from .clf_kernel import preferred_speed
 
 MAX_PULL = 1e6  # cap of the bias scale (V -> 0 at the goal boundary)
+CARRIED = 0.4  # x R_s: an episode whose agent got this much farther from its goal ends, the side flipped
 MOVING = 4.0  # x deadlock_speed: faster than this an agent (or, to the anticipation, a neighbour) is moving
 
 
@@ -39,7 +42,7 @@ def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pa
                   deadlock_bias, deadlock_growth, deadlock_bias_max, episode_max, anticipation,
                   anticipation_min_speed, avoids, q, w_clf, w_input, decay, v_w,
                   last_delta1, win, since, stall, slow, arrived, togo_buf, episode_age, episode_end, side,
-                  deadlocked, stalled_out, deadlocked_out):
+                  episode_togo, deadlocked, stalled_out, deadlocked_out):
     """One step of the monitor (module doc); ``k`` this step's index, the ring buffer's row k % rows;
     ``pair_i`` the observers of the sensed pairs (in sight), and with ``anticipate`` their offsets
     ``pair_r`` = x^_j - x_i, reaches D_ij and estimated velocities ``pair_v`` = v^_j for the anticipation;
@@ -97,15 +100,20 @@ def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pa
         limit = episode_max[i] if episode_max[i] > 0 else np.inf
         timed_out = episode_age[i] >= limit
         dl = deadlocked[i]
-        keep = dl and on and not moving and not timed_out
+        if since[i] == k:
+            episode_togo[i] = togo  # a new target: togo jumps by the next leg, which is not being carried
+        carried = dl and (togo - episode_togo[i] > CARRIED * sensing_radius[i])
+        keep = dl and on and not moving and not timed_out and not carried
         start = stalled_i and on and not dl and (k - episode_end[i] >= W)
         ended = dl and not keep
         if ended:
             episode_end[i] = k
-            if on and not moving and timed_out:
+            if on and not moving and (timed_out or carried):
                 side[i] = -side[i]
             else:
                 side[i] = 1.0
+        if start:
+            episode_togo[i] = togo
         if stall_progress[i]:
             now = keep or start
         else:
