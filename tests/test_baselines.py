@@ -15,7 +15,7 @@ import pytest
 import ftcbf_mj as fm
 from ftcbf_mj.baselines import check_available, make_controller, senses_neighbours
 from ftcbf_mj.errors import UsageError
-from ftcbf_mj.experiments import bench
+from ftcbf_mj.experiments import bench, stress
 from ftcbf_mj.inputs import fleet_params
 from ftcbf_mj.options import CONTROLLERS
 from ftcbf_mj.robots import wheel_limit_rows
@@ -40,6 +40,19 @@ def test_centralized_keeps_its_pair_rows():
     scene = build_scene(bench.scene_dict("t", n=10, duration=1.5))
     data = simulate(scene, engine="ideal", controller="centralized")
     assert np.nanmin(data.min_distance) >= 0.5
+
+
+def test_centralized_drives_brake_within_their_wheels():
+    """8 differential drives swapping on a circle of radius 2 m, MuJoCo: with one gamma for every pair
+    (0.5 / dt) and no rate rows the centre asked them to fall from 1.5 to 0.3 m/s in one period, they
+    could not follow, and they met at 0.437 m; each pair's gamma is now bounded by what its robots can
+    brake and the QP carries their rate rows (docs/reliability.md, "The centralised baseline")."""
+    res = fm.run(stress.symmetric_swap(8, radius=2.0, robot="diffdrive", duration=14.0), recording=False,
+                 controller="centralized", engine="mujoco")
+    d_s = res.scene.agents[0].controller.safety_distance
+    assert res.summary["min_pair_distance_m"] >= d_s
+    assert not [e for e in res.events if e.kind == "contact"]
+    assert np.all(np.isfinite(res.summary["arrival_time_s"]))
 
 
 def test_centralized_baseline_runs_through_the_same_api():
@@ -214,3 +227,28 @@ def test_nominal_runs_in_the_loop_and_arrives(engine):
     assert np.all(data.n_neighbors == 0)
     assert np.all(np.abs(data.command) <= 10.0 + 1e-9)
     assert np.all(np.any(data.V <= 0, axis=0))  # every robot reached its goal (no avoidance, 8 m away)
+
+
+def test_centralized_brakes_past_its_rate_rows_only_when_the_pair_rows_ask_it():
+    """Two drives head-on at full speed, put just outside d_c: no command within one period's rate step
+    keeps the pair row, so the QP is solved again with the wheel limits alone (fallback_infeasible), and
+    that command keeps the pair row and the wheel limits, both rebuilt here."""
+    from ftcbf_mj.control.solvers.problem import STATUS_FALLBACK_INFEASIBLE, STATUS_SOLVED
+
+    p = fleet_params(build_scene(stress.symmetric_swap(2, radius=2.0, robot="diffdrive", duration=14.0)))
+    ctrl = make_controller("centralized", p, "batched")
+    heading = np.array([0.0, np.pi])
+    for _ in range(100):  # far apart: both ramp up to full speed at their rate rows
+        out = ctrl.step(_obs(np.array([[-3.0, 0.0], [3.0, 0.0]]), heading))
+    assert np.all(out.status == STATUS_SOLVED) and out.command[0, 0] - out.command[1, 0] > 1.0  # closing
+    d_c = p.safety_distance[0] + 2 * p.lookahead[0] + 0.05
+    x = np.array([[-(d_c / 2 + 0.01), 0.0], [d_c / 2 + 0.01, 0.0]])
+    out = ctrl.step(_obs(x, heading))
+    assert np.all(out.status == STATUS_FALLBACK_INFEASIBLE)
+    v = out.command
+    r = x[0] - x[1]
+    h = r @ r - d_c**2
+    gamma = min(0.5 / p.control_dt, 2 * p.brake_accel[0] / (2 * p.max_speed[0]))
+    assert 2 * r @ (v[0] - v[1]) >= -gamma * h - 1e-5
+    A_w, b_w = wheel_limit_rows(heading, p.lookahead, p.wheel_radius, p.track_width, p.max_wheel_speed)
+    assert np.all(np.einsum("nkd,nd->nk", A_w, v) <= b_w + 1e-5)
