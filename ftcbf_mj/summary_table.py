@@ -15,6 +15,8 @@ lines the terminal shows:
   many never arrived and who (:func:`~ftcbf_mj.results.name_list`: the first 8 and
   ``and N more``), with no "last at" that would read as if everyone had.
 * ``fallbacks by cause``: ``qp_fallbacks_by_cause``; "obstacle" only for scenes with obstacles.
+  A baseline's fallbacks are not classified by row (the causes are the distributed QP's rows): for
+  ``controller`` other than "distributed" the row gives its fallback statuses instead.
 * ``check:`` only when the run was asked to check (``--check``): passed, or FAILED and why.
 """
 
@@ -71,6 +73,16 @@ def _floor_row(summary: dict) -> str:
             f"fallbacks solved pair-first, pair-row excess at most {summary['fallback_pair_excess_max_m_s']:.3f} m/s")
 
 
+def _cause_row(summary: dict) -> str:
+    """The ``fallbacks by cause`` row (module doc)."""
+    controller = summary.get("controller", "distributed")
+    if controller != "distributed":
+        return (f"infeasible {summary.get('qp_fallbacks_infeasible', 0)}, solver "
+                f"{summary.get('qp_fallbacks_solver', 0)} ({controller}: not classified by row)")
+    return ", ".join(f"{k} {v}" for k, v in summary.get("qp_fallbacks_by_cause", {}).items()
+                     if k != "obstacle" or summary.get("n_obstacles")) or "none"
+
+
 def _insert_after(rows: list[tuple[str, str]], name: str, row: tuple[str, str]) -> None:
     """Insert ``row`` into ``rows`` just after the row called ``name``."""
     rows.insert(next(k for k, (n, _) in enumerate(rows) if n == name) + 1, row)
@@ -90,8 +102,7 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         ("goals reached", _arrival_row(summary, agent_names)),
         ("input limit violations", str(summary["input_limit_violations"])),
         ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}"),
-        ("fallbacks by cause", ", ".join(f"{k} {v}" for k, v in summary.get("qp_fallbacks_by_cause", {}).items()
-                                         if k != "obstacle" or summary.get("n_obstacles")) or "none"),
+        ("fallbacks by cause", _cause_row(summary)),
         ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"),
         ("tracking error", f"max {summary['tracking_error_max']:.3f} m/s, p99 {summary['tracking_error_p99']:.3f} m/s"),
         ("speed", f"{summary['real_time_factor']:.1f}x real time, controller "

@@ -127,3 +127,14 @@ def test_an_interrupted_run_says_its_missing_agents_had_not_arrived_yet() -> Non
     s = summary([None, None])
     s["interrupted"], s["simulated_s"] = True, 1.0
     assert "none arrived when interrupted at 1.00 s" in row(format_table(s, [], "o"), "goals reached")
+
+
+def test_a_baselines_fallbacks_are_given_by_status_not_by_row() -> None:
+    s = summary([1.0]) | {"controller": "centralized", "qp_failures": 7, "qp_fallbacks_infeasible": 5,
+                          "qp_fallbacks_solver": 2,
+                          "qp_fallbacks_by_cause": {"pair": 0, "safe_set": 0, "input": 0, "none_violated": 0}}
+    assert row(format_table(s, [], "out", agent_names=names(1)), "fallbacks by cause") == (
+        "infeasible 5, solver 2 (centralized: not classified by row)")
+    s["controller"] = "distributed"
+    assert row(format_table(s, [], "out", agent_names=names(1)), "fallbacks by cause") == (
+        "pair 0, safe_set 0, input 0, none_violated 0")
