@@ -21,7 +21,8 @@ each brakes at gamma_ij w / 2.  Hence
     gamma_ij = min(gamma, 2 min(a_i, a_j) / (w_i + w_j)),   gamma = 0.5 / control_dt,
 
 with a_i the robot's braking capability (``brake_accel``, inf for an unlimited robot) and w_i the
-fastest its controlled point moves (speed cap, ``max_speed``, input box).  ``gamma`` alone keeps the
+fastest its controlled point moves (its speed cap, or ``max_speed``: the input box's diagonal, the
+wheels' limit).  ``gamma`` alone keeps the
 sampled loop from overshooting (h_{k+1} >= h_k (1 - gamma dt) to first order).
 
 Input rows: the distributed controller's own (:func:`~ftcbf_mj.control.rows.input_rows`: box or
@@ -73,8 +74,8 @@ class CentralizedController(BaselineController):
         self.d_c = params.safety_distance + params.lookahead * 2 + margin  # per agent (i's view)
         self.gamma = gamma if gamma is not None else 0.5 / params.control_dt
         self.pair_radius = pair_radius if pair_radius is not None else float(np.max(params.sensing_radius))
-        # the fastest each agent's controlled point moves: its speed cap, or the input box's side
-        self.speed = np.minimum(np.minimum(params.max_speed, params.speed_cap), params.input_limit)
+        # the fastest each agent's controlled point moves: its speed cap, or its top speed (box diagonal, wheels)
+        self.speed = np.minimum(params.max_speed, params.speed_cap)
         self.last_osqp_status = None
         self._u_prev = np.zeros((params.n, 2))
         self._prev_heading: np.ndarray | None = None  # None before the first step: robots start at rest
