@@ -300,9 +300,9 @@ SUITE_LATE = {
 }
 LATE_SEEDS += [_late(seed, f"{what} by T (session 22)", section=20) for seed, what in SUITE_LATE.items()]
 
-# Seeds whose outcome depends on the CPU the compiled kernels were built for (numba compiles for the
-# host): late on one AMD EPYC of session 22 or 23 and in by T on the other (docs/reliability.md,
-# "Liveness"), so neither outcome fails the test.
+# Seeds whose outcome depends on the machine (OpenBLAS picks its kernels by CPU, and the choice changes
+# a crowd's trajectories): late on one AMD EPYC of session 22 or 23 and in by T on the other
+# (docs/reliability.md, "Liveness"), so neither outcome fails the test.
 CPU_DEPENDENT = {79: "crossing diffdrive 9/10 on the CPU of session 23", 139: "dense mixed 16/17 on the CPU of session 22",
                  255: "dense mixed 14/15 on the CPU of session 22", 453: "circle mixed 13/14 on the CPU of session 23"}
 LATE_SEEDS += [pytest.param(seed, marks=pytest.mark.xfail(strict=False, reason=f"{what} (docs/reliability.md)"))
