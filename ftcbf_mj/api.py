@@ -17,6 +17,7 @@ from .baselines import check_available
 from .errors import SceneError
 from .options import CONTROLLERS, ENGINES, SOLVERS
 from .obstacles import outline
+from .provenance import environment
 from .recording.types import CircleObstacle, NullRecorder, RecordingStatic, RunRecorder, SceneObstacle
 from .results import safety_verdict, summarize, trajectory_arrays, write_json_atomic, write_outputs
 from .robots import HOLONOMIC, controlled_points
@@ -193,6 +194,7 @@ def run(
         recorder.close()
     summary = summarize(data)
     summary["controller"] = controller
+    summary["environment"] = dict(environment())
     summary["recording"] = str(out / "recording.rrd") if records else None
     problems = safety_verdict(summary, data)
     summary["check_problems"] = problems
