@@ -38,6 +38,7 @@ from .errors import FtcbfError, SceneError, UsageError
 from .experiments import bench, bench_report, reproduce, stress, sweep
 from .experiments.sweep.plan import show_value
 from .options import CONTROLLER_PRESETS, CONTROLLERS, ENGINES, ROBOT_KINDS, SOLVERS, SWEEP_BACKENDS
+from .provenance import environment
 from .scene import SceneWarning, apply_overrides, load_scene
 from .scene.model import MAX_AGENTS
 from .simulation import terminal_progress
@@ -534,7 +535,7 @@ def stress_main(argv: Sequence[str] | None = None) -> int:
 
     checks = stress.run_many(seeds, jobs=args.jobs, record_every=args.record_every, progress=progress,
                              overrides=args.set or None)
-    figs = stress.figures(checks, time.perf_counter() - t0)
+    figs = stress.figures(checks, time.perf_counter() - t0) | {"environment": environment()}
     print(json.dumps(figs, indent=2))
     if args.json:
         Path(args.json).write_text(json.dumps({"figures": figs, "runs": [c.__dict__ for c in checks]}, indent=1,

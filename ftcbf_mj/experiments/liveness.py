@@ -44,6 +44,7 @@ import numpy as np
 from ..api import run
 from ..errors import SceneError
 from ..options import ENGINES
+from ..provenance import environment
 from ..scene import apply_overrides, build_scene
 from ..scene.checks import shortest_arrival
 from .stress.runner import parse_seeds
@@ -274,7 +275,7 @@ def main(argv: list[str] | None = None) -> int:
         pool.close()
         pool.join()
     rows.sort(key=lambda r: r["seed"])
-    print(json.dumps(figures(rows), indent=1))
+    print(json.dumps(figures(rows) | {"environment": environment()}, indent=1))
     return 0
 
 
