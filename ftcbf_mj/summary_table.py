@@ -16,7 +16,10 @@ lines the terminal shows:
   ``and N more``), with no "last at" that would read as if everyone had.
 * ``fallbacks by cause``: ``qp_fallbacks_by_cause``; "obstacle" only for scenes with obstacles.
   A baseline's fallbacks are not classified by row (the causes are the distributed QP's rows): for
-  ``controller`` other than "distributed" the row gives its fallback statuses instead.
+  ``controller = "centralized"`` the row gives its fallback statuses instead; nominal and ORCA solve
+  no QP (both QP rows "n/a").
+* ``deadlocks resolved`` and the stall detector's part of ``stalls (progress)``: "n/a" for a
+  baseline, whose runs have no detector (control/deadlock.py is the distributed controller's).
 * ``check:`` only when the run was asked to check (``--check``): passed, or FAILED and why.
 """
 
@@ -73,9 +76,24 @@ def _floor_row(summary: dict) -> str:
             f"fallbacks solved pair-first, pair-row excess at most {summary['fallback_pair_excess_max_m_s']:.3f} m/s")
 
 
+# the deadlock and stall detectors are the distributed controller's (control/deadlock.py)
+_NOT_DETECTED = "n/a (the detector is the distributed controller's, not {}'s)"
+
+
+def _controller(summary: dict) -> str:
+    return summary.get("controller", "distributed")
+
+
+def _solves_qps(summary: dict) -> bool:
+    """Whether the run's controller solves QPs: ours and the centralised one (nominal and ORCA do not)."""
+    return _controller(summary) in ("distributed", "centralized")
+
+
 def _cause_row(summary: dict) -> str:
     """The ``fallbacks by cause`` row (module doc)."""
-    controller = summary.get("controller", "distributed")
+    controller = _controller(summary)
+    if not _solves_qps(summary):
+        return "n/a"
     if controller != "distributed":
         return (f"infeasible {summary.get('qp_fallbacks_infeasible', 0)}, solver "
                 f"{summary.get('qp_fallbacks_solver', 0)} ({controller}: not classified by row)")
@@ -101,9 +119,11 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         ("safe-set exits", str(summary["safe_set_violations"])),
         ("goals reached", _arrival_row(summary, agent_names)),
         ("input limit violations", str(summary["input_limit_violations"])),
-        ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}"),
+        ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}" if _solves_qps(summary)
+         else f"n/a ({_controller(summary)} solves no QP)"),
         ("fallbacks by cause", _cause_row(summary)),
-        ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"),
+        ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"
+         if _controller(summary) == "distributed" else _NOT_DETECTED.format(_controller(summary))),
         ("tracking error", f"max {summary['tracking_error_max']:.3f} m/s, p99 {summary['tracking_error_p99']:.3f} m/s"),
         ("speed", f"{summary['real_time_factor']:.1f}x real time, controller "
                   f"{summary['controller_us_per_agent_step']:.1f} us per agent-step"
@@ -123,9 +143,10 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         _insert_after(rows, "collisions", ("obstacle clearance", _obstacle_row(summary)))
     if "stalls" in summary:  # summaries written before stalls were counted have no such fields
         end = "when interrupted" if summary.get("interrupted") else "at end"
-        _insert_after(rows, "deadlocks resolved", ("stalls (progress)", f"{summary['stalls']} detected, "
-                                                   f"{summary['stalled_at_end']} still stalled {end}; "
-                                                   f"{summary['arrived_by_fixed_time']}/{summary['n_agents']} arrived by T"))
+        found = (f"{summary['stalls']} detected, {summary['stalled_at_end']} still stalled {end}"
+                 if _controller(summary) == "distributed" else _NOT_DETECTED.format(_controller(summary)))
+        _insert_after(rows, "deadlocks resolved", ("stalls (progress)", f"{found}; {summary['arrived_by_fixed_time']}/"
+                                                   f"{summary['n_agents']} arrived by T"))
     if summary.get("detours"):  # auto routes re-planned from behind an obstacle (control/detour.py)
         _insert_after(rows, "stalls (progress)", ("detours", f"{summary['detours']} route(s) re-planned from behind "
                                                   "an obstacle (docs/liveness.md, section 18)"))

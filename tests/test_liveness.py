@@ -705,3 +705,12 @@ def test_a_bias_episode_does_not_carry_its_robot_away():
             worst = max(worst, float(togo[a:b + 1, i].max() - togo[a, i]))
     assert 0.5 < worst <= bound, worst  # episodes do carry robots (it fails at 2.9 m on the code before)
     fm.assert_safe(res)
+
+
+def test_warns_when_the_run_ends_before_an_agent_can_arrive():
+    data = _diffdrive(20.0, R=3.0) | {"duration": 3.0}  # 6 m at about 1.5 m/s: T fine, 3 s too short
+    msgs = [m for m in _warnings(data) if ": duration: " in m]
+    assert len(msgs) == 1 and "ends the run before agent_0 can arrive" in msgs[0], _warnings(data)
+    t_min = shortest_arrival(build_scene(data | {"duration": 12.0}))["t_min"][0]
+    assert f"at least {t_min:.3g} s" in msgs[0] and 3.0 < t_min < 20.0
+    assert not [m for m in _warnings(data | {"duration": 12.0}) if ": duration: " in m]

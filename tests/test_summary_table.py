@@ -138,3 +138,18 @@ def test_a_baselines_fallbacks_are_given_by_status_not_by_row() -> None:
     s["controller"] = "distributed"
     assert row(format_table(s, [], "out", agent_names=names(1)), "fallbacks by cause") == (
         "pair 0, safe_set 0, input 0, none_violated 0")
+
+
+@pytest.mark.parametrize("controller", ["nominal", "orca"])
+def test_controllers_without_qps_or_detectors_say_n_a(controller: str) -> None:
+    s = summary([None]) | {"controller": controller}
+    lines = format_table(s, [], "out", agent_names=names(1))
+    assert row(lines, "QP failures (fallbacks)") == f"n/a ({controller} solves no QP)"
+    assert row(lines, "fallbacks by cause") == "n/a"
+    assert row(lines, "deadlocks resolved").startswith("n/a (the detector is the distributed controller's")
+    assert row(lines, "stalls (progress)").startswith("n/a (") and row(lines, "stalls (progress)").endswith(
+        "0/1 arrived by T")
+    s["controller"] = "distributed"
+    lines = format_table(s, [], "out", agent_names=names(1))
+    assert row(lines, "deadlocks resolved") == "0 detected, 0 still stalled at end"
+    assert row(lines, "stalls (progress)") == "0 detected, 0 still stalled at end; 0/1 arrived by T"

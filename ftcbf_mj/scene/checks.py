@@ -42,7 +42,8 @@ liveness ones from :func:`check_liveness`, once the reader has planned the route
   min(u_max, cap / sqrt 2) / max(|e_x|, |e_y|); differential drive, the forward speed
   min(r w_max, cap / max(1, 2 l / b)).  a: ``holonomic_accel_limit`` / max|e_k|, or the rim
   acceleration ``diffdrive_accel_limit`` forward.  A lower bound: no turning, no neighbours, each
-  waypoint's corner cut as far as the controller's switch radius allows;
+  waypoint's corner cut as far as the controller's switch radius allows; and a ``duration`` shorter
+  than a t_min that T allows (the run ends before that agent can arrive);
 * a sensing radius within one period's closure 2 v dt of d_s + 2 eps (+ m + both lookaheads):
   a neighbour is first sensed already at its robust reach, and two agents can livelock at the
   sensing edge (seen, pushed out, unseen, back in: issue 13);
@@ -437,6 +438,14 @@ def _warn_unreachable_goals(scene: Scene) -> None:
         _warn(scene, f"{_agent_path(scene, a)}.goal",
               f"unreachable before T = {T[i]:g} s at the limits{more}: {dist[i]:.3g} m{way} at most {speed[i]:.3g} m/s"
               f"{acc} takes at least {t_min[i]:.3g} s{after}{why}: {fix}")
+    # T reachable, but the run ends first: nobody can tell whether they arrive by T
+    cut = np.flatnonzero((t_min > scene.duration + 1e-9) & (t_min <= T + 1e-9))
+    if cut.size:
+        i = int(cut[np.argmax(t_min[cut])])
+        more = f" (and {cut.size - 1} more agents)" if cut.size > 1 else ""
+        _warn(scene, "duration", f"{scene.duration:g} s ends the run before {ags[i].name} can arrive{more}: it needs "
+              f"at least {t_min[i]:.3g} s at its limits (T = {T[i]:g} s): raise duration to >= "
+              f"{math.ceil(t_min[i] * 10) / 10:g} s")
     _warn_sensing_edge(scene, sa)
 
 
