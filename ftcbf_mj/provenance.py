@@ -23,11 +23,10 @@ def cpu_model() -> str:
     """The CPU's model name (/proc/cpuinfo on Linux, else :func:`platform.processor`), or ""."""
     try:
         with open("/proc/cpuinfo", encoding="utf-8") as f:
-            fields = dict(line.split(":", 1) for line in f if ":" in line and line.split(":", 1)[0].strip()
-                          in ("model name", "cpu family", "model"))
+            pairs = [[part.strip() for part in line.split(":", 1)] for line in f if ":" in line]
     except OSError:
         return platform.processor()
-    name = {k.strip(): v.strip() for k, v in fields.items()}
+    name = {k: v for k, v in pairs if k in ("model name", "cpu family", "model")}
     if "model name" not in name:
         return platform.processor()
     extra = f" (family {name['cpu family']} model {name['model']})" if "cpu family" in name and "model" in name else ""

@@ -310,7 +310,7 @@ LATE_SEEDS += [pytest.param(seed, marks=pytest.mark.xfail(strict=False, reason=f
 
 
 def _still_late() -> set[int]:
-    """The seeds of LATE_SEEDS that are strict xfails (still late on this code)."""
+    """The seeds of LATE_SEEDS marked xfail: still late on this code (strict), or on one machine (CPU_DEPENDENT)."""
     return {p.values[0] for p in LATE_SEEDS if not isinstance(p, int)}
 
 
@@ -656,6 +656,16 @@ def test_mixed_circle_of_24_falls_back_on_at_most_a_tenth_of_a_percent():
     assert r["fallbacks"] <= 0.001 * r["n_agents"] * round(liveness.scene_for_seed(187)["duration"] / 0.01), r
 
 
+def _run_suite_seed(seed: int) -> tuple[dict, fm.Result, np.ndarray]:
+    """The liveness suite's scene of ``seed`` run on MuJoCo without its warnings: the scene's data,
+    the result and the (N, 2) goals."""
+    data = liveness.scene_for_seed(seed)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = fm.run(data, recording=False)
+    return data, res, np.array([a["goal"] for a in data["agents"]])
+
+
 def test_a_deadlocked_robot_near_its_goal_does_not_orbit_it():
     """Liveness seed 126 (11 holonomic robots, input box 5 m/s): agent 9, 0.2 m from its goal and
     deadlocked beside a parked neighbour, orbited the goal at the box's 7.07 m/s from 3.0 to 6.75 s
@@ -663,12 +673,8 @@ def test_a_deadlocked_robot_near_its_goal_does_not_orbit_it():
     the bias at most b times the row's preferred speed (control/deadlock.py) a robot deadlocked
     within 0.5 m of its goal commands more than 1 m/s for at most 0.2 s in all (401 control steps,
     4 s, before; agent 9 now arrives at 3.11 s, 7.19 s before), and every robot is in by T."""
-    data = liveness.scene_for_seed(126)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = fm.run(data, recording=False)
+    data, res, goals = _run_suite_seed(126)
     tr = res.trajectory
-    goals = np.array([a["goal"] for a in data["agents"]])
     arrival = np.array([np.inf if a is None else a for a in res.arrival_time_s])
     near = np.linalg.norm(tr["point"] - goals[None], axis=2) < 0.5
     fast = np.linalg.norm(tr["command"], axis=2) > 1.0
@@ -686,12 +692,8 @@ def test_a_bias_episode_does_not_carry_its_robot_away():
     from its goal before the time-out ended the episode.  An episode now ends once its robot is
     0.4 R_s farther from its goal than where it began (control/deadlock.py): over every episode of
     every robot the distance to go (2 V / |grad V|) grows by at most that, and one step's motion."""
-    data = liveness.scene_for_seed(81)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        res = fm.run(data, recording=False)
+    data, res, goals = _run_suite_seed(81)
     tr = res.trajectory
-    goals = np.array([a["goal"] for a in data["agents"]])
     r = np.array([a.get("goal_radius", data["controller"].get("goal_radius", 0.1)) for a in data["agents"]])
     d = np.maximum(np.linalg.norm(tr["point"] - goals[None], axis=2), 1e-9)
     togo = d - r[None] ** 2 / d  # 2 V / |grad V| for V = d^2 - r^2

@@ -22,8 +22,8 @@ each brakes at gamma_ij w / 2.  Hence
 
 with a_i the robot's braking capability (``brake_accel``, inf for an unlimited robot) and w_i the
 fastest its controlled point moves (its speed cap, or ``max_speed``: the input box's diagonal, the
-wheels' limit).  ``gamma`` alone keeps the
-sampled loop from overshooting (h_{k+1} >= h_k (1 - gamma dt) to first order).
+wheels' limit).  ``gamma`` alone keeps the sampled loop from overshooting
+(h_{k+1} >= h_k (1 - gamma dt) to first order).
 
 Input rows: the distributed controller's own (:func:`~ftcbf_mj.control.rows.input_rows`: box or
 wheel limits, speed cap, and the rate rows around the last command), so the centre asks nothing
