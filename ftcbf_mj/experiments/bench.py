@@ -31,6 +31,7 @@ from .. import recording as _recording  # its names load on first use: rerun onl
 from ..recording.types import NullRecorder
 from ..scene import Scene, build_scene
 from ..simulation import simulate
+from ..warmup import warm_up
 
 PITCH = 10.0  # m between circle centres
 CIRCLE_RADIUS = 4.0  # m
@@ -148,8 +149,17 @@ def run_case(kind: str, n: int, controller: str, solver: str = "batched", engine
     ``wall_s`` are the whole run: engine build, controller set-up, every step, the recording and
     its close; ``loop_cpu_s`` leaves out the set-up.  The outputs written after the loop
     (summary, trajectory) are the same for every controller and are not timed.
+
+    Before the timed run the compiled kernels are loaded from numba's cache, for every controller,
+    as ``ftcbf-mj run`` does before its first simulation (:func:`ftcbf_mj.warmup.warm_up`); its
+    process CPU seconds are ``kernel_load_s``, outside ``cpu_s``.  Without it a kernel would load
+    on its first call, inside the part that calls it (about 0.1 s: 140 us per agent-step of a
+    6 s run of 10 robots, all of it counted as assembly).
     """
     clock.use_cpu_time(True)
+    load0 = time.process_time()
+    warm_up()
+    kernel_load_s = time.process_time() - load0
     scene = case_scene(kind, n, duration, solver)
     with tempfile.TemporaryDirectory(prefix="ftcbf-bench-") as tmp:
         recorder = _recording.Recorder(Path(tmp) / "recording.rrd", recording_static(scene)) if recording else NullRecorder()
@@ -171,7 +181,7 @@ def run_case(kind: str, n: int, controller: str, solver: str = "batched", engine
     for part in PARTS:
         row[f"{part}_us"] = tm[f"{part}_s"] * per
     row["controller_us"] = row["neighbors_us"] + row["assembly_us"] + row["solve_us"]
-    row["setup_us"] = tm["setup_s"] * per  # engine build, controller (kernel load), buffers
+    row["setup_us"] = tm["setup_s"] * per  # engine build, controller set-up, buffers
     row["other_us"] = cpu * per - row["setup_us"] - sum(row[f"{p}_us"] for p in PARTS)  # sensing, trace, loop
     row["physics_us_robot_step"] = row["physics_us"] / substeps
     row["total_us"] = cpu * per  # process CPU per agent-step, the whole run
@@ -180,7 +190,7 @@ def run_case(kind: str, n: int, controller: str, solver: str = "batched", engine
     pos = data.position
     min_d = float(min(data.substep_min_covered, np.nanmin(data.min_distance))) if n > 1 else float("nan")
     row.update({
-        "wall_s": wall, "cpu_s": cpu, "loop_cpu_s": cpu - tm["setup_s"], "rtf": row["sim_s"] / wall, "rtf_cpu": row["sim_s"] / max(cpu, 1e-9),
+        "wall_s": wall, "cpu_s": cpu, "kernel_load_s": kernel_load_s, "loop_cpu_s": cpu - tm["setup_s"], "rtf": row["sim_s"] / wall, "rtf_cpu": row["sim_s"] / max(cpu, 1e-9),
         "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0, "rrd_mb": rrd_mb,
         "min_distance_m": min_d, "d_s": float(scene.agents[0].controller.safety_distance),
         "collisions": int(data.contact_events if engine == "mujoco" else data.overlap_events),

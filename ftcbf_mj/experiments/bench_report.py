@@ -6,8 +6,9 @@ median over repeats of the ratio within one repeat (the two cases of a ratio ran
 other, so a drift in the machine's speed cancels).  Ratios, per robot kind and N:
 
 * ``whole/nominal``: a controller's whole run (process CPU s: engine build, set-up, steps,
-  recording) over the nominal run's; ``loop/nominal``: the same without the set-up (the
-  compiled kernel's load from its cache, about 0.2 s, is a fixed cost of a process);
+  recording) over the nominal run's; ``loop/nominal``: the same without the set-up (engine build,
+  controller set-up).  The compiled kernels are loaded before either (``kload``, a fixed cost of a
+  process, about 0.6 s with the warm-up run that loads them);
 * ``whole/floor``: the same over a floor made of the nominal run's non-physics parts and this
   run's own physics: the nominal robots drive through each other, and their contacts make
   MuJoCo's step dearer than the avoiding controllers' (the floor would otherwise sink below
@@ -29,13 +30,14 @@ COLUMNS = [
     ("neighbors_us", "{:.2f}", 6), ("assembly_us", "{:.2f}", 6), ("solve_us", "{:.2f}", 6),
     ("controller_us", "{:.2f}", 6), ("physics_us", "{:.2f}", 6), ("metrics_us", "{:.2f}", 6),
     ("recording_us", "{:.2f}", 6), ("other_us", "{:.2f}", 6), ("setup_us", "{:.2f}", 6), ("total_us", "{:.2f}", 7),
+    ("kernel_load_s", "{:.2f}", 5),
     ("physics_us_robot_step", "{:.2f}", 6), ("rtf", "{:.2f}", 6), ("rtf_cpu", "{:.2f}", 6),
     ("peak_rss_mb", "{:.0f}", 6), ("min_distance_m", "{:.3f}", 6), ("collisions", "{}", 5),
     ("arrived", "{}", 6), ("last_arrival_s", "{:.2f}", 6), ("fallbacks", "{}", 6), ("load_avg", "{:.1f}", 4),
 ]
 HEADERS = {"neighbors_us": "nbr", "assembly_us": "asm", "solve_us": "solve", "controller_us": "ctrl",
            "physics_us": "phys", "metrics_us": "metr", "recording_us": "rec", "other_us": "other", "setup_us": "setup",
-           "total_us": "total", "physics_us_robot_step": "ph/rs", "rtf_cpu": "rtfc", "peak_rss_mb": "MB",
+           "total_us": "total", "kernel_load_s": "kload", "physics_us_robot_step": "ph/rs", "rtf_cpu": "rtfc", "peak_rss_mb": "MB",
            "min_distance_m": "dmin", "collisions": "coll", "arrived": "arr", "last_arrival_s": "t_arr",
            "fallbacks": "fb", "load_avg": "load", "sim_s": "sim", "recording": "rec"}
 
@@ -44,7 +46,8 @@ us per agent-step (one control step of one agent), process CPU time: nbr = neigh
 (baselines: their set-up), solve = QP solve (orca: RVO2's step; centralized: one OSQP QP over all agents),
 ctrl = nbr + asm + solve, phys = MuJoCo (5 physics steps per control step), metr = safety metrics, rec =
 recording (Rerun, incl. closing the file), other = the rest of the steps (sensing, the trace, the loop), setup =
-engine build and controller set-up (incl. the compiled kernel's load), total = the whole run; ph/rs = physics us per robot per physics step; rtf = simulated s / wall s,
+engine build and controller set-up, total = the whole run; kload = CPU s of loading the compiled kernels
+from numba's cache before the run (as `ftcbf-mj run` does; not in total); ph/rs = physics us per robot per physics step; rtf = simulated s / wall s,
 rtfc = the same on CPU time; MB = peak RSS of the case's process; dmin = minimum centre distance over every
 physics substep (d_s = 0.5); coll = robot-robot contact events; arr = robots that reached their goal; t_arr =
 last arrival (s); fb = QP fallbacks; load = 1-min load average when the case ended (2 cores)."""
@@ -153,7 +156,7 @@ def ratios(rows: list[dict]) -> list[dict]:
 RATIO_COLUMNS = ("whole/nominal", "loop/nominal", "whole/floor", "ctrl/orca", "rec on/off", "lin (/N=1000)", "wall whole/nominal")
 RATIO_LEGEND = """\
 ratios, each the median over repeats of the two cases' ratio within one repeat: whole/nominal = whole run's process
-CPU s over the nominal run's; loop/nominal = the same without the set-up (engine build, kernel load); whole/floor =
+CPU s over the nominal run's; loop/nominal = the same without the set-up (engine build, controller); whole/floor =
 over the nominal run with this run's physics in place of its own (nominal robots collide: dearer physics); ctrl/orca =
 controller us per agent-step over ORCA's; rec on/off = the loop with the recording over without; lin = loop CPU per
 agent-step over the same controller's at N = 1000; wall whole/nominal = the first on wall time (noisy when busy)."""
