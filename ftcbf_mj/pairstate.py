@@ -83,7 +83,7 @@ class PairTable:
 
     def retain(self, keep: np.ndarray) -> None:
         """Keep only the stored rows where ``keep`` is True (what ``store`` does for a step without pairs)."""
-        if not bool(np.all(keep)):
+        if not bool(keep.all()):
             self.keys, self._data = self.keys[keep], self._data[:, keep]
 
     def store(self, keys: np.ndarray, values: Mapping[str, np.ndarray], keep: np.ndarray | None = None,

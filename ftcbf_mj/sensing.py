@@ -93,7 +93,7 @@ def _per_agent(value, default: float, n: int, key: str, lo: float, hi: float, lo
     """(n,) float array of a per-agent sensor parameter, checked to lie in its interval."""
     arr = np.broadcast_to(np.asarray(default if value is None else value, dtype=float), (n,)).copy()
     bad = ~np.isfinite(arr) | (arr <= lo if lo_open else arr < lo) | (arr > hi)
-    if np.any(bad):
+    if bad.any():
         k = int(np.flatnonzero(bad)[0])
         low = f"> {lo:g}" if lo_open else f">= {lo:g}"
         raise SceneError("<api>", key, f"must be finite, {low} and <= {hi:g}; agent {k} has {arr[k]!r}")
@@ -175,7 +175,7 @@ class Sensor:
         hit &= age <= CORRELATION_MEMORY * tau
         safe_eps = np.where(eps > 0, eps, 1.0)
         w = np.where((eps > 0)[:, None], fresh / safe_eps[:, None], 0.0)
-        if np.any(hit):
+        if hit.any():
             step = np.sqrt(2.0 * age[hit] / (J1_PRIME_ZERO ** 2 * tau[hit]))
             xi = self._aux_rng().standard_normal((int(hit.sum()), 2))
             w[hit] = reflect_in_unit_disc(old["w"][:, hit].T + step[:, None] * xi)
@@ -191,7 +191,7 @@ class Sensor:
         hidden = until > self.time
         aux = self._aux_rng()
         start = ~hidden & (aux.random(keys.size) < self.dropout_probability[i])
-        if np.any(start):
+        if start.any():
             mean = np.maximum(1.0, self.dropout_duration[i[start]] / self.dt)
             length = aux.geometric(1.0 / mean)
             until[start] = self.time + (length - 0.5) * self.dt  # hidden at this and length - 1 more periods
@@ -224,19 +224,19 @@ class Sensor:
         err = disc_samples(self.rng, p, eps)
         model = self.model[i]
         worst = model == MODEL_WORST_CASE
-        if np.any(worst):
+        if worst.any():
             r = points[i[worst]] - points[j[worst]]
             dist = np.maximum(np.linalg.norm(r, axis=1, keepdims=True), 1e-12)
             err[worst] = eps[worst, None] * r / dist
         corr = model == MODEL_CORRELATED
-        if np.any(corr):
+        if corr.any():
             err[corr] = self._correlated_errors(i[corr], j[corr], err[corr], eps[corr])
         est_pos = points[j] + err
         v_err = disc_samples(self.rng, p, self.vel_err[i])
         est_vel = v_f[j] + v_err
         est_rec = velocities[j] + v_err
         drop = model == MODEL_DROPOUT
-        if np.any(drop):
+        if drop.any():
             hidden = np.zeros(p, dtype=bool)
             hidden[drop] = self._dropout_hidden(i[drop], j[drop])
             self.dropped_pair_steps += int(np.count_nonzero(hidden))

@@ -158,19 +158,23 @@ class Trace:
             what = "overlaps" if overlap_engine else "touched"
             self.events.append(Event(tk, k, i, "obstacle_contact",
                                      f"{names[i]} {what} obstacle {self.obstacle_labels[o]}"))
+        self.steps_done = k + 1
         status = a.qp_status[k]
+        inside = (a.V[k] <= 0) & on_final_leg(a.waypoint[k], a.detour[k], self.n_waypoints)
+        deadlocked, stalled = a.deadlocked[k], a.stalled[k]
+        if not ((status != STATUS_SOLVED) | (inside & ~self._arrived) | (deadlocked != self._was_deadlocked)
+                | (stalled != self._was_stalled) | a.replanned[k]).any():
+            self._was_deadlocked, self._was_stalled = deadlocked, stalled  # no event this step (most steps)
+            return
         for i in np.flatnonzero(status != STATUS_SOLVED)[:MAX_FALLBACK_EVENTS_PER_STEP].tolist():
             self.events.append(Event(tk, k, i, "fallback",
                                      f"{names[i]}: QP {STATUS_NAMES[int(status[i])]}, fallback command used"))
-        inside = (a.V[k] <= 0) & on_final_leg(a.waypoint[k], a.detour[k], self.n_waypoints)
         for i in np.flatnonzero(inside & ~self._arrived).tolist():
             self.events.append(Event(tk, k, i, "goal_reached", f"{names[i]} reached its goal at {tk:.2f} s"))
         self._arrived |= inside
-        deadlocked = a.deadlocked[k]
         for i in np.flatnonzero(deadlocked & ~self._was_deadlocked).tolist():
             self.events.append(Event(tk, k, i, "deadlock", f"{names[i]} stalled away from its goal: right-hand bias on"))
         self._was_deadlocked = deadlocked
-        stalled = a.stalled[k]
         for i in np.flatnonzero(stalled & ~self._was_stalled).tolist():
             self._stall_since[i] = tk
             self.events.append(Event(tk, k, i, "stall", f"{names[i]} stalled (V = {float(a.V[k, i]):.3g}): too little "
@@ -187,7 +191,6 @@ class Trace:
             x, y = a.point[k, i]
             self.events.append(Event(tk, k, i, "detour", f"{names[i]} stalled behind an obstacle at ({x:.2f}, {y:.2f}): "
                                      f"route re-planned, {int(a.detour[k, i])} waypoint(s) to its target"))
-        self.steps_done = k + 1
 
     def close_open_stalls(self) -> None:
         """A ``stall_end`` event for every stall still open after the last step done (it says so, and

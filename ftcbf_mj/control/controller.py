@@ -124,7 +124,7 @@ class FleetController:
             return
         final = self.heading_for_goal()
         parked = self.deadlock.arrived & (True if final is None else final) & (self.p.yield_margin > 0)
-        if np.any(parked):  # a parked agent's target is its goal, moved (or not) every step, at yield_speed
+        if parked.any():  # a parked agent's target is its goal, moved (or not) every step, at yield_speed
             wanted = yield_targets(self.p, obs, self.p.goal, parked)
             if wanted is self.p.goal and np.array_equal(self._yield_target, self.p.goal):
                 return  # nobody yields and every yielding target is back at its goal: targets unchanged
@@ -175,8 +175,8 @@ class FleetController:
             geo = select_pairs(p, obs)
             n_pair, overflow = pair_rows(qp, p, obs, geo, radius, cap)
             constrained, reach = geo.constrained, geo.reach
-        if cap is not None and (len(obs.pair_i) or np.any(n_obst)):
-            if np.any(n_obst):
+        if cap is not None and (len(obs.pair_i) or n_obst.any()):
+            if n_obst.any():
                 obstacle_caps(qp, cap, self.guarded())
             cap[~p.row_floor] = 0.0
             floor = floor_rows(qp, cap)

@@ -149,7 +149,7 @@ def obstacle_rows(points: np.ndarray, inflation: np.ndarray, sensing_radius: np.
     gap = -h
     hi = np.minimum(smax[i], 1.0 / dt)
     braked = (gap > 0) & np.isfinite(a[i])
-    if np.any(braked):
+    if braked.any():
         hi[braked] = np.minimum(hi[braked], braking_speed(gap[braked], a[i][braked], dt) / gap[braked])
     return ObstacleRows(agent=i.astype(np.int64), obstacle=k.astype(np.int64), rank=rank.astype(np.int64),
                         A=-nrm, c=h, b=np.zeros(len(i)), slack_hi=hi, h=h, distance=sd, closest=p_star,

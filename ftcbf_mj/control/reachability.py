@@ -134,7 +134,7 @@ def floor_rows(qp: QPBatch, cap: np.ndarray) -> FloorReport:
     n = qp.n_agents
     kinds = (qp.kind == ROW_PAIR) | (qp.kind == ROW_OBSTACLE)
     rows = qp.active & kinds & (cap > 0)
-    if not np.any(rows):
+    if not rows.any():
         z = np.zeros(n, dtype=np.int64)
         return FloorReport(lifted=z, lift=np.zeros(n), capped=z.copy(), cap_left=np.where(rows, cap, 0.0),
                            obstacle_lifted=z.copy())
@@ -248,7 +248,7 @@ def pair_first_fallback(qp: QPBatch, agents: np.ndarray, solve, cap_left: np.nda
         again = _hard_copy(sub.take(rest), protected[rest] & (sub.kind[rest] == ROW_OBSTACLE), B[rest] + lift[rest])
         sol2: QPSolution = solve(again)
         ok = sol2.status == STATUS_SOLVED
-        if np.any(ok):
+        if ok.any():
             done = rest[ok]
             v[done] = sol2.v[ok]
             s[done] = best_slacks(sub.take(done), v[done])

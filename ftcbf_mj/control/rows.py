@@ -179,13 +179,13 @@ def input_rows(p: FleetParams, heading: np.ndarray, u_prev: np.ndarray,
         hi = np.repeat(wcap[:, None], 2, axis=1)  # [left, right]
         lo = -hi
         r = rate[dd]
-        if np.any(r) and prev_heading is not None:
+        if r.any() and prev_heading is not None:
             v_, w_ = point_velocity_to_unicycle(u_prev[dd], prev_heading[dd], l)
             centre = np.clip(unicycle_to_wheels(v_, w_, rw, tw), lo, hi)  # last wheel-speed targets
             step = (p.accel_limit[dd] * dt / rw)[:, None]
             hi = np.where(r[:, None], np.minimum(hi, centre + step), hi)
             lo = np.where(r[:, None], np.maximum(lo, centre - step), lo)
-        elif np.any(r):  # first step: robots start at rest
+        elif r.any():  # first step: robots start at rest
             step = (p.accel_limit[dd] * dt / rw)[:, None]
             hi = np.where(r[:, None], np.minimum(hi, step), hi)
             lo = np.where(r[:, None], np.maximum(lo, -step), lo)
@@ -296,7 +296,7 @@ def barrier_rows(qp: QPBatch, p: FleetParams, x: np.ndarray) -> None:
     for b in p.barriers:
         m = np.zeros(n, dtype=bool)
         m[list(b.agents) if b.agents is not None else slice(None)] = True
-        if np.any(m):
+        if m.any():
             h = np.asarray(b.value(x[m]), dtype=float).reshape(-1)
             g = np.asarray(b.gradient(x[m]), dtype=float).reshape(-1, 2)
             _barrier_row(qp, p, m, k, g, h, ROW_USER, p.w_safe[m])

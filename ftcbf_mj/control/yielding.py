@@ -47,7 +47,7 @@ def yield_targets(p: FleetParams, obs: "Observations", goal: np.ndarray, parked:
     """(N, 2) each agent's target: ``goal`` moved off its neighbours' paths for the ``parked``
     (N,) agents with ``yield_margin`` > 0 (module doc), ``goal`` for every other agent."""
     on = parked & p.avoids & (p.yield_margin > 0)
-    if not len(obs.pair_i) or not np.any(on):
+    if not len(obs.pair_i) or not on.any():
         return goal
     keep = on[obs.pair_i]
     pi, pj = obs.pair_i[keep], obs.pair_j[keep]

@@ -87,6 +87,10 @@ class QPBatch:
     def empty(cls, n_agents: int, n_slots: int) -> "QPBatch":
         """All-padding batch; builders fill rows in."""
         n, k = n_agents, n_slots
+        slack_w, v_w, neighbor = np.empty((n, k)), np.empty((n, 2)), np.empty((n, k), dtype=np.int64)
+        slack_w.fill(1.0)  # empty + fill: a third of np.ones' cost (this runs every control step)
+        v_w.fill(1.0)
+        neighbor.fill(-1)
         return cls(
             A=np.zeros((n, k, 2)),
             b=np.zeros((n, k)),
@@ -96,11 +100,11 @@ class QPBatch:
             kind=np.zeros((n, k), dtype=np.int8),
             slack_lo=np.zeros((n, k)),
             slack_hi=np.zeros((n, k)),
-            slack_w=np.ones((n, k)),
+            slack_w=slack_w,
             slack_f=np.zeros((n, k)),
-            v_w=np.ones((n, 2)),
+            v_w=v_w,
             v_f=np.zeros((n, 2)),
-            neighbor=np.full((n, k), -1, dtype=np.int64),
+            neighbor=neighbor,
         )
 
     def agent(self, i: int) -> "QPBatch":
