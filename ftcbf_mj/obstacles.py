@@ -61,7 +61,7 @@ def read_point(value: Any, source: str, key: str) -> tuple[float, float]:
             raise SceneError(source, key, f"must be 2 numbers [x, y], got {show(value)}")
         v = float(v)
         if not math.isfinite(v):
-            raise SceneError(source, key, f"must be finite numbers, got {show(value)}")
+            raise SceneError(source, key, f"must be 2 finite numbers [x, y] within +-{MAX_COORDINATE:g} m, got {show(value)}")
         if abs(v) > MAX_COORDINATE:
             raise SceneError(source, key, f"must be within +-{MAX_COORDINATE:g} m, got {v:g}")
         out.append(v)
@@ -73,7 +73,7 @@ def read_number(value: Any, source: str, key: str, *, positive: bool) -> float:
         raise SceneError(source, key, f"must be a number, got {show(value)}")
     v = float(value)
     if not math.isfinite(v):
-        raise SceneError(source, key, f"must be a finite number, got {v}")
+        raise SceneError(source, key, f"must be a finite number{' > 0' if positive else ''} within +-{MAX_COORDINATE:g} m, got {v}")
     if positive and not v > 0:
         raise SceneError(source, key, f"must be > 0 m, got {v:g}")
     if abs(v) > MAX_COORDINATE:

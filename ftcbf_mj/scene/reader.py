@@ -397,7 +397,7 @@ def _controller_keys(t: TableReader) -> dict[str, Any]:
         elif isinstance(default, int):
             values[name] = t.integer(name, ge=0, le=1000 if name == "max_neighbors" else None)
         else:
-            values[name] = t.number(name)
+            values[name] = t.number(name, default)  # the default only names the fix of a non-finite value
     return values
 
 

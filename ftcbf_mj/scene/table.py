@@ -25,6 +25,13 @@ from ..errors import SceneError, did_you_mean, unknown_key
 from .model import MAX_COORDINATE
 
 
+def _bounds_text(gt: float | None, ge: float | None, le: float | None) -> str:
+    """" > 0", " >= 0 and <= 1", ...: the bounds of :meth:`TableReader.number`, for its messages."""
+    parts = ([f"> {gt:g}"] if gt is not None else []) + ([f">= {ge:g}"] if ge is not None else []) + \
+        ([f"<= {le:g}"] if le is not None else [])
+    return " " + " and ".join(parts) if parts else ""
+
+
 class TableReader:
     """One TOML table being validated: typed reads, and unknown keys reported at the end.
 
@@ -91,7 +98,8 @@ class TableReader:
             raise self.err(name, f"must be {what}, got {show_value(v)}")
         v = float(v)
         if not math.isfinite(v):
-            raise self.err(name, f"must be a finite number, got {v}")
+            fix = f"; leave it out for the default ({default:g})" if default is not None else ""
+            raise self.err(name, f"must be a finite number{_bounds_text(gt, ge, le)}, got {v}{fix}")
         if gt is not None and not v > gt:
             raise self.err(name, f"must be > {gt:g}, got {v:g}")
         if ge is not None and not v >= ge:
@@ -188,7 +196,8 @@ class TableReader:
             if isinstance(x, bool) or not isinstance(x, (int, float)):
                 raise self.err(name, f"must be {shape}, got {show_value(x)}")
             if not math.isfinite(float(x)):
-                raise self.err(name, f"must be {what or 'finite numbers'}, got {x}")
+                within = f" within +-{bound:g}" if bound is not None and what is None else ""
+                raise self.err(name, f"must be {what or shape.replace('numbers', 'finite numbers')}{within}, got {x}")
             if bound is not None and abs(float(x)) > bound:
                 raise self.err(name, f"must be numbers within +-{bound:g}, got {x:g}")
         return tuple(float(x) for x in v)
