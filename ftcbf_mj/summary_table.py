@@ -13,7 +13,8 @@ lines the terminal shows:
   :func:`~ftcbf_mj.assertions.assert_clear_of_obstacles` judge.
 * ``goals reached``: ``n/N``; when every agent arrived, the last arrival and T; otherwise how
   many never arrived and who (:func:`~ftcbf_mj.results.name_list`: the first 8 and
-  ``and N more``), with no "last at" that would read as if everyone had.
+  ``and N more``), with no "last at" that would read as if everyone had; either way how many
+  of the arrivals came after T (``goals_reached - arrived_by_fixed_time``).
 * ``fallbacks by cause``: ``qp_fallbacks_by_cause``; "obstacle" only for scenes with obstacles.
   A baseline's fallbacks are not classified by row (the causes are the distributed QP's rows): for
   ``controller = "centralized"`` the row gives its fallback statuses instead; nominal and ORCA solve
@@ -58,13 +59,18 @@ def _arrival_row(summary: dict, names: Sequence[str]) -> str:
     t_text = f"T = {ft:g} s" if isinstance(ft, float) else f"T = {min(ft):g}-{max(ft):g} s"
     head = f"{summary['goals_reached']}/{n}"
     missing = [names[i] if i < len(names) else f"agent {i}" for i, t in enumerate(arrivals) if t is None]
+    by_T = summary.get("arrived_by_fixed_time")
+    n_late = summary["goals_reached"] - by_T if isinstance(by_T, int) else 0
+    late = f", {n_late} of them after T" if n_late > 0 else ""
     if not missing:
-        return f"{head}, last at {max(arrivals):.2f} s ({t_text})" if arrivals else head
+        return f"{head}, last at {max(arrivals):.2f} s ({t_text}){late}" if arrivals else head
     # an interrupted run did not end: its missing agents had not arrived yet, not never
     when = f" when interrupted at {summary['simulated_s']:.2f} s" if summary.get("interrupted") else ""
     if len(missing) == n:
         return f"{head}: none arrived{when} ({t_text}): {name_list(missing)}"
-    return f"{head}: {len(missing)} {'not arrived' if when else 'never arrived'}{when} ({t_text}): {name_list(missing)}"
+    late = f"; {n_late} arrived after T" if n_late > 0 else ""
+    return (f"{head}: {len(missing)} {'not arrived' if when else 'never arrived'}{when} ({t_text}): "
+            f"{name_list(missing)}{late}")
 
 
 def _floor_row(summary: dict) -> str:

@@ -11,6 +11,8 @@ from ftcbf_mj.summary_table import format_table
 def summary(arrivals: list[float | None], *, covered: float | None = 0.9, uncovered: float | None = None,
             fixed_time: float | list[float] = 5.0) -> dict:
     n = len(arrivals)
+    Ts = fixed_time if isinstance(fixed_time, list) else [fixed_time] * n
+    by_T = sum(t is not None and t <= T for t, T in zip(arrivals, Ts))
     return {
         "scene": "s", "n_agents": n, "engine": "ideal", "solver": "batched", "seed": 0, "simulated_s": 6.0,
         "steps": 600, "interrupted": False, "min_pair_distance_m": covered,
@@ -18,7 +20,7 @@ def summary(arrivals: list[float | None], *, covered: float | None = 0.9, uncove
         "safe_set_violations": 0, "goals_reached": sum(t is not None for t in arrivals), "arrival_time_s": arrivals,
         "fixed_time_s": fixed_time, "input_limit_violations": 0, "qp_failures": 0, "qp_solves": 6000,
         "deadlocks": 0, "deadlocked_at_end": 0, "tracking_error_max": 0.0, "tracking_error_p99": 0.0,
-        "stalls": 0, "stalled_at_end": 0, "arrived_by_fixed_time": sum(t is not None for t in arrivals),
+        "stalls": 0, "stalled_at_end": 0, "arrived_by_fixed_time": by_T,
         "real_time_factor": 10.0, "controller_us_per_agent_step": 5.0,
     }
 
@@ -48,6 +50,13 @@ def test_many_missing_agents_show_the_first_eight_and_how_many_more() -> None:
     missing = [f"agent_{i}" for i in range(1, 40, 2)]
     lines = format_table(summary(arrivals, fixed_time=[4.0, 6.0] * 20), [], "out", agent_names=names(40))
     assert row(lines, "goals reached") == (f"20/40: 20 never arrived (T = 4-6 s): {', '.join(missing[:8])} and 12 more")
+
+
+def test_arrivals_after_T_are_counted_in_the_goals_row() -> None:
+    lines = format_table(summary([1.0, 6.5, 7.25]), [], "out", agent_names=names(3))
+    assert row(lines, "goals reached") == "3/3, last at 7.25 s (T = 5 s), 2 of them after T"
+    lines = format_table(summary([1.0, 6.5, None]), [], "out", agent_names=names(3))
+    assert row(lines, "goals reached") == "2/3: 1 never arrived (T = 5 s): agent_2; 1 arrived after T"
 
 
 def test_nobody_arrived() -> None:
