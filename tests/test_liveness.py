@@ -18,7 +18,8 @@ import pytest
 import ftcbf_mj as fm
 from ftcbf_mj.experiments import liveness
 from ftcbf_mj.scene import build_scene
-from ftcbf_mj.scene.checks import SceneWarning, agent_limits, sensing_radius_for_cap, shortest_arrival
+from ftcbf_mj.scene.arrival import sensing_radius_for_cap, shortest_arrival
+from ftcbf_mj.scene.checks import SceneWarning, agent_limits
 
 
 def _far(dist: float, T: float, normalization: str = "capped", dt: float = 0.01) -> dict:

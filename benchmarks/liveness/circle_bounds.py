@@ -7,10 +7,12 @@ D = d_s + 2 eps) it prints t_min (the generator's single-robot bound), T, and tw
 
 * through one point: t_min + (N - 1) D / v (every robot crosses the exact centre; at most one
   controlled point is within D / 2 of it at a time, each for at least D / v);
-* the ring plan: pi R / v_ring + v_ring / (2 a) + 0.2 s, every robot half way round its own circle at
-  the same speed (collision-free: the ring keeps its spacing 2 pi R / N), v_ring the fleet's slowest
-  speed in any direction (the drives' speed cap, a holonomic box's u_max), a the drives' acceleration
-  limit, 0.2 s the start turn of a drive's controlled point.
+* the ring plan (:func:`ftcbf_mj.scene.arrival.ring_plan_time`, the one ``validate`` warns with):
+  pi R / v_ring + v_ring / (2 a) + 0.2 s, every robot half way round its own circle at the same
+  speed (collision-free: the ring keeps its spacing 2 pi R / N), v_ring the fleet's slowest speed in
+  any direction (a drive min(r w_max, cap / max(1, 2 l / b)), a holonomic box min(u_max, cap / sqrt 2)),
+  a the smallest acceleration limit, 0.2 s the start turn of a drive's controlled point; R the mean
+  radius of the controlled points' starts.
 
 The best arrival lies between t_min and the ring plan, so a T above the ring plan is reachable.
 ``--ring-scene SEED OUT.toml`` writes that seed's scene with the ring plan as waypoints every 30 degrees.
@@ -28,10 +30,7 @@ import numpy as np
 from ftcbf_mj.experiments.liveness import CONTROLLER, scene_for_seed
 from ftcbf_mj.experiments.stress.runner import parse_seeds
 from ftcbf_mj.scene import build_scene
-from ftcbf_mj.scene.checks import agent_limits, shortest_arrival
-
-TURN_S = 0.2  # a drive's controlled point turning from the centre to the ring (lookahead 0.1 m)
-
+from ftcbf_mj.scene.arrival import crowd_plans, shortest_arrival
 
 def bounds(seed: int) -> dict | None:
     """The bounds of ``seed`` (module doc), or None if it is not a circle."""
@@ -47,12 +46,10 @@ def bounds(seed: int) -> dict | None:
     R = math.hypot(*data["agents"][0]["start"][:2])
     D = CONTROLLER["safety_distance"] + 2.0 * CONTROLLER["measurement_error"]
     v = float(sa["speed"].min())
-    drives = [a for a in sc.agents if a.robot.kind == "diffdrive"]
-    speeds = [float(sa["cap"][a.index]) for a in drives] + [a.controller.input_limit for a in sc.agents
-                                                           if a.robot.kind != "diffdrive"]
-    v_ring = min(speeds)
-    accel = min((agent_limits(a, sc.control_dt)[0] for a in drives), default=math.inf)
-    t_ring = math.pi * R / v_ring + (v_ring / (2.0 * accel) + TURN_S if drives else 0.0)
+    plans = crowd_plans(sc)  # the ring plan of the validate warning (ftcbf_mj.scene.arrival)
+    if len(plans) != 1 or plans[0].swap.agents.size != n:
+        return None  # fewer than MIN_CROWD robots: no crowd for the warning either
+    t_ring = plans[0].ring_s
     t_min = float(sa["t_min"].max())
     T = float(max(a["fixed_time"] for a in data["agents"]))
     return {"seed": seed, "fleet": fleet, "n": n, "R": R, "t_min": t_min, "T": T,

@@ -15,7 +15,7 @@ differential drive, mixed: alternating kinds), deterministically in the seed:
 * ``far``: 1-3 robots in parallel lanes 4 m apart, goals 20-300 m away.
 
 T is chosen from the distance: every agent's T is 1.3 t_min + 2 s (4 s for the crowded families),
-t_min its shortest arrival at its limits (:func:`ftcbf_mj.scene.checks.shortest_arrival`, which
+t_min its shortest arrival at its limits (:func:`ftcbf_mj.scene.arrival.shortest_arrival`, which
 counts the speed cap and the acceleration limit), so every goal is reachable by T when nothing
 blocks the robot.  The run lasts 1.5 max T + 2 s.  ``--set`` overrides apply before T is drawn,
 so an option that changes the limits (an acceleration limit, a speed cap) gets the T of its own
@@ -46,7 +46,7 @@ from ..errors import SceneError
 from ..options import ENGINES
 from ..provenance import environment
 from ..scene import apply_overrides, build_scene
-from ..scene.checks import shortest_arrival
+from ..scene.arrival import shortest_arrival
 from .stress.runner import parse_seeds
 
 FAMILIES = ("crossing", "intersection", "circle", "dense", "far")  # pinned: seeds depend on the order

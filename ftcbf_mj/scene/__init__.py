@@ -11,7 +11,8 @@ Imports go one way: model <- table <- fleet <- reader, and model <- checks <- re
 
 from __future__ import annotations
 
-from .checks import SceneWarning, check_controller, check_liveness, check_physical_sense, start_check_radius
+from .arrival import check_liveness
+from .checks import SceneWarning, check_controller, check_physical_sense, start_check_radius
 from .model import (MAX_AGENT_STEPS, MAX_COORDINATE, AgentSpec, BoxSet, ControllerParams, EllipseSet, FaultSpec, Scene,
                     safe_set_value)
 from .reader import apply_overrides, build_scene, load_scene, parse_override

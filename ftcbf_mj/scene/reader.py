@@ -2,7 +2,7 @@
 
 The path of a scene: text --``tomllib``--> dict --:func:`apply_overrides`--> dict
 --:func:`build_scene`--> :class:`~.model.Scene` --:func:`~.checks.check_physical_sense`,
-:func:`~.checks.check_obstacles`, the planned routes, :func:`~.checks.check_liveness`--> ready.
+:func:`~.checks.check_obstacles`, the planned routes, :func:`~.arrival.check_liveness`--> ready.
 
 :func:`build_scene` reads every key through a :class:`~.table.TableReader` (types, ranges,
 NaN and infinities, unknown keys), expands ``[fleet]`` generators (:mod:`.fleet`) into agent
@@ -37,8 +37,8 @@ from ..options import (CLF_NORMALIZATIONS, CONTROLLER_PRESETS, ENGINES, ESTIMATE
                        ROUTES, ROW_REACHABILITY, SLACK_BOUNDS, SOLVERS, STALL_DETECTORS)
 from ..robots import DIFFDRIVE, HOLONOMIC, RobotParams, default_params
 from ..routing import ROUTE_MARGIN, plan_routes
-from .checks import (agent_path, check_controller, check_liveness, check_obstacles, check_physical_sense,
-                     obstacle_clearance_of)
+from .arrival import check_liveness
+from .checks import agent_path, check_controller, check_obstacles, check_physical_sense, obstacle_clearance_of
 from .fleet import generate_fleet
 from .model import (MAX_AGENTS, MAX_CONTROL_STEPS, MAX_PUSH_N, MIXED_FLEET_HOLONOMIC_ACCEL, AgentSpec, BoxSet, ControllerParams, EllipseSet, FaultSpec,
                     Scene)
