@@ -229,6 +229,8 @@ def _warn_unreachable_goals(scene: Scene) -> None:
         after = f", longer than the run's duration {scene.duration:g} s" if t_min[i] > scene.duration else ""
         acc = f" from rest at {sa['accel'][i]:.3g} m/s^2" if np.isfinite(sa["accel"][i]) else ""
         fix = f"raise fixed_time to >= {math.ceil(t_min[i] * 10) / 10:g} s"
+        if t_min[i] > scene.duration:
+            fix += " (and duration with it)"
         way = " along its route" if a.waypoints else ""
         if binding[i] in ("speed_cap", "obstacle_speed_cap"):
             which = "obstacle speed cap (an obstacle first sensed at R_s)" if binding[i] == "obstacle_speed_cap" \
