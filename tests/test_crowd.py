@@ -11,7 +11,7 @@ import pytest
 
 from ftcbf_mj.api import run
 from ftcbf_mj.scene import build_scene
-from ftcbf_mj.scene.arrival import CROWD_MARGIN, MIN_CROWD, circle_swaps, crowd_plans
+from ftcbf_mj.scene.arrival import CROWD_EXTRA_S, CROWD_MARGIN, MIN_CROWD, advised_fixed_time, circle_swaps, crowd_plans
 from ftcbf_mj.scene.checks import SceneWarning, agent_limits
 
 
@@ -91,7 +91,8 @@ def test_crowded_circle_warns_below_the_ring_plan_and_names_the_fix():
     m = msgs[0]
     assert "controller.fixed_time: 12 agents swap across one centre (0, 0)" in m, m
     advised = float(re.search(r"raise fixed_time to >= ([0-9.]+) s", m).group(1))
-    assert advised == pytest.approx(math.ceil(CROWD_MARGIN * t_ring * 10) / 10)
+    assert advised == advised_fixed_time(t_ring) == pytest.approx(
+        math.ceil(max(CROWD_MARGIN * t_ring, t_ring + CROWD_EXTRA_S) * 10) / 10)
     assert "or raise sensing_radius (the automatic speed cap sets the ring's speed)" in m, m
     assert not _crowd_warnings(_drive_circle(12, 3.0, t_ring + 0.1))
     assert not _crowd_warnings(_drive_circle(MIN_CROWD - 1, 3.0, t_ring - 0.1))  # too few for a crowd

@@ -38,8 +38,8 @@ and the API all see its warnings, one :class:`~.checks.SceneWarning` line each):
   at the group's smallest acceleration limit a.  The ring keeps the starts' spacing 2 pi R / N, so
   it is a collision-free plan, and the best arrival lies between t_min and t_ring.  A T below
   both is not proven infeasible, but such crowds are often late; the warning advises
-  ``CROWD_MARGIN`` t_ring, or a larger sensing radius where the automatic speed cap sets v
-  (docs/liveness.md, section 21).
+  T >= max(``CROWD_MARGIN`` t_ring, t_ring + ``CROWD_EXTRA_S``) (:func:`advised_fixed_time`), or a
+  larger sensing radius where the automatic speed cap sets v (docs/liveness.md, section 21).
 """
 
 from __future__ import annotations
@@ -60,7 +60,8 @@ from .model import AgentSpec, Scene
 MIN_CROWD = 6  # agents: a smaller swap across one centre is a crossing, not a crowd
 RING_TURN_S = 0.2  # s: a drive's controlled point turning from the centre onto the ring (lookahead 0.1 m)
 RING_RADIUS_SPREAD = (0.8, 1.25)  # starts within these fractions of the group's median radius: one circle
-CROWD_MARGIN = 1.5  # the T a crowded circle swap is advised: this many times its ring plan (docs/liveness.md, section 21)
+CROWD_MARGIN = 2.0  # the T a crowded circle swap is advised: this many times its ring plan,
+CROWD_EXTRA_S = 4.0  # and at least the ring plan plus this (docs/liveness.md, section 21)
 
 
 def route_lengths(stops: np.ndarray, slack: np.ndarray) -> tuple[float, float]:
@@ -368,6 +369,12 @@ class CrowdPlan:
     slowest: int  # the agent of that speed
 
 
+def advised_fixed_time(ring_s: float) -> float:
+    """The T the crowd warning advises for a ring plan of ``ring_s`` s: max(CROWD_MARGIN t_ring,
+    t_ring + CROWD_EXTRA_S), rounded up to 0.1 s."""
+    return math.ceil(max(CROWD_MARGIN * ring_s, ring_s + CROWD_EXTRA_S) * 10) / 10
+
+
 def crowd_plans(scene: Scene, sa: dict[str, np.ndarray] | None = None) -> list[CrowdPlan]:
     """Every crowded circle swap of ``scene`` (:func:`circle_swaps` over the agents that avoid agents)
     with its crowd times; ``sa``: :func:`shortest_arrival` of the scene (computed if None)."""
@@ -413,7 +420,8 @@ def _warn_crowded_circles(scene: Scene, sa: dict[str, np.ndarray], warned: np.nd
         if warned[sw.agents].any() or T >= min(plan.ring_s, plan.straight_s):
             continue
         a = ags[plan.slowest]
-        fix = f"raise fixed_time to >= {math.ceil(CROWD_MARGIN * plan.ring_s * 10) / 10:g} s ({CROWD_MARGIN:g} x the ring plan)"
+        fix = (f"raise fixed_time to >= {advised_fixed_time(plan.ring_s):g} s ({CROWD_MARGIN:g} x the ring plan, and "
+               f"at least {CROWD_EXTRA_S:g} s more than it)")
         if a.controller.speed_limit == 0 and plan.speed < any_direction_speed(a, math.inf)[1]:
             fix += ", or raise sensing_radius (the automatic speed cap sets the ring's speed)"
         same_T = len({x.controller.fixed_time for x in ags}) == 1
