@@ -344,17 +344,13 @@ def ring_plan_time(radius: float, speed: float, accel: float, drives: bool) -> f
     return math.pi * radius / speed + ramp + (RING_TURN_S if drives else 0.0)
 
 
-def any_direction_speed(a: AgentSpec, cap: float) -> tuple[float, float, float]:
-    """Agent ``a``'s top point speed in every direction under the speed cap ``cap``, the same without
-    the cap, and the cap per unit of that speed: a drive min(r w_max, cap / s) with s = max(1, 2 l / b),
-    a holonomic box min(u_max, cap / sqrt 2) (module doc)."""
+def any_direction_speed(a: AgentSpec, cap: float) -> float:
+    """Agent ``a``'s top point speed in every direction under the speed cap ``cap`` (inf: none): a drive
+    min(r w_max, cap / max(1, 2 l / b)), a holonomic box min(u_max, cap / sqrt 2) (module doc)."""
     rb = a.robot
     if rb.kind == DIFFDRIVE:
-        spread = max(1.0, 2.0 * rb.lookahead / rb.track_width)
-        free = rb.wheel_radius * rb.max_wheel_speed
-        return min(free, cap / spread), free, spread
-    free = a.controller.input_limit
-    return min(free, cap / math.sqrt(2.0)), free, math.sqrt(2.0)
+        return min(rb.wheel_radius * rb.max_wheel_speed, cap / max(1.0, 2.0 * rb.lookahead / rb.track_width))
+    return min(a.controller.input_limit, cap / math.sqrt(2.0))
 
 
 @dataclass(frozen=True)
@@ -399,7 +395,7 @@ def crowd_plans(scene: Scene, sa: dict[str, np.ndarray] | None = None) -> list[C
     plans = []
     for sw in swaps:
         lims = {int(i): limits(ags[i]) for i in sw.agents}
-        speeds = {i: any_direction_speed(ags[i], lim[1])[0] for i, lim in lims.items()}
+        speeds = {i: any_direction_speed(ags[i], lim[1]) for i, lim in lims.items()}
         slowest = min(speeds, key=speeds.__getitem__)
         acc = min((lim[0] if lim[0] > 0 else math.inf) for lim in lims.values())
         drives = any(ags[i].robot.kind == DIFFDRIVE for i in sw.agents)
@@ -416,16 +412,17 @@ def _warn_crowded_circles(scene: Scene, sa: dict[str, np.ndarray], warned: np.nd
     ags = scene.agents
     for plan in crowd_plans(scene, sa):
         sw = plan.swap
-        T = min(ags[i].controller.fixed_time for i in sw.agents)
+        first = min(sw.agents, key=lambda i: ags[i].controller.fixed_time)  # the agent with the shortest T
+        T = ags[first].controller.fixed_time
         if warned[sw.agents].any() or T >= min(plan.ring_s, plan.straight_s):
             continue
         a = ags[plan.slowest]
         fix = (f"raise fixed_time to >= {advised_fixed_time(plan.ring_s):g} s ({CROWD_MARGIN:g} x the ring plan, and "
                f"at least {CROWD_EXTRA_S:g} s more than it)")
-        if a.controller.speed_limit == 0 and plan.speed < any_direction_speed(a, math.inf)[1]:
+        if a.controller.speed_limit == 0 and plan.speed < any_direction_speed(a, math.inf):
             fix += ", or raise sensing_radius (the automatic speed cap sets the ring's speed)"
         same_T = len({x.controller.fixed_time for x in ags}) == 1
-        key = "controller.fixed_time" if same_T else f"{agent_path(scene, a)}.fixed_time"
+        key = "controller.fixed_time" if same_T else f"{agent_path(scene, ags[first])}.fixed_time"
         cx, cy = (round(float(x), 2) + 0.0 for x in sw.centre)  # + 0.0: no "-0"
         warn_scene(scene, key,
                    f"{sw.agents.size} agents swap across one centre ({cx:g}, {cy:g}) on a circle of radius "
