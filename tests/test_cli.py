@@ -44,20 +44,20 @@ BAD_FLAGS = [
     (["--set", "agents[x].goal=[1,2]"], "--set: agents[x].goal: index [x] must be an integer"),
     (["--set", "controller=5"], "controller: must be a table, got 5"),
     (["--set", "duration=[1,2"], "--set: duration: value '[1,2' is not a TOML value"),
-    (["--set", "duration=nan"], "duration: must be a finite number > 0 and <= 1e+06, got nan"),
+    (["--set", "duration=nan"], "duration: must be a finite number > 0 and <= 1e+06, got nan (the value given by --set)"),
     (["--set", "duration=inf"], "duration: must be a finite number > 0 and <= 1e+06, got inf"),
     (["--set", "controller.inside_reach=foo"], "controller.inside_reach: must be one of 'robust', 'paper', got 'foo'"),
     (["--set", "controller.pair_braking=half"],
      "controller.pair_braking: must be one of 'asymmetric', 'symmetric', got 'half'"),
     (["--set", "controller.neighbor_velocity=3"], "controller.neighbor_velocity: must be a string, got 3"),
-    (["--set", "controller.recovery_gain=-1"], "controller.recovery_gain: must be >= 0, got -1"),
+    (["--set", "controller.recovery_gain=-1"], "controller.recovery_gain: must be >= 0, got -1 (the value given by --set)"),
     (["--set", "controller.recovery_weight=0"], "controller.recovery_weight: must be > 0, got 0"),
     (["--set", "controller.yield_speed=0"], "controller.yield_speed: must be > 0, got 0"),
     (["--set", "agents[0]=5"], "agents[0]: must be a table, got 5"),
     (["--set", "controller.safety_distance.x=1"], "--set: controller.safety_distance.x: parent is not a table"),
     (["--set", "agents[0].goal[5]=1"], "--set: agents[0].goal[5]: index 5 out of range"),
     (["--set", "agents[0].goal=[1e400, 0]"], "agents[0].goal: must be 2 finite numbers within +-1e+06, got inf"),
-    (["--set", "fleet.count=100"], "fleet.layout: missing"),
+    (["--set", "fleet.count=100"], "fleet.layout: missing"),  # not the key --set gave: no "(the value given by --set)"
     (["--seed", "-1"], "--seed: must be >= 0, got -1"),
 ]
 
@@ -71,6 +71,14 @@ def test_bad_set_and_flags(tmp_path, capsys, flags, expected):
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1 and expected in err, err
     assert not out.exists()
+
+
+def test_an_error_names_the_set_flag_only_for_the_key_it_set(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text(GOOD.replace("duration = 1.0", "duration = -1.0"))
+    code = main(["run", str(p), "--out", str(tmp_path / "o"), "--quiet", "--set", "controller.fixed_time=6"])
+    err = capsys.readouterr().err
+    assert code == 2 and "duration: must be" in err and "--set" not in err, err
 
 
 def test_validate_counts_its_warnings_on_the_ok_line(tmp_path, capsys):

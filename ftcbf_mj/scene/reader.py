@@ -78,9 +78,16 @@ def load_scene(
     else:
         raise SceneError("load_scene", "source", f"must be a path, a TOML string or a dict, or a shipped scene's "
                                                  f"name, got {type(source).__name__}")
-    if overrides:
-        data = apply_overrides(data, overrides, src)
-    return build_scene(data, src, text or "")
+    if not overrides:
+        return build_scene(data, src, text or "")
+    data = apply_overrides(data, overrides, src)
+    keys = list(overrides) if isinstance(overrides, Mapping) else [parse_override(o)[0] for o in overrides]
+    try:
+        return build_scene(data, src, text or "")
+    except SceneError as exc:
+        if not any(exc.key == k or exc.key.startswith((k + ".", k + "[")) for k in keys):
+            raise
+        raise SceneError(exc.source, exc.key, f"{exc.problem} (the value given by --set)") from None
 
 
 def _parse_toml(text: str, src: str) -> dict:
