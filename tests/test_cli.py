@@ -31,6 +31,7 @@ import ftcbf_mj
 from ftcbf_mj import viewer, warmup
 from ftcbf_mj.cli import main, stress_main
 from ftcbf_mj.recording import verify
+from ftcbf_mj.errors import SceneError
 from ftcbf_mj.scene import load_scene
 from scene_texts import GOOD, R, write_scene
 
@@ -623,3 +624,8 @@ def test_stress_json_in_a_missing_folder_is_refused_before_any_seed_runs(cwd: Pa
     _, err = capsys.readouterr()
     assert one_error_line(err) == "error: --json: no/such/figures.json: no folder no/such (create it first)"
     assert not any(cwd.iterdir())
+
+
+def test_an_api_override_error_names_the_overrides():
+    with pytest.raises(SceneError, match=r"controller\.fixed_time: must be > 0 s, got -1 \(the value given in overrides\)$"):
+        load_scene(GOOD, {"controller.fixed_time": -1})

@@ -107,7 +107,7 @@ def test_an_unknown_preset_is_one_line_with_a_suggestion(bad, hint):
     with pytest.raises(SceneError) as info:
         _load(f"controller.preset={bad}")
     assert str(info.value) == (f"{PAPER_SCENE}: controller.preset: must be one of 'default', 'paper', got '{bad}'"
-                               f"{hint}")
+                               f"{hint} (the value given by --set)")
 
 
 def test_the_cli_refuses_an_unknown_preset_with_exit_2(tmp_path, capsys):

@@ -87,7 +87,8 @@ def load_scene(
     except SceneError as exc:
         if not any(exc.key == k or exc.key.startswith((k + ".", k + "[")) for k in keys):
             raise
-        raise SceneError(exc.source, exc.key, f"{exc.problem} (the value given by --set)") from None
+        given = "in overrides" if isinstance(overrides, Mapping) else "by --set"  # a list: KEY=VALUE as --set takes
+        raise SceneError(exc.source, exc.key, f"{exc.problem} (the value given {given})") from None
 
 
 def _parse_toml(text: str, src: str) -> dict:
