@@ -75,3 +75,14 @@ def test_bench_cli_prints_parts_and_ratios(tmp_path, capsys):
         assert abs(parts - r["total_us"]) < 1e-6 * max(1.0, r["total_us"])
     rec = [r for r in rows if r["recording"]][0]
     assert rec["recording_us"] > 0 and rec["rrd_mb"] > 0
+
+
+def test_run_case_loads_the_kernels_before_it_times_the_run(monkeypatch):
+    """As ``ftcbf-mj run`` does: a kernel's first-call load must not land in a part timer."""
+    calls = []
+    real_simulate = bench.simulate
+    monkeypatch.setattr(bench, "warm_up", lambda: calls.append("warm_up") or 0.0)
+    monkeypatch.setattr(bench, "simulate", lambda *a, **k: calls.append("simulate") or real_simulate(*a, **k))
+    row = bench.run_case("holonomic", 10, "nominal", engine="ideal", duration=0.1)
+    assert calls == ["warm_up", "simulate"]
+    assert row["kernel_load_s"] >= 0.0 and row["cpu_s"] > 0.0
