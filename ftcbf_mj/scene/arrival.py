@@ -143,6 +143,11 @@ def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     ``speed`` from rest at ``accel`` takes ``t_min`` and the warning's suggested cap is the one the
     route needs; ``binding`` is the same on every leg (the box and the cap scale alike with the
     direction).  A differential drive's limits have no direction: only d changes.
+
+    ``accel_limit`` is the rate rows' acceleration limit itself (0: none), and ``any_speed`` and
+    ``any_free_speed`` the top point speed in every direction with and without the cap (e = 1: a
+    holonomic box min(u_max, cap / sqrt 2) and u_max; a drive its forward speed), for the crowd
+    check (:func:`crowd_plans`).
     """
     ags = scene.agents
     start = np.array([a.start for a in ags], dtype=float)
@@ -167,9 +172,14 @@ def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     wheel = np.array([a.robot.wheel_radius * a.robot.max_wheel_speed for a in ags])
     spread = np.array([max(1.0, 2.0 * a.robot.lookahead / a.robot.track_width) if a.robot.kind == DIFFDRIVE else 1.0
                        for a in ags])
-    free = np.where(dd, wheel, u_max / emax)
-    capped = np.where(dd, cap / spread, np.minimum(u_max, cap / np.sqrt(2.0)) / emax)
+
+    def top_speeds(e: np.ndarray | float) -> tuple[np.ndarray, np.ndarray]:
+        """Top point speeds along a direction of max-norm factor e, without and with the speed cap."""
+        return np.where(dd, wheel, u_max / e), np.where(dd, cap / spread, np.minimum(u_max, cap / np.sqrt(2.0)) / e)
+
+    free, capped = top_speeds(emax)
     speed = np.minimum(free, capped)
+    free_any, capped_any = top_speeds(1.0)  # every direction: the holonomic box's axes
     has_a = accel > 0
     a_dir = np.where(has_a, np.where(dd, accel, accel / emax), np.inf)
     a_safe = np.where(has_a, a_dir, 1.0)
@@ -180,7 +190,8 @@ def shortest_arrival(scene: Scene) -> dict[str, np.ndarray]:
     binding = np.where(capped < free, np.where(auto, np.where(by_walls, "obstacle_speed_cap", "speed_cap"), "speed_limit"),
                        np.where(dd, "wheel_speed", "input_limit"))
     return {"t_min": t_min, "dist": dist, "speed": speed, "accel": a_dir, "cap": cap, "free_speed": free,
-            "binding": binding, "vmax": lims[:, 3], "cap_per_speed": np.where(dd, spread, np.sqrt(2.0) * emax)}
+            "binding": binding, "vmax": lims[:, 3], "cap_per_speed": np.where(dd, spread, np.sqrt(2.0) * emax),
+            "accel_limit": accel, "any_speed": np.minimum(free_any, capped_any), "any_free_speed": free_any}
 
 
 def sensing_radius_for_cap(a: AgentSpec, v: float, dt: float, obstacles: bool = False) -> float:
@@ -344,15 +355,6 @@ def ring_plan_time(radius: float, speed: float, accel: float, drives: bool) -> f
     return math.pi * radius / speed + ramp + (RING_TURN_S if drives else 0.0)
 
 
-def any_direction_speed(a: AgentSpec, cap: float) -> float:
-    """Agent ``a``'s top point speed in every direction under the speed cap ``cap`` (inf: none): a drive
-    min(r w_max, cap / max(1, 2 l / b)), a holonomic box min(u_max, cap / sqrt 2) (module doc)."""
-    rb = a.robot
-    if rb.kind == DIFFDRIVE:
-        return min(rb.wheel_radius * rb.max_wheel_speed, cap / max(1.0, 2.0 * rb.lookahead / rb.track_width))
-    return min(a.controller.input_limit, cap / math.sqrt(2.0))
-
-
 @dataclass(frozen=True)
 class CrowdPlan:
     """A crowded circle swap and its two crowd times (module doc)."""
@@ -363,6 +365,7 @@ class CrowdPlan:
     speed: float  # m/s, the group's slowest speed in any direction (the ring's)
     accel: float  # m/s^2, the group's smallest acceleration limit (inf: none)
     slowest: int  # the agent of that speed
+    cap_binds: bool  # its speed cap (automatic or speed_limit) sets that speed
 
 
 def advised_fixed_time(ring_s: float) -> float:
@@ -385,24 +388,18 @@ def crowd_plans(scene: Scene, sa: dict[str, np.ndarray] | None = None) -> list[C
     if not swaps:
         return []
     sa = shortest_arrival(scene) if sa is None else sa
-    walls = bool(scene.obstacles)
-    memo: dict = {}
-
-    def limits(a: AgentSpec) -> tuple[float, float, float, float]:
-        key = (a.robot, a.controller)
-        return memo[key] if key in memo else memo.setdefault(key, agent_limits(a, scene.control_dt, obstacles=walls))
-
     plans = []
     for sw in swaps:
-        lims = {int(i): limits(ags[i]) for i in sw.agents}
-        speeds = {i: any_direction_speed(ags[i], lim[1]) for i, lim in lims.items()}
-        slowest = min(speeds, key=speeds.__getitem__)
-        acc = min((lim[0] if lim[0] > 0 else math.inf) for lim in lims.values())
-        drives = any(ags[i].robot.kind == DIFFDRIVE for i in sw.agents)
-        straight = float(sa["t_min"][sw.agents].max() + (sw.agents.size - 1) * D[sw.agents].max()
-                         / sa["speed"][sw.agents].min())
-        plans.append(CrowdPlan(swap=sw, ring_s=ring_plan_time(sw.radius, speeds[slowest], acc, drives),
-                               straight_s=straight, speed=speeds[slowest], accel=acc, slowest=slowest))
+        g = sw.agents
+        slowest = int(g[np.argmin(sa["any_speed"][g])])
+        limits = sa["accel_limit"][g]
+        acc = float(np.min(np.where(limits > 0, limits, np.inf)))
+        drives = any(ags[i].robot.kind == DIFFDRIVE for i in g)
+        straight = float(sa["t_min"][g].max() + (g.size - 1) * D[g].max() / sa["speed"][g].min())
+        v = float(sa["any_speed"][slowest])
+        plans.append(CrowdPlan(swap=sw, ring_s=ring_plan_time(sw.radius, v, acc, drives), straight_s=straight,
+                               speed=v, accel=acc, slowest=slowest,
+                               cap_binds=bool(v < sa["any_free_speed"][slowest])))
     return plans
 
 
@@ -419,7 +416,7 @@ def _warn_crowded_circles(scene: Scene, sa: dict[str, np.ndarray], warned: np.nd
         a = ags[plan.slowest]
         fix = (f"raise fixed_time to >= {advised_fixed_time(plan.ring_s):g} s ({CROWD_MARGIN:g} x the ring plan, and "
                f"at least {CROWD_EXTRA_S:g} s more than it)")
-        if a.controller.speed_limit == 0 and plan.speed < any_direction_speed(a, math.inf):
+        if a.controller.speed_limit == 0 and plan.cap_binds:
             fix += ", or raise sensing_radius (the automatic speed cap sets the ring's speed)"
         same_T = len({x.controller.fixed_time for x in ags}) == 1
         key = "controller.fixed_time" if same_T else f"{agent_path(scene, ags[first])}.fixed_time"
