@@ -19,6 +19,7 @@ import math
 import warnings
 
 import ftcbf_mj as fm
+from ftcbf_mj.experiments.stress.runner import parse_seeds
 from ftcbf_mj.scene import build_scene
 from ftcbf_mj.scene.arrival import advised_fixed_time, crowd_plans
 
@@ -55,10 +56,10 @@ def run_case(d: dict) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--cases", default="0:36", help="A:B, a slice of the 36 cases")
-    a, b = (int(x) for x in ap.parse_args().cases.split(":"))
-    for d in cases()[a:b]:
-        print(json.dumps(run_case(d)), flush=True)
+    ap.add_argument("--cases", default="0:36", help="A:B (half-open) or a,b,c: which of the 36 cases")
+    every = cases()
+    for i in parse_seeds(ap.parse_args().cases):
+        print(json.dumps(run_case(every[i])), flush=True)
 
 
 if __name__ == "__main__":

@@ -46,8 +46,8 @@ us per agent-step (one control step of one agent), process CPU time: nbr = neigh
 (baselines: their set-up), solve = QP solve (orca: RVO2's step; centralized: one OSQP QP over all agents),
 ctrl = nbr + asm + solve, phys = MuJoCo (5 physics steps per control step), metr = safety metrics, rec =
 recording (Rerun, incl. closing the file), other = the rest of the steps (sensing, the trace, the loop), setup =
-engine build and controller set-up, total = the whole run; kload = CPU s of loading the compiled kernels
-from numba's cache before the run (as `ftcbf-mj run` does; not in total); ph/rs = physics us per robot per physics step; rtf = simulated s / wall s,
+engine build and controller set-up, total = the whole run; kload = CPU s of the warm-up that loads the
+compiled kernels from numba's cache before the run (as `ftcbf-mj run` does; not in total); ph/rs = physics us per robot per physics step; rtf = simulated s / wall s,
 rtfc = the same on CPU time; MB = peak RSS of the case's process; dmin = minimum centre distance over every
 physics substep (d_s = 0.5); coll = robot-robot contact events; arr = robots that reached their goal; t_arr =
 last arrival (s); fb = QP fallbacks; load = 1-min load average when the case ended (2 cores)."""
