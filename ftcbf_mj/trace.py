@@ -87,6 +87,7 @@ class Trace:
         self._was_deadlocked = np.zeros(n, dtype=bool)
         self._was_stalled = np.zeros(n, dtype=bool)
         self._stall_since = np.zeros(n)
+        self._bias_side = np.ones(n)  # the side of each agent's bias episode (ControlOutput.bias_side)
 
     @property
     def t(self) -> np.ndarray:
@@ -112,6 +113,8 @@ class Trace:
             self.fallback_causes += np.bincount(out.fallback_cause, minlength=self.fallback_causes.size)[
                 :self.fallback_causes.size]
         a.deadlocked[k] = out.deadlocked
+        if out.bias_side is not None:
+            self._bias_side = out.bias_side
         if out.waypoint is not None:
             a.waypoint[k] = out.waypoint
         if out.target is not None:
@@ -173,7 +176,8 @@ class Trace:
             self.events.append(Event(tk, k, i, "goal_reached", f"{names[i]} reached its goal at {tk:.2f} s"))
         self._arrived |= inside
         for i in np.flatnonzero(deadlocked & ~self._was_deadlocked).tolist():
-            self.events.append(Event(tk, k, i, "deadlock", f"{names[i]} stalled away from its goal: right-hand bias on"))
+            side = "right" if self._bias_side[i] > 0 else "left"
+            self.events.append(Event(tk, k, i, "deadlock", f"{names[i]} stalled away from its goal: {side}-hand bias on"))
         self._was_deadlocked = deadlocked
         for i in np.flatnonzero(stalled & ~self._was_stalled).tolist():
             self._stall_since[i] = tk

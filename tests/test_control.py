@@ -787,3 +787,37 @@ def test_bias_episode_that_carries_its_agent_away_ends_and_flips_side():
     again = end + flags[end:].index(True)
     assert again - end >= win  # the next episode waits a window, then pulls left (-y)
     assert pulls[again][1] < 0
+
+
+def test_bias_episode_that_sweeps_its_agent_sideways_ends_on_the_excursion_and_flips_side():
+    """An agent that moves in its episode, but across its goal direction (swept along a roundabout of
+    others), ends the episode once its path since the episode began exceeds 0.6 R_s, and the next
+    episode pulls to the other side; its distance to go barely grows, so the 0.4 R_s carried rule
+    alone would have kept the episode on."""
+    sc = load_scene(stress.symmetric_swap(2, radius=3.0, duration=1.0))
+    params = fleet_params(sc)
+    params.anticipation[:] = 0.0
+    params.goal[:] = np.array([[-3.0, 0.0], [3.0, 0.0]])  # agent 0 heads -x: its right is +y
+    win = int(round(params.stall_window[0] / params.control_dt))
+    dt, speed = params.control_dt, 0.5
+    ctrl = FleetController(params)
+    flags, sides, paths = [], [], []
+    for k in range(win + 2 + 4 * win):
+        moving = k >= win + 2
+        y = speed * dt * max(k - (win + 2), 0)  # swept toward +y, across its goal direction
+        pts = np.array([[0.5, y], [-0.5, y]])  # the neighbour in front moves along with it
+        vel = np.array([[0.0, speed if moving else 0.0], [0.0, 0.0]])
+        obs = _obs(pts, vel, [[0, 1], [1, 0]])
+        qp, diag = ctrl.assemble(obs)
+        ctrl.deadlock.apply(qp, params, obs.own_velocity, diag.V, obs)
+        flags.append(bool(ctrl.deadlock.deadlocked[0]))
+        sides.append(float(ctrl.deadlock.side[0]))
+        paths.append(y)
+    start = flags.index(True)
+    end = start + flags[start:].index(False)
+    travelled = paths[end] - paths[start]  # the path the episode counted, rebuilt from the positions
+    assert abs(travelled - 0.6 * params.sensing_radius[0]) <= speed * dt + 1e-9, (travelled, start, end)
+    d = np.hypot(3.5, np.array(paths))
+    togo = d - params.goal_radius[0] ** 2 / d
+    assert togo[end] - togo[start] < 0.4 * params.sensing_radius[0]  # not the carried rule's end
+    assert sides[end] == -1.0

@@ -252,6 +252,7 @@ def _late(seed: int, reason: str, section: int = 7):
 
 LATE_SEEDS = [
     21, 25, 26, 27, 34, 60, 250, 496,
+    130, 222, 334, 350, 419,  # in full since the excursion rule (session 25, section 22)
     _late(5, "a circle of 20 mixed robots: with the drives anticipating (session 16) the roundabout carries two "
              "holonomic robots 1.9 x their straight line (16 m at 1.15 m/s, never slow) and they arrive 0.9 and "
              "1.2 s after T; 20/20 with deadlock_anticipation_rate_limited = 0", section=11),
@@ -274,32 +275,30 @@ LATE_SEEDS = [
 ]
 
 
-# Every other seed of 0..499 with an agent late on the final code of session 22 (docs/reliability.md,
+# Every other seed of 0..499 with an agent late on the final code of session 25 (docs/reliability.md,
 # "Liveness"): family, fleet and agents in by T.  Each is a strict xfail, so that
 # FTCBF_LIVENESS_SEEDS=0:500 pytest -m liveness passes on this code and a seed that comes in must be moved up.
 SUITE_LATE = {
-    48: "circle mixed 15/17", 54: "dense diffdrive 8/11", 69: "dense diffdrive 17/20",
-    71: "circle diffdrive 14/15", 81: "dense holonomic 19/20", 95: "dense diffdrive 12/14",
-    106: "circle diffdrive 17/20", 122: "dense mixed 19/20", 130: "dense diffdrive 15/16",
-    133: "circle mixed 14/15", 151: "dense mixed 12/13",
-    167: "circle diffdrive 14/19", 174: "circle mixed 16/17", 180: "circle diffdrive 16/22",
-    198: "dense holonomic 19/20", 202: "circle diffdrive 17/21", 213: "circle mixed 22/23",
-    220: "intersection mixed 14/16", 221: "dense holonomic 14/15", 222: "dense mixed 17/18",
-    225: "circle diffdrive 15/20", 237: "circle mixed 20/23", 242: "dense mixed 15/18",
-    254: "circle mixed 16/20", 257: "dense diffdrive 7/8",
-    287: "circle diffdrive 20/23", 297: "dense diffdrive 13/15", 309: "dense holonomic 12/13",
-    323: "circle mixed 4/5", 327: "circle diffdrive 16/19", 331: "circle diffdrive 12/14",
-    334: "circle mixed 14/15", 343: "circle mixed 22/23", 345: "circle holonomic 16/20",
-    350: "dense diffdrive 19/20", 354: "circle diffdrive 13/20", 355: "dense holonomic 13/14",
-    357: "dense mixed 14/17", 366: "dense mixed 13/15", 369: "dense mixed 14/17",
-    376: "dense diffdrive 11/12", 392: "circle diffdrive 12/13", 397: "circle diffdrive 15/19",
-    407: "crossing holonomic 10/12", 415: "dense mixed 11/12", 419: "dense diffdrive 14/15",
-    424: "dense diffdrive 18/19", 430: "circle diffdrive 13/24", 432: "circle mixed 11/12",
-    446: "dense diffdrive 19/20", 461: "circle diffdrive 12/18", 467: "circle mixed 20/21",
-    468: "circle diffdrive 17/24", 469: "circle diffdrive 15/19", 474: "circle diffdrive 16/18",
-    479: "dense mixed 15/16", 489: "circle diffdrive 18/24",
+    36: "crossing mixed 11/12", 48: "circle mixed 15/17", 54: "dense diffdrive 9/11",
+    69: "dense diffdrive 17/20", 71: "circle diffdrive 14/15", 81: "dense holonomic 19/20",
+    95: "dense diffdrive 12/14", 106: "circle diffdrive 17/20", 122: "dense mixed 19/20",
+    133: "circle mixed 14/15", 151: "dense mixed 12/13", 167: "circle diffdrive 13/19",
+    174: "circle mixed 16/17", 180: "circle diffdrive 15/22", 198: "dense holonomic 19/20",
+    202: "circle diffdrive 16/21", 213: "circle mixed 21/23", 220: "intersection mixed 14/16",
+    221: "dense holonomic 14/15", 225: "circle diffdrive 13/20", 237: "circle mixed 21/23",
+    242: "dense mixed 15/18", 254: "circle mixed 15/20", 257: "dense diffdrive 7/8",
+    287: "circle diffdrive 18/23", 297: "dense diffdrive 13/15", 309: "dense holonomic 12/13",
+    323: "circle mixed 4/5", 327: "circle diffdrive 15/19", 331: "circle diffdrive 12/14",
+    343: "circle mixed 21/23", 345: "circle holonomic 16/20", 354: "circle diffdrive 15/20",
+    355: "dense holonomic 13/14", 357: "dense mixed 15/17", 366: "dense mixed 13/15", 369: "dense mixed 14/17",
+    376: "dense diffdrive 11/12", 392: "circle diffdrive 12/13", 397: "circle diffdrive 14/19",
+    405: "dense holonomic 17/18", 407: "crossing holonomic 11/12", 415: "dense mixed 11/12",
+    423: "dense mixed 17/18", 424: "dense diffdrive 18/19", 430: "circle diffdrive 17/24",
+    432: "circle mixed 11/12", 446: "dense diffdrive 19/20", 461: "circle diffdrive 14/18",
+    467: "circle mixed 20/21", 468: "circle diffdrive 17/24", 469: "circle diffdrive 14/19",
+    474: "circle diffdrive 16/18", 479: "dense mixed 15/16", 489: "circle diffdrive 15/24",
 }
-LATE_SEEDS += [_late(seed, f"{what} by T (session 22)", section=20) for seed, what in SUITE_LATE.items()]
+LATE_SEEDS += [_late(seed, f"{what} by T (session 25)", section=22) for seed, what in SUITE_LATE.items()]
 
 # Seeds whose outcome depends on the machine (OpenBLAS picks its kernels by CPU, and the choice changes
 # a crowd's trajectories): late on one AMD EPYC of session 22 or 23 and in by T on the other
@@ -717,3 +716,37 @@ def test_warns_when_the_run_ends_before_an_agent_can_arrive():
     t_min = shortest_arrival(build_scene(data | {"duration": 12.0}))["t_min"][0]
     assert f"at least {t_min:.3g} s" in msgs[0] and 3.0 < t_min < 20.0
     assert not [m for m in _warnings(data | {"duration": 12.0}) if ": duration: " in m]
+
+
+def _four_way_drives(T: float) -> dict:
+    """12 differential drives at a 4-way intersection, three abreast per arm, 1.2 m apart, starting 6 m
+    out and crossing to the opposite side (benchmarks/liveness/four_way.py, case 2; default controller,
+    sensing_radius 1.5 m, so the automatic speed cap of 0.693 m/s sets the pace)."""
+    agents = []
+    for ex, ey in ((1, 0), (0, 1), (-1, 0), (0, -1)):
+        for m in range(3):
+            off = (m - 1) * 1.2
+            agents.append({"robot": "diffdrive", "start": [round(-ex * 6.0 - ey * off, 3), round(-ey * 6.0 + ex * off, 3),
+                                                           round(math.atan2(ey, ex), 4)],  # as the script writes them
+                           "goal": [round(ex * 6.0 - ey * off, 3), round(ey * 6.0 + ex * off, 3)]})
+    return {"name": "four_way_drives", "duration": T + 10.0, "engine": "mujoco",
+            "controller": {"fixed_time": T, "sensing_radius": 1.5}, "agents": agents}
+
+
+@pytest.mark.liveness
+def test_drives_swept_sideways_at_an_intersection_end_their_bias_episode_and_arrive_by_T():
+    """The three robots of the left-hand lanes stall where the arms meet, and the roundabout the
+    right-hand bias forms sweeps them sideways at the speed cap: on the code before the excursion rule
+    (control/deadlock.py) agent 2 went 2.8 m south in 4 s with its goal due east, and two robots arrived
+    after T = 29.8 s (last 32.49 s).  An episode now ends once its robot has travelled 0.6 R_s without
+    getting nearer its goal, and the next one pulls to the left: every robot is in by T (the last at
+    26.54 s measured) and the events name the side of each episode."""
+    T = 29.8
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the speed-cap warning
+        res = fm.run(_four_way_drives(T), recording=False)
+    fm.assert_safe(res)
+    fm.assert_no_contacts(res)
+    assert res.summary["arrived_by_fixed_time"] == 12, res.arrival_time_s
+    sides = [e.message.rsplit(": ", 1)[1] for e in res.events if e.kind == "deadlock"]
+    assert "left-hand bias on" in sides and "right-hand bias on" in sides, sides

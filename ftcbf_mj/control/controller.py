@@ -226,6 +226,7 @@ class FleetController:
             overflow=diag.overflow,
             deadlocked=self.deadlock.deadlocked.copy(),
             stalled=self.deadlock.stalled.copy(),
+            bias_side=self.deadlock.side.copy(),
             assembly_s=t1 - t0,
             solve_s=t2 - t1,
             qp=qp,

@@ -30,9 +30,13 @@ it does not carry the agent away: an episode ends once the agent's togo exceeds 
 episode's start by 0.4 R_s (``deadlock_kernel.CARRIED``; re-based when the target changes).  A
 neighbour crossing the agent's path on its right-hand side pushed a holonomic robot 2.4 m back from
 its goal in 4 s: the bias pulled it into the crosser's path, the pair row made it give way along
-the crosser's motion, and only the time-out flipped it (docs/liveness.md, section 20).  An episode
-that times out still stalled, or ends carried, flips the side of the next one (right <-> left: a
-wall, a parked crowd or a crosser on the right); any other end restores the right-hand side.  The agents in an episode are the *deadlocked* ones.  (Switching
+the crosser's motion, and only the time-out flipped it (docs/liveness.md, section 20).  It also
+ends on an *excursion*: once the agent has travelled 0.6 R_s (``deadlock_kernel.EXCURSION``; the
+sum of |v| dt since the episode's start) without getting 0.4 R_s nearer its goal.  Such an agent
+is moving, but sideways, usually swept along a roundabout of others (docs/liveness.md, section 22).
+An episode that times out still stalled, or ends carried or on an excursion, flips the side of the
+next one (right <-> left: a wall, a parked crowd or a crosser on the right); any other end
+restores the right-hand side.  The agents in an episode are the *deadlocked* ones.  (Switching
 the bias with the stall flag itself flickers, and a bias left on after the agent got free drove it
 in circles away from its goal.)  With the speed rule the deadlocked agents are the stalled ones.
 
@@ -111,6 +115,7 @@ class DeadlockMonitor:
         self._episode_age = np.zeros(n)  # s the current resolution episode has lasted
         self._episode_end = np.full(n, -(10 ** 9), dtype=np.int64)  # step the last episode ended
         self._episode_togo = np.zeros(n)  # togo when the current episode started
+        self._episode_path = np.zeros(n)  # m the agent has travelled in the current episode (sum of |v| dt)
         self.side = np.ones(n)  # +1: the episode's bias pulls to the right of the goal direction, -1: left
 
     def apply(self, qp: QPBatch, p: FleetParams, own_velocity: np.ndarray, V: np.ndarray,
@@ -145,7 +150,8 @@ class DeadlockMonitor:
                       p.w_input, -qp.b[:, CLF_ROW], qp.v_w[:, 0],
                       self.last_delta1, self._win,
                       self._since, self.stall, self._slow, self._arrived, self._togo, self._episode_age,
-                      self._episode_end, self.side, self._episode_togo, self.deadlocked, stalled, deadlocked)
+                      self._episode_end, self.side, self._episode_togo, self._episode_path, self.deadlocked,
+                      stalled, deadlocked)
         self.stalled, self.deadlocked = stalled, deadlocked
         self._k += 1
 

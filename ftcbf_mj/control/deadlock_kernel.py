@@ -7,7 +7,9 @@ module doc of :mod:`.deadlock`; this is their only copy), agent by agent, in thr
    togo = 2 max(V, 0) / |grad V|, f_i = clip(togo / R_s, 0, 1) (1 toward a waypoint), the
    progress rule over the window W (ring buffer of togo), the episodes (start, keep, end, side;
    an episode ends carried once togo exceeds its value at the episode's start, or at the latest
-   target change, by ``CARRIED`` R_s);
+   target change, by ``CARRIED`` R_s, and ends on an excursion once the agent's path since the
+   episode's start, the sum of |v| dt, exceeds ``EXCURSION`` R_s while togo has not fallen by
+   ``CARRIED`` R_s);
 2. per sensed pair (i sees j), the anticipation weight
    w_i = sum_j clip(1 - (|r| - D_ij) / (R_s - D_ij), 0, 1) max(0, r . t_i / |r|), r = x^_j - x_i,
    over the neighbours whose estimated speed |v^_j| is at least s_i (``anticipation_min_speed``) and,
@@ -33,6 +35,7 @@ from .clf_kernel import preferred_speed
 
 MAX_PULL = 1e6  # cap of the bias scale (V -> 0 at the goal boundary)
 CARRIED = 0.4  # x R_s: an episode whose agent got this much farther from its goal ends, the side flipped
+EXCURSION = 0.6  # x R_s: an episode whose agent travelled this far without getting CARRIED R_s nearer ends, flipped
 MOVING = 4.0  # x deadlock_speed: faster than this an agent (or, to the anticipation, a neighbour) is moving
 
 
@@ -42,7 +45,7 @@ def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pa
                   deadlock_bias, deadlock_growth, deadlock_bias_max, episode_max, anticipation,
                   anticipation_min_speed, avoids, q, w_clf, w_input, decay, v_w,
                   last_delta1, win, since, stall, slow, arrived, togo_buf, episode_age, episode_end, side,
-                  episode_togo, deadlocked, stalled_out, deadlocked_out):
+                  episode_togo, episode_path, deadlocked, stalled_out, deadlocked_out):
     """One step of the monitor (module doc); ``k`` this step's index, the ring buffer's row k % rows;
     ``pair_i`` the observers of the sensed pairs (in sight), and with ``anticipate`` their offsets
     ``pair_r`` = x^_j - x_i, reaches D_ij and estimated velocities ``pair_v`` = v^_j for the anticipation;
@@ -102,18 +105,23 @@ def deadlock_step(grad, V, vel, coef, v_f, final, pair_i, anticipate, pair_r, pa
         dl = deadlocked[i]
         if since[i] == k:
             episode_togo[i] = togo  # a new target: togo jumps by the next leg, which is not being carried
+        if dl:
+            episode_path[i] += speed * dt
         carried = dl and (togo - episode_togo[i] > CARRIED * sensing_radius[i])
-        keep = dl and on and not moving and not timed_out and not carried
+        excursion = (dl and episode_path[i] > EXCURSION * sensing_radius[i]
+                     and togo > episode_togo[i] - CARRIED * sensing_radius[i])
+        keep = dl and on and not moving and not timed_out and not carried and not excursion
         start = stalled_i and on and not dl and (k - episode_end[i] >= W)
         ended = dl and not keep
         if ended:
             episode_end[i] = k
-            if on and not moving and (timed_out or carried):
+            if on and not moving and (timed_out or carried or excursion):
                 side[i] = -side[i]
             else:
                 side[i] = 1.0
         if start:
             episode_togo[i] = togo
+            episode_path[i] = 0.0
         if stall_progress[i]:
             now = keep or start
         else:

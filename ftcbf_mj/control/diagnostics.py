@@ -62,6 +62,7 @@ class ControlOutput:
     n_obstacle_rows: np.ndarray | None = None  # (N,) obstacle rows in each QP (None: no obstacles)
     obstacle_overflow: int = 0  # obstacle rows that did not fit the slots (farthest dropped)
     stalled: np.ndarray | None = None  # (N,) bool, the stall detector (None: the ``deadlocked`` flags)
+    bias_side: np.ndarray | None = None  # (N,) +1: the deadlock bias pulls right of the goal direction, -1: left
     fallback_cause: np.ndarray | None = None  # (N,) int8 CAUSE_* of a fallback (CAUSE_NONE where solved)
     # the reachable floor and the pair-first fallback (control/reachability.py); None: not on
     lifted_rows: np.ndarray | None = None  # (N,) pair rows the floor lifted
