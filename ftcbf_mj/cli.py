@@ -183,7 +183,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     n_warn = sum(issubclass(w.category, SceneWarning) for w in caught)
     shown = args.scene if Path(args.scene).is_file() else f"{args.scene} ({path})"
     said = f", {n_warn} warning{'s' if n_warn != 1 else ''}" if n_warn else ""
-    print(f"{shown}: ok ({scene.n_agents} agents, {scene.duration:g} s, engine {scene.engine}{said})")
+    print(f"{shown}: ok ({scene.n_agents} agent{'s' if scene.n_agents != 1 else ''}, {scene.duration:g} s, engine {scene.engine}{said})")
     return EXIT_OK
 
 

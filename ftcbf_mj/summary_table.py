@@ -116,7 +116,7 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
                  check: bool = False) -> list[str]:
     """The table's lines (no newlines); ``check`` adds the ``check:`` verdict of ``problems``."""
     rows = [
-        ("scene", f"{summary['scene']}  ({summary['n_agents']} agents, engine {summary['engine']}, "
+        ("scene", f"{summary['scene']}  ({summary['n_agents']} agent{'s' if summary['n_agents'] != 1 else ''}, engine {summary['engine']}, "
                   f"solver {summary['solver']}, seed {summary['seed']})"),
         ("simulated", f"{summary['simulated_s']:.2f} s in {summary['steps']} steps"
                       + ("  (INTERRUPTED)" if summary["interrupted"] else "")),

@@ -402,7 +402,7 @@ def test_a_file_in_the_working_folder_wins_over_the_shipped_name(cwd: Path,
                                                                  capsys: pytest.CaptureFixture[str]) -> None:
     (cwd / "paper_antipodal").write_text("duration = 2\n[[agents]]\nstart = [0, 0]\ngoal = [1, 0]\n")
     code, out, _ = cli(capsys, "validate", "paper_antipodal")
-    assert code == 0 and out.startswith("paper_antipodal: ok (1 agents, 2 s")
+    assert code == 0 and out.startswith("paper_antipodal: ok (1 agent, 2 s")
 
 
 def test_an_unknown_name_lists_the_shipped_scenes(cwd: Path, capsys: pytest.CaptureFixture[str]) -> None:

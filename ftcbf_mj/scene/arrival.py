@@ -17,8 +17,13 @@ and the API all see its warnings, one :class:`~.checks.SceneWarning` line each):
   min(u_max, cap / sqrt 2) / max(|e_x|, |e_y|); differential drive, the forward speed
   min(r w_max, cap / max(1, 2 l / b)).  a: ``holonomic_accel_limit`` / max|e_k|, or the rim
   acceleration ``diffdrive_accel_limit`` forward.  A lower bound: no turning, no neighbours, each
-  waypoint's corner cut as far as the controller's switch radius allows; and a ``duration`` shorter
-  than a t_min that T allows (the run ends before that agent can arrive);
+  waypoint's corner cut as far as the controller's switch radius allows.  The controller itself
+  needs more: its fixed-time approach slows the robot in the last metres, so a robot alone arrives
+  by t_lone = ``LONE_FACTOR`` t_min + ``LONE_EXTRA_S`` (:func:`lone_time`; measured from rest
+  straight toward the goal, docs/liveness.md, section 23), and the advice is T >= t_lone rounded up
+  to 0.1 s (:func:`advised_lone_time`).  A T in [t_min, t_lone) gets its own warning (no room for
+  the approach); a ``duration`` shorter than the t_lone of an agent whose t_min T allows: the run
+  ends before that agent can arrive;
 * a sensing radius within one period's closure 2 v dt of d_s + 2 eps (+ m + both lookaheads):
   a neighbour is first sensed already at its robust reach, and two agents can livelock at the
   sensing edge (seen, pushed out, unseen, back in: issue 13);
@@ -54,9 +59,11 @@ from ..control.params import WAYPOINT_SWITCH_RADIUS
 from ..control.reach import CLOSURE_SPEED_CAP, brake_capability, braking_gap, like_pair_reach
 from ..robots import DIFFDRIVE, controlled_points, max_point_speed
 from ..routing import route_points
-from .checks import agent_limits, agent_path, obstacle_clearance_of, warn_scene
+from .checks import agent_limits, agent_path, more_agents, obstacle_clearance_of, warn_scene
 from .model import AgentSpec, Scene
 
+LONE_FACTOR = 1.05  # t_lone / t_min of a robot alone (with LONE_EXTRA_S): the approach to its goal
+LONE_EXTRA_S = 0.3  # s
 MIN_CROWD = 6  # agents: a smaller swap across one centre is a crossing, not a crowd
 RING_TURN_S = 0.2  # s: a drive's controlled point turning from the centre onto the ring (lookahead 0.1 m)
 RING_RADIUS_SPREAD = (0.8, 1.25)  # starts within these fractions of the group's median radius: one circle
@@ -220,6 +227,16 @@ def _cap_for_time(d: float, T: float, a: float) -> float:
     return a * T - math.sqrt(disc) if disc >= 0 else math.inf
 
 
+def lone_time(t_min: np.ndarray) -> np.ndarray:
+    """t_lone = LONE_FACTOR t_min + LONE_EXTRA_S (s): by when a robot alone arrives (module doc)."""
+    return LONE_FACTOR * np.asarray(t_min, dtype=float) + LONE_EXTRA_S
+
+
+def advised_lone_time(sa: dict[str, np.ndarray]) -> np.ndarray:
+    """(N,) the T each agent is advised, t_lone of :func:`shortest_arrival`'s t_min rounded up to 0.1 s."""
+    return np.ceil(np.round(lone_time(sa["t_min"]) * 10.0, 9)) / 10.0
+
+
 def check_liveness(scene: Scene) -> None:
     """The liveness warnings (module doc) of a scene whose ``route = "auto"`` waypoints are planned:
     the reader calls it after planning them, so the shortest arrival follows the route the run follows."""
@@ -227,29 +244,32 @@ def check_liveness(scene: Scene) -> None:
 
 
 def _warn_unreachable_goals(scene: Scene) -> None:
-    """Liveness warnings, one line each (module doc): a goal unreachable before T at the limits,
-    the sensing-edge livelock, an automatic speed cap under half the top speed."""
+    """Liveness warnings, one line each (module doc): a goal unreachable before T at the limits, a T
+    that leaves no room for the approach, a run that ends first, the crowd and sensing-edge checks."""
     ags = scene.agents
     sa = shortest_arrival(scene)
     t_min, dist, speed, binding = sa["t_min"], sa["dist"], sa["speed"], sa["binding"]
+    t_lone = lone_time(t_min)
+    advised = advised_lone_time(sa)
     T = np.array([a.controller.fixed_time for a in ags])
+    approach = f"the approach to the goal adds about {100 * (LONE_FACTOR - 1):g} % and {LONE_EXTRA_S:g} s"
     late = np.flatnonzero(t_min > T + 1e-9)
     if late.size:
         i = int(late[np.argmax(t_min[late] - T[late])])
         a = ags[i]
-        more = f" (and {late.size - 1} more agents)" if late.size > 1 else ""
         after = f", longer than the run's duration {scene.duration:g} s" if t_min[i] > scene.duration else ""
         acc = f" from rest at {sa['accel'][i]:.3g} m/s^2" if np.isfinite(sa["accel"][i]) else ""
-        fix = f"raise fixed_time to >= {math.ceil(t_min[i] * 10) / 10:g} s"
-        if t_min[i] > scene.duration:
-            fix += " (and duration with it)"
+        fix = f"raise fixed_time to >= {advised[i]:g} s ({approach})"
+        if advised[i] > scene.duration:
+            fix += " and duration with it"
         way = " along its route" if a.waypoints else ""
         if binding[i] in ("speed_cap", "obstacle_speed_cap"):
             which = "obstacle speed cap (an obstacle first sensed at R_s)" if binding[i] == "obstacle_speed_cap" \
                 else "speed cap"
             why = (f"; the automatic {which} binds ({sa['cap'][i]:.3g} m/s at sensing_radius = "
                    f"{a.controller.sensing_radius:g} m, top speed {sa['free_speed'][i]:.3g} m/s)")
-            need = _cap_for_time(float(dist[i]), float(T[i]), float(sa["accel"][i]))  # along the way
+            room = (float(T[i]) - LONE_EXTRA_S) / LONE_FACTOR  # the t_min whose t_lone is T
+            need = _cap_for_time(float(dist[i]), room, float(sa["accel"][i])) if room > 0 else math.inf
             if np.isfinite(need) and need <= sa["free_speed"][i]:
                 cap_need = need * float(sa["cap_per_speed"][i])  # the point-speed cap that gives it
                 r_s = sensing_radius_for_cap(a, cap_need, scene.control_dt, bool(scene.obstacles))
@@ -260,16 +280,24 @@ def _warn_unreachable_goals(scene: Scene) -> None:
         else:
             why = f"; the {str(binding[i]).replace('_', ' ')} binds"
         warn_scene(scene, f"{agent_path(scene, a)}.goal",
-              f"unreachable before T = {T[i]:g} s at the limits{more}: {dist[i]:.3g} m{way} at most {speed[i]:.3g} m/s"
-              f"{acc} takes at least {t_min[i]:.3g} s{after}{why}: {fix}")
+              f"unreachable before T = {T[i]:g} s at the limits{more_agents(late.size)}: {dist[i]:.3g} m{way} at most "
+              f"{speed[i]:.3g} m/s{acc} takes at least {t_min[i]:.3g} s{after}{why}: {fix}")
+    # reachable at the limits, but not with the approach to the goal
+    tight = np.flatnonzero((t_min <= T + 1e-9) & (t_lone > T + 1e-9))
+    if tight.size:
+        i = int(tight[np.argmax(t_lone[tight] - T[tight])])
+        a = ags[i]
+        warn_scene(scene, f"{agent_path(scene, a)}.goal",
+              f"T = {T[i]:g} s leaves no room for the approach{more_agents(tight.size)}: {dist[i]:.3g} m at most "
+              f"{speed[i]:.3g} m/s takes at least {t_min[i]:.3g} s at the limits, and {approach} "
+              f"(a robot alone): raise fixed_time to >= {advised[i]:g} s")
     # T reachable, but the run ends first: nobody can tell whether they arrive by T
-    cut = np.flatnonzero((t_min > scene.duration + 1e-9) & (t_min <= T + 1e-9))
+    cut = np.flatnonzero((t_lone > scene.duration + 1e-9) & (t_min <= T + 1e-9))
     if cut.size:
-        i = int(cut[np.argmax(t_min[cut])])
-        more = f" (and {cut.size - 1} more agents)" if cut.size > 1 else ""
-        warn_scene(scene, "duration", f"{scene.duration:g} s ends the run before {ags[i].name} can arrive{more}: it needs "
-              f"at least {t_min[i]:.3g} s at its limits (T = {T[i]:g} s): raise duration to >= "
-              f"{math.ceil(t_min[i] * 10) / 10:g} s")
+        i = int(cut[np.argmax(t_lone[cut])])
+        warn_scene(scene, "duration", f"{scene.duration:g} s ends the run before {ags[i].name} can arrive"
+              f"{more_agents(cut.size)}: it needs at least {t_min[i]:.3g} s at its limits, and {approach} (T = {T[i]:g} s): "
+              f"raise duration to >= {advised[i]:g} s")
     warned = np.zeros(len(ags), dtype=bool)
     warned[late] = True
     _warn_crowded_circles(scene, sa, warned)
@@ -292,7 +320,7 @@ def _warn_sensing_edge(scene: Scene, sa: dict[str, np.ndarray]) -> None:
         if bad.size:
             i = int(bad[0])
             same = len({x.sensing_radius for x in c}) == 1
-            more = f" (and {bad.size - 1} more agents)" if bad.size > 1 else ""
+            more = more_agents(bad.size)
             warn_scene(scene, "controller.sensing_radius" if same else f"{agent_path(scene, ags[i])}.sensing_radius",
                   f"{R[i]:g} m is within one control period's closure (2 v dt = {closure[i]:.3g} m at "
                   f"{v[i]:.3g} m/s) of safety_distance + 2 measurement_error{' + lookaheads' if la[i] > 0 else ''} "
@@ -303,7 +331,7 @@ def _warn_sensing_edge(scene: Scene, sa: dict[str, np.ndarray]) -> None:
     if slow.size:
         i = int(slow[0])
         a = ags[i]
-        more = f" (and {slow.size - 1} more agents)" if slow.size > 1 else ""
+        more = more_agents(slow.size)
         half = 0.5 * float(sa["free_speed"][i])
         same = len({x.controller.sensing_radius for x in ags}) == 1
         warn_scene(scene, "controller.sensing_radius" if same else f"{agent_path(scene, a)}.sensing_radius",

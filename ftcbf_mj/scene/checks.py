@@ -204,10 +204,16 @@ def _warn_blocked_paths(scene: Scene) -> None:
             blocked.append((a, label(scene.obstacles, crossed)))
     if blocked:
         a, name = blocked[0]
-        more = f" (and {len(blocked) - 1} more agents)" if len(blocked) > 1 else ""
+        more = more_agents(len(blocked))
         warn_scene(scene, f"{_agent_path(scene, a)}.route",
               f"the straight path to the goal crosses obstacle {name}{more}: the goal's pull holds the robot "
               f"against it; set route = \"auto\" (a path round the obstacles) or give waypoints")
+
+
+def more_agents(count: int) -> str:
+    """The suffix of a warning about ``count`` agents named by one: " (and 2 more agents)", "" for one."""
+    k = count - 1
+    return "" if k < 1 else f" (and {k} more agent{'s' if k > 1 else ''})"
 
 
 def warn_scene(scene: Scene, key: str, problem: str) -> None:
