@@ -19,8 +19,9 @@ lines the terminal shows:
   A baseline's fallbacks are not classified by row (the causes are the distributed QP's rows): for
   ``controller = "centralized"`` the row gives its fallback statuses instead; nominal and ORCA solve
   no QP (both QP rows "n/a").
-* ``deadlocks resolved`` and the stall detector's part of ``stalls (progress)``: "n/a" for a
-  baseline, whose runs have no detector (control/deadlock.py is the distributed controller's).
+* ``deadlocks resolved``: the bias episodes started (``deadlocks``; one stall can hold several, as
+  an episode that ends can be followed by one on the other side) and those still on at the end.
+  It and the stall detector's part of ``stalls (progress)``: "n/a" for a baseline, whose runs have no detector (control/deadlock.py is the distributed controller's).
 * ``check:`` only when the run was asked to check (``--check``): passed, or FAILED and why.
 """
 
@@ -128,7 +129,8 @@ def format_table(summary: dict, problems: Sequence[str], out: Path | str, *, age
         ("QP failures (fallbacks)", f"{summary['qp_failures']} of {summary['qp_solves']}" if _solves_qps(summary)
          else f"n/a ({_controller(summary)} solves no QP)"),
         ("fallbacks by cause", _cause_row(summary)),
-        ("deadlocks resolved", f"{summary['deadlocks']} detected, {summary['deadlocked_at_end']} still stalled at end"
+        ("deadlocks resolved", f"{summary['deadlocks']} bias episode{'s' if summary['deadlocks'] != 1 else ''}, "
+                               f"{summary['deadlocked_at_end']} still on at end"
          if _controller(summary) == "distributed" else _NOT_DETECTED.format(_controller(summary))),
         ("tracking error", f"max {summary['tracking_error_max']:.3f} m/s, p99 {summary['tracking_error_p99']:.3f} m/s"),
         ("speed", f"{summary['real_time_factor']:.1f}x real time, controller "

@@ -160,5 +160,5 @@ def test_controllers_without_qps_or_detectors_say_n_a(controller: str) -> None:
         "0/1 arrived by T")
     s["controller"] = "distributed"
     lines = format_table(s, [], "out", agent_names=names(1))
-    assert row(lines, "deadlocks resolved") == "0 detected, 0 still stalled at end"
+    assert row(lines, "deadlocks resolved") == "0 bias episodes, 0 still on at end"
     assert row(lines, "stalls (progress)") == "0 detected, 0 still stalled at end; 0/1 arrived by T"

@@ -59,7 +59,7 @@ from ..control.params import WAYPOINT_SWITCH_RADIUS
 from ..control.reach import CLOSURE_SPEED_CAP, brake_capability, braking_gap, like_pair_reach
 from ..robots import DIFFDRIVE, controlled_points, max_point_speed
 from ..routing import route_points
-from .checks import agent_limits, agent_path, more_agents, obstacle_clearance_of, warn_scene
+from .checks import above, agent_limits, agent_path, more_agents, obstacle_clearance_of, warn_scene
 from .model import AgentSpec, Scene
 
 LONE_FACTOR = 1.05  # t_lone / t_min of a robot alone (with LONE_EXTRA_S): the approach to its goal
@@ -266,8 +266,10 @@ def _warn_unreachable_goals(scene: Scene) -> None:
         if binding[i] in ("speed_cap", "obstacle_speed_cap"):
             which = "obstacle speed cap (an obstacle first sensed at R_s)" if binding[i] == "obstacle_speed_cap" \
                 else "speed cap"
+            along = (f", {speed[i]:.3g} m/s of it along the way" if abs(speed[i] - sa["cap"][i]) > 1e-3 * sa["cap"][i]
+                     else "")  # a holonomic box of the cap: cap / sqrt 2 per axis
             why = (f"; the automatic {which} binds ({sa['cap'][i]:.3g} m/s at sensing_radius = "
-                   f"{a.controller.sensing_radius:g} m, top speed {sa['free_speed'][i]:.3g} m/s)")
+                   f"{a.controller.sensing_radius:g} m{along}, top speed {sa['free_speed'][i]:.3g} m/s)")
             room = (float(T[i]) - LONE_EXTRA_S) / LONE_FACTOR  # the t_min whose t_lone is T
             need = _cap_for_time(float(dist[i]), room, float(sa["accel"][i])) if room > 0 else math.inf
             if np.isfinite(need) and need <= sa["free_speed"][i]:
@@ -325,7 +327,7 @@ def _warn_sensing_edge(scene: Scene, sa: dict[str, np.ndarray]) -> None:
                   f"{R[i]:g} m is within one control period's closure (2 v dt = {closure[i]:.3g} m at "
                   f"{v[i]:.3g} m/s) of safety_distance + 2 measurement_error{' + lookaheads' if la[i] > 0 else ''} "
                   f"= {edge[i]:.3g} m{more}: a neighbour is first sensed already at its robust reach and two agents "
-                  f"can livelock at the sensing edge; use sensing_radius > {edge[i] + closure[i]:.3g} m")
+                  f"can livelock at the sensing edge; use sensing_radius >= {above(edge[i] + closure[i]):.2f} m")
     auto = np.array([a.controller.speed_limit == 0 for a in ags])
     slow = np.flatnonzero(auto & np.isfinite(sa["cap"]) & (sa["cap"] < 0.5 * sa["free_speed"]))
     if slow.size:

@@ -210,6 +210,12 @@ def _warn_blocked_paths(scene: Scene) -> None:
               f"against it; set route = \"auto\" (a path round the obstacles) or give waypoints")
 
 
+def above(x: float) -> float:
+    """The smallest multiple of 0.01 strictly above ``x``: a bound a warning advises exceeding, printed
+    with two decimals (1.5004 -> 1.51, not a "> 1.5" that the value 1.5 seems to meet already)."""
+    return (math.floor(x * 100.0 + 1e-9) + 1) / 100.0
+
+
 def more_agents(count: int) -> str:
     """The suffix of a warning about ``count`` agents named by one: " (and 2 more agents)", "" for one."""
     k = count - 1
@@ -289,7 +295,7 @@ def check_obstacles(scene: Scene) -> None:
             raise SceneError(src, "controller.sensing_radius" if same_rs else f"{path}.sensing_radius",
                              f"{rs:g} m does not exceed the obstacle inflation of {path}, body radius + lookahead + "
                              f"tracking_margin = {R:.3g} m: an obstacle would enter its QP only with the body already "
-                             f"within the margin, and its automatic speed cap would be 0; use sensing_radius > {R:.3g} m")
+                             f"within the margin, and its automatic speed cap would be 0; use sensing_radius >= {above(R):.2f} m")
         p = np.array(a.start[:2])
         q = p + a.robot.lookahead * np.array([math.cos(a.start[2]), math.sin(a.start[2])])
         body, k = nearest_clearance(p[None], a.robot.radius, S)
