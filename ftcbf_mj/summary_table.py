@@ -21,7 +21,8 @@ lines the terminal shows:
   no QP (both QP rows "n/a").
 * ``deadlocks resolved``: the bias episodes started (``deadlocks``; one stall can hold several, as
   an episode that ends can be followed by one on the other side) and those still on at the end.
-  It and the stall detector's part of ``stalls (progress)``: "n/a" for a baseline, whose runs have no detector (control/deadlock.py is the distributed controller's).
+  It and the stall detector's part of ``stalls (progress)``: "n/a" for a baseline, whose runs have
+  no detector (control/deadlock.py is the distributed controller's).
 * ``check:`` only when the run was asked to check (``--check``): passed, or FAILED and why.
 """
 

@@ -21,7 +21,7 @@ import warnings
 
 import ftcbf_mj as fm
 from ftcbf_mj.scene import build_scene
-from ftcbf_mj.scene.arrival import shortest_arrival
+from ftcbf_mj.scene.arrival import advised_lone_time, shortest_arrival
 
 KINDS = (("holonomic", "ideal", {}), ("holonomic", "mujoco", {}), ("holonomic", "mujoco", {"holonomic_accel_limit": 3.0}),
          ("diffdrive", "mujoco", {}))
@@ -49,7 +49,6 @@ def run_case(d: dict, rule: str) -> dict:
     if rule == "bound":
         T = math.ceil(t_min * 10) / 10
     else:
-        from ftcbf_mj.scene.arrival import advised_lone_time
         T = float(advised_lone_time(sa)[0])
     d["controller"]["fixed_time"], d["duration"] = T, round(T + 5.0, 2)
     with warnings.catch_warnings():
