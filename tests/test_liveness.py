@@ -750,3 +750,24 @@ def test_drives_swept_sideways_at_an_intersection_end_their_bias_episode_and_arr
     assert res.summary["arrived_by_fixed_time"] == 12, res.arrival_time_s
     sides = [e.message.rsplit(": ", 1)[1] for e in res.events if e.kind == "deadlock"]
     assert "left-hand bias on" in sides and "right-hand bias on" in sides, sides
+
+
+def test_random_start_headings_keep_the_layout_and_turn_the_starts():
+    """``--headings random`` changes only the start headings, from a stream of the seed's own: the
+    same family, fleet, starts and goals as the seed's default scene (whose starts face their goals),
+    the same headings on a second draw, and T at least as long (a drive's turn counts in t_min)."""
+    for seed in (3, 4, 71, 106):
+        faced = liveness.scene_for_seed(seed)
+        turned = liveness.scene_for_seed(seed, headings="random")
+        assert turned == liveness.scene_for_seed(seed, headings="random")
+        assert faced["name"] == turned["name"]
+        for a, b in zip(faced["agents"], turned["agents"]):
+            assert a["start"][:2] == b["start"][:2] and a["goal"] == b["goal"] and a["robot"] == b["robot"]
+            yaw = math.atan2(a["goal"][1] - a["start"][1], a["goal"][0] - a["start"][0])
+            assert a["start"][2] == pytest.approx(yaw)
+            if a["robot"] == "diffdrive":
+                assert b["fixed_time"] >= a["fixed_time"]
+        yaws = np.array([b["start"][2] for b in turned["agents"]])
+        assert np.all(np.abs(yaws) <= math.pi) and np.ptp(yaws) > 1.0
+    with pytest.raises(ValueError, match="headings 'sideways' is unknown"):
+        liveness.scene_for_seed(3, headings="sideways")

@@ -1,7 +1,8 @@
 """The liveness suite (issue 13): seeded scenes where every robot should arrive by its T.
 
     python -m ftcbf_mj.experiments.liveness --seeds 0:500 [--engine mujoco|ideal] [--json FILE]
-        [--jobs N] [--family circle,dense] [--fleet diffdrive] [--set controller.KEY=VALUE ...]
+        [--jobs N] [--family circle,dense] [--fleet diffdrive] [--headings goal|random]
+        [--set controller.KEY=VALUE ...]
 
 ``scene_for_seed(seed)`` draws one of five families and one of three fleets (holonomic,
 differential drive, mixed: alternating kinds), deterministically in the seed:
@@ -16,11 +17,13 @@ differential drive, mixed: alternating kinds), deterministically in the seed:
 
 T is chosen from the distance: every agent's T is 1.3 t_min + 2 s (4 s for the crowded families),
 t_min its shortest arrival at its limits (:func:`ftcbf_mj.scene.arrival.shortest_arrival`, which
-counts the speed cap and the acceleration limit), so every goal is reachable by T when nothing
+counts the speed cap, the acceleration limit and a drive's turn toward its goal), so every goal is reachable by T when nothing
 blocks the robot.  The run lasts 1.5 max T + 2 s.  ``--set`` overrides apply before T is drawn,
 so an option that changes the limits (an acceleration limit, a speed cap) gets the T of its own
 t_min; ``--family`` / ``--fleet`` run only the seeds of those families or fleets (the seed
-still decides both).
+still decides both).  Every start faces its goal; ``--headings random`` draws each start's heading
+uniformly from a stream of its own (the layouts, the seeds' families and fleets stay the same), so a
+differential drive may start with its goal anywhere around it.
 
 Reported per seed (:func:`run_seed`): arrivals by T, the largest arrival time over t_min
 (the "distance bound"), min pair distance against d_s, contacts, stalls left at the end.
@@ -51,6 +54,7 @@ from .stress.runner import parse_seeds
 
 FAMILIES = ("crossing", "intersection", "circle", "dense", "far")  # pinned: seeds depend on the order
 FLEETS = ("holonomic", "diffdrive", "mixed")
+HEADINGS = ("goal", "random")  # a start faces its goal, or a heading drawn from the seed's own stream
 CONTROLLER = {"safety_distance": 0.5, "measurement_error": 0.1, "sensing_radius": 2.5}
 
 
@@ -126,13 +130,26 @@ def _draw_family_and_fleet(rng: np.random.Generator) -> tuple[str, str]:
     return family, FLEETS[int(rng.integers(len(FLEETS)))]
 
 
-def scene_for_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | None = None) -> dict:
+def _turn_starts(agents: list[dict], seed: int) -> None:
+    """Give every start a heading drawn uniformly from the seed's heading stream (``--headings random``)."""
+    yaw = np.random.default_rng(np.random.SeedSequence([int(seed), 0x11FE, 1])).uniform(-math.pi, math.pi, len(agents))
+    for a, th in zip(agents, yaw):
+        a["start"][2] = float(th)
+
+
+def scene_for_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | None = None,
+                   headings: str = "goal") -> dict:
     """The liveness scene of ``seed`` (module doc) as a scene dict, T from the distance at the
-    limits of the scene with ``overrides`` (``--set`` strings) applied."""
+    limits of the scene with ``overrides`` (``--set`` strings) applied; ``headings``: one of
+    :data:`HEADINGS` (module doc)."""
+    if headings not in HEADINGS:
+        raise ValueError(f"headings {headings!r} is unknown; use one of {', '.join(HEADINGS)}")
     rng = _rng(seed)
     family, fleet = _draw_family_and_fleet(rng)
     u_max = float(rng.choice([1.0, 2.0, 5.0])) if family != "far" else 10.0
     agents = _layout(family, fleet, rng)
+    if headings == "random":
+        _turn_starts(agents, seed)
     data = {"name": f"liveness_{seed}_{family}_{fleet}", "seed": int(seed), "engine": engine, "duration": 1.0,
             "controller": {**CONTROLLER, "input_limit": u_max, "fixed_time": 1e6}, "agents": agents}
     if overrides:
@@ -147,7 +164,7 @@ def scene_for_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | 
         a["fixed_time"] = float(t)
     data["controller"]["fixed_time"] = float(T.max())
     data["duration"] = float(round(1.5 * T.max() + 2.0, 1))
-    data["description"] = f"liveness suite seed {seed}: {family}, {fleet}"
+    data["description"] = f"liveness suite seed {seed}: {family}, {fleet}" + (", random headings" if headings == "random" else "")
     return data
 
 
@@ -156,10 +173,10 @@ def family_and_fleet(seed: int) -> tuple[str, str]:
     return _draw_family_and_fleet(_rng(seed))
 
 
-def run_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | None = None) -> dict:
-    """Run the scene of ``seed`` (with ``--set`` style ``overrides``) and report its liveness and
-    safety figures (module doc)."""
-    data = scene_for_seed(seed, engine=engine, overrides=overrides)
+def run_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | None = None, headings: str = "goal") -> dict:
+    """Run the scene of ``seed`` (with ``--set`` style ``overrides``, start ``headings``) and report
+    its liveness and safety figures (module doc)."""
+    data = scene_for_seed(seed, engine=engine, overrides=overrides, headings=headings)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         sc = build_scene(data, src=f"liveness seed {seed}")
@@ -173,7 +190,7 @@ def run_seed(seed: int, *, engine: str = "mujoco", overrides: list[str] | None =
     family, fleet = data["name"].split("_")[2:4]
     mp = s["min_pair_distance_m"]
     return {
-        "seed": seed, "family": family, "fleet": fleet, "engine": engine, "n_agents": sc.n_agents,
+        "seed": seed, "family": family, "fleet": fleet, "engine": engine, "headings": headings, "n_agents": sc.n_agents,
         "arrived_by_T": int(np.count_nonzero(arr <= T + 1e-9)), "arrived": int(np.count_nonzero(np.isfinite(arr))),
         "max_ratio": float(ratio.max()), "ratios": [float(x) for x in ratio],
         "min_pair_distance_m": mp, "safe": (mp is None or mp >= 0.5 - 1e-9) and s["collisions_covered"] == 0,
@@ -204,9 +221,9 @@ def figures(rows: list[dict]) -> dict:
     return out
 
 
-def _work(args: tuple[int, str, list[str] | None]) -> dict:
-    seed, engine, overrides = args
-    return run_seed(seed, engine=engine, overrides=overrides)
+def _work(args: tuple[int, str, list[str] | None, str]) -> dict:
+    seed, engine, overrides, headings = args
+    return run_seed(seed, engine=engine, overrides=overrides, headings=headings)
 
 
 def _names(text: str | None, allowed: tuple[str, ...], flag: str) -> set[str]:
@@ -228,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--jobs", type=int, default=1, help="processes (default 1; rows are printed as they finish)")
     ap.add_argument("--family", default=None, help=f"only these families (comma list of {', '.join(FAMILIES)})")
     ap.add_argument("--fleet", default=None, help=f"only these fleets (comma list of {', '.join(FLEETS)})")
+    ap.add_argument("--headings", default="goal", choices=HEADINGS,
+                    help="start headings: facing the goal (default) or drawn at random from the seed")
     ap.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                     help="override a key of every seed's scene, e.g. controller.yield_margin=0.4 (repeatable)")
     a = ap.parse_args(argv)
@@ -251,10 +270,10 @@ def main(argv: list[str] | None = None) -> int:
                    f"seeds given, it draws no others); the next one is seed {first}\n")
     if a.overrides:  # fail on a bad key before any run, in one line (scene_for_seed builds the scene)
         try:
-            scene_for_seed(seeds[0], engine=a.engine, overrides=a.overrides)
+            scene_for_seed(seeds[0], engine=a.engine, overrides=a.overrides, headings=a.headings)
         except (SceneError, ValueError) as e:
             ap.exit(2, f"error: {e}\n")
-    tasks = [(s, a.engine, a.overrides or None) for s in seeds]
+    tasks = [(s, a.engine, a.overrides or None, a.headings) for s in seeds]
     rows = []
     if a.jobs > 1:
         pool = mp.get_context("spawn").Pool(min(a.jobs, os.cpu_count() or 1))
