@@ -24,7 +24,7 @@ from typing import Sequence
 import numpy as np
 
 from .control import ControlOutput
-from .control.diagnostics import CAUSE_NAMES
+from .control.diagnostics import CAUSE_INPUT, CAUSE_NAMES, CAUSE_OBSTACLE, CAUSE_PAIR, CAUSE_SAFE, CAUSE_SOLVER
 from .control.solvers.problem import STATUS_NAMES, STATUS_SOLVED
 from .recording.types import StepChunk
 from .scene import Scene
@@ -88,6 +88,7 @@ class Trace:
         self._was_stalled = np.zeros(n, dtype=bool)
         self._stall_since = np.zeros(n)
         self._bias_side = np.ones(n)  # the side of each agent's bias episode (ControlOutput.bias_side)
+        self._fallback: tuple = (None, None, None)  # the last step's fallback cause, neighbour, violation
 
     @property
     def t(self) -> np.ndarray:
@@ -112,6 +113,7 @@ class Trace:
         if out.fallback_cause is not None:
             self.fallback_causes += np.bincount(out.fallback_cause, minlength=self.fallback_causes.size)[
                 :self.fallback_causes.size]
+        self._fallback = (out.fallback_cause, out.fallback_neighbor, out.fallback_violation)
         a.deadlocked[k] = out.deadlocked
         if out.bias_side is not None:
             self._bias_side = out.bias_side
@@ -170,8 +172,8 @@ class Trace:
             self._was_deadlocked, self._was_stalled = deadlocked, stalled  # no event this step (most steps)
             return
         for i in np.flatnonzero(status != STATUS_SOLVED)[:MAX_FALLBACK_EVENTS_PER_STEP].tolist():
-            self.events.append(Event(tk, k, i, "fallback",
-                                     f"{names[i]}: QP {STATUS_NAMES[int(status[i])]}, fallback command used"))
+            self.events.append(Event(tk, k, i, "fallback", f"{names[i]}: QP {STATUS_NAMES[int(status[i])]}, fallback "
+                                     f"command used{self._fallback_reason(i)}"))
         for i in np.flatnonzero(inside & ~self._arrived).tolist():
             self.events.append(Event(tk, k, i, "goal_reached", f"{names[i]} reached its goal at {tk:.2f} s"))
         self._arrived |= inside
@@ -195,6 +197,25 @@ class Trace:
             x, y = a.point[k, i]
             self.events.append(Event(tk, k, i, "detour", f"{names[i]} stalled behind an obstacle at ({x:.2f}, {y:.2f}): "
                                      f"route re-planned, {int(a.detour[k, i])} waypoint(s) to its target"))
+
+    def _fallback_reason(self, i: int) -> str:
+        """Why agent i fell back this step, for its event (control/diagnostics.py ``fallback_causes``);
+        empty for a controller that does not say."""
+        cause, neighbor, violation = self._fallback
+        if cause is None:
+            return ""
+        c, by = int(cause[i]), f"{float(violation[i]):.3g} m/s"
+        if c == CAUSE_PAIR:
+            return f" (the command violates its pair row for {self.names[int(neighbor[i])]} by {by})"
+        if c == CAUSE_OBSTACLE:
+            return f" (the command violates an obstacle row by {by})"
+        if c == CAUSE_SAFE:
+            return f" (the command violates a safe-set or workspace row by {by})"
+        if c == CAUSE_INPUT:
+            return f" (the input rows are inconsistent by {by})"
+        if c == CAUSE_SOLVER:
+            return " (no row is violated: the solver failed, or the QP is infeasible only at its tolerance)"
+        return ""
 
     def close_open_stalls(self) -> None:
         """A ``stall_end`` event for every stall still open after the last step done (it says so, and

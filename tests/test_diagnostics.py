@@ -31,7 +31,16 @@ def test_a_neighbour_too_fast_to_escape_is_a_pair_fallback():
     assert out.fallback_cause[0] == CAUSE_PAIR
     np.testing.assert_array_equal(out.fallback_cause[out.status == STATUS_SOLVED], CAUSE_NONE)
     # recomputed from the same QP and command: a pure function of them
-    np.testing.assert_array_equal(fallback_causes(out.qp, out.command, out.status), out.fallback_cause)
+    cause, neighbor, violation = fallback_causes(out.qp, out.command, out.status)
+    np.testing.assert_array_equal(cause, out.fallback_cause)
+    assert neighbor[0] == 1 and out.fallback_neighbor[0] == 1  # the row for agent 1
+    # the violation, rebuilt from the pair row itself: A v - (b - c s_relax) along the row's normal
+    r = int(np.flatnonzero(out.qp.neighbor[0] == 1)[0])
+    A, b, c = out.qp.A[0, r], out.qp.b[0, r], out.qp.c[0, r]
+    relax = out.qp.slack_lo[0, r] if c > 0 else out.qp.slack_hi[0, r]
+    want = (A @ out.command[0] - (b - c * relax if out.qp.has_slack[0, r] and c != 0 else b)) / np.linalg.norm(A)
+    assert want > 0 and violation[0] == pytest.approx(want) and out.fallback_violation[0] == violation[0]
+    np.testing.assert_array_equal(neighbor[out.status == STATUS_SOLVED], -1)
 
 
 def test_a_quiet_step_has_no_causes():
@@ -72,3 +81,25 @@ goal = [3.0, 0.0]
     out = ctrl.step(obs)
     assert out.status[0] != STATUS_SOLVED
     assert out.fallback_cause[0] == CAUSE_OBSTACLE and CAUSE_NAMES[CAUSE_OBSTACLE] == "obstacle"
+
+
+@pytest.mark.filterwarnings("ignore::ftcbf_mj.scene.SceneWarning")
+def test_a_fallback_event_names_the_row_and_the_neighbour():
+    """A slow robot (input box 0.1 m/s) that a fast robot which does not avoid (4 m/s) runs at: its
+    fallback events name the pair row, the neighbour and the violation, and they agree with the
+    summary's count by cause."""
+    import re
+
+    import ftcbf_mj as fm
+
+    data = {"name": "fallback_event", "duration": 2.0, "engine": "ideal",
+            "controller": {"input_limit": 0.1, "fixed_time": 5.0},
+            "agents": [{"start": [0.0, 0.0], "goal": [0.0, 3.0]},
+                       {"start": [3.0, 0.0], "goal": [-3.0, 0.0], "avoids_agents": False, "input_limit": 4.0}]}
+    res = fm.run(data, recording=False)
+    events = [e for e in res.events if e.kind == "fallback"]
+    assert events and len(events) == res.summary["qp_fallbacks_by_cause"]["pair"] == res.summary["qp_failures"]
+    for e in events:
+        m = re.fullmatch(r"agent_0: QP \w+, fallback command used \(the command violates its pair row for agent_1 "
+                         r"by ([0-9.e+-]+) m/s\)", e.message)
+        assert m and float(m.group(1)) > 0, e.message

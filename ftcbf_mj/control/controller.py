@@ -200,6 +200,7 @@ class FleetController:
         stopped = self._stop_guard(obs, sol, diag.n_obstacle)
         t2 = clock.now()
         v = sol.v
+        cause, cause_neighbor, cause_violation = fallback_causes(qp, v, sol.status)
         self._u_prev = np.array(v, dtype=float, copy=True)
         self._prev_heading = np.array(obs.own_heading, dtype=float, copy=True)
         delta1 = sol.s[:, CLF_ROW]
@@ -237,7 +238,9 @@ class FleetController:
             replanned=self.detours.replanned.copy() if self.detours.enabled else None,
             n_obstacle_rows=diag.n_obstacle,
             obstacle_overflow=diag.obstacle_overflow,
-            fallback_cause=fallback_causes(qp, v, sol.status),
+            fallback_cause=cause,
+            fallback_neighbor=cause_neighbor,
+            fallback_violation=cause_violation,
             lifted_rows=None if diag.floor is None else diag.floor.lifted,
             row_lift=None if diag.floor is None else diag.floor.lift,
             pair_first=pair_first,

@@ -3,7 +3,8 @@
 :class:`AssemblyDiagnostics` is what :meth:`FleetController.assemble` learns while building the
 rows (barrier values, which pairs entered); :class:`ControlOutput` is the step's result that the
 simulation loop records (the baselines return the same type).  :func:`fallback_causes` names
-why an agent fell back (which row family its least-violation command still violates most).
+why an agent fell back (which row its least-violation command still violates most: its family, the
+neighbour of a pair row, and by how much).
 """
 
 from __future__ import annotations
@@ -64,6 +65,8 @@ class ControlOutput:
     stalled: np.ndarray | None = None  # (N,) bool, the stall detector (None: the ``deadlocked`` flags)
     bias_side: np.ndarray | None = None  # (N,) +1: the deadlock bias pulls right of the goal direction, -1: left
     fallback_cause: np.ndarray | None = None  # (N,) int8 CAUSE_* of a fallback (CAUSE_NONE where solved)
+    fallback_neighbor: np.ndarray | None = None  # (N,) int, the neighbour of the pair row it names (-1: none)
+    fallback_violation: np.ndarray | None = None  # (N,) m/s, how far the fallback command violates that row
     # the reachable floor and the pair-first fallback (control/reachability.py); None: not on
     lifted_rows: np.ndarray | None = None  # (N,) pair rows the floor lifted
     row_lift: np.ndarray | None = None  # (N,) m/s, sum of those lifts along the rows' normals
@@ -84,15 +87,19 @@ CAUSE_NAMES = {CAUSE_PAIR: "pair", CAUSE_SAFE: "safe_set", CAUSE_OBSTACLE: "obst
 CAUSE_TOL = 1e-7  # m/s of normalised violation that counts
 
 
-def fallback_causes(qp: QPBatch, v: np.ndarray, status: np.ndarray) -> np.ndarray:
-    """(N,) int8 CAUSE_* of each agent's fallback: at its fallback command ``v``, the row family
-    (pair, obstacle, or the other barrier rows) with the largest normalised violation (each
-    slack row at the bound that relaxes it most; the fallback weights obstacle rows 1e4, so a
-    conflict of pairs and walls shows as "pair");
-    hard-row violations first (CAUSE_INPUT), none at all: CAUSE_SOLVER ("none_violated": a command
-    exists that meets every row to ``CAUSE_TOL``, so the solver failed, or declared the QP infeasible
-    only at its own tolerance)."""
+def fallback_causes(qp: QPBatch, v: np.ndarray, status: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Why each agent fell back: (N,) int8 CAUSE_*, (N,) int the neighbour of the row named (-1: not
+    a pair row), (N,) m/s that row's normalised violation at the fallback command ``v``.
+
+    The row is the one with the largest normalised violation (each slack row at the bound that
+    relaxes it most; the fallback weights obstacle rows 1e4, so a conflict of pairs and walls shows as
+    "pair"), its family the cause (pair, obstacle, or the other barrier rows); hard-row violations
+    first (CAUSE_INPUT), none at all: CAUSE_SOLVER ("none_violated": a command exists that meets
+    every row to ``CAUSE_TOL``, so the solver failed, or declared the QP infeasible only at its own
+    tolerance; violation 0).  Solved agents: CAUSE_NONE, -1, 0."""
     out = np.zeros(qp.n_agents, dtype=np.int8)
+    neighbor = np.full(qp.n_agents, -1, dtype=np.int64)
+    violation = np.zeros(qp.n_agents)
     for i in np.flatnonzero(status != STATUS_SOLVED):
         m = qp.active[i]
         c = qp.c[i]
@@ -102,11 +109,15 @@ def fallback_causes(qp: QPBatch, v: np.ndarray, status: np.ndarray) -> np.ndarra
             bound = np.where(soft, qp.b[i] - c * relax, qp.b[i])
             viol = (qp.A[i] @ v[i] - bound) / np.maximum(np.linalg.norm(qp.A[i], axis=1), 1e-12)
         viol = np.where(m & np.isfinite(viol), viol, -np.inf)
-        if np.any(viol[~soft] > CAUSE_TOL):
-            out[i] = CAUSE_INPUT
+        hard = np.where(~soft, viol, -np.inf)
+        if np.any(hard > CAUSE_TOL):
+            out[i], violation[i] = CAUSE_INPUT, float(hard.max())
         elif np.max(viol, initial=-np.inf) <= CAUSE_TOL:
             out[i] = CAUSE_SOLVER
         else:
-            kind = qp.kind[i, int(np.argmax(viol))]
+            r = int(np.argmax(viol))
+            kind = qp.kind[i, r]
             out[i] = CAUSE_PAIR if kind == ROW_PAIR else CAUSE_OBSTACLE if kind == ROW_OBSTACLE else CAUSE_SAFE
-    return out
+            neighbor[i] = int(qp.neighbor[i, r]) if kind == ROW_PAIR else -1
+            violation[i] = float(viol[r])
+    return out, neighbor, violation
