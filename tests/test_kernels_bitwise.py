@@ -8,6 +8,8 @@ last bit of any row.  benchmarks/fingerprint.py checks whole runs the same way.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from ftcbf_mj.control.barrier_kernel import write_barrier_rows
@@ -52,8 +54,15 @@ def test_clf_coefficient_is_the_numpy_formula_to_the_bit():
     u_max, q, w_u, w_1 = rng.uniform(0.5, 10, n), rng.uniform(1, 20, n), rng.uniform(0.05, 1, n), rng.uniform(0.2, 3, n)
     damped, brake = rng.random(n) < 0.5, rng.uniform(0.5, 5, n)
     cap, final = rng.uniform(0.5, 3, n), rng.random(n) < 0.7
-    got = clf_coefficients(V, grad, decay, x, target, final, length, dd, u_max, q, w_u, w_1, damped, brake, cap, DT)
-    # capped normalisation, then the direction cap, then the braking cap (rows.py module doc)
+    heading = rng.uniform(-np.pi, np.pi, n)
+    alone = dd & (rng.random(n) < 0.6)
+    diamond = np.zeros((n, 2))
+    diamond[alone, 0] = rng.uniform(0.3, 2.0, int(alone.sum()))
+    diamond[alone, 1] = diamond[alone, 0] * rng.uniform(0.3, 1.0, int(alone.sum()))
+    got = clf_coefficients(V, grad, decay, x, target, final, length, dd, u_max, q, w_u, w_1, damped, brake, cap, DT,
+                           heading, diamond)
+    # capped normalisation, then the direction cap (holonomic, then lone drives), then the braking cap
+    # (rows.py module doc)
     g = np.linalg.norm(grad, axis=1)
     fin = np.isfinite(length)
     coef = np.where(V > 0, np.minimum(V, np.where(fin, 0.5 * np.where(fin, length, 0.0) * g, np.inf)), V)
@@ -61,6 +70,15 @@ def test_clf_coefficient_is_the_numpy_formula_to_the_bit():
     t = grad[on] / g[on, None]
     v_box = SPEED_MARGIN * u_max[on] / np.maximum(np.max(np.abs(t), axis=1), 1e-12)
     coef = _cap(coef, on, np.maximum(v_box, q[on] / (2.0 * np.sqrt(w_u[on] * w_1[on]))), g, decay, q, w_u, w_1)
+    on = (V > 0) & (g > 1e-12) & fin & dd & (coef > 0) & (diamond[:, 0] > 0)
+    ch = np.array([math.cos(h) for h in heading[on]])
+    sh = np.array([math.sin(h) for h in heading[on]])
+    gx, gy = grad[on, 0], grad[on, 1]
+    t_fwd, t_lat = (gx * ch + gy * sh) / g[on], (gy * ch - gx * sh) / g[on]
+    m = np.abs(t_fwd) / diamond[on, 0] + np.abs(t_lat) / diamond[on, 1]
+    lone = coef.copy()
+    coef = _cap(coef, on, SPEED_MARGIN / np.maximum(m, 1e-12), g, decay, q, w_u, w_1)
+    assert np.count_nonzero(coef != lone) > n // 20  # the lone drives' cap did act
     on = (V > 0) & (g > 1e-12) & damped & (coef > 0) & final
     s = _s_brake(np.linalg.norm(target[on] - x[on], axis=1), brake[on])
     near = s < cap[on]

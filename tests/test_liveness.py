@@ -18,7 +18,7 @@ import pytest
 import ftcbf_mj as fm
 from ftcbf_mj.experiments import liveness
 from ftcbf_mj.scene import build_scene
-from ftcbf_mj.scene.arrival import sensing_radius_for_cap, shortest_arrival
+from ftcbf_mj.scene.arrival import advised_lone_time, sensing_radius_for_cap, shortest_arrival
 from ftcbf_mj.scene.checks import SceneWarning, agent_limits
 
 
@@ -252,7 +252,7 @@ def _late(seed: int, reason: str, section: int = 7):
 
 LATE_SEEDS = [
     21, 25, 26, 27, 34, 60, 250, 496,
-    130, 222, 334, 350, 419,  # in full since the excursion rule (session 25, section 22)
+    222, 334, 350, 419,  # in full since the excursion rule (session 25, section 22); 130 went out again in session 26
     _late(5, "a circle of 20 mixed robots: with the drives anticipating (session 16) the roundabout carries two "
              "holonomic robots 1.9 x their straight line (16 m at 1.15 m/s, never slow) and they arrive 0.9 and "
              "1.2 s after T; 20/20 with deadlock_anticipation_rate_limited = 0", section=11),
@@ -275,19 +275,20 @@ LATE_SEEDS = [
 ]
 
 
-# Every other seed of 0..499 with an agent late on the final code of session 25 (docs/reliability.md,
-# "Liveness"): family, fleet and agents in by T.  Each is a strict xfail, so that
+# Every other seed of 0..499 with an agent late on the final code of session 26 (docs/reliability.md,
+# "Liveness"; the list of session 25, with 54 and 297 one agent fewer and 130 back, since lone drives turn
+# toward their goals: docs/liveness.md, section 25): family, fleet and agents in by T.  Each is a strict xfail, so that
 # FTCBF_LIVENESS_SEEDS=0:500 pytest -m liveness passes on this code and a seed that comes in must be moved up.
 SUITE_LATE = {
-    36: "crossing mixed 11/12", 48: "circle mixed 15/17", 54: "dense diffdrive 9/11",
+    36: "crossing mixed 11/12", 48: "circle mixed 15/17", 54: "dense diffdrive 8/11",
     69: "dense diffdrive 17/20", 71: "circle diffdrive 14/15", 81: "dense holonomic 19/20",
-    95: "dense diffdrive 12/14", 106: "circle diffdrive 17/20", 122: "dense mixed 19/20",
+    95: "dense diffdrive 12/14", 106: "circle diffdrive 17/20", 122: "dense mixed 19/20", 130: "dense diffdrive 15/16",
     133: "circle mixed 14/15", 151: "dense mixed 12/13", 167: "circle diffdrive 13/19",
     174: "circle mixed 16/17", 180: "circle diffdrive 15/22", 198: "dense holonomic 19/20",
     202: "circle diffdrive 16/21", 213: "circle mixed 21/23", 220: "intersection mixed 14/16",
     221: "dense holonomic 14/15", 225: "circle diffdrive 13/20", 237: "circle mixed 21/23",
     242: "dense mixed 15/18", 254: "circle mixed 15/20", 257: "dense diffdrive 7/8",
-    287: "circle diffdrive 18/23", 297: "dense diffdrive 13/15", 309: "dense holonomic 12/13",
+    287: "circle diffdrive 18/23", 297: "dense diffdrive 12/15", 309: "dense holonomic 12/13",
     323: "circle mixed 4/5", 327: "circle diffdrive 15/19", 331: "circle diffdrive 12/14",
     343: "circle mixed 21/23", 345: "circle holonomic 16/20", 354: "circle diffdrive 15/20",
     355: "dense holonomic 13/14", 357: "dense mixed 15/17", 366: "dense mixed 13/15", 369: "dense mixed 14/17",
@@ -298,7 +299,7 @@ SUITE_LATE = {
     467: "circle mixed 20/21", 468: "circle diffdrive 17/24", 469: "circle diffdrive 14/19",
     474: "circle diffdrive 16/18", 479: "dense mixed 15/16", 489: "circle diffdrive 15/24",
 }
-LATE_SEEDS += [_late(seed, f"{what} by T (session 25)", section=22) for seed, what in SUITE_LATE.items()]
+LATE_SEEDS += [_late(seed, f"{what} by T (session 26)", section=25) for seed, what in SUITE_LATE.items()]
 
 # Seeds whose outcome depends on the machine (OpenBLAS picks its kernels by CPU, and the choice changes
 # a crowd's trajectories): late on one AMD EPYC of session 22 or 23 and in by T on the other
@@ -771,3 +772,40 @@ def test_random_start_headings_keep_the_layout_and_turn_the_starts():
         assert np.all(np.abs(yaws) <= math.pi) and np.ptp(yaws) > 1.0
     with pytest.raises(ValueError, match="headings 'sideways' is unknown"):
         liveness.scene_for_seed(3, headings="sideways")
+
+
+@pytest.mark.parametrize("dist, angle_deg", [(3.0, 30.0), (10.0, 45.0), (1.0, 135.0), (3.0, 90.0)])
+def test_a_lone_drive_turns_toward_a_goal_off_its_heading_and_arrives_by_the_advised_T(dist, angle_deg):
+    """A differential drive alone, its goal ``angle_deg`` off its heading: with the forward vertex of
+    its wheel diamond the QP drove it on along its heading and round late (3 m at 30 degrees: 6.43 s
+    against an advised T of 4.8 s; docs/liveness.md, section 25).  With the drive's direction cap
+    (control/rows.py, "Turning toward the goal") it arrives by the advised T on MuJoCo, and its
+    heading turns toward the goal within the first second."""
+    a = math.radians(angle_deg)
+    goal = [round(dist * math.cos(a), 4), round(dist * math.sin(a), 4)]
+    data = {"name": "lone_drive", "engine": "mujoco", "duration": 1e3, "controller": {"fixed_time": 1e3},
+            "arena": {"lo": [-5.0, -5.0], "hi": [15.0, 15.0]},
+            "agents": [{"robot": "diffdrive", "start": [0.0, 0.0, 0.0], "goal": goal}]}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        T = float(advised_lone_time(shortest_arrival(build_scene(data)))[0])
+        data["controller"]["fixed_time"], data["duration"] = T, T + 1.0
+        res = fm.run(data, recording=False)
+    assert res.arrival_time_s[0] is not None and res.arrival_time_s[0] <= T, (res.arrival_time_s[0], T)
+    tr = res.trajectory
+    k = int(np.searchsorted(tr["t"], min(1.0, 0.5 * T)))
+    off = lambda th: abs(math.remainder(a - th, 2 * math.pi))  # noqa: E731
+    assert off(float(tr["heading"][k, 0])) < off(0.0) - math.radians(10), (math.degrees(float(tr["heading"][k, 0])), angle_deg)
+
+
+@pytest.mark.liveness
+@pytest.mark.parametrize("seed", [30, 45, 120, 143, 155, 290, 311])
+def test_far_drives_with_random_start_headings_arrive_by_T(seed):
+    """The far-goal seeds of the suite's drive and mixed fleets with ``headings = "random"`` that had a drive
+    late (20-300 m, arrival up to 1.39 t_min against T = 1.3 t_min + 2 s): a drive whose goal was less
+    than 56 degrees off its heading drove on along it and curved round late.  Since a drive with nothing in
+    sight turns toward its goal (docs/liveness.md, section 25) every agent is in by T."""
+    r = liveness.run_seed(seed, engine="mujoco", headings="random")
+    assert r["family"] == "far" and r["headings"] == "random"
+    assert r["safe"], r
+    assert r["arrived_by_T"] == r["n_agents"], r

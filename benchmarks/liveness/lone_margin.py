@@ -4,7 +4,8 @@
 
 One robot, nothing else in the scene, default controller: holonomic (input box 10 m/s, on the ideal
 engine and on MuJoCo; and on MuJoCo with holonomic_accel_limit = 3) and differential drive (MuJoCo),
-goals 1-300 m away at 0, 30 and 45 degrees.  T is the shortest arrival t_min of
+goals 1-300 m away at 0, 30 and 45 degrees (a drive starts facing along x, so these are also the
+angles between its heading and its goal; the drive gets 90, 135 and 180 degrees too).  T is the shortest arrival t_min of
 :func:`ftcbf_mj.scene.arrival.shortest_arrival` rounded up to 0.1 s (``--T bound``: what the
 unreachable-goal warning advised before it counted the approach), or
 :func:`ftcbf_mj.scene.arrival.advised_lone_time` (``--T advice``); the run T + 5 s.  One JSON line per
@@ -27,6 +28,7 @@ KINDS = (("holonomic", "ideal", {}), ("holonomic", "mujoco", {}), ("holonomic", 
          ("diffdrive", "mujoco", {}))
 DISTANCES = (1.0, 3.0, 10.0, 30.0, 100.0, 300.0)
 ANGLES = (0.0, 30.0, 45.0)
+DRIVE_ANGLES = ANGLES + (90.0, 135.0, 180.0)  # a drive's goal behind or beside it: it turns first
 
 
 def scene(robot: str, engine: str, sets: dict, dist: float, angle: float) -> dict:
@@ -63,8 +65,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--T", choices=("bound", "advice"), default="advice")
     rule = ap.parse_args().T
-    for (robot, engine, sets), dist, angle in itertools.product(KINDS, DISTANCES, ANGLES):
-        print(json.dumps(run_case(scene(robot, engine, dict(sets), dist, angle), rule)), flush=True)
+    for robot, engine, sets in KINDS:
+        for dist, angle in itertools.product(DISTANCES, DRIVE_ANGLES if robot == "diffdrive" else ANGLES):
+            print(json.dumps(run_case(scene(robot, engine, dict(sets), dist, angle), rule)), flush=True)
 
 
 if __name__ == "__main__":

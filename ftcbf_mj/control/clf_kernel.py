@@ -6,6 +6,9 @@ Per agent, from V, grad V (g = |grad V|) and the decay a_1 V^g_1 + a_2 V^g_2 (mo
 1. capped normalisation: c = min(V, L g / 2) where V > 0 (c = V where L = inf or V <= 0);
 2. direction cap (holonomic agents with a finite L, V > 0, g > 1e-12, c > 0): with
    t = grad V / g, v_ref = max(SPEED_MARGIN u_max / max(|t_x|, |t_y|, 1e-12), q / (2 sqrt(w_u w_1)));
+   for a differential drive with nothing in sight (half-axes a, c of its wheel diamond in
+   ``lone_diamond``, heading h; finite L, V > 0, g > 1e-12, c > 0): with t_f = t . (cos h, sin h)
+   and t_l = t . (-sin h, cos h), v_ref = SPEED_MARGIN / max(|t_f| / a + |t_l| / c, 1e-12);
 3. braking cap (agents with the damped goal approach whose target is their goal, V > 0,
    g > 1e-12, c > 0, within braking distance: s_brake(d, a_b) < the speed cap), v_ref = s_brake(d, a_b);
 
@@ -15,7 +18,8 @@ v_ref and q^2 + 4 w_1 w_u v_ref (v_FxT - v_ref) >= 0, with
 y_ref = 2 w_u v_ref / (q + sqrt(q^2 + 4 w_1 w_u v_ref (v_FxT - v_ref))).
 
 The operations are those of the numpy code they replaced, in the same order (IEEE double, no
-fast-math, no transcendental function: the decay's powers stay in numpy), so every coefficient
+fast-math; the decay's powers stay in numpy, and the only transcendental functions are the cosine
+and sine of a lone drive's heading, libm's, as Python's ``math`` calls them), so every coefficient
 is the same to the bit.
 """
 
@@ -54,26 +58,28 @@ def _preferred_speed_cap(c, v_ref, g, decay, q, w_u, w_1):
 
 @njit(cache=True)
 def clf_coefficients(V, gradV, decay, x, target, final, length, is_diffdrive, input_limit, q, w_input, w_clf,
-                     damped, brake_accel, speed_cap, dt):
+                     damped, brake_accel, speed_cap, dt, heading, lone_diamond):
     """(N,) the slack coefficient c of every agent's CLF row (module doc); ``final`` (N,) bool:
     the target is the agent's goal (the braking cap applies), ``damped`` (N,) bool: the agent has
-    the damped goal approach."""
+    the damped goal approach; ``heading`` (N,) the robots' headings, ``lone_diamond`` (N, 2) the
+    half-axes (forward, lateral) of the wheel diamond of each differential drive with nothing in
+    sight, 0 for every other agent."""
     out = np.empty(V.shape[0])
     _coefficients(V, gradV, decay, x, target, final, length, is_diffdrive, input_limit, q, w_input, w_clf,
-                  damped, brake_accel, speed_cap, dt, out)
+                  damped, brake_accel, speed_cap, dt, heading, lone_diamond, out)
     return out
 
 
 @njit(cache=True)
 def write_clf_row(V, gradV, decay, x, target, final, length, is_diffdrive, input_limit, q, w_input, w_clf,
-                  damped, brake_accel, speed_cap, dt, col, row_kind, A, b, c, has_slack, active, kind, slack_lo,
-                  slack_hi, slack_w, slack_f):
+                  damped, brake_accel, speed_cap, dt, heading, lone_diamond, col, row_kind, A, b, c, has_slack,
+                  active, kind, slack_lo, slack_hi, slack_w, slack_f):
     """Row (11c) of every agent into slot ``col`` of the batch arrays: ``grad V . v - c delta_1 <=
     -decay``, delta_1 free, cost 1/2 w_1 delta_1^2 + q delta_1, c from :func:`clf_coefficients`."""
     n = V.shape[0]
     coef = np.empty(n)
     _coefficients(V, gradV, decay, x, target, final, length, is_diffdrive, input_limit, q, w_input, w_clf,
-                  damped, brake_accel, speed_cap, dt, coef)
+                  damped, brake_accel, speed_cap, dt, heading, lone_diamond, coef)
     for i in range(n):
         A[i, col, 0] = gradV[i, 0]
         A[i, col, 1] = gradV[i, 1]
@@ -90,7 +96,7 @@ def write_clf_row(V, gradV, decay, x, target, final, length, is_diffdrive, input
 
 @njit(cache=True)
 def _coefficients(V, gradV, decay, x, target, final, length, is_diffdrive, input_limit, q, w_input, w_clf,
-                  damped, brake_accel, speed_cap, dt, out):
+                  damped, brake_accel, speed_cap, dt, heading, lone_diamond, out):
     n = V.shape[0]
     for i in range(n):
         gx, gy = gradV[i, 0], gradV[i, 1]
@@ -109,6 +115,12 @@ def _coefficients(V, gradV, decay, x, target, final, length, is_diffdrive, input
             peak = q[i] / (2.0 * math.sqrt(w_input[i] * w_clf[i]))
             v_ref = v_box if v_box >= peak else peak
             c = _preferred_speed_cap(c, v_ref, g, decay[i], q[i], w_input[i], w_clf[i])
+        elif v > 0 and g > 1e-12 and math.isfinite(L) and is_diffdrive[i] and c > 0 and lone_diamond[i, 0] > 0:
+            ch, sh = math.cos(heading[i]), math.sin(heading[i])
+            t_fwd, t_lat = (gx * ch + gy * sh) / g, (gy * ch - gx * sh) / g
+            m = abs(t_fwd) / lone_diamond[i, 0] + abs(t_lat) / lone_diamond[i, 1]
+            v_wheel = SPEED_MARGIN / (m if m >= 1e-12 else 1e-12)
+            c = _preferred_speed_cap(c, v_wheel, g, decay[i], q[i], w_input[i], w_clf[i])
         if v > 0 and g > 1e-12 and damped[i] and c > 0 and final[i]:
             dx, dy = target[i, 0] - x[i, 0], target[i, 1] - x[i, 1]
             d = math.sqrt(dx * dx + dy * dy)

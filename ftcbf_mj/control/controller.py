@@ -162,11 +162,13 @@ class FleetController:
         cost_terms(qp, p, self._u_prev)
         goal_approach_cost(qp, p, x, self.target)
         set_input_rows(qp, *input_rows(p, obs.own_heading, self._u_prev, self._prev_heading))
-        V = clf_row(qp, p, x, self.target, self.heading_for_goal())
         hS, safe_cols = safe_set_rows(qp, p, x)
         hS, ws_cols = workspace_rows(qp, p, x, hS)
         barrier_rows(qp, p, x)
         n_obst, obst_overflow = set_obstacle_rows(qp, p, x)
+        n_sensed = np.bincount(obs.pair_i, minlength=p.n) if len(obs.pair_i) else np.zeros(p.n, np.int64)
+        # a differential drive with nothing in sight (no neighbour, no obstacle within R_s) turns toward its target
+        V = clf_row(qp, p, x, self.target, self.heading_for_goal(), obs.own_heading, (n_sensed == 0) & (n_obst == 0))
         constrained = np.zeros(len(obs.pair_i), dtype=bool)
         n_pair, overflow = np.zeros(p.n, dtype=np.int64), 0
         floor, reach = None, None
@@ -183,7 +185,8 @@ class FleetController:
         return qp, AssemblyDiagnostics(V=V, hS=hS, constrained=constrained, overflow=overflow, n_pair=n_pair,
                                        safe_cols=safe_cols + ws_cols,
                                        n_obstacle=n_obst if p.n_obstacle_slots else None,
-                                       obstacle_overflow=obst_overflow, floor=floor, pair_reach=reach)
+                                       obstacle_overflow=obst_overflow, floor=floor, pair_reach=reach,
+                                       n_sensed=n_sensed)
 
     def step(self, obs: Observations) -> ControlOutput:
         """One control step of the fleet (module doc)."""
@@ -218,8 +221,7 @@ class FleetController:
             delta2=_most_active_slack(qp, sol.s, diag.safe_cols),
             n_rows=qp.rows_per_agent(),
             n_pair_rows=diag.n_pair,
-            n_neighbors=np.bincount(obs.pair_i, minlength=self.p.n) if len(obs.pair_i)
-            else np.zeros(self.p.n, np.int64),
+            n_neighbors=diag.n_sensed,
             solve_time_s=sol.solve_time_s,
             pair_i=obs.pair_i,
             pair_j=obs.pair_j,

@@ -31,6 +31,7 @@ class AssemblyDiagnostics:
     obstacle_overflow: int = 0  # obstacle rows dropped for lack of slots
     floor: FloorReport | None = None  # what the reachable floor lifted (None: no agent has it on)
     pair_reach: np.ndarray | None = None  # (P,) reach D_ij of every sensed pair (None: no pair sensed)
+    n_sensed: np.ndarray | None = None  # (N,) sensed neighbours of each agent (0: nobody in sight)
 
 
 @dataclass

@@ -71,6 +71,20 @@ so the preferred velocity is v_ref t: just outside a fast box along the goal dir
 about 8 degrees off it for the 10 m/s box (45 degrees before).  c stays a
 positive multiple of V: the same row, the same certificate.
 
+Turning toward the goal (differential drives with nothing in sight: no neighbour sensed, no obstacle within R_s;
+the same step 2).  A drive's
+input set is its wheel diamond |u_f| / a + |u_l| / c <= 1 in body axes (a = r w_cap, c = 2 l a / b,
+:func:`lone_diamond`), and the point turns the body only through u_l (w = u_l / l).  With s* far
+beyond the diamond the cost along t is linear, so the QP takes the vertex that gives the most speed
+along t: the forward one, u_l = 0, while the goal lies less than atan(b / 2 l) (56 degrees) off
+the heading.  The robot drives on along its heading and curves round late (docs/liveness.md,
+section 23).  For a drive with nothing in sight, v_ref = ``SPEED_MARGIN``
+s_wheel, s_wheel = 1 / (|t_f| / a + |t_l| / c) the diamond's speed along t, without the peak term
+(a drive's diamond lies far inside it): the preferred velocity is just outside the diamond along t,
+and the robot turns toward its goal at once.  With a neighbour in sight the drive's pull stays
+uncapped, because the deadlock bias and the anticipation are scaled to it; with an obstacle within
+R_s too, where a route's waypoints already shape the path (docs/liveness.md, sections 23-25).
+
 Stoppable near the goal (agents with the damped goal approach, either kind, either normalisation;
 :func:`.clf_kernel.clf_coefficients`, step 3).  Within a few metres of the goal s* is several times the damped
 approach's speed (it peaks where y = sqrt(w_u / w_1) and falls to v_FxT only as V -> 0), so the
@@ -156,6 +170,21 @@ def wheel_speed_cap(p: FleetParams, dd: np.ndarray) -> np.ndarray:
     return np.minimum(p.max_wheel_speed[dd], rim / p.wheel_radius[dd])
 
 
+def lone_diamond(p: FleetParams, alone: np.ndarray | None) -> np.ndarray:
+    """(N, 2) the half-axes (forward, lateral) of the wheel diamond |u_f| / a + |u_l| / c <= 1 (a = r w_cap,
+    c = 2 l a / b, w_cap of :func:`wheel_speed_cap`) of each differential drive with nothing in sight
+    (``alone``, None: nobody is alone); 0 for every other agent (module doc, "Turning toward the goal")."""
+    out = np.zeros((p.n, 2))
+    if alone is None or not p.any_diffdrive:
+        return out
+    dd = p.is_diffdrive & alone
+    if dd.any():
+        a = p.wheel_radius[dd] * wheel_speed_cap(p, dd)
+        out[dd, 0] = a
+        out[dd, 1] = 2.0 * p.lookahead[dd] * a / p.track_width[dd]
+    return out
+
+
 def input_rows(p: FleetParams, heading: np.ndarray, u_prev: np.ndarray,
                prev_heading: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """Rows (11b) ``A_u v <= b_u``, (N, 4, 2) and (N, 4): limits, speed cap and rate rows (module doc;
@@ -211,11 +240,14 @@ def clf_length(normalization: str, weight_clf: float, weight_input: float) -> fl
 
 
 def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None = None,
-            final: np.ndarray | None = None) -> np.ndarray:
+            final: np.ndarray | None = None, heading: np.ndarray | None = None,
+            alone: np.ndarray | None = None) -> np.ndarray:
     """Row (11c) in slot ``CLF_ROW`` toward ``goal`` (the current targets, default ``p.goal``), with the
     slack coefficient of :func:`.clf_kernel.clf_coefficients` (written by :func:`.clf_kernel.write_clf_row`; stored as ``-qp.c[:, CLF_ROW]``); returns V (N,).
     ``final``: (N,) bool, the target is the agent's goal, not a waypoint it passes without stopping
-    (None: every target is a goal); only there the coefficient is raised to stop (the braking cap)."""
+    (None: every target is a goal); only there the coefficient is raised to stop (the braking cap).
+    ``heading``: (N,) the robots' headings, ``alone``: (N,) bool, nothing in sight (no neighbour, no obstacle
+    within R_s; None: nobody is alone); a differential drive alone turns toward its target (module doc, "Turning toward the goal")."""
     goal = p.goal if goal is None else goal
     V = sets.goal_value(x, goal, p.goal_radius)
     gradV = sets.goal_gradient(x, goal)
@@ -223,9 +255,10 @@ def clf_row(qp: QPBatch, p: FleetParams, x: np.ndarray, goal: np.ndarray | None 
         V[i] = float(np.asarray(g.value(x[i : i + 1])).reshape(-1)[0])
         gradV[i] = np.asarray(g.gradient(x[i : i + 1]), dtype=float).reshape(2)
     decay = sets.fixed_time_decay(V, p.gains)
+    heading = np.zeros(p.n) if heading is None else heading
     write_clf_row(V, gradV, decay, x, goal, p.every_target_final if final is None else final, p.clf_length,
                   p.is_diffdrive, p.input_limit, p.q, p.w_input, p.w_clf, damped(p), p.brake_accel, p.speed_cap,
-                  p.control_dt, CLF_ROW, ROW_CLF, qp.A, qp.b, qp.c, qp.has_slack, qp.active, qp.kind, qp.slack_lo,
+                  p.control_dt, heading, lone_diamond(p, alone), CLF_ROW, ROW_CLF, qp.A, qp.b, qp.c, qp.has_slack, qp.active, qp.kind, qp.slack_lo,
                   qp.slack_hi, qp.slack_w, qp.slack_f)
     return V
 
