@@ -756,7 +756,8 @@ def test_drives_swept_sideways_at_an_intersection_end_their_bias_episode_and_arr
 def test_random_start_headings_keep_the_layout_and_turn_the_starts():
     """``--headings random`` changes only the start headings, from a stream of the seed's own: the
     same family, fleet, starts and goals as the seed's default scene (whose starts face their goals),
-    the same headings on a second draw, and T at least as long (a drive's turn counts in t_min)."""
+    the same headings on a second draw, and T at least as long (t_min runs from the controlled point, ahead of
+    the axle: a drive facing its goal has it nearest)."""
     for seed in (3, 4, 71, 106):
         faced = liveness.scene_for_seed(seed)
         turned = liveness.scene_for_seed(seed, headings="random")

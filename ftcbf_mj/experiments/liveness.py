@@ -17,7 +17,7 @@ differential drive, mixed: alternating kinds), deterministically in the seed:
 
 T is chosen from the distance: every agent's T is 1.3 t_min + 2 s (4 s for the crowded families),
 t_min its shortest arrival at its limits (:func:`ftcbf_mj.scene.arrival.shortest_arrival`, which
-counts the speed cap, the acceleration limit and a drive's turn toward its goal), so every goal is reachable by T when nothing
+counts the speed cap and the acceleration limit, from the controlled point: no turn), so every goal is reachable by T when nothing
 blocks the robot.  The run lasts 1.5 max T + 2 s.  ``--set`` overrides apply before T is drawn,
 so an option that changes the limits (an acceleration limit, a speed cap) gets the T of its own
 t_min; ``--family`` / ``--fleet`` run only the seeds of those families or fleets (the seed
